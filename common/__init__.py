@@ -1,0 +1,1 @@
+"""Shared by every skyservo process: messages, key expressions, Zenoh set-up, camera, geometry."""

@@ -1,0 +1,123 @@
+"""Zenoh set-up in one place: the router, client sessions, QoS per kind of data, liveliness.
+
+Streams (frames, masks, flow, sensors) are latest-value: CongestionControl.DROP + express on
+the publisher, RingChannel(1) on the subscriber, so a slow consumer sees the newest sample
+and never a backlog. Commands are BLOCK with high priority: a setpoint is never dropped.
+Multicast scouting is off everywhere: parallel runs must never discover each other.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import zenoh
+
+from common import keys
+from common.log import Counters
+from common.messages import DecodeError, decode, encode
+
+
+def router_config(endpoint: str) -> zenoh.Config:
+    c = zenoh.Config()
+    c.insert_json5("mode", '"router"')
+    c.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    return c
+
+
+def client_config(cfg: dict) -> zenoh.Config:
+    zc = cfg["zenoh"]
+    c = zenoh.Config.from_file(zc["config_file"]) if zc.get("config_file") else zenoh.Config()
+    c.insert_json5("mode", '"client"')
+    c.insert_json5("connect/endpoints", json.dumps([zc["router"]]))
+    c.insert_json5("connect/timeout_ms", str(int(zc["connect_timeout_ms"])))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    return c
+
+
+class Publisher:
+    def __init__(self, pub: zenoh.Publisher):
+        self._pub = pub
+
+    def send(self, msg) -> None:
+        self._pub.put(encode(msg))
+
+
+class Subscription:
+    """Typed subscription; every payload that fails to decode is counted and logged, never raised."""
+
+    def __init__(self, sub: zenoh.Subscriber, cls: type, counters: Counters, topic: str):
+        self._sub, self.cls, self.counters, self.topic = sub, cls, counters, topic
+
+    def poll(self):
+        """Newest valid message, or None when nothing (valid) is waiting."""
+        while True:
+            sample = self._sub.handler.try_recv()
+            if sample is None:
+                return None
+            try:
+                msg = decode(sample.payload.to_bytes(), self.cls)
+            except DecodeError as e:
+                self.counters.reject(self.topic, str(e))
+                continue
+            self.counters.inc(f"received.{self.topic}")
+            return msg
+
+    def drain(self) -> list:
+        out = []
+        while (m := self.poll()) is not None:
+            out.append(m)
+        return out
+
+
+class Bus:
+    """One client session of one service for one vehicle."""
+
+    def __init__(self, cfg: dict, service: str, counters: Counters):
+        self.vehicle = cfg["vehicle"]
+        self.service = service
+        self.counters = counters
+        self.session = zenoh.open(client_config(cfg))
+        self._token = None
+
+    def key(self, topic: str) -> str:
+        return keys.key(self.vehicle, topic)
+
+    def announce(self) -> None:
+        """Declare the liveliness token once every subscription exists: then the launcher may start."""
+        self._token = self.session.liveliness().declare_token(keys.alive(self.vehicle, self.service))
+
+    def stream(self, topic: str) -> Publisher:
+        return Publisher(self.session.declare_publisher(
+            self.key(topic), congestion_control=zenoh.CongestionControl.DROP, express=True))
+
+    def command(self, topic: str) -> Publisher:
+        return Publisher(self.session.declare_publisher(
+            self.key(topic), congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.INTERACTIVE_HIGH, express=True))
+
+    def latest(self, topic: str, cls: type) -> Subscription:
+        return Subscription(self.session.declare_subscriber(self.key(topic), zenoh.handlers.RingChannel(1)),
+                            cls, self.counters, topic)
+
+    def queue(self, topic: str, cls: type, size: int = 256) -> Subscription:
+        return Subscription(self.session.declare_subscriber(self.key(topic), zenoh.handlers.FifoChannel(size)),
+                            cls, self.counters, topic)
+
+    def close(self) -> None:
+        if self._token is not None:
+            self._token.undeclare()
+        self.session.close()
+
+
+def wait_for_tokens(session: zenoh.Session, vehicle: str, services: list[str], timeout_s: float) -> set[str]:
+    """Block until every service's liveliness token is up; returns those still missing on timeout."""
+    missing = set(services)
+    deadline = time.monotonic() + timeout_s
+    while missing and time.monotonic() < deadline:
+        for reply in session.liveliness().get(keys.alive_prefix(vehicle), timeout=1.0):
+            if reply.ok is not None:
+                missing.discard(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+        if missing:
+            time.sleep(0.1)
+    return missing

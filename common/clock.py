@@ -1,0 +1,24 @@
+"""The time base staleness is measured on: sim time in lockstep, wall time in real time.
+
+In lockstep the simulator's clock only moves when it steps, so a pipeline that is merely slow
+never looks stale, while a dead peer does as soon as the sim moves on without it.
+"""
+from __future__ import annotations
+
+import time
+
+
+class Clock:
+    def __init__(self, mode: str):
+        self.lockstep = mode == "lockstep"
+        self._sim_ns = 0
+
+    def observe(self, stamp_ns: int) -> None:
+        if self.lockstep and stamp_ns > self._sim_ns:
+            self._sim_ns = stamp_ns
+
+    def now_ns(self) -> int:
+        return self._sim_ns if self.lockstep else time.time_ns()
+
+    def age_s(self, stamp_ns: int | None) -> float:
+        return float("inf") if stamp_ns is None else (self.now_ns() - stamp_ns) * 1e-9

@@ -1,0 +1,80 @@
+"""Frames and conversions — the one place where conventions meet.
+
+World: ENU (x east, y north, z up), metres; yaw counter-clockwise from +x, radians.
+Body commands: FRD (x forward, y right, z down); yaw rate positive = turning right
+(clockwise seen from above), i.e. yaw_rate_frd = -d(yaw_enu)/dt.
+Camera: x right, y down, z forward (see common.camera); it looks along the body heading.
+Altitudes in GpsFix / Goal: metres above mean sea level; the scene origin is at z = 0.
+NED (MAVLink) converts here and nowhere else.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+EARTH_RADIUS_M = 6378137.0  # WGS84 semi-major axis; local tangent plane is enough at city scale
+
+
+def wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def body_frd_to_enu(vx: float, vy: float, vz: float, yaw_enu: float) -> np.ndarray:
+    """Body FRD velocity at heading yaw_enu -> world ENU velocity."""
+    c, s = math.cos(yaw_enu), math.sin(yaw_enu)
+    # forward = (c, s), right = (s, -c) in ENU; down = -up
+    return np.array([vx * c + vy * s, vx * s - vy * c, -vz])
+
+
+def enu_to_body_frd(v_enu: np.ndarray, yaw_enu: float) -> np.ndarray:
+    c, s = math.cos(yaw_enu), math.sin(yaw_enu)
+    e, n, u = float(v_enu[0]), float(v_enu[1]), float(v_enu[2])
+    return np.array([e * c + n * s, e * s - n * c, -u])
+
+
+def enu_to_ned(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    return np.array([v[1], v[0], -v[2]])
+
+
+def ned_to_enu(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    return np.array([v[1], v[0], -v[2]])
+
+
+def yaw_enu_to_ned(yaw_enu: float) -> float:
+    """ENU yaw (CCW from east) -> NED heading (CW from north)."""
+    return wrap_pi(math.pi / 2.0 - yaw_enu)
+
+
+def yaw_ned_to_enu(yaw_ned: float) -> float:
+    return wrap_pi(math.pi / 2.0 - yaw_ned)
+
+
+def enu_to_geodetic(p_enu: np.ndarray, lat0: float, lon0: float, alt0: float) -> tuple[float, float, float]:
+    """Local ENU metres -> (lat deg, lon deg, alt m AMSL); flat-earth tangent plane."""
+    e, n, u = float(p_enu[0]), float(p_enu[1]), float(p_enu[2])
+    lat = lat0 + math.degrees(n / EARTH_RADIUS_M)
+    lon = lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+    return lat, lon, alt0 + u
+
+
+def geodetic_to_enu(lat: float, lon: float, alt: float, lat0: float, lon0: float, alt0: float) -> np.ndarray:
+    n = math.radians(lat - lat0) * EARTH_RADIUS_M
+    e = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    return np.array([e, n, alt - alt0])
+
+
+def camera_rotation_world(yaw_enu: float) -> np.ndarray:
+    """Rotation whose columns are the camera axes (x right, y down, z forward) in ENU, level camera."""
+    c, s = math.cos(yaw_enu), math.sin(yaw_enu)
+    right = np.array([s, -c, 0.0])
+    down = np.array([0.0, 0.0, -1.0])
+    fwd = np.array([c, s, 0.0])
+    return np.stack([right, down, fwd], axis=1)
+
+
+def world_to_camera(p_world: np.ndarray, cam_pos: np.ndarray, yaw_enu: float) -> np.ndarray:
+    R = camera_rotation_world(yaw_enu)
+    return (np.asarray(p_world, dtype=np.float64) - np.asarray(cam_pos, dtype=np.float64)) @ R

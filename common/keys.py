@@ -1,0 +1,46 @@
+"""Every Zenoh key expression of the system: `skyservo/<vehicle>/<service>/<topic>`.
+
+`sensors` is whoever owns the hardware (sim_bridge in simulation, the camera driver and
+vehicle_io on a real vehicle), so control never cares where GPS comes from. `sim/truth/*`
+exists only in simulation and is read by evaluation and the oracle mask, never by control.
+"""
+from __future__ import annotations
+
+ROOT = "skyservo"
+
+TOPICS = {
+    # sensors
+    "image": "sensors/camera/image",
+    "camera_info": "sensors/camera/info",
+    "gps": "sensors/gps",
+    "attitude": "sensors/attitude",
+    "clock": "sensors/clock",  # Header only: the sensor time base (sim time in lockstep)
+    # simulator ground truth (evaluation / oracle only)
+    "odometry": "sim/truth/odometry",
+    "depth": "sim/truth/depth",
+    "labels": "sim/truth/labels",
+    "scene": "sim/truth/scene",  # queryable: the scene's buildings, for the oracle
+    "sim_event": "sim/event",
+    # pipeline
+    "mask": "perception/mask",
+    "flow": "perception/flow",
+    "command": "control/command",
+    "setpoint": "vehicle_io/setpoint",  # clamped command forwarded to the vehicle backend
+    "vehicle_status": "vehicle_io/status",
+    "goal": "mission/goal",
+    "launcher_event": "launcher/event",
+}
+
+
+def key(vehicle: str, topic: str) -> str:
+    if topic not in TOPICS:
+        raise KeyError(f"unknown topic {topic!r}; known: {sorted(TOPICS)}")
+    return f"{ROOT}/{vehicle}/{TOPICS[topic]}"
+
+
+def alive(vehicle: str, service: str) -> str:
+    return f"{ROOT}/{vehicle}/alive/{service}"
+
+
+def alive_prefix(vehicle: str) -> str:
+    return f"{ROOT}/{vehicle}/alive/*"

@@ -1,0 +1,49 @@
+"""Logging with counted, rate-limited rejections: bad input is visible without flooding."""
+from __future__ import annotations
+
+import collections
+import logging
+import sys
+import time
+
+
+def setup(service: str) -> logging.Logger:
+    logging.basicConfig(stream=sys.stderr, level=logging.INFO,
+                        format=f"%(asctime)s {service} %(levelname)s %(message)s")
+    return logging.getLogger(service)
+
+
+class Counters:
+    """Named event counters plus a log line per reason at most every `period_s`."""
+
+    def __init__(self, log: logging.Logger, period_s: float = 2.0):
+        self.log = log
+        self.period_s = period_s
+        self.counts: collections.Counter = collections.Counter()
+        self._last_log: dict[str, float] = {}
+        self.timings: dict[str, list[float]] = collections.defaultdict(list)
+
+    def time_ms(self, stage: str, ms: float) -> None:
+        """Keep per-stage durations (bounded) so a run can report its medians."""
+        t = self.timings[stage]
+        t.append(ms)
+        if len(t) > 5000:
+            del t[:1000]
+
+    def timing_summary(self) -> dict:
+        import numpy as np
+        return {k: {"median_ms": round(float(np.median(v)), 3), "p95_ms": round(float(np.percentile(v, 95)), 3),
+                    "n": len(v)} for k, v in self.timings.items() if v}
+
+    def inc(self, name: str, n: int = 1) -> None:
+        self.counts[name] += n
+
+    def reject(self, reason: str, detail: str) -> None:
+        self.counts[f"rejected.{reason}"] += 1
+        now = time.monotonic()
+        if now - self._last_log.get(reason, -1e9) >= self.period_s:
+            self._last_log[reason] = now
+            self.log.warning("rejected %s (%d so far): %s", reason, self.counts[f"rejected.{reason}"], detail)
+
+    def as_dict(self) -> dict:
+        return {k: int(v) for k, v in self.counts.items()}

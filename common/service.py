@@ -1,0 +1,53 @@
+"""The thin shell every service runs in: config, logging, bus, clean shutdown, idle loop."""
+from __future__ import annotations
+
+import argparse
+import signal
+import time
+
+from common import config
+from common.bus import Bus
+from common.clock import Clock
+from common.log import Counters, setup
+
+
+def parse(name: str, description: str, argv=None, extra=None) -> tuple[dict, argparse.Namespace]:
+    parser = argparse.ArgumentParser(prog=f"python -m {name}", description=description)
+    config.add_arguments(parser)
+    if extra:
+        extra(parser)
+    args = parser.parse_args(argv)
+    return config.from_args(args), args
+
+
+class Service:
+    def __init__(self, name: str, cfg: dict):
+        self.name = name
+        self.cfg = cfg
+        self.log = setup(name)
+        self.counters = Counters(self.log)
+        self.clock = Clock(cfg["timing"]["mode"])
+        self.bus = Bus(cfg, name, self.counters)
+        self.running = True
+        signal.signal(signal.SIGTERM, self._stop)
+        signal.signal(signal.SIGINT, self._stop)
+
+    def _stop(self, *_):
+        self.running = False
+
+    def spin(self, step, idle_s: float = 0.001, status_every_s: float = 10.0) -> None:
+        """Call step() until stopped; sleep idle_s whenever it reports it had nothing to do."""
+        self.bus.announce()
+        self.log.info("up (vehicle %s, router %s, %s)", self.cfg["vehicle"], self.cfg["zenoh"]["router"],
+                      self.cfg["timing"]["mode"])
+        last_status = time.monotonic()
+        try:
+            while self.running:
+                if not step():
+                    time.sleep(idle_s)
+                if time.monotonic() - last_status > status_every_s:
+                    last_status = time.monotonic()
+                    self.log.info("counters %s", self.counters.as_dict())
+        finally:
+            self.log.info("stopping; counters %s timings %s", self.counters.as_dict(), self.counters.timing_summary())
+            self.bus.close()

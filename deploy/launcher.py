@@ -1,0 +1,150 @@
+"""The one launcher: router + every service as its own process, started with subprocess.
+
+Never fork after zenoh.open: the launcher opens its own session only after its children run.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import zenoh
+
+from common.bus import client_config, wait_for_tokens
+from common.geometry import enu_to_geodetic
+from common.messages import Goal, Header, SimEvent, decode, encode
+from common import keys
+
+SERVICES = ("sim_bridge", "perception", "control", "vehicle_io")
+MODULES = {"sim_bridge": "sim_bridge", "perception": "services.perception", "control": "services.control",
+           "vehicle_io": "services.vehicle_io"}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_port(port: int, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise RuntimeError(f"router did not open port {port}")
+
+
+class Stack:
+    """Router and services for one vehicle. Use as a context manager: every child is stopped on exit."""
+
+    def __init__(self, cfg: dict, scene: str, out_dir: str | Path, port: int | None = None,
+                 services=SERVICES, extra_args: dict | None = None):
+        self.cfg = cfg
+        self.scene = scene
+        self.out = Path(out_dir)
+        self.port = port or free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.services = tuple(services)
+        self.extra_args = extra_args or {}
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.session: zenoh.Session | None = None
+        self._logs = []
+
+    def _env(self) -> dict:
+        env = dict(os.environ)
+        env.update(SKYSERVO_ROUTER=self.endpoint, SKYSERVO_VEHICLE=self.cfg["vehicle"],
+                   SKYSERVO_TIMING=self.cfg["timing"]["mode"], PYTHONUNBUFFERED="1")
+        return env
+
+    def _spawn(self, name: str, argv: list[str]) -> None:
+        log = open(self.out / "logs" / f"{name}.log", "w")
+        self._logs.append(log)
+        self.procs[name] = subprocess.Popen(argv, env=self._env(), stdout=log, stderr=subprocess.STDOUT,
+                                            cwd=Path(__file__).resolve().parents[1])
+
+    def start(self, token_timeout_s: float = 60.0) -> "Stack":
+        (self.out / "logs").mkdir(parents=True, exist_ok=True)
+        self._spawn("router", [sys.executable, "-m", "deploy.router", "--listen", self.endpoint])
+        _wait_port(self.port, 20.0)
+        for name in self.services:
+            argv = [sys.executable, "-m", MODULES[name]]
+            if name == "sim_bridge":
+                argv += ["--scene", str(self.scene), "--out", str(self.out)]
+            argv += self.extra_args.get(name, [])
+            self._spawn(name, argv)
+        cfg = dict(self.cfg, zenoh=dict(self.cfg["zenoh"], router=self.endpoint))
+        self.session = zenoh.open(client_config(cfg))
+        missing = wait_for_tokens(self.session, self.cfg["vehicle"], list(self.services), token_timeout_s)
+        dead = [n for n, p in self.procs.items() if p.poll() is not None]
+        if missing or dead:
+            self.stop()
+            raise RuntimeError(f"stack did not come up: missing tokens {sorted(missing)}, exited {dead}; "
+                               f"see {self.out / 'logs'}")
+        return self
+
+    def key(self, topic: str) -> str:
+        return keys.key(self.cfg["vehicle"], topic)
+
+    def publish_goal(self, scene) -> None:
+        o = scene.origin
+        lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
+        goal = Goal(header=Header(self.cfg["vehicle"], 0, 0, "wgs84"), lat_deg=lat, lon_deg=lon, alt_amsl=alt,
+                    radius_m=scene.goal.radius)
+        self.session.put(self.key("goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def fly(self, scene, on_done_timeout_s: float, observer=None) -> dict:
+        """Publish the goal, start the episode, wait for the sim's result. observer(stack) polls between waits."""
+        done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
+        self.publish_goal(scene)
+        time.sleep(0.3)  # control must hold the goal before frame 0: commands answer frames, not goals
+        self.session.put(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]),
+                                                                     event="start")))
+        deadline = time.monotonic() + on_done_timeout_s
+        while time.monotonic() < deadline:
+            s = done.handler.try_recv()
+            if s is not None:
+                ev = decode(s.payload.to_bytes(), SimEvent)
+                if ev.event == "done":
+                    return ev.result
+            if self.procs["sim_bridge"].poll() is not None:
+                raise RuntimeError(f"sim_bridge exited ({self.procs['sim_bridge'].returncode}) before finishing")
+            if observer is not None:
+                observer()
+            time.sleep(0.01)
+        raise TimeoutError(f"no result within {on_done_timeout_s:.0f} s")
+
+    def kill(self, name: str) -> None:
+        self.procs[name].send_signal(signal.SIGKILL)
+        self.procs[name].wait()
+
+    def stop(self) -> None:
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        order = [n for n in self.procs if n != "router"] + (["router"] if "router" in self.procs else [])
+        for name in order:
+            p = self.procs[name]
+            if p.poll() is None:
+                p.terminate()
+        for name in order:
+            p = self.procs[name]
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        for log in self._logs:
+            log.close()
+        self._logs.clear()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()

@@ -1,0 +1,104 @@
+"""Cross-Entropy Method over the 4-DoF command, on a quadratic-form loss.
+
+The flow loss ||T L v - F*||^2_W is quadratic in v, so the per-pixel work is done once
+per frame (quadratic_terms: A = sum w L^T L, b = sum w L^T F*, c = sum w |F*|^2) and
+every CEM sample then costs a 4x4 quadratic form instead of a pass over all pixels.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def quadratic_terms(L: np.ndarray, F_star: np.ndarray, weights) -> tuple[np.ndarray, np.ndarray, float]:
+    """A (4, 4), b (4,), c for loss(v) = sum_p w_p |L_p v - F*_p|^2 = v'Av - 2b'v + c.
+
+    weights: (h, w) per-pixel weights (ones = every pixel, the mask = masked pixels only).
+    A and b come from float32 BLAS (relative error ~1e-6, 3-4x faster than float64 at
+    320x240); c is summed in float64 because it is the largest term of the loss.
+    """
+    w = np.asarray(weights, dtype=np.float32)
+    M = L.reshape(-1, L.shape[-1])  # rows alternate u, v of each pixel
+    Mw = (L * w[..., None, None]).reshape(M.shape)
+    f = np.asarray(F_star, dtype=np.float32).reshape(-1)
+    A = (Mw.T @ M).astype(np.float64)
+    b = (Mw.T @ f).astype(np.float64)
+    f2 = (F_star * F_star).sum(axis=-1, dtype=np.float64)
+    return A, b, float(np.dot(f2.reshape(-1), w.reshape(-1).astype(np.float64)))
+
+
+@dataclass
+class CEMConfig:
+    n_samples: int = 256
+    top_k: int = 32
+    iterations: int = 5
+    horizon: int = 1  # T: predicted flow = sum_k L v_k = T L v for a constant v
+    lower: tuple = (-2.0, -2.0, -1.0, -0.5)  # [vx, vy, vz, yaw_rate] m/s, rad/s
+    upper: tuple = (2.0, 2.0, 1.0, 0.5)
+    init_std: tuple | None = None  # default: half of each half-range
+    min_std: float = 1e-4
+    warm_start: bool = True
+    seed: int | None = None
+
+
+@dataclass
+class CEM:
+    cfg: CEMConfig = field(default_factory=CEMConfig)
+
+    def __post_init__(self):
+        c = self.cfg
+        self.lower = np.asarray(c.lower, dtype=np.float64)
+        self.upper = np.asarray(c.upper, dtype=np.float64)
+        if np.any(self.upper < self.lower):
+            raise ValueError("CEM bounds: upper < lower")
+        half = 0.5 * (self.upper - self.lower)
+        self.init_std = np.asarray(c.init_std, dtype=np.float64) if c.init_std is not None else 0.5 * half
+        self.rng = np.random.default_rng(c.seed)
+        self.last: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the warm start (e.g. when a new obstacle is engaged)."""
+        self.last = None
+
+    def loss(self, V: np.ndarray, A, b, c=0.0) -> np.ndarray:
+        """Loss of each row of V (n, 4) for T L v against F*."""
+        T = float(self.cfg.horizon)
+        return (T * T) * np.einsum("ni,ij,nj->n", V, A, V) - (2.0 * T) * (V @ b) + c
+
+    def _refit(self, d: np.ndarray) -> np.ndarray:
+        # Full covariance: vy and yaw move the mask almost the same way, so the loss valley
+        # is diagonal in (vy, yaw) and an axis-aligned Gaussian crawls along it.
+        cov = d.T @ d / len(d) + np.eye(4) * self.cfg.min_std**2
+        return np.linalg.cholesky(cov)
+
+    def solve(self, A, b, c: float = 0.0) -> tuple[np.ndarray, float]:
+        """Best command (4,) within the bounds and its loss."""
+        A = np.asarray(A, dtype=np.float64)
+        b = np.asarray(b, dtype=np.float64)
+        cfg = self.cfg
+        start = self.last if (cfg.warm_start and self.last is not None) else np.zeros(4)
+        mean = np.clip(start, self.lower, self.upper)
+        chol = np.diag(self.init_std)
+        best_v = mean.copy()
+        best_l = float(self.loss(mean[None], A, b, c)[0])
+        for _ in range(cfg.iterations):
+            V = mean + self.rng.standard_normal((cfg.n_samples, 4)) @ chol.T
+            np.clip(V, self.lower, self.upper, out=V)
+            V[0] = mean  # keep the incumbent in the pool: the result never gets worse
+            losses = self.loss(V, A, b, c)
+            elite = V[np.argpartition(losses, cfg.top_k - 1)[: cfg.top_k]]
+            i = int(np.argmin(losses))
+            if losses[i] < best_l:
+                best_l, best_v = float(losses[i]), V[i].copy()
+            # Spread measured about the *old* mean (as CMA-ES does): the covariance then
+            # stretches along the direction the mean is moving instead of collapsing
+            # before it arrives -- plain CEM stalls on the soft translation directions.
+            chol = self._refit(elite - mean)
+            mean = elite.mean(axis=0)
+        # the final refit mean is often better than any single sample once converged
+        l_mean = float(self.loss(mean[None], A, b, c)[0])
+        if l_mean < best_l:
+            best_l, best_v = l_mean, mean
+        self.last = best_v.copy()
+        return best_v, best_l

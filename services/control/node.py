@@ -1,0 +1,155 @@
+"""Control shell: mask + flow + GPS + attitude in -> body-frame velocity command out.
+
+Every camera frame gets an answer (lockstep needs one). When anything the policy needs is
+older than timing.stale_s, the answer is a hover marked failsafe: a missing mask is never
+read as "no obstacle".
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from common.camera import Intrinsics
+from common.geometry import geodetic_to_enu, ned_to_enu
+from common.messages import Attitude, CameraInfo, FlowField, GpsFix, Goal, Header, Mask, VelocityCommand
+from common.service import Service
+from services.control.policy import Observation, Policy, PolicyConfig
+
+REALTIME_FAILSAFE_PERIOD_S = 0.1
+
+
+class Control:
+    def __init__(self, svc: Service):
+        self.svc = svc
+        bus = svc.bus
+        self.stale_s = float(svc.cfg["timing"]["stale_s"])
+        self.dt = float(svc.cfg["timing"]["frame_period_s"])
+        self.policy_cfg = PolicyConfig(**svc.cfg["control"]["policy"])
+        self.masks = bus.queue("mask", Mask, 16)
+        self.flows = bus.queue("flow", FlowField, 16)
+        self.gps_sub = bus.latest("gps", GpsFix)
+        self.att_sub = bus.latest("attitude", Attitude)
+        self.info_sub = bus.latest("camera_info", CameraInfo)
+        self.goal_sub = bus.latest("goal", Goal)
+        self.clock_sub = bus.latest("clock", Header)
+        self.pub = bus.command("command")
+        self.gps = self.att = self.goal = None
+        self.origin = None  # (lat, lon): local ENU frame anchored at the first fix, z = metres AMSL
+        self.policy: Policy | None = None
+        self.intr: Intrinsics | None = None
+        self.pending: dict[str, dict[int, object]] = {"mask": {}, "flow": {}}
+        self.last_mask_ns = self.last_flow_ns = None
+        self.first_tick_ns = None
+        self.frame_seq = -1
+        self.answered = -1
+        self.last_cmd = None
+        self._last_failsafe = 0.0
+
+    def _poll_inputs(self) -> None:
+        clock = self.svc.clock
+        if (t := self.clock_sub.poll()) is not None:
+            clock.observe(t.stamp_ns)
+            self.frame_seq = max(self.frame_seq, t.seq)
+            if self.first_tick_ns is None:
+                self.first_tick_ns = t.stamp_ns
+        if (g := self.gps_sub.poll()) is not None:
+            self.gps = g
+            if self.origin is None:
+                self.origin = (g.lat_deg, g.lon_deg)
+        if (a := self.att_sub.poll()) is not None:
+            self.att = a
+        if (gl := self.goal_sub.poll()) is not None:
+            if self.goal is None or (gl.lat_deg, gl.lon_deg, gl.alt_amsl) != (self.goal.lat_deg, self.goal.lon_deg,
+                                                                            self.goal.alt_amsl):
+                self.svc.log.info("goal %.7f %.7f %.1f m AMSL r=%.1f", gl.lat_deg, gl.lon_deg, gl.alt_amsl,
+                                  gl.radius_m)
+            self.goal = gl
+        if (ci := self.info_sub.poll()) is not None:
+            intr = Intrinsics(ci.width, ci.height, ci.fx, ci.fy, ci.cx, ci.cy)
+            if intr != self.intr:
+                self.intr, self.policy = intr, Policy(intr, self.dt, self.policy_cfg)
+        for name, sub in (("mask", self.masks), ("flow", self.flows)):
+            for m in sub.drain():
+                self.pending[name][m.header.seq] = m
+
+    def _enu(self, lat, lon, alt) -> np.ndarray:
+        return geodetic_to_enu(lat, lon, alt, self.origin[0], self.origin[1], 0.0)
+
+    def _stale(self, now_ns: int) -> str | None:
+        grace = self.first_tick_ns  # inputs never seen count from the first frame, not from 0
+        for name, stamp in (("mask", self.last_mask_ns), ("flow", self.last_flow_ns),
+                            ("gps", self.gps and self.gps.header.stamp_ns),
+                            ("attitude", self.att and self.att.header.stamp_ns)):
+            ref = stamp if stamp is not None else grace
+            if ref is None or (now_ns - ref) * 1e-9 > self.stale_s:
+                return name
+        return None
+
+    def _send(self, cmd: np.ndarray, mode: str, failsafe: bool, seq: int, stamp_ns: int) -> None:
+        self.pub.send(VelocityCommand(header=Header(self.svc.bus.vehicle, seq, stamp_ns, "base_link"),
+                                      vx=float(cmd[0]), vy=float(cmd[1]), vz=float(cmd[2]), yaw_rate=float(cmd[3]),
+                                      mode=mode, failsafe=failsafe, answers_seq=seq))
+        self.answered = max(self.answered, seq)
+        self.svc.counters.inc(f"mode.{mode}")
+
+    def step(self) -> bool:
+        self._poll_inputs()
+        ready = sorted(set(self.pending["mask"]) & set(self.pending["flow"]))
+        if ready:
+            seq = ready[-1]
+            mask, flow = self.pending["mask"][seq], self.pending["flow"][seq]
+            for store in self.pending.values():
+                for k in [k for k in store if k <= seq]:
+                    del store[k]
+            self.last_mask_ns, self.last_flow_ns = mask.header.stamp_ns, flow.header.stamp_ns
+            self.svc.clock.observe(mask.header.stamp_ns)
+            self._answer(mask, flow)
+            return True
+        return self._failsafe_if_stale()
+
+    def _answer(self, mask: Mask, flow: FlowField) -> None:
+        seq, stamp = mask.header.seq, mask.header.stamp_ns
+        stale = self._stale(self.svc.clock.now_ns())
+        if stale or self.policy is None or self.origin is None:
+            self.svc.counters.reject("stale_input", f"frame {seq}: {stale or 'camera_info/gps'} missing or stale")
+            self._send(np.zeros(4), "failsafe", True, seq, stamp)
+            return
+        if flow.data.shape[:2] != mask.data.shape or mask.data.shape != (self.intr.h, self.intr.w):
+            self.svc.counters.reject("shape", f"mask {mask.data.shape} flow {flow.data.shape} camera "
+                                     f"{(self.intr.h, self.intr.w)}")
+            self._send(np.zeros(4), "failsafe", True, seq, stamp)
+            return
+        g = self.gps
+        goal_enu = None if self.goal is None else self._enu(self.goal.lat_deg, self.goal.lon_deg, self.goal.alt_amsl)
+        obs = Observation(mask=mask.probabilities(), flow=flow.data.astype(np.float32),
+                          boc_distance_m=mask.boc_distance_m, track_id=mask.track_id,
+                          position_enu=self._enu(g.lat_deg, g.lon_deg, g.alt_amsl), yaw_enu=self.att.yaw_enu_rad,
+                          velocity_enu=ned_to_enu(g.vel_ned), goal_enu=goal_enu,
+                          goal_radius=self.goal.radius_m if self.goal else 3.0, last_command=self.last_cmd)
+        t0 = time.perf_counter()
+        d = self.policy.step(obs)
+        self.svc.counters.time_ms("policy", (time.perf_counter() - t0) * 1e3)
+        if "cem_ms" in d.diagnostics:
+            self.svc.counters.time_ms("cem", float(d.diagnostics["cem_ms"]))
+        self.last_cmd = np.asarray(d.command, float)
+        self._send(self.last_cmd, d.mode, False, seq, stamp)
+
+    def _failsafe_if_stale(self) -> bool:
+        clock = self.svc.clock
+        if self.first_tick_ns is None:
+            return False
+        stale = self._stale(clock.now_ns())
+        if stale is None:
+            return False
+        if clock.lockstep:
+            if self.frame_seq <= self.answered:
+                return False
+        elif time.monotonic() - self._last_failsafe < REALTIME_FAILSAFE_PERIOD_S:
+            return False
+        self._last_failsafe = time.monotonic()
+        self.svc.counters.reject("stale_input", f"{stale} older than {self.stale_s} s -> hover")
+        self._send(np.zeros(4), "failsafe", True, self.frame_seq, clock.now_ns())
+        self.last_cmd = None
+        return True

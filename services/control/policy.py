@@ -1,0 +1,234 @@
+"""Mode logic of the controller: goal reaching vs. flow-synthesis avoidance.
+
+Pure and synchronous: one Observation in, one Decision out, no transport. Per the prior
+closed-loop study, *when* to avoid decides success more than *how*, hence three rules:
+  1. a Building of Concern farther away than the goal is ignored (a wall behind the goal
+     is not an obstacle);
+  2. hysteresis with memory: engage above `engage_area`, release only below
+     `release_area`, per track -- the engaged track id is remembered and a different
+     track must pass the engage test on its own to take over (a new building is not
+     given the low release threshold it has not earned);
+  3. a BoC closer than `near_engage_m` engages (and holds) even as a small sliver, else
+     the vehicle clips corners when it turns back toward the goal.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.camera import Intrinsics
+from common.geometry import enu_to_body_frd, wrap_pi
+from services.control.cem import CEM, CEMConfig, quadratic_terms
+from services.control.flow_depth import INV_DEPTH_PRIOR, inverse_depth_from_flow
+from services.control.interaction import interaction_matrix
+from services.control.radial import radial_flow
+
+MODES = ("idle", "goal", "avoid", "arrived")
+
+
+@dataclass
+class PolicyConfig:
+    cruise_speed: float = 2.0  # m/s
+    max_speed: tuple = (2.0, 2.0, 1.0, 0.5)  # |vx|, |vy|, |vz| m/s, |yaw_rate| rad/s
+    # --- avoidance (paper) ---
+    lam: float = 10.0  # horizontal exaggeration of the radial flow
+    mu: float = 0.1  # forward-speed damping when the centre patch is covered
+    centre_patch: float = 0.1  # patch side as a fraction of image width / height
+    centre_cov_threshold: float = 0.5  # mean mask over the patch that counts as covered
+    loss_over: str = "all"  # 'all': background penalises rotation flow; 'mask': paper-like
+    avoid_min_vx: float = 0.0  # never back up: the camera cannot see behind
+    avoid_max_vz: float = 0.5  # vertical mask asymmetry is a weak cue, keep it gentle
+    avoid_alt_hold: float = 1.0  # weight of the altitude P-term added in avoid mode
+    inv_depth_prior: float = INV_DEPTH_PRIOR  # m^-1 where flow cannot tell depth
+    derotate_from: str = "attitude"  # 'attitude' (yaw difference) or 'command'
+    # --- mode switching ---
+    engage_area: float = 0.30  # fraction of the image covered by the mask
+    release_area: float = 0.08
+    near_engage_m: float = 15.0
+    near_min_area: float = 0.002  # a "near" BoC must still be visible to be avoided
+    # --- goal mode ---
+    k_yaw: float = 1.0  # rad/s per rad of heading error (saturated at max yaw rate)
+    k_alt: float = 0.5  # m/s per m of altitude error
+    k_approach: float = 0.5  # m/s per m of horizontal distance: slow down at the goal
+    # --- CEM ---
+    cem_samples: int = 256
+    cem_top_k: int = 32
+    cem_iterations: int = 5
+    cem_horizon: int = 1
+    cem_seed: int | None = 0  # deterministic by default: replays give the same commands
+
+
+@dataclass
+class Observation:
+    mask: np.ndarray | None  # (h, w) float32 in [0, 1], soft BoC mask
+    flow: np.ndarray | None  # (h, w, 2) px/frame, previous -> this frame
+    boc_distance_m: float | None
+    track_id: int | None
+    position_enu: np.ndarray  # (3,)
+    yaw_enu: float
+    velocity_enu: np.ndarray | None = None
+    goal_enu: np.ndarray | None = None
+    goal_radius: float = 2.0
+    last_command: np.ndarray | None = None  # (4,) FRD [vx, vy, vz, yaw_rate]
+
+
+@dataclass
+class Decision:
+    command: np.ndarray  # (4,) [vx, vy, vz, yaw_rate], body FRD
+    mode: str
+    diagnostics: dict = field(default_factory=dict)
+
+
+class Policy:
+    def __init__(self, intr: Intrinsics, dt: float = 0.1, cfg: PolicyConfig | None = None):
+        self.intr, self.dt = intr, float(dt)
+        self.cfg = cfg = cfg or PolicyConfig()
+        if cfg.loss_over not in ("all", "mask"):
+            raise ValueError(f"loss_over must be 'all' or 'mask', got {cfg.loss_over!r}")
+        # Per-frame invariants.
+        self.R = radial_flow(intr.h, intr.w, cfg.lam)
+        self.grid = intr.normalized_grid()
+        self.ones = np.ones((intr.h, intr.w), dtype=np.float32)
+        ph = max(1, round(cfg.centre_patch * intr.h))
+        pw = max(1, round(cfg.centre_patch * intr.w))
+        r0, c0 = (intr.h - ph) // 2, (intr.w - pw) // 2
+        self.patch = (slice(r0, r0 + ph), slice(c0, c0 + pw))
+        m = cfg.max_speed
+        self.max_speed = np.asarray(m, dtype=np.float64)
+        self.cem = CEM(CEMConfig(
+            n_samples=cfg.cem_samples, top_k=cfg.cem_top_k, iterations=cfg.cem_iterations,
+            horizon=cfg.cem_horizon, seed=cfg.cem_seed,
+            lower=(cfg.avoid_min_vx, -m[1], -min(m[2], cfg.avoid_max_vz), -m[3]),
+            upper=(m[0], m[1], min(m[2], cfg.avoid_max_vz), m[3])))
+        self.reset()
+
+    def reset(self) -> None:
+        self.engaged = False
+        self.engaged_track: int | None = None
+        self.prev_yaw: float | None = None
+        self.cem.reset()
+
+    # ------------------------------------------------------------------ helpers
+    def _mask_stats(self, mask) -> tuple[float, float]:
+        if mask is None:
+            return 0.0, 0.0
+        if mask.shape != (self.intr.h, self.intr.w):
+            raise ValueError(f"mask {mask.shape} != camera {(self.intr.h, self.intr.w)}")
+        return float(mask.mean()), float(mask[self.patch].mean())
+
+    def _update_engagement(self, area: float, near: bool, track) -> None:
+        c = self.cfg
+        visible = area >= c.near_min_area
+        engage = area >= c.engage_area or (near and visible)
+        same = self.engaged_track is None or track is None or track == self.engaged_track
+        if not self.engaged:
+            now = engage
+        elif same:
+            now = area >= c.release_area or (near and visible)
+        else:
+            now = engage  # another building: it has to earn engagement by itself
+        if now and not self.engaged:
+            self.cem.reset()  # the last encounter's solution says nothing about this one
+        self.engaged = now
+        self.engaged_track = track if now else None
+
+    def _yaw_rate_seen(self, obs: Observation) -> float:
+        """Yaw rate during the flow interval, for derotation (FRD sign)."""
+        if self.cfg.derotate_from == "attitude" and self.prev_yaw is not None:
+            return -wrap_pi(obs.yaw_enu - self.prev_yaw) / self.dt
+        if obs.last_command is not None:
+            return float(obs.last_command[3])
+        return 0.0
+
+    def _velocity_body(self, obs: Observation) -> np.ndarray:
+        if obs.velocity_enu is not None:
+            return enu_to_body_frd(np.asarray(obs.velocity_enu, dtype=np.float64), obs.yaw_enu)
+        if obs.last_command is not None:
+            return np.asarray(obs.last_command[:3], dtype=np.float64)
+        return np.zeros(3)
+
+    def _vz_hold(self, obs: Observation) -> float:
+        err_up = float(obs.goal_enu[2] - obs.position_enu[2])
+        return float(np.clip(-self.cfg.k_alt * err_up, -self.max_speed[2], self.max_speed[2]))
+
+    # ------------------------------------------------------------------ modes
+    def _goal_command(self, obs: Observation, d_h: float) -> tuple[np.ndarray, float]:
+        c, m = self.cfg, self.max_speed
+        g, p = np.asarray(obs.goal_enu, dtype=np.float64), np.asarray(obs.position_enu, dtype=np.float64)
+        err = 0.0
+        if d_h > 1e-3:
+            err = wrap_pi(math.atan2(g[1] - p[1], g[0] - p[0]) - obs.yaw_enu)  # + = goal to the left
+        yaw_rate = float(np.clip(-c.k_yaw * err, -m[3], m[3]))  # FRD: left turn is negative
+        vx = min(c.cruise_speed * max(0.0, math.cos(err)), c.k_approach * d_h, m[0])
+        return np.array([vx, 0.0, self._vz_hold(obs), yaw_rate]), err
+
+    def _avoid_command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
+        c = self.cfg
+        mask = obs.mask.astype(np.float32, copy=False)
+        F = self.R * mask[..., None]
+        v_body = self._velocity_body(obs)
+        speed = float(np.linalg.norm(v_body))
+        yaw_seen = self._yaw_rate_seen(obs)
+        prior = c.inv_depth_prior
+        if obs.boc_distance_m is not None and obs.boc_distance_m > 0:
+            # what we know about the building beats a generic prior on its own pixels
+            prior = np.where(mask >= 0.5, np.float32(1.0 / obs.boc_distance_m), np.float32(prior))
+        if obs.flow is not None:
+            inv_z = inverse_depth_from_flow(obs.flow, self.intr, self.dt, speed, yaw_seen,
+                                            velocity_body=v_body, prior=prior, grid=self.grid)
+        else:
+            inv_z = np.broadcast_to(np.asarray(prior, dtype=np.float32), mask.shape)
+        L = interaction_matrix(self.intr, inv_z, self.dt, grid=self.grid)
+        A, b, c0 = quadratic_terms(L, F, self.ones if c.loss_over == "all" else mask)
+        t0 = time.perf_counter()
+        v, loss = self.cem.solve(A, b, c0)
+        diag["cem_ms"] = 1e3 * (time.perf_counter() - t0)
+        diag["loss"] = loss
+        diag["speed"] = speed
+        diag["yaw_rate_derot"] = yaw_seen
+        v = v.copy()
+        if centre_cov >= c.centre_cov_threshold:
+            # the radial flow always asks for full speed at the building: only this holds it back
+            v[0] *= c.mu
+        if obs.goal_enu is not None and c.avoid_alt_hold > 0:
+            # Added, not replaced: the CEM's vz is bounded to avoid_max_vz, so the P-term wins
+            # once the altitude error exceeds ~avoid_max_vz / k_alt and the vehicle cannot
+            # drift off the goal altitude on a spurious vertical mask asymmetry.
+            v[2] = np.clip(v[2] + c.avoid_alt_hold * self._vz_hold(obs), -self.max_speed[2], self.max_speed[2])
+        return v
+
+    # ------------------------------------------------------------------ step
+    def step(self, obs: Observation) -> Decision:
+        area, centre_cov = self._mask_stats(obs.mask)
+        diag = {"mask_area": area, "centre_cov": centre_cov, "loss": None, "cem_ms": 0.0}
+        try:
+            if obs.goal_enu is None:
+                self.engaged, self.engaged_track = False, None
+                return Decision(np.zeros(4), "idle", diag)
+            delta = np.asarray(obs.goal_enu, dtype=np.float64) - np.asarray(obs.position_enu, dtype=np.float64)
+            d_h = float(np.hypot(delta[0], delta[1]))
+            diag["goal_distance"] = float(np.linalg.norm(delta))
+            if diag["goal_distance"] < obs.goal_radius:
+                self.engaged, self.engaged_track = False, None
+                return Decision(np.zeros(4), "arrived", diag)
+
+            boc = obs.boc_distance_m
+            ignored = boc is not None and boc > d_h
+            diag["boc_ignored"] = ignored
+            if ignored or obs.mask is None:
+                area_eff, near = 0.0, False
+            else:
+                area_eff, near = area, boc is not None and boc < self.cfg.near_engage_m
+            self._update_engagement(area_eff, near, obs.track_id)
+            diag["engaged_track"] = self.engaged_track
+
+            if self.engaged:
+                return Decision(self._avoid_command(obs, centre_cov, diag), "avoid", diag)
+            cmd, err = self._goal_command(obs, d_h)
+            diag["heading_error"] = err
+            return Decision(cmd, "goal", diag)
+        finally:
+            self.prev_yaw = float(obs.yaw_enu)

@@ -1,0 +1,1 @@
+"""Perception service: optical flow and the Building-of-Concern mask."""

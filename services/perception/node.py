@@ -1,0 +1,93 @@
+"""Perception shell: camera frame in -> optical flow and Building-of-Concern mask out."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from common.messages import FlowField, Header, Image, LabelImage, Mask, Odometry, SceneInfo, decode
+from common.service import Service
+from services.perception.flow import FlowEstimator
+from services.perception.masks import OracleMask
+
+TRUTH_WAIT_S = 0.5
+
+
+def fetch_scene(svc: Service, timeout_s: float = 30.0) -> SceneInfo:
+    """Ask the simulator for the scene's buildings (the oracle only); retry until it answers."""
+    deadline = time.monotonic() + timeout_s
+    while svc.running and time.monotonic() < deadline:
+        for reply in svc.bus.session.get(svc.bus.key("scene"), timeout=1.0):
+            if reply.ok is not None:
+                return decode(reply.ok.payload.to_bytes(), SceneInfo)
+        time.sleep(0.2)
+    raise RuntimeError("no simulator answered the scene query: the oracle mask needs sim_bridge")
+
+
+class Perception:
+    def __init__(self, svc: Service):
+        self.svc = svc
+        pc = svc.cfg["perception"]
+        bus = svc.bus
+        self.images = bus.latest("image", Image)
+        self.odometry = bus.queue("odometry", Odometry, 16)
+        self.labels = bus.queue("labels", LabelImage, 16)
+        self.mask_pub = bus.stream("mask")
+        self.flow_pub = bus.stream("flow")
+        self.flow = FlowEstimator(pc["flow_preset"])
+        if pc["mask_backend"] != "oracle":
+            raise ValueError(f"unknown mask backend {pc['mask_backend']!r} (available: oracle)")
+        scene = fetch_scene(svc)
+        svc.log.info("oracle mask on scene %r (%d buildings)", scene.name, len(scene.buildings))
+        self.masker = OracleMask(scene.buildings, pc["corridor_half_width_m"], pc["corridor_half_height_m"],
+                                 pc["corridor_range_m"])
+        self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
+        self._prev: Image | None = None
+
+    def _truth_for(self, seq: int):
+        """Odometry and labels of frame `seq`; they are published just before its image."""
+        deadline = time.monotonic() + TRUTH_WAIT_S
+        while True:
+            for name, sub in (("odometry", self.odometry), ("labels", self.labels)):
+                for m in sub.drain():
+                    self._truth[name][m.header.seq] = m
+            odo, lab = self._truth["odometry"].get(seq), self._truth["labels"].get(seq)
+            if odo is not None and lab is not None:
+                for store in self._truth.values():
+                    for k in [k for k in store if k <= seq]:
+                        del store[k]
+                return odo, lab
+            if time.monotonic() > deadline or not self.svc.running:
+                return None, None
+            time.sleep(0.0005)
+
+    def step(self) -> bool:
+        img = self.images.poll()
+        if img is None:
+            return False
+        self.svc.clock.observe(img.header.stamp_ns)
+        rgb = img.data
+        t0 = time.perf_counter()
+        flow = self.flow(rgb)
+        prev = self._prev
+        self._prev = img
+        if flow is None:
+            flow, prev_seq, dt = np.zeros(rgb.shape[:2] + (2,), np.float32), -1, 0.0
+        else:
+            prev_seq, dt = prev.header.seq, (img.header.stamp_ns - prev.header.stamp_ns) * 1e-9
+        t1 = time.perf_counter()
+        hdr = Header(self.svc.bus.vehicle, img.header.seq, img.header.stamp_ns, "camera")
+        self.flow_pub.send(FlowField(header=hdr, data=flow.astype(np.float16), prev_seq=prev_seq, dt_s=dt))
+        odo, lab = self._truth_for(img.header.seq)
+        if odo is None:
+            self.svc.counters.reject("truth_missing", f"no odometry/labels for frame {img.header.seq}")
+            return True  # no mask: control sees it go stale and hovers
+        t2 = time.perf_counter()
+        mask, dist, track = self.masker(rgb, odo.position_enu, odo.yaw_enu_rad, lab.data)
+        t3 = time.perf_counter()
+        self.mask_pub.send(Mask(header=hdr, data=mask, source=self.masker.source, boc_distance_m=dist,
+                                track_id=track))
+        self.svc.counters.inc("frames")
+        self.svc.counters.time_ms("flow", (t1 - t0) * 1e3)
+        self.svc.counters.time_ms("mask", (t3 - t2) * 1e3)
+        return True

@@ -1,0 +1,1 @@
+"""vehicle_io service: the only process that talks to the vehicle."""

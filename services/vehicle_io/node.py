@@ -1,0 +1,91 @@
+"""vehicle_io shell: control's commands in -> clamped setpoints to the backend; watchdog hover."""
+from __future__ import annotations
+
+import time
+
+from common.messages import Header, VehicleStatus, VelocityCommand
+from common.service import Service
+from services.vehicle_io.backends import make_backend
+from services.vehicle_io.limits import Limits, Watchdog, hover
+
+STATUS_PERIOD_S = 0.2
+REALTIME_HOVER_PERIOD_S = 0.05  # keep a hover stream going, as an autopilot's offboard mode wants
+
+
+class VehicleIO:
+    def __init__(self, svc: Service):
+        self.svc = svc
+        c = svc.cfg["vehicle_io"]
+        self.limits = Limits.from_config(c)
+        self.watchdog = Watchdog(c["watchdog_s"])
+        self.commands = svc.bus.queue("command", VelocityCommand, 64)
+        self.clock_sub = svc.bus.latest("clock", Header)
+        self.status_pub = svc.bus.stream("vehicle_status")
+        self.backend = make_backend(c["backend"], svc.bus)
+        self.failsafe = True  # nothing commanded yet: hold position
+        self.mode = "hover"
+        self.last_seq = -1
+        self.frame_seq = -1
+        self._last_status = 0.0
+        self._last_hover = 0.0
+        self._hovered_frame = -1
+
+    def _accept(self, cmd: VelocityCommand) -> bool:
+        if cmd.answers_seq >= 0 and cmd.answers_seq < self.last_seq:
+            self.svc.counters.reject("stale_command", f"answers frame {cmd.answers_seq} after {self.last_seq}")
+            return False
+        return True
+
+    def step(self) -> bool:
+        clock = self.svc.clock
+        did = False
+        tick = self.clock_sub.poll()
+        if tick is not None:
+            clock.observe(tick.stamp_ns)
+            self.frame_seq = tick.seq
+            if clock.lockstep and self.watchdog.last_ns is None:
+                self.watchdog.feed(tick.stamp_ns)  # grace from the first sim frame: control has not answered yet
+        for cmd in self.commands.drain():
+            did = True
+            if not self._accept(cmd):
+                continue
+            out, cut = self.limits.clamp(cmd)
+            if cut:
+                self.svc.counters.inc("clamped")
+            self.backend.send(out)
+            self.svc.counters.inc("forwarded")
+            self.last_seq = max(self.last_seq, cmd.answers_seq)
+            self.mode = cmd.mode
+            if cmd.failsafe:
+                self.svc.counters.inc("upstream_failsafe")
+            else:
+                self.watchdog.feed(clock.now_ns())
+            if self.failsafe and not cmd.failsafe:
+                self.svc.log.info("commands back: leaving failsafe")
+            self.failsafe = cmd.failsafe
+        now = clock.now_ns()
+        if self.watchdog.tripped(now) and not (clock.lockstep and self.watchdog.last_ns is None):
+            self._hover(now)
+        t = time.monotonic()
+        if t - self._last_status > STATUS_PERIOD_S:
+            self._last_status = t
+            self.status_pub.send(VehicleStatus(header=Header(self.svc.bus.vehicle, 0, now, "base_link"),
+                                               mode=self.mode, failsafe=self.failsafe,
+                                               counters=self.svc.counters.as_dict()))
+        return did
+
+    def _hover(self, now_ns: int) -> None:
+        """Failsafe: zero velocity. Lockstep: once per sim frame; real time: a steady stream."""
+        if not self.failsafe:
+            self.svc.log.warning("watchdog: no valid command for %.2f s -> hover", self.watchdog.timeout_s)
+            self.svc.counters.inc("watchdog_trips")
+        self.failsafe, self.mode = True, "failsafe"
+        if self.svc.clock.lockstep:
+            if self._hovered_frame == self.frame_seq:
+                return
+            self._hovered_frame = self.frame_seq
+        elif time.monotonic() - self._last_hover < REALTIME_HOVER_PERIOD_S:
+            return
+        self._last_hover = time.monotonic()
+        self.backend.send(hover(Header(self.svc.bus.vehicle, 0, now_ns, "base_link"), self.frame_seq))
+        self.svc.counters.inc("hover_sent")

@@ -1,0 +1,66 @@
+"""Forward camera: TinyRenderer RGB, metric depth and building labels from a World.
+
+The camera is level and looks along the heading (common.geometry.camera_rotation_world),
+so pixels follow common.camera.Intrinsics.project exactly: tests/test_sim_core.py checks
+marker positions to ~1 px and depth against a wall.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+
+from common.camera import Intrinsics
+
+# Shading: strong ambient so no face goes black, diffuse so faces of a box differ.
+LIGHT = dict(lightDirection=[0.45, 0.75, 1.0], lightColor=[1.0, 1.0, 1.0], lightDistance=1000.0,
+             lightAmbientCoeff=0.55, lightDiffuseCoeff=0.5, lightSpecularCoeff=0.0, shadow=0)
+
+
+class Camera:
+    def __init__(self, intr: Intrinsics, near: float = 0.1, far: float = 400.0):
+        # pybullet's projection is symmetric: the principal point must be the image centre.
+        if abs(intr.cx - intr.w / 2.0) > 1e-6 or abs(intr.cy - intr.h / 2.0) > 1e-6:
+            raise ValueError("Camera: pybullet needs cx = w/2 and cy = h/2")
+        self.intr = intr
+        self.near, self.far = float(near), float(far)
+        # computeProjectionMatrixFOV takes the VERTICAL fov; aspect = w/h * fy/fx makes the
+        # horizontal focal length come out as fx even for non-square pixels.
+        aspect = (intr.w / intr.h) * (intr.fy / intr.fx)
+        proj = list(p.computeProjectionMatrixFOV(intr.vfov_deg, aspect, self.near, self.far))
+        # TinyRenderer samples pixel (i, j) at u = j, v = i + 1 instead of the pixel centre
+        # (measured: markers land +0.5 px right, -0.5 px up). Shift NDC by -1/w and -1/h
+        # (column-major: entries (0, 2) and (1, 2) multiply z_eye, and w_clip = -z_eye).
+        proj[8] += 1.0 / intr.w
+        proj[9] += 1.0 / intr.h
+        self.proj = proj
+        # Elevation of each row (level camera): the sky painted depends on it only.
+        v = np.arange(intr.h, dtype=np.float64) + 0.5
+        elev = np.arctan2(intr.cy - v, intr.fy)
+        self._sky_row = elev
+        self._sky = None  # (h, w, 3) sky image, built on the first render
+
+    def view_matrix(self, pos_enu, yaw_enu: float):
+        eye = [float(pos_enu[0]), float(pos_enu[1]), float(pos_enu[2])]
+        target = [eye[0] + math.cos(yaw_enu), eye[1] + math.sin(yaw_enu), eye[2]]
+        return p.computeViewMatrix(eye, target, [0.0, 0.0, 1.0])
+
+    def render(self, world, pos_enu, yaw_enu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """-> rgb uint8 (h, w, 3), depth float32 (h, w) metres along the optical axis (far for sky),
+        labels uint16 (h, w) (0 = not a building, i + 1 = scene.buildings[i])."""
+        w, h = self.intr.w, self.intr.h
+        _, _, rgba, depth, seg = p.getCameraImage(
+            w, h, self.view_matrix(pos_enu, yaw_enu), self.proj, renderer=p.ER_TINY_RENDERER,
+            physicsClientId=world.client, **LIGHT)
+        rgb = np.ascontiguousarray(np.asarray(rgba, np.uint8).reshape(h, w, 4)[:, :, :3])
+        d = np.asarray(depth, np.float64).reshape(h, w)  # float64: f - (f - n) d cancels near d = 1
+        seg = np.asarray(seg, np.int32).reshape(h, w)
+        n, f = self.near, self.far
+        depth_m = (f * n / (f - (f - n) * d)).astype(np.float32)
+        sky = seg < 0
+        if self._sky is None:
+            self._sky = np.ascontiguousarray(np.broadcast_to(world.sky_rgb(self._sky_row)[:, None, :], (h, w, 3)))
+        np.copyto(rgb, self._sky, where=sky[..., None])
+        depth_m[sky] = f
+        return rgb, depth_m, world.building_label_image(seg)

@@ -1,0 +1,88 @@
+"""One flight: trajectory record, goal / collision / timeout checks and the result files.
+
+Outputs of write(out_dir): trajectory.csv (header t,x,y,z,yaw: ENU metres, yaw_enu rad, one
+row per physics step), result.json and scene.yaml (the scene flown, as scene_to_dict).
+min_dist_m is the minimum over recorded steps of the distance to any building surface
+(null in JSON when the scene has no buildings).
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .scene import Scene, scene_to_dict
+from .vehicle import Vehicle
+
+RUNNING, GOAL, COLLISION, TIMEOUT = "running", "goal", "collision", "timeout"
+
+
+class Episode:
+    def __init__(self, scene: Scene, world, radius: float = Vehicle.RADIUS):
+        # world: anything with clearance(pos) and collides(pos, radius) (sim_bridge.world.World).
+        self.scene, self.world, self.radius = scene, world, float(radius)
+        self.rows: list[tuple[float, float, float, float, float]] = []
+        self.min_dist = math.inf
+        self.length = 0.0
+        self.status = RUNNING
+        self._last: np.ndarray | None = None
+
+    @property
+    def steps(self) -> int:
+        return len(self.rows)
+
+    @property
+    def sim_time(self) -> float:
+        return self.rows[-1][0] if self.rows else 0.0
+
+    def record(self, t: float, pos, yaw: float) -> None:
+        """Log one physics step (t s, ENU position, yaw_enu rad) and update clearance / length."""
+        pos = np.asarray(pos, dtype=np.float64)
+        self.rows.append((float(t), float(pos[0]), float(pos[1]), float(pos[2]), float(yaw)))
+        self.min_dist = min(self.min_dist, float(self.world.clearance(pos)))
+        if self._last is not None:
+            self.length += float(np.linalg.norm(pos - self._last))
+        self._last = pos.copy()
+
+    def check(self, pos) -> str:
+        """Status after the last record: 'collision' beats 'goal' beats 'timeout'. Terminal states stick."""
+        if self.status != RUNNING:
+            return self.status
+        pos = np.asarray(pos, dtype=np.float64)
+        if self.world.collides(pos, self.radius):
+            self.status = COLLISION
+        elif np.linalg.norm(pos - np.asarray(self.scene.goal.position)) <= self.scene.goal.radius:
+            self.status = GOAL
+        elif self.sim_time >= self.scene.time_limit_s:
+            self.status = TIMEOUT
+        return self.status
+
+    def result(self, wall_time_s: float) -> dict:
+        return {
+            "scene": self.scene.name,
+            "success": self.status == GOAL,
+            "reached_goal": self.status == GOAL,
+            "collided": self.status == COLLISION,
+            "timeout": self.status == TIMEOUT,
+            "min_dist_m": self.min_dist if math.isfinite(self.min_dist) else None,
+            "traj_length_m": self.length,
+            "sim_time_s": self.sim_time,
+            "wall_time_s": float(wall_time_s),
+            "steps": self.steps,
+        }
+
+    def write(self, out_dir, wall_time_s: float) -> dict:
+        """Write trajectory.csv, result.json, scene.yaml into out_dir (created); returns the result dict."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "trajectory.csv", "w", encoding="utf-8") as f:
+            f.write("t,x,y,z,yaw\n")
+            for row in self.rows:
+                f.write("%.4f,%.4f,%.4f,%.4f,%.5f\n" % row)
+        res = self.result(wall_time_s)
+        (out / "result.json").write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
+        (out / "scene.yaml").write_text(yaml.safe_dump(scene_to_dict(self.scene), sort_keys=False), encoding="utf-8")
+        return res

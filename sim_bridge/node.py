@@ -1,0 +1,164 @@
+"""sim_bridge shell: the simulated vehicle and its sensors over Zenoh.
+
+Lockstep (default): publish frame k, wait for the setpoint answering k (from vehicle_io),
+then advance physics by one frame period. No answer in time: hover for that step and count a
+miss; an old command is never replayed. Real time: physics follows the wall clock and the
+newest setpoint flies, until it is older than `SETPOINT_LOSS_S` (then hover, as an autopilot's
+offboard-loss failsafe would).
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common.camera import Intrinsics
+from common.geometry import enu_to_geodetic, enu_to_ned
+from common.messages import (Attitude, CameraInfo, DepthImage, GpsFix, Header, Image, LabelImage, Odometry,
+                             SceneInfo, SimEvent, VelocityCommand, encode)
+from common.service import Service
+from sim_bridge.camera import Camera
+from sim_bridge.episode import Episode
+from sim_bridge.scene import load_scene
+from sim_bridge.vehicle import Vehicle
+from sim_bridge.world import World
+
+PHYSICS_DT_S = 0.05  # two physics steps per 10 Hz frame: a 0.3 m sphere cannot skip a wall at 5 m/s
+SETPOINT_LOSS_S = 0.5
+
+
+def scene_info(scene, vehicle: str) -> SceneInfo:
+    rows = [[*b.center, *b.size, math.radians(b.yaw_deg)] for b in scene.buildings]
+    return SceneInfo(header=Header(vehicle, 0, 0, "enu"), name=scene.name,
+                     buildings=np.asarray(rows, np.float64).reshape(-1, 6))
+
+
+class Sim:
+    def __init__(self, svc: Service, scene_path: str, out_dir: str | None):
+        self.svc = svc
+        cfg = svc.cfg
+        sc = cfg["sim"]
+        self.scene = load_scene(scene_path)
+        self.out_dir = Path(out_dir) if out_dir else None
+        self.frame_dt = float(cfg["timing"]["frame_period_s"])
+        self.lockstep_timeout_s = float(sc["lockstep_timeout_s"])
+        self.gps_noise_m = float(sc["gps_noise_m"])
+        self.rng = np.random.default_rng(sc["seed"])
+        self.world = World(self.scene, seed=sc["seed"])
+        cam = cfg["camera"]
+        self.intr = Intrinsics.from_hfov(cam["width"], cam["height"], cam["hfov_deg"])
+        self.camera = Camera(self.intr)
+        self.vehicle = Vehicle(np.array(self.scene.start.position, float), self.scene.start.yaw_rad, tau=sc["tau_s"])
+        self.episode = Episode(self.scene, self.world)
+        bus = svc.bus
+        self.pubs = {t: bus.stream(t) for t in ("image", "camera_info", "gps", "attitude", "clock", "odometry",
+                                                "depth", "labels")}
+        self.event_pub = bus.command("sim_event")
+        self.setpoints = bus.queue("setpoint", VelocityCommand, 64)
+        self.launcher = bus.queue("launcher_event", SimEvent, 8)
+        info = encode(scene_info(self.scene, bus.vehicle))
+        self._queryable = bus.session.declare_queryable(bus.key("scene"), lambda q: q.reply(q.key_expr, info))
+        self.started = bool(sc["autostart"])
+        self.seq = 0
+        self.t = 0.0
+        self.misses = 0
+        self.status = "running"
+        self._latest: VelocityCommand | None = None
+        self._latest_wall = 0.0
+        self._wall_start = 0.0
+
+    def _stamp_ns(self) -> int:
+        return time.time_ns() if not self.svc.clock.lockstep else int(round(self.t * 1e9))
+
+    def publish_frame(self) -> None:
+        v, vid, k = self.vehicle, self.svc.bus.vehicle, self.seq
+        t0 = time.perf_counter()
+        rgb, depth, labels = self.camera.render(self.world, v.position, v.yaw)
+        self.svc.counters.time_ms("render", (time.perf_counter() - t0) * 1e3)
+        stamp = self._stamp_ns()
+        hdr = Header(vid, k, stamp, "camera")
+        body = Header(vid, k, stamp, "base_link")
+        p = self.pubs
+        p["odometry"].send(Odometry(header=Header(vid, k, stamp, "enu"), position_enu=v.position.copy(),
+                                    velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw, yaw_rate_frd=v.yaw_rate))
+        p["labels"].send(LabelImage(header=hdr, data=labels))
+        p["depth"].send(DepthImage(header=hdr, data=depth))
+        noisy = v.position + self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m > 0 else v.position
+        o = self.scene.origin
+        lat, lon, alt = enu_to_geodetic(noisy, o.lat, o.lon, o.alt)
+        p["gps"].send(GpsFix(header=body, lat_deg=lat, lon_deg=lon, alt_amsl=alt, vel_ned=enu_to_ned(v.velocity)))
+        p["attitude"].send(Attitude(header=body, yaw_enu_rad=v.yaw, yaw_rate_frd=v.yaw_rate))
+        i = self.intr
+        p["camera_info"].send(CameraInfo(header=hdr, width=i.w, height=i.h, fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy))
+        p["clock"].send(Header(vid, k, stamp, "sim"))
+        p["image"].send(Image(header=hdr, data=rgb))
+        self._frame_wall = time.perf_counter()
+
+    def _await_setpoint(self) -> VelocityCommand | None:
+        """Lockstep: the setpoint answering this frame, or None after the timeout."""
+        deadline = time.monotonic() + self.lockstep_timeout_s
+        while self.svc.running and time.monotonic() < deadline:
+            for cmd in self.setpoints.drain():
+                if cmd.answers_seq == self.seq:
+                    self.svc.counters.time_ms("pipeline", (time.perf_counter() - self._frame_wall) * 1e3)
+                    return cmd
+                self.svc.counters.inc("setpoint_other_frame")
+            time.sleep(0.0002)
+        return None
+
+    def _realtime_setpoint(self) -> VelocityCommand | None:
+        for cmd in self.setpoints.drain():
+            self._latest, self._latest_wall = cmd, time.monotonic()
+        if self._latest is None or time.monotonic() - self._latest_wall > SETPOINT_LOSS_S:
+            return None
+        return self._latest
+
+    def advance(self, cmd: VelocityCommand | None) -> None:
+        if cmd is None:
+            self.misses += 1
+            self.svc.counters.inc("missed_setpoints")
+            u = (0.0, 0.0, 0.0, 0.0)
+        else:
+            u = (cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate)
+        for _ in range(int(round(self.frame_dt / PHYSICS_DT_S))):
+            self.vehicle.step(u, PHYSICS_DT_S)
+            self.t += PHYSICS_DT_S
+            self.episode.record(self.t, self.vehicle.position, self.vehicle.yaw)
+            self.status = self.episode.check(self.vehicle.position)
+            if self.status != "running":
+                return
+
+    def step(self) -> bool:
+        if not self.started:
+            for ev in self.launcher.drain():
+                if ev.event == "start":
+                    self.started = True
+            if not self.started:
+                return False
+            self._wall_start = time.monotonic()
+            self.svc.log.info("episode start: scene %r", self.scene.name)
+        self.publish_frame()
+        if self.svc.clock.lockstep:
+            cmd = self._await_setpoint()
+        else:
+            time.sleep(max(0.0, self._wall_start + self.t + self.frame_dt - time.monotonic()))
+            cmd = self._realtime_setpoint()
+        self.advance(cmd)
+        self.seq += 1
+        if self.status != "running":
+            self.finish()
+        return True
+
+    def finish(self) -> None:
+        wall = time.monotonic() - self._wall_start
+        result = self.episode.result(wall)
+        result.update(missed_setpoints=self.misses, timing=self.svc.counters.timing_summary())
+        if self.out_dir is not None:
+            self.episode.write(self.out_dir, wall)
+        self.svc.log.info("episode %s after %.1f s sim, %.1f s wall", self.status, self.t, wall)
+        self.event_pub.send(SimEvent(header=Header(self.svc.bus.vehicle, self.seq, self._stamp_ns(), "sim"),
+                                     event="done", result=result))
+        time.sleep(0.2)
+        self.svc.running = False
