@@ -26,7 +26,7 @@ class Episode:
         self.scene, self.world, self.radius = scene, world, float(radius)
         self.rows: list[tuple[float, float, float, float, float]] = []
         self.min_dist = math.inf
-        self.length = 0.0
+        self.traj_length = 0.0
         self.status = RUNNING
         self._last: np.ndarray | None = None
 
@@ -44,7 +44,7 @@ class Episode:
         self.rows.append((float(t), float(pos[0]), float(pos[1]), float(pos[2]), float(yaw)))
         self.min_dist = min(self.min_dist, float(self.world.clearance(pos)))
         if self._last is not None:
-            self.length += float(np.linalg.norm(pos - self._last))
+            self.traj_length += float(np.linalg.norm(pos - self._last))
         self._last = pos.copy()
 
     def check(self, pos) -> str:
@@ -68,7 +68,7 @@ class Episode:
             "collided": self.status == COLLISION,
             "timeout": self.status == TIMEOUT,
             "min_dist_m": self.min_dist if math.isfinite(self.min_dist) else None,
-            "traj_length_m": self.length,
+            "traj_length_m": self.traj_length,
             "sim_time_s": self.sim_time,
             "wall_time_s": float(wall_time_s),
             "steps": self.steps,

@@ -8,6 +8,7 @@ offboard-loss failsafe would).
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from pathlib import Path
@@ -75,21 +76,21 @@ class Sim:
     def publish_frame(self) -> None:
         v, vid, k = self.vehicle, self.svc.bus.vehicle, self.seq
         t0 = time.perf_counter()
-        rgb, depth, labels = self.camera.render(self.world, v.position, v.yaw)
+        rgb, depth, labels = self.camera.render(self.world, v.position, v.yaw_enu)
         self.svc.counters.time_ms("render", (time.perf_counter() - t0) * 1e3)
         stamp = self._stamp_ns()
         hdr = Header(vid, k, stamp, "camera")
         body = Header(vid, k, stamp, "base_link")
         p = self.pubs
         p["odometry"].send(Odometry(header=Header(vid, k, stamp, "enu"), position_enu=v.position.copy(),
-                                    velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw, yaw_rate_frd=v.yaw_rate))
+                                    velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
         p["labels"].send(LabelImage(header=hdr, data=labels))
         p["depth"].send(DepthImage(header=hdr, data=depth))
         noisy = v.position + self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m > 0 else v.position
         o = self.scene.origin
         lat, lon, alt = enu_to_geodetic(noisy, o.lat, o.lon, o.alt)
         p["gps"].send(GpsFix(header=body, lat_deg=lat, lon_deg=lon, alt_amsl=alt, vel_ned=enu_to_ned(v.velocity)))
-        p["attitude"].send(Attitude(header=body, yaw_enu_rad=v.yaw, yaw_rate_frd=v.yaw_rate))
+        p["attitude"].send(Attitude(header=body, yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
         i = self.intr
         p["camera_info"].send(CameraInfo(header=hdr, width=i.w, height=i.h, fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy))
         p["clock"].send(Header(vid, k, stamp, "sim"))
@@ -125,7 +126,7 @@ class Sim:
         for _ in range(int(round(self.frame_dt / PHYSICS_DT_S))):
             self.vehicle.step(u, PHYSICS_DT_S)
             self.t += PHYSICS_DT_S
-            self.episode.record(self.t, self.vehicle.position, self.vehicle.yaw)
+            self.episode.record(self.t, self.vehicle.position, self.vehicle.yaw_enu)
             self.status = self.episode.check(self.vehicle.position)
             if self.status != "running":
                 return
@@ -157,6 +158,7 @@ class Sim:
         result.update(missed_setpoints=self.misses, timing=self.svc.counters.timing_summary())
         if self.out_dir is not None:
             self.episode.write(self.out_dir, wall)
+            (self.out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
         self.svc.log.info("episode %s after %.1f s sim, %.1f s wall", self.status, self.t, wall)
         self.event_pub.send(SimEvent(header=Header(self.svc.bus.vehicle, self.seq, self._stamp_ns(), "sim"),
                                      event="done", result=result))

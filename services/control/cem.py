@@ -11,21 +11,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-def quadratic_terms(L: np.ndarray, F_star: np.ndarray, weights) -> tuple[np.ndarray, np.ndarray, float]:
+def quadratic_terms(L: np.ndarray, F_star: np.ndarray, weights=None) -> tuple[np.ndarray, np.ndarray, float]:
     """A (4, 4), b (4,), c for loss(v) = sum_p w_p |L_p v - F*_p|^2 = v'Av - 2b'v + c.
 
-    weights: (h, w) per-pixel weights (ones = every pixel, the mask = masked pixels only).
-    A and b come from float32 BLAS (relative error ~1e-6, 3-4x faster than float64 at
-    320x240); c is summed in float64 because it is the largest term of the loss.
+    weights: (h, w) per-pixel weights: the mask = masked pixels only, all ones (or None,
+    which skips the multiply) = every pixel. float32 BLAS throughout: relative error ~1e-6,
+    3-4x faster than float64 at 320x240, far below the loss differences CEM ranks on.
     """
-    w = np.asarray(weights, dtype=np.float32)
     M = L.reshape(-1, L.shape[-1])  # rows alternate u, v of each pixel
-    Mw = (L * w[..., None, None]).reshape(M.shape)
     f = np.asarray(F_star, dtype=np.float32).reshape(-1)
+    if weights is None:
+        Mw, fw = M, f
+    else:
+        w = np.asarray(weights, dtype=np.float32)
+        Mw = (L * w[..., None, None]).reshape(M.shape)
+        fw = (F_star * w[..., None]).reshape(-1)
     A = (Mw.T @ M).astype(np.float64)
     b = (Mw.T @ f).astype(np.float64)
-    f2 = (F_star * F_star).sum(axis=-1, dtype=np.float64)
-    return A, b, float(np.dot(f2.reshape(-1), w.reshape(-1).astype(np.float64)))
+    return A, b, float(np.dot(fw, f))
 
 
 @dataclass

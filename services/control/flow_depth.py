@@ -27,7 +27,6 @@ from __future__ import annotations
 import numpy as np
 
 from common.camera import Intrinsics
-from services.control.interaction import yaw_flow
 
 INV_DEPTH_RANGE = (1.0 / 200.0, 1.0 / 2.0)  # m^-1
 INV_DEPTH_PRIOR = 1.0 / 30.0  # m^-1, used where flow cannot tell depth
@@ -43,16 +42,19 @@ def metric_inverse_depth(flow_px, intr: Intrinsics, dt: float, velocity_body, ya
     """
     x, y = grid if grid is not None else intr.normalized_grid()
     vx, vy, vz = (float(c) for c in np.asarray(velocity_body, dtype=np.float64)[:3])
-    res = np.asarray(flow_px, dtype=np.float32) - yaw_flow(intr, dt, yaw_rate, grid=(x, y))
-    gx = x * vx - vy
-    gy = y * vx - vz
-    # fx and fy differ in general: compare in normalised units, then scale by fx dt / fy dt.
-    mag = np.hypot(res[..., 0] / np.float32(intr.fx * dt), res[..., 1] / np.float32(intr.fy * dt))
-    gain = np.hypot(gx, gy)
-    ok = gain >= min_perp_speed
+    flow = np.asarray(flow_px, dtype=np.float32)
+    # Work in normalised units (flow / (f dt)), where the yaw flow is -yaw (1 + x^2, x y):
+    # derotating is then one add per component and fx != fy needs no special case.
+    r = np.float32(yaw_rate)
+    ru = flow[..., 0] * np.float32(1.0 / (intr.fx * dt)) + r * (1.0 + x * x)
+    rv = flow[..., 1] * np.float32(1.0 / (intr.fy * dt)) + r * (x * y)
+    gx = x * np.float32(vx) - np.float32(vy)
+    gy = y * np.float32(vx) - np.float32(vz)
+    g2 = gx * gx + gy * gy
+    ok = g2 >= np.float32(min_perp_speed**2)
     out = np.full(x.shape, np.nan, dtype=np.float32)
-    np.divide(mag, gain, out=out, where=ok)
-    return out
+    np.divide(ru * ru + rv * rv, g2, out=out, where=ok)
+    return np.sqrt(out, out=out)
 
 
 def inverse_depth_from_flow(flow_px, intr: Intrinsics, dt: float, speed: float, yaw_rate: float,

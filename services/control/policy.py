@@ -21,9 +21,9 @@ import numpy as np
 
 from common.camera import Intrinsics
 from common.geometry import enu_to_body_frd, wrap_pi
-from services.control.cem import CEM, CEMConfig, quadratic_terms
+from services.control.cem import CEM, CEMConfig
 from services.control.flow_depth import INV_DEPTH_PRIOR, inverse_depth_from_flow
-from services.control.interaction import interaction_matrix
+from services.control.interaction import InteractionQuadratic
 from services.control.radial import radial_flow
 
 MODES = ("idle", "goal", "avoid", "arrived")
@@ -56,7 +56,7 @@ class PolicyConfig:
     # --- CEM ---
     cem_samples: int = 256
     cem_top_k: int = 32
-    cem_iterations: int = 5
+    cem_iterations: int = 10  # ~1 ms; 5 leaves soft DoFs (vz, vx) unconverged on a cold start
     cem_horizon: int = 1
     cem_seed: int | None = 0  # deterministic by default: replays give the same commands
 
@@ -91,7 +91,9 @@ class Policy:
         # Per-frame invariants.
         self.R = radial_flow(intr.h, intr.w, cfg.lam)
         self.grid = intr.normalized_grid()
-        self.ones = np.ones((intr.h, intr.w), dtype=np.float32)
+        self.Ru = np.ascontiguousarray(self.R[..., 0])
+        self.Rv = np.ascontiguousarray(self.R[..., 1])
+        self.quad = InteractionQuadratic(intr, self.dt, grid=self.grid)
         ph = max(1, round(cfg.centre_patch * intr.h))
         pw = max(1, round(cfg.centre_patch * intr.w))
         r0, c0 = (intr.h - ph) // 2, (intr.w - pw) // 2
@@ -168,7 +170,7 @@ class Policy:
     def _avoid_command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
         c = self.cfg
         mask = obs.mask.astype(np.float32, copy=False)
-        F = self.R * mask[..., None]
+        F = (self.Ru * mask, self.Rv * mask)  # F* = R * M, as two contiguous planes
         v_body = self._velocity_body(obs)
         speed = float(np.linalg.norm(v_body))
         yaw_seen = self._yaw_rate_seen(obs)
@@ -181,8 +183,8 @@ class Policy:
                                             velocity_body=v_body, prior=prior, grid=self.grid)
         else:
             inv_z = np.broadcast_to(np.asarray(prior, dtype=np.float32), mask.shape)
-        L = interaction_matrix(self.intr, inv_z, self.dt, grid=self.grid)
-        A, b, c0 = quadratic_terms(L, F, self.ones if c.loss_over == "all" else mask)
+        # == quadratic_terms(interaction_matrix(...), F*, w) without materialising L
+        A, b, c0 = self.quad.terms(inv_z, F, None if c.loss_over == "all" else mask)
         t0 = time.perf_counter()
         v, loss = self.cem.solve(A, b, c0)
         diag["cem_ms"] = 1e3 * (time.perf_counter() - t0)

@@ -1,0 +1,98 @@
+"""`skyservo`: demo, stack, router, goto — the one entry point."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from common import config
+
+DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "default.yaml"
+
+
+def _demo(args, cfg) -> int:
+    from deploy.launcher import Stack
+    from deploy.report import FrameRecorder, plot_trajectory, summary_line, write_gif
+    from sim_bridge.scene import load_scene
+    scene = load_scene(args.scene)  # fail before starting anything on a bad file
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    with Stack(cfg, args.scene, out) as stack:
+        rec = FrameRecorder(stack.session, cfg["vehicle"])
+        result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=rec.poll)
+        rec.poll()
+    write_gif(rec.pairs, out / "frames.gif")
+    plot_trajectory(scene, out / "trajectory.csv", result, out / "trajectory.png")
+    result["demo_wall_time_s"] = round(time.monotonic() - t0, 2)
+    (out / "result.json").write_text(json.dumps(result, indent=2))
+    print(summary_line(scene.name, result))
+    return 0 if result["success"] else 1
+
+
+def _stack(args, cfg) -> int:
+    from deploy.launcher import Stack
+    stack = Stack(cfg, args.scene, Path(args.out), port=args.port)
+    with stack:
+        print(f"stack up on {stack.endpoint} (vehicle {cfg['vehicle']}); Ctrl-C stops it", flush=True)
+        if args.fly:
+            from sim_bridge.scene import load_scene
+            print(json.dumps(stack.fly(load_scene(args.scene), on_done_timeout_s=3600)))
+            return 0
+        try:
+            while all(p.poll() is None for p in stack.procs.values()):
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+def _goto(args, cfg) -> int:
+    import zenoh
+    from common.bus import client_config
+    from common.keys import key
+    from common.messages import Goal, Header, encode
+    goal = Goal(header=Header(cfg["vehicle"], 0, time.time_ns(), "wgs84"), lat_deg=args.lat, lon_deg=args.lon,
+                alt_amsl=args.alt, radius_m=args.radius)
+    with zenoh.open(client_config(cfg)) as s:
+        s.put(key(cfg["vehicle"], "goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
+        time.sleep(0.2)
+    print(f"goal sent: {args.lat} {args.lon} {args.alt} m AMSL, radius {args.radius} m")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="skyservo", description="Monocular obstacle avoidance among high-rises "
+                                 "(flow-synthesis visual servoing) over Zenoh.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    d = sub.add_parser("demo", help="start the stack, fly one scene, write results, stop everything")
+    d.add_argument("--scene", default=str(DEFAULT_SCENE))
+    d.add_argument("--out", default="out/demo")
+    d.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit for the flight [s]")
+    s = sub.add_parser("stack", help="start router and services and keep them running")
+    s.add_argument("--scene", default=str(DEFAULT_SCENE))
+    s.add_argument("--out", default="out/stack")
+    s.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
+    s.add_argument("--fly", action="store_true", help="publish the scene goal, fly once, exit")
+    r = sub.add_parser("router", help="run only the Zenoh router")
+    r.add_argument("--listen", default="tcp/127.0.0.1:7447")
+    g = sub.add_parser("goto", help="publish a GPS goal by hand")
+    g.add_argument("--lat", type=float, required=True)
+    g.add_argument("--lon", type=float, required=True)
+    g.add_argument("--alt", type=float, required=True, help="metres above mean sea level")
+    g.add_argument("--radius", type=float, default=3.0)
+    for p in (d, s, g):
+        config.add_arguments(p)
+    args = ap.parse_args(argv)
+    if args.cmd == "router":
+        from deploy.router import main as router_main
+        router_main(["--listen", args.listen])
+        return 0
+    cfg = config.from_args(args)
+    return {"demo": _demo, "stack": _stack, "goto": _goto}[args.cmd](args, cfg)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

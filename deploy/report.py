@@ -1,0 +1,109 @@
+"""What people look at after a flight: frames.gif, trajectory.png and the one-line summary."""
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import zenoh
+
+from common import keys
+from common.messages import DecodeError, Image, Mask, decode
+from services.control.radial import radial_flow
+
+
+class FrameRecorder:
+    """Listens to camera frames and masks; keeps every `every`-th pair for the filmstrip."""
+
+    def __init__(self, session: zenoh.Session, vehicle: str, every: int = 3, max_frames: int = 400):
+        self.every, self.max_frames = every, max_frames
+        self._img = session.declare_subscriber(keys.key(vehicle, "image"), zenoh.handlers.FifoChannel(64))
+        self._mask = session.declare_subscriber(keys.key(vehicle, "mask"), zenoh.handlers.FifoChannel(64))
+        self.images: dict[int, np.ndarray] = {}
+        self.pairs: list[tuple[int, np.ndarray, np.ndarray]] = []
+
+    def poll(self) -> None:
+        while (s := self._img.handler.try_recv()) is not None:
+            try:
+                m = decode(s.payload.to_bytes(), Image)
+            except DecodeError:
+                continue
+            if m.header.seq % self.every == 0:
+                self.images[m.header.seq] = m.data
+        while (s := self._mask.handler.try_recv()) is not None:
+            try:
+                m = decode(s.payload.to_bytes(), Mask)
+            except DecodeError:
+                continue
+            img = self.images.pop(m.header.seq, None)
+            if img is not None and len(self.pairs) < self.max_frames:
+                self.pairs.append((m.header.seq, img, m.probabilities()))
+        for k in [k for k in self.images if k < (self.pairs[-1][0] if self.pairs else -1)]:
+            del self.images[k]
+
+
+def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, step: int = 16) -> np.ndarray:
+    """Camera with the mask tinted red | desired flow F* = R * M as arrows."""
+    h, w = mask.shape
+    left = rgb.astype(np.float32)
+    left[..., 0] = np.clip(left[..., 0] * (1 - 0.5 * mask) + 255 * 0.5 * mask, 0, 255)
+    left = left.astype(np.uint8).copy()
+    right = (0.4 * rgb).astype(np.uint8).copy()
+    f = radial_flow(h, w) * mask[..., None]
+    scale = step * 0.8 / 10.0  # |u| reaches lambda = 10 px: draw it as most of a grid cell
+    for i in range(step // 2, h, step):
+        for j in range(step // 2, w, step):
+            if mask[i, j] > 0.5:
+                u, v = f[i, j]
+                cv2.arrowedLine(right, (j, i), (int(j + u * scale), int(i + v * scale * 4)), (255, 220, 0), 1,
+                                tipLength=0.3)
+    cv2.putText(left, f"frame {seq}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
+    cv2.putText(right, "desired flow R*M", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
+    return np.concatenate([left, right], axis=1)
+
+
+def write_gif(pairs, path: Path, fps: float = 5.0) -> None:
+    import imageio.v2 as imageio
+    frames = [filmstrip_frame(rgb, m, seq) for seq, rgb, m in pairs]
+    if not frames:
+        frames = [np.zeros((240, 640, 3), np.uint8)]
+    imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+
+
+def plot_trajectory(scene, traj_csv: Path, result: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+    with open(traj_csv) as f:
+        rows = [[float(x) for x in r.values()] for r in csv.DictReader(f)]
+    t = np.array(rows).reshape(-1, 5)
+    fig, (ax, az) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [2, 1]})
+    for b in scene.buildings:
+        ax.add_patch(Polygon(b.corners_xy(), closed=True, fc="0.6", ec="k"))
+    ax.plot(t[:, 1], t[:, 2], "b-", lw=1.5, label="flown")
+    ax.plot(*scene.start.position[:2], "go", label="start")
+    ax.add_patch(plt.Circle(scene.goal.position[:2], scene.goal.radius, color="r", alpha=0.4))
+    ax.plot(*scene.goal.position[:2], "r*", ms=12, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east [m]")
+    ax.set_ylabel("y north [m]")
+    ax.legend(loc="best")
+    ax.set_title(f"{scene.name}: success={result.get('success')} min dist {result.get('min_dist_m') or math.nan:.1f} m "
+                 f"length {result.get('traj_length_m', math.nan):.0f} m")
+    az.plot(t[:, 0], t[:, 3], "b-")
+    az.set_xlabel("t [s]")
+    az.set_ylabel("z up [m]")
+    az.grid(True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def summary_line(scene_name: str, r: dict) -> str:
+    md = "none" if r["min_dist_m"] is None else f"{r['min_dist_m']:.2f}"
+    return (f"{scene_name}: success={r['success']} collided={r['collided']} timeout={r['timeout']} "
+            f"min_dist={md} m length={r['traj_length_m']:.1f} m sim={r['sim_time_s']:.1f} s "
+            f"wall={r['wall_time_s']:.1f} s missed={r.get('missed_setpoints', 0)}")
