@@ -2,7 +2,10 @@
 
 Streams (frames, masks, flow, sensors) are latest-value: CongestionControl.DROP + express on
 the publisher, RingChannel(1) on the subscriber, so a slow consumer sees the newest sample
-and never a backlog. Commands are BLOCK with high priority: a setpoint is never dropped.
+and never a backlog. In lockstep, streams BLOCK instead: the sim waits for each answer, so no
+backlog can form, and a frame dropped under a burst would cost a timeout and make the
+result depend on the machine's speed. Commands are BLOCK with high priority: a setpoint is
+never dropped.
 Multicast scouting is off everywhere: parallel runs must never discover each other.
 """
 from __future__ import annotations
@@ -77,6 +80,7 @@ class Bus:
         self.vehicle = cfg["vehicle"]
         self.service = service
         self.counters = counters
+        self.lockstep = cfg["timing"]["mode"] == "lockstep"
         self.session = zenoh.open(client_config(cfg))
         self._token = None
 
@@ -88,8 +92,8 @@ class Bus:
         self._token = self.session.liveliness().declare_token(keys.alive(self.vehicle, self.service))
 
     def stream(self, topic: str) -> Publisher:
-        return Publisher(self.session.declare_publisher(
-            self.key(topic), congestion_control=zenoh.CongestionControl.DROP, express=True))
+        cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
+        return Publisher(self.session.declare_publisher(self.key(topic), congestion_control=cc, express=True))
 
     def command(self, topic: str) -> Publisher:
         return Publisher(self.session.declare_publisher(

@@ -1,0 +1,309 @@
+"""Algorithm core of the control service: radial flow, L(Z), flow depth, CEM, mode logic."""
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from common.camera import Intrinsics
+from common.geometry import body_frd_to_enu, camera_rotation_world, world_to_camera
+from services.control import radial_flow
+from services.control.cem import CEM, CEMConfig, quadratic_terms
+from services.control.flow_depth import INV_DEPTH_RANGE, inverse_depth_from_flow, metric_inverse_depth
+from services.control.interaction import InteractionQuadratic, interaction_matrix, yaw_flow
+from services.control.policy import Observation, Policy, PolicyConfig
+
+INTR = Intrinsics.from_hfov(320, 240, 90.0)
+SMALL = Intrinsics.from_hfov(160, 120, 90.0)
+DT = 0.1
+BOUNDS = np.array([2.0, 2.0, 1.0, 0.5])
+
+
+def box_qp(A, b, lo, hi):
+    """Exact min of v'Av - 2b'v on a 4-D box by trying every active set (3^4)."""
+    best = (None, np.inf)
+    for act in itertools.product((0, 1, 2), repeat=4):
+        v = np.where(np.array(act) == 1, lo, hi).astype(float)
+        free = [i for i in range(4) if act[i] == 0]
+        fixed = [i for i in range(4) if act[i] != 0]
+        if free:
+            rhs = b[free] - A[np.ix_(free, fixed)] @ v[fixed]
+            v[free] = np.linalg.solve(A[np.ix_(free, free)], rhs)
+            if np.any(v[free] < lo[free] - 1e-9) or np.any(v[free] > hi[free] + 1e-9):
+                continue
+        loss = v @ A @ v - 2 * b @ v
+        if loss < best[1]:
+            best = (v, loss)
+    return best
+
+
+def building_scene(intr, side):
+    """Mask of one half of the image, building at 20 m, background at 200 m."""
+    m = np.zeros((intr.h, intr.w), np.float32)
+    if side == "right":
+        m[:, intr.w // 2:] = 1
+    elif side == "left":
+        m[:, : intr.w // 2] = 1
+    inv_z = np.where(m > 0.5, 1 / 20, 1 / 200).astype(np.float32)
+    return m, inv_z
+
+
+# ---------------------------------------------------------------- radial flow
+def test_radial_flow_formula_and_centre():
+    h, w, lam = 240, 320, 10.0
+    R = radial_flow(h, w, lam)
+    assert R.shape == (h, w, 2) and R.dtype == np.float32
+    assert np.isfinite(R).all()
+    for i, j in [(0, 0), (10, 300), (200, 40), (120, 161), (239, 319), (57, 160)]:
+        n = math.hypot(i - h / 2, j - w / 2)
+        assert R[i, j, 0] == pytest.approx(lam * (j - w / 2) / n, rel=1e-5)
+        assert R[i, j, 1] == pytest.approx((i - h / 2) / n, rel=1e-5, abs=1e-7)
+    assert np.all(R[h // 2, w // 2] == 0)
+    # horizontal is lam times the unit direction: the push is mostly sideways
+    assert np.abs(R[..., 0]).max() == pytest.approx(lam, rel=1e-5)
+    assert np.isfinite(radial_flow(7, 9)).all()  # odd sizes: no exact centre pixel
+
+
+# ---------------------------------------------------------------- interaction matrix
+def _pixel_after_motion(p_world, pos, yaw, v, dt):
+    pos2 = pos + body_frd_to_enu(v[0], v[1], v[2], yaw) * dt
+    yaw2 = yaw - v[3] * dt  # FRD yaw rate is clockwise: ENU yaw decreases
+    return INTR.project(world_to_camera(p_world, pos2, yaw2))
+
+
+@pytest.mark.parametrize("dof", range(4))
+def test_interaction_matrix_matches_finite_differences(dof):
+    pos, yaw = np.array([3.0, -2.0, 40.0]), 0.7
+    x, y = INTR.normalized_grid()
+    h_fd = 1e-4
+    for (i, j), Z in [((30, 40), 12.0), ((200, 300), 35.0), ((120, 160), 8.0), ((5, 250), 80.0), ((180, 20), 20.0)]:
+        p_cam = np.array([x[i, j] * Z, y[i, j] * Z, Z], dtype=np.float64)
+        p_world = pos + camera_rotation_world(yaw) @ p_cam
+        v = np.zeros(4)
+        v[dof] = 1.0
+        fd = (_pixel_after_motion(p_world, pos, yaw, v, h_fd) - _pixel_after_motion(p_world, pos, yaw, v, -h_fd)) / 2
+        inv = np.full((INTR.h, INTR.w), 1.0 / Z, np.float32)
+        pred = interaction_matrix(INTR, inv, h_fd)[i, j] @ v
+        np.testing.assert_allclose(pred, fd, rtol=1e-3, atol=1e-6)
+    # the frame-period scale is linear: L(dt) = dt * L(1)
+    L1, Ld = interaction_matrix(INTR, 0.05, 1.0), interaction_matrix(INTR, 0.05, DT)
+    np.testing.assert_allclose(Ld, DT * L1, rtol=1e-5, atol=1e-7)
+
+
+def test_yaw_flow_is_the_yaw_column():
+    L = interaction_matrix(INTR, 0.03, DT)
+    np.testing.assert_allclose(yaw_flow(INTR, DT, 0.4), 0.4 * L[..., 3], rtol=1e-6, atol=1e-6)
+
+
+# ---------------------------------------------------------------- flow depth
+def test_flow_depth_recovers_metric_inverse_depth_with_yaw():
+    rng = np.random.default_rng(1)
+    inv_true = rng.uniform(1 / 100, 1 / 5, (INTR.h, INTR.w)).astype(np.float32)
+    v = np.array([2.0, 0.3, -0.2, 0.4])  # yaw flow ~8x the translational flow
+    flow = interaction_matrix(INTR, inv_true, DT) @ v
+    inv = metric_inverse_depth(flow, INTR, DT, v[:3], v[3])
+    ok = np.isfinite(inv)
+    assert ok.mean() > 0.9  # only the focus-of-expansion neighbourhood is refused
+    np.testing.assert_allclose(inv[ok], inv_true[ok], rtol=2e-3)
+    # forgetting derotation would be badly wrong: that is why it is done first
+    wrong = metric_inverse_depth(flow, INTR, DT, v[:3], 0.0)
+    assert np.nanmedian(np.abs(wrong / inv_true - 1)) > 1.0
+
+
+def test_flow_depth_hover_foe_and_nan_give_prior_in_range():
+    lo, hi = INV_DEPTH_RANGE
+    rng = np.random.default_rng(2)
+    noise = rng.normal(0, 0.3, (INTR.h, INTR.w, 2)).astype(np.float32)
+    hover = inverse_depth_from_flow(noise, INTR, DT, speed=0.0, yaw_rate=0.0, prior=1 / 30)
+    np.testing.assert_allclose(hover, 1 / 30)  # no speed: flow carries no depth
+    flow = interaction_matrix(INTR, 1 / 25, DT) @ np.array([2.0, 0, 0, 0])
+    flow[:10, :10] = np.nan
+    inv = inverse_depth_from_flow(flow, INTR, DT, speed=2.0, yaw_rate=0.0, prior=1 / 30)
+    assert np.isfinite(inv).all() and inv.min() >= lo and inv.max() <= hi
+    assert inv[120, 160] == pytest.approx(1 / 30)  # focus of expansion -> prior
+    assert inv[:10, :10] == pytest.approx(1 / 30)
+    assert inv[20, 20] == pytest.approx(1 / 25, rel=1e-3)
+    # more flow means nearer (the authors' 1/(100|f|+1) has this backwards)
+    near = inverse_depth_from_flow(3 * flow, INTR, DT, speed=2.0, yaw_rate=0.0)
+    assert near[20, 20] == pytest.approx(3 / 25, rel=1e-3)
+    # normalised by speed: same flow at half the speed means twice as near, clipped
+    assert inverse_depth_from_flow(flow, INTR, DT, 1.0, 0.0)[20, 20] == pytest.approx(2 / 25, rel=1e-3)
+    assert inverse_depth_from_flow(100 * flow, INTR, DT, 2.0, 0.0).max() == pytest.approx(hi)
+
+
+# ---------------------------------------------------------------- quadratic terms and CEM
+def test_quadratic_terms_equal_brute_force_loss():
+    rng = np.random.default_rng(3)
+    L = interaction_matrix(SMALL, rng.uniform(1 / 50, 1 / 5, (SMALL.h, SMALL.w)), DT)
+    F = rng.normal(0, 3, (SMALL.h, SMALL.w, 2)).astype(np.float32)
+    mask = (rng.uniform(size=(SMALL.h, SMALL.w)) > 0.6).astype(np.float32)
+    quad = InteractionQuadratic(SMALL, DT)
+    inv = 1.0 / np.maximum(1e-9, 1.0)  # placeholder, overwritten below
+    inv = rng.uniform(1 / 50, 1 / 5, (SMALL.h, SMALL.w)).astype(np.float32)
+    L = interaction_matrix(SMALL, inv, DT)
+    for w in (None, np.ones_like(mask), mask):
+        A, b, c = quadratic_terms(L, F, w)
+        A2, b2, c2 = quad.terms(inv, F, w)
+        ww = np.ones_like(mask) if w is None else w
+        for v in rng.uniform(-1, 1, (4, 4)) * BOUNDS:
+            brute = float((ww[..., None] * ((L @ v) - F) ** 2).sum(dtype=np.float64))
+            assert v @ A @ v - 2 * b @ v + c == pytest.approx(brute, rel=1e-4)
+            assert v @ A2 @ v - 2 * b2 @ v + c2 == pytest.approx(brute, rel=1e-4)
+    # masked-only and all-pixel losses really differ (both settings must be reachable)
+    assert not np.allclose(quadratic_terms(L, F, mask)[0], quadratic_terms(L, F, None)[0])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_cem_recovers_known_velocity(seed):
+    rng = np.random.default_rng(seed)
+    inv = rng.uniform(1 / 50, 1 / 5, (SMALL.h, SMALL.w))
+    L = interaction_matrix(SMALL, inv, DT)
+    v_star = rng.uniform(-0.8, 0.8, 4) * BOUNDS
+    A, b, c = quadratic_terms(L, L @ v_star, None)
+    v, loss = CEM(CEMConfig(lower=tuple(-BOUNDS), upper=tuple(BOUNDS), seed=seed)).solve(A, b, c)
+    assert np.all(np.abs(v - v_star) <= 0.05 * BOUNDS), (v, v_star)
+    assert loss >= -1e-6 * c
+
+
+def test_cem_respects_bounds_warm_start_and_reset():
+    A, b = np.eye(4), np.array([10.0, -10.0, 10.0, -10.0])  # optimum far outside the box
+    lo, hi = (0.0, -2.0, -0.5, -0.5), (2.0, 2.0, 0.5, 0.5)
+    cem = CEM(CEMConfig(lower=lo, upper=hi, seed=0))
+    v, loss = cem.solve(A, b)
+    np.testing.assert_allclose(v, [2.0, -2.0, 0.5, -0.5], atol=1e-9)
+    frozen = CEM(CEMConfig(lower=lo, upper=hi, iterations=0))  # returns the start point
+    frozen.last = np.array([5.0, 1.0, -3.0, 0.1])
+    np.testing.assert_allclose(frozen.solve(A, b)[0], [2.0, 1.0, -0.5, 0.1])  # warm start, clipped
+    frozen.reset()
+    np.testing.assert_allclose(frozen.solve(A, b)[0], [0.0, 0.0, 0.0, 0.0])
+    # the incumbent stays in the pool: a warm-started solve is never worse
+    rng = np.random.default_rng(4)
+    M = rng.normal(size=(6, 4))
+    A2, b2 = M.T @ M, rng.normal(size=4)
+    cem2 = CEM(CEMConfig(lower=lo, upper=hi, iterations=1, seed=1))
+    losses = [cem2.solve(A2, b2)[1] for _ in range(4)]
+    assert all(l2 <= l1 + 1e-12 for l1, l2 in zip(losses, losses[1:]))
+
+
+@pytest.mark.parametrize("loss_over", ["all", "mask"])
+def test_cem_on_desired_flow_pushes_away_and_finds_box_optimum(loss_over):
+    R = radial_flow(SMALL.h, SMALL.w)
+    lo, hi = np.array([0.0, -2.0, -0.5, -0.5]), np.array([2.0, 2.0, 0.5, 0.5])
+    out = {}
+    for side in ("right", "left"):
+        m, inv = building_scene(SMALL, side)
+        A, b, c = quadratic_terms(interaction_matrix(SMALL, inv, DT), R * m[..., None], None if loss_over == "all" else m)
+        v, loss = CEM(CEMConfig(lower=tuple(lo), upper=tuple(hi), iterations=10, seed=0)).solve(A, b, c)
+        v_opt, l_opt = box_qp(A, b, lo, hi)
+        assert loss - c <= l_opt + 1e-3 * c  # CEM reaches the exact box optimum's loss
+        out[side] = v
+    r, l = out["right"], out["left"]
+    assert r[1] < 0 and r[3] < 0, r  # building on the right: go / turn left
+    assert l[1] > 0 and l[3] > 0, l
+    np.testing.assert_allclose(l * [1, -1, 1, -1], r, atol=0.05 * hi.max())  # mirror image
+
+
+# ---------------------------------------------------------------- policy
+def obs(mask=None, **kw):
+    d = dict(mask=mask, flow=None, boc_distance_m=None, track_id=1, position_enu=np.array([0.0, 0.0, 30.0]),
+             yaw_enu=0.0, velocity_enu=np.array([2.0, 0.0, 0.0]), goal_enu=np.array([100.0, 0.0, 30.0]),
+             goal_radius=2.0, last_command=np.array([2.0, 0.0, 0.0, 0.0]))
+    d.update(kw)
+    return Observation(**d)
+
+
+def area_mask(frac, intr=SMALL, centre=False):
+    """Mask covering `frac` of the image: a band at the right edge, or centred."""
+    m = np.zeros((intr.h, intr.w), np.float32)
+    n = int(round(frac * intr.w))
+    if centre:
+        m[:, (intr.w - n) // 2:(intr.w + n) // 2] = 1
+    else:
+        m[:, intr.w - n:] = 1
+    return m
+
+
+def test_policy_idle_without_goal_and_arrival():
+    p = Policy(SMALL, DT)
+    d = p.step(obs(area_mask(0.5), goal_enu=None))
+    assert d.mode == "idle" and np.all(d.command == 0)
+    d = p.step(obs(area_mask(0.5), goal_enu=np.array([1.0, 0.5, 30.5])))
+    assert d.mode == "arrived" and np.all(d.command == 0)
+
+
+def test_policy_goal_mode_turns_climbs_and_slows():
+    p = Policy(SMALL, DT)
+    left = p.step(obs(goal_enu=np.array([0.0, 100.0, 40.0])))  # north = left of an east heading
+    assert left.mode == "goal"
+    assert left.command[3] < 0  # FRD: left turn is negative
+    assert left.command[2] < 0  # goal above: climb = negative down-velocity
+    right = p.step(obs(goal_enu=np.array([0.0, -100.0, 30.0])))
+    assert right.command[3] > 0
+    ahead = p.step(obs())
+    assert ahead.command[0] == pytest.approx(PolicyConfig().cruise_speed)
+    assert left.command[0] < 0.1 * ahead.command[0]  # 90 deg off: turn before cruising
+    assert abs(ahead.command[3]) < 1e-9 and abs(ahead.command[1]) < 1e-9
+
+
+def test_policy_hysteresis_keeps_mode_between_thresholds():
+    cfg = PolicyConfig()
+    mid = area_mask((cfg.engage_area + cfg.release_area) / 2)
+    p = Policy(SMALL, DT, cfg)
+    assert p.step(obs(mid)).mode == "goal"  # not enough to engage
+    assert p.step(obs(area_mask(cfg.engage_area + 0.05))).mode == "avoid"
+    assert p.step(obs(mid)).mode == "avoid"  # not little enough to release
+    assert p.step(obs(mid, track_id=2)).mode == "goal"  # another building must earn it
+    assert p.step(obs(area_mask(0.5), track_id=2)).mode == "avoid"
+    assert p.step(obs(area_mask(cfg.release_area / 2), track_id=2)).mode == "goal"
+    assert p.step(obs(mid, track_id=2)).mode == "goal"
+
+
+def test_policy_boc_beyond_goal_ignored_and_near_boc_engages():
+    big, sliver = area_mask(0.6), area_mask(0.02)
+    goal = np.array([50.0, 0.0, 30.0])
+    p = Policy(SMALL, DT)
+    d = p.step(obs(big, boc_distance_m=80.0, goal_enu=goal))
+    assert d.mode == "goal" and d.diagnostics["boc_ignored"]
+    assert p.step(obs(big, boc_distance_m=30.0, goal_enu=goal)).mode == "avoid"
+    p = Policy(SMALL, DT)
+    assert p.step(obs(sliver, boc_distance_m=40.0)).mode == "goal"
+    assert p.step(obs(sliver, boc_distance_m=10.0)).mode == "avoid"  # near: even a sliver
+    assert p.step(obs(sliver, boc_distance_m=10.0)).mode == "avoid"  # and it holds
+
+
+def test_policy_avoid_goes_away_from_the_building():
+    for loss_over in ("all", "mask"):
+        cmds = {}
+        for side in ("right", "left"):
+            m, inv = building_scene(SMALL, side)
+            flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0, 0, 0])
+            d = Policy(SMALL, DT, PolicyConfig(loss_over=loss_over)).step(obs(m, flow=flow))
+            assert d.mode == "avoid"
+            assert np.all(np.abs(d.command) <= np.array(PolicyConfig().max_speed) + 1e-9)
+            cmds[side] = d.command
+        assert cmds["right"][1] < 0 and cmds["right"][3] < 0, (loss_over, cmds)
+        assert cmds["left"][1] > 0 and cmds["left"][3] > 0, (loss_over, cmds)
+
+
+def test_policy_centre_coverage_damps_forward_speed():
+    def vx(mask, mu):
+        d = Policy(SMALL, DT, PolicyConfig(mu=mu)).step(obs(mask))
+        assert d.mode == "avoid"
+        return d.command[0], d.diagnostics["centre_cov"]
+
+    covered = area_mask(0.4, centre=True)
+    free_vx, cov = vx(covered, 1.0)
+    damped_vx, _ = vx(covered, 0.1)
+    assert cov == 1.0 and free_vx > 1.0  # the radial flow asks for full speed at the building
+    assert damped_vx == pytest.approx(0.1 * free_vx)
+    side = area_mask(0.4)  # same area, centre patch free: mu must not act
+    a, cov_side = vx(side, 1.0)
+    assert cov_side == 0.0 and vx(side, 0.1)[0] == pytest.approx(a)
+
+
+def test_policy_avoid_holds_goal_altitude():
+    m = area_mask(0.5)
+    low = Policy(SMALL, DT).step(obs(m, position_enu=np.array([0.0, 0.0, 20.0])))
+    high = Policy(SMALL, DT).step(obs(m, position_enu=np.array([0.0, 0.0, 40.0])))
+    assert low.mode == high.mode == "avoid"
+    assert low.command[2] < 0 < high.command[2]  # 10 m below the goal climbs, above descends
