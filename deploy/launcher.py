@@ -54,6 +54,7 @@ class Stack:
         self.extra_args = extra_args or {}
         self.procs: dict[str, subprocess.Popen] = {}
         self.session: zenoh.Session | None = None
+        self._done = None
         self._logs = []
 
     def _env(self) -> dict:
@@ -98,13 +99,22 @@ class Stack:
                     radius_m=scene.goal.radius)
         self.session.put(self.key("goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
 
-    def fly(self, scene, on_done_timeout_s: float, observer=None) -> dict:
-        """Publish the goal, start the episode, wait for the sim's result. observer(stack) polls between waits."""
-        done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
+    def begin(self, scene) -> None:
+        """Publish the goal, then start the episode."""
+        if self._done is None:
+            self._done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
         self.publish_goal(scene)
         time.sleep(0.3)  # control must hold the goal before frame 0: commands answer frames, not goals
         self.session.put(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]),
                                                                      event="start")))
+
+    def fly(self, scene, on_done_timeout_s: float, observer=None) -> dict:
+        """begin(), then wait for the sim's result; observer() is called between polls."""
+        self.begin(scene)
+        return self.wait_done(on_done_timeout_s, observer)
+
+    def wait_done(self, on_done_timeout_s: float, observer=None) -> dict:
+        done = self._done
         deadline = time.monotonic() + on_done_timeout_s
         while time.monotonic() < deadline:
             s = done.handler.try_recv()
@@ -125,6 +135,7 @@ class Stack:
 
     def stop(self) -> None:
         if self.session is not None:
+            self._done = None
             self.session.close()
             self.session = None
         order = [n for n in self.procs if n != "router"] + (["router"] if "router" in self.procs else [])

@@ -134,11 +134,9 @@ def test_flow_depth_hover_foe_and_nan_give_prior_in_range():
 # ---------------------------------------------------------------- quadratic terms and CEM
 def test_quadratic_terms_equal_brute_force_loss():
     rng = np.random.default_rng(3)
-    L = interaction_matrix(SMALL, rng.uniform(1 / 50, 1 / 5, (SMALL.h, SMALL.w)), DT)
     F = rng.normal(0, 3, (SMALL.h, SMALL.w, 2)).astype(np.float32)
     mask = (rng.uniform(size=(SMALL.h, SMALL.w)) > 0.6).astype(np.float32)
     quad = InteractionQuadratic(SMALL, DT)
-    inv = 1.0 / np.maximum(1e-9, 1.0)  # placeholder, overwritten below
     inv = rng.uniform(1 / 50, 1 / 5, (SMALL.h, SMALL.w)).astype(np.float32)
     L = interaction_matrix(SMALL, inv, DT)
     for w in (None, np.ones_like(mask), mask):
@@ -196,11 +194,14 @@ def test_cem_on_desired_flow_pushes_away_and_finds_box_optimum(loss_over):
         v, loss = CEM(CEMConfig(lower=tuple(lo), upper=tuple(hi), iterations=10, seed=0)).solve(A, b, c)
         v_opt, l_opt = box_qp(A, b, lo, hi)
         assert loss - c <= l_opt + 1e-3 * c  # CEM reaches the exact box optimum's loss
+        # vz is nearly flat in this loss (a mirror-symmetric mask says nothing vertical), so
+        # only the well-determined DoFs are compared with the exact optimum
+        np.testing.assert_allclose(v[[0, 1, 3]], v_opt[[0, 1, 3]], atol=0.05 * hi.max())
         out[side] = v
     r, l = out["right"], out["left"]
     assert r[1] < 0 and r[3] < 0, r  # building on the right: go / turn left
     assert l[1] > 0 and l[3] > 0, l
-    np.testing.assert_allclose(l * [1, -1, 1, -1], r, atol=0.05 * hi.max())  # mirror image
+    np.testing.assert_allclose((l * [1, -1, 1, -1])[[0, 1, 3]], r[[0, 1, 3]], atol=0.05 * hi.max())  # mirror
 
 
 # ---------------------------------------------------------------- policy

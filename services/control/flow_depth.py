@@ -30,7 +30,7 @@ from common.camera import Intrinsics
 
 INV_DEPTH_RANGE = (1.0 / 200.0, 1.0 / 2.0)  # m^-1
 INV_DEPTH_PRIOR = 1.0 / 30.0  # m^-1, used where flow cannot tell depth
-MIN_PERP_SPEED = 0.2  # m/s of image-plane-perpendicular motion per unit depth
+MIN_PERP_SPEED = 0.2  # m/s: least |(x vx - vy, y vx - vz)|, the velocity that moves a pixel
 
 
 def metric_inverse_depth(flow_px, intr: Intrinsics, dt: float, velocity_body, yaw_rate: float,

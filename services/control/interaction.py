@@ -21,19 +21,16 @@ import numpy as np
 from common.camera import Intrinsics
 
 
-def interaction_matrix(intr: Intrinsics, inv_depth, dt: float, grid=None, out=None) -> np.ndarray:
+def interaction_matrix(intr: Intrinsics, inv_depth, dt: float, grid=None) -> np.ndarray:
     """(h, w, 2, 4) float32; L[i, j] @ [vx, vy, vz, yaw_rate] = (du, dv) px per frame.
 
     inv_depth: 1/Z in m^-1, (h, w) or broadcastable. grid: optional precomputed
-    intr.normalized_grid(). out: optional buffer from a previous call, reused to save the
-    2.4 MB allocation per frame (its two structural zeros are never written).
+    intr.normalized_grid() to skip rebuilding it every frame.
     """
     x, y = grid if grid is not None else intr.normalized_grid()
     iz = np.broadcast_to(np.asarray(inv_depth, dtype=np.float32), x.shape)
     ku, kv = np.float32(intr.fx * dt), np.float32(intr.fy * dt)
-    L = np.zeros(x.shape + (2, 4), dtype=np.float32) if out is None else out
-    if L.shape != x.shape + (2, 4) or L.dtype != np.float32:
-        raise ValueError(f"out must be float32 {x.shape + (2, 4)}")
+    L = np.zeros(x.shape + (2, 4), dtype=np.float32)
     L[..., 0, 0] = ku * x * iz
     L[..., 0, 1] = -ku * iz
     L[..., 0, 3] = -ku * (1.0 + x * x)

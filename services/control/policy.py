@@ -43,7 +43,7 @@ class PolicyConfig:
     avoid_max_vz: float = 0.5  # vertical mask asymmetry is a weak cue, keep it gentle
     avoid_alt_hold: float = 1.0  # weight of the altitude P-term added in avoid mode
     inv_depth_prior: float = INV_DEPTH_PRIOR  # m^-1 where flow cannot tell depth
-    derotate_from: str = "attitude"  # 'attitude' (yaw difference) or 'command'
+    derotate_from: str = "command"  # or 'attitude' (yaw difference between steps)
     # --- mode switching ---
     engage_area: float = 0.30  # fraction of the image covered by the mask
     release_area: float = 0.08
@@ -138,12 +138,17 @@ class Policy:
         self.engaged_track = track if now else None
 
     def _yaw_rate_seen(self, obs: Observation) -> float:
-        """Yaw rate during the flow interval, for derotation (FRD sign)."""
+        """Yaw rate during the flow interval, for derotation (FRD sign).
+
+        'command' (default) uses the command in force over the interval: robust when the
+        caller skips frames. 'attitude' differences yaw between consecutive steps: closer to
+        what a lagging real vehicle did, but only valid if step() sees every frame.
+        """
         if self.cfg.derotate_from == "attitude" and self.prev_yaw is not None:
             return -wrap_pi(obs.yaw_enu - self.prev_yaw) / self.dt
         if obs.last_command is not None:
             return float(obs.last_command[3])
-        return 0.0
+        return 0.0  # no command in force: the vehicle was told to hover
 
     def _velocity_body(self, obs: Observation) -> np.ndarray:
         if obs.velocity_enu is not None:

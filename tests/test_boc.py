@@ -1,0 +1,62 @@
+"""The Building-of-Concern rule on hand-built scenes (camera at 10 m, heading +x unless said)."""
+import math
+
+import numpy as np
+
+from services.perception.boc import boc_mask, building_of_concern, ray_box_distances
+
+POS = np.array([0.0, 0.0, 10.0])
+
+
+def box(cx, cy, sx=10.0, sy=10.0, h=60.0, yaw_deg=0.0):
+    return [cx, cy, sx, sy, h, math.radians(yaw_deg)]
+
+
+def test_head_on_building_is_the_boc_at_its_face_distance():
+    idx, d = building_of_concern(POS, 0.0, np.array([box(50, 0)]))
+    assert idx == 0 and abs(d - 45.0) < 1e-6
+
+
+def test_nearer_of_two_in_line_wins_regardless_of_order():
+    boxes = np.array([box(70, 0), box(30, 0)])
+    assert building_of_concern(POS, 0.0, boxes)[0] == 1
+
+
+def test_corridor_width_decides_a_side_building():
+    # inner face at y = 3.5: inside the 4 m half-width corridor; at y = 4.5 it is outside
+    assert building_of_concern(POS, 0.0, np.array([box(30, 8.5)]))[0] == 0
+    assert building_of_concern(POS, 0.0, np.array([box(30, 9.5)]))[0] is None
+    assert building_of_concern(POS, 0.0, np.array([box(30, 9.5)]), half_width=5.0)[0] == 0
+
+
+def test_corridor_height_decides_a_low_building():
+    assert building_of_concern(POS, 0.0, np.array([box(30, 0, h=6.5)]))[0] is None  # below 10 - 3
+    assert building_of_concern(POS, 0.0, np.array([box(30, 0, h=7.5)]))[0] == 0
+
+
+def test_behind_and_beyond_range_are_not_concerns():
+    assert building_of_concern(POS, 0.0, np.array([box(-30, 0)]))[0] is None
+    assert building_of_concern(POS, 0.0, np.array([box(100, 0)]), max_range=80.0)[0] is None
+    assert building_of_concern(POS, 0.0, np.zeros((0, 6))) == (None, None)
+
+
+def test_heading_and_rotated_boxes():
+    # heading north (+y): a building east is not in the way, one north is
+    boxes = np.array([box(40, 0), box(0, 40)])
+    assert building_of_concern(POS, math.pi / 2, boxes)[0] == 1
+    # a 4 m thick slab rotated 45 deg, centre (30, 12) off the line, still blocks it; the corridor's
+    # left edge (y = +4) meets its near face first, at x = 30 - 8 + 16 - 2 sqrt(2)
+    slab = np.array([box(30, 12, sx=4.0, sy=40.0, yaw_deg=45.0)])
+    idx, d = building_of_concern(POS, 0.0, slab)
+    assert idx == 0 and abs(d - (38.0 - 2 * math.sqrt(2))) < 1e-6
+
+
+def test_ray_inside_a_box_enters_at_zero():
+    d = ray_box_distances(np.array([[0.0, 0.0, 5.0]]), np.array([1.0, 0.0, 0.0]), np.array([box(0, 0)]))
+    assert d[0, 0] == 0.0
+
+
+def test_mask_selects_only_the_boc_label():
+    labels = np.array([[0, 1, 2], [2, 2, 1]], np.uint16)
+    assert (boc_mask(labels, 1) == np.array([[0, 0, 255], [255, 255, 0]])).all()
+    assert boc_mask(labels, None).sum() == 0

@@ -1,0 +1,123 @@
+"""The codec: every message round-trips; every kind of bad payload raises DecodeError only."""
+import math
+
+import msgpack
+import numpy as np
+import pytest
+
+from common import messages as m
+from common.messages import DecodeError, decode, encode
+
+
+def samples():
+    h = m.Header("uav1", 7, 123456789, "camera")
+    return [
+        m.Image(header=h, data=np.random.randint(0, 255, (6, 8, 3), np.uint8)),
+        m.CameraInfo(header=h, width=8, height=6, fx=4.0, fy=4.0, cx=4.0, cy=3.0),
+        m.GpsFix(header=h, lat_deg=47.1, lon_deg=8.5, alt_amsl=420.0, vel_ned=np.array([1.0, 2.0, -0.5])),
+        m.Attitude(header=h, roll_rad=0.01, pitch_rad=-0.02, yaw_enu_rad=1.2, yaw_rate_frd=0.1),
+        m.Odometry(header=h, position_enu=np.arange(3.0), velocity_enu=np.ones(3), yaw_enu_rad=0.3),
+        m.DepthImage(header=h, data=np.full((6, 8), 12.5, np.float32)),
+        m.LabelImage(header=h, data=np.arange(48, dtype=np.uint16).reshape(6, 8)),
+        m.Mask(header=h, data=np.full((6, 8), 0.25, np.float16), boc_distance_m=30.0, track_id=2),
+        m.Mask(header=h, data=np.zeros((6, 8), np.uint8)),
+        m.FlowField(header=h, data=np.full((6, 8, 2), -1.5, np.float16), prev_seq=6),
+        m.VelocityCommand(header=h, vx=1.0, vy=-0.5, vz=0.1, yaw_rate=0.2, mode="avoid", answers_seq=7),
+        m.VehicleStatus(header=h, mode="goal", failsafe=False, counters={"forwarded": 3}),
+        m.Goal(header=h, lat_deg=47.0, lon_deg=8.0, alt_amsl=410.0, radius_m=3.0),
+        m.SceneInfo(header=h, name="s", buildings=np.zeros((0, 6))),
+        m.SimEvent(header=h, event="done", result={"success": True}),
+    ]
+
+
+def _equal(a, b):
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+    if hasattr(a, "__dataclass_fields__"):
+        return type(a) is type(b) and all(_equal(getattr(a, f), getattr(b, f)) for f in a.__dataclass_fields__)
+    return a == b
+
+
+@pytest.mark.parametrize("msg", samples(), ids=lambda x: type(x).__name__)
+def test_round_trip(msg):
+    assert _equal(decode(encode(msg), type(msg)), msg)
+
+
+def _raw(msg):
+    return msgpack.unpackb(encode(msg), raw=False)
+
+
+def _bad(raw, cls):
+    with pytest.raises(DecodeError):
+        decode(msgpack.packb(raw, use_bin_type=True), cls)
+
+
+def test_not_msgpack_and_not_a_map():
+    with pytest.raises(DecodeError):
+        decode(b"\xc1\xff garbage", m.Mask)
+    with pytest.raises(DecodeError):
+        decode(msgpack.packb([1, 2, 3]), m.Mask)
+    with pytest.raises(DecodeError):
+        decode(b"", m.Mask)
+
+
+def test_wrong_type_and_version():
+    gps = samples()[2]
+    with pytest.raises(DecodeError, match="expected Mask"):
+        decode(encode(gps), m.Mask)
+    raw = _raw(gps)
+    raw["_v"] = 99
+    _bad(raw, m.GpsFix)
+
+
+def test_oversized_payload_rejected_before_parsing():
+    with pytest.raises(DecodeError, match="exceeds"):
+        decode(b"\x00" * (m.MAX_PAYLOAD_BYTES + 1), m.Image)
+
+
+def test_nan_scalar_and_nan_array():
+    raw = _raw(m.VelocityCommand(vx=1.0, mode="goal"))
+    raw["vx"] = math.nan
+    _bad(raw, m.VelocityCommand)
+    flow = m.FlowField(data=np.zeros((4, 4, 2), np.float16))
+    flow.data = flow.data.copy()
+    flow.data[1, 1, 0] = np.inf
+    with pytest.raises(DecodeError, match="non-finite"):
+        decode(encode(flow), m.FlowField)
+
+
+def test_wrong_shape_dtype_and_length():
+    flow = m.FlowField(data=np.zeros((4, 4, 3), np.float16))
+    with pytest.raises(DecodeError, match="trailing"):
+        decode(encode(flow), m.FlowField)
+    with pytest.raises(DecodeError, match="dtype"):
+        decode(encode(m.FlowField(data=np.zeros((4, 4, 2), np.float32))), m.FlowField)
+    with pytest.raises(DecodeError, match="dims"):
+        decode(encode(m.Mask(data=np.zeros((4, 4, 1), np.uint8))), m.Mask)
+    raw = _raw(m.Mask(data=np.zeros((4, 4), np.uint8)))
+    raw["data"]["bytes"] = raw["data"]["bytes"][:-1]
+    _bad(raw, m.Mask)
+
+
+def test_missing_extra_and_mistyped_fields():
+    raw = _raw(m.Goal(radius_m=2.0))
+    del raw["lat_deg"]
+    _bad(raw, m.Goal)
+    raw = _raw(m.Goal(radius_m=2.0))
+    raw["surprise"] = 1
+    _bad(raw, m.Goal)
+    raw = _raw(m.VelocityCommand(mode="goal"))
+    raw["answers_seq"] = True  # bool is not an int here
+    _bad(raw, m.VelocityCommand)
+    raw = _raw(m.VelocityCommand(mode="goal"))
+    raw["header"] = "nope"
+    _bad(raw, m.VelocityCommand)
+
+
+def test_semantic_checks():
+    with pytest.raises(DecodeError, match="probabilities"):
+        decode(encode(m.Mask(data=np.full((2, 2), 1.5, np.float16))), m.Mask)
+    with pytest.raises(DecodeError, match="radius"):
+        decode(encode(m.Goal(radius_m=0.0)), m.Goal)
+    with pytest.raises(DecodeError, match="positive"):
+        decode(encode(m.CameraInfo(width=0, height=4, fx=1, fy=1)), m.CameraInfo)
