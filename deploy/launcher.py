@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import yaml
 import zenoh
 
 from common.bus import client_config, wait_for_tokens
@@ -58,9 +59,11 @@ class Stack:
         self._logs = []
 
     def _env(self) -> dict:
+        """Children read the launcher's resolved config, so a --set given here reaches every process."""
         env = dict(os.environ)
-        env.update(SKYSERVO_ROUTER=self.endpoint, SKYSERVO_VEHICLE=self.cfg["vehicle"],
-                   SKYSERVO_TIMING=self.cfg["timing"]["mode"], PYTHONUNBUFFERED="1")
+        env.update(SKYSERVO_CONFIG=str(self.out / "config.yaml"), SKYSERVO_ROUTER=self.endpoint,
+                   SKYSERVO_VEHICLE=self.cfg["vehicle"], SKYSERVO_TIMING=self.cfg["timing"]["mode"],
+                   PYTHONUNBUFFERED="1")
         return env
 
     def _spawn(self, name: str, argv: list[str]) -> None:
@@ -71,6 +74,7 @@ class Stack:
 
     def start(self, token_timeout_s: float = 60.0) -> "Stack":
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
+        (self.out / "config.yaml").write_text(yaml.safe_dump(self.cfg, sort_keys=False))
         self._spawn("router", [sys.executable, "-m", "deploy.router", "--listen", self.endpoint])
         _wait_port(self.port, 20.0)
         for name in self.services:

@@ -88,6 +88,10 @@ class Policy:
         self.cfg = cfg = cfg or PolicyConfig()
         if cfg.loss_over not in ("all", "mask"):
             raise ValueError(f"loss_over must be 'all' or 'mask', got {cfg.loss_over!r}")
+        if cfg.derotate_from not in ("command", "attitude"):
+            raise ValueError(f"derotate_from must be 'command' or 'attitude', got {cfg.derotate_from!r}")
+        if not 0.0 <= cfg.release_area <= cfg.engage_area:
+            raise ValueError("need 0 <= release_area <= engage_area (hysteresis)")
         # Per-frame invariants.
         self.R = radial_flow(intr.h, intr.w, cfg.lam)
         self.grid = intr.normalized_grid()
