@@ -64,6 +64,9 @@ class Stack:
         env.update(SKYSERVO_CONFIG=str(self.out / "config.yaml"), SKYSERVO_ROUTER=self.endpoint,
                    SKYSERVO_VEHICLE=self.cfg["vehicle"], SKYSERVO_TIMING=self.cfg["timing"]["mode"],
                    PYTHONUNBUFFERED="1")
+        # four single-threaded processes share two cores: BLAS thread pools only fight each other
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")
+        env.setdefault("OMP_NUM_THREADS", "1")
         return env
 
     def _spawn(self, name: str, argv: list[str]) -> None:

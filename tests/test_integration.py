@@ -25,6 +25,16 @@ def test_lockstep_flight_reaches_goal(name, tmp_path):
     assert (tmp_path / "trajectory.csv").read_text().startswith("t,x,y,z,yaw\n")
 
 
+def test_lockstep_replay_is_identical(tmp_path):
+    """Lockstep + seed: the same scene gives the same trajectory, however busy the machine is."""
+    scene_path = SCENES / "head_on.yaml"
+    for run in ("a", "b"):
+        with Stack(stack_config("lockstep"), scene_path, tmp_path / run) as stack:
+            stack.fly(load_scene(scene_path), on_done_timeout_s=240)
+    a, b = ((tmp_path / r / "trajectory.csv").read_text() for r in ("a", "b"))
+    assert len(a.splitlines()) > 100 and a == b
+
+
 def _flying(stack, odo: Tap, min_speed=1.0, timeout_s=30.0):
     hit = odo.wait(lambda m: speed(m) > min_speed, timeout_s)
     assert hit is not None, "vehicle never got going"
