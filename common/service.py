@@ -51,3 +51,11 @@ class Service:
         finally:
             self.log.info("stopping; counters %s timings %s", self.counters.as_dict(), self.counters.timing_summary())
             self.bus.close()
+
+
+def main(name: str, module: str, description: str, make_node, argv=None, extra=None) -> None:
+    """Entry point of every service: parse options, open the bus, build the node, spin its step()."""
+    cfg, args = parse(module, description, argv, extra)
+    svc = Service(name, cfg)
+    node = make_node(svc, args)
+    svc.spin(node.step)

@@ -37,7 +37,7 @@ def scene_info(scene, vehicle: str) -> SceneInfo:
 
 
 class Sim:
-    def __init__(self, svc: Service, scene_path: str, out_dir: str | None):
+    def __init__(self, svc: Service, scene_path: str, out_dir: str | None, autostart: bool = False):
         self.svc = svc
         cfg = svc.cfg
         sc = cfg["sim"]
@@ -61,7 +61,8 @@ class Sim:
         self.launcher = bus.queue("launcher_event", SimEvent, 8)
         info = encode(scene_info(self.scene, bus.vehicle))
         self._queryable = bus.session.declare_queryable(bus.key("scene"), lambda q: q.reply(q.key_expr, info))
-        self.started = bool(sc["autostart"])
+        self.started = False
+        self.autostart = autostart
         self.seq = 0
         self.t = 0.0
         self.misses = 0
@@ -133,9 +134,7 @@ class Sim:
 
     def step(self) -> bool:
         if not self.started:
-            for ev in self.launcher.drain():
-                if ev.event == "start":
-                    self.started = True
+            self.started = self.autostart or any(ev.event == "start" for ev in self.launcher.drain())
             if not self.started:
                 return False
             self._wall_start = time.monotonic()
