@@ -11,6 +11,7 @@ Multicast scouting is off everywhere: parallel runs must never discover each oth
 from __future__ import annotations
 
 import json
+import struct
 import time
 
 import zenoh
@@ -39,11 +40,15 @@ def client_config(cfg: dict) -> zenoh.Config:
 
 
 class Publisher:
+    """Puts encoded messages; the attachment carries the wall-clock send time, so every subscriber can
+    report transport latency (decode included) whatever time base the message stamps use."""
+
     def __init__(self, pub: zenoh.Publisher):
         self._pub = pub
 
     def send(self, msg) -> None:
-        self._pub.put(encode(msg))
+        payload = encode(msg)
+        self._pub.put(payload, attachment=struct.pack("<q", time.time_ns()))
 
 
 class Subscription:
@@ -64,6 +69,11 @@ class Subscription:
                 self.counters.reject(self.topic, str(e))
                 continue
             self.counters.inc(f"received.{self.topic}")
+            att = sample.attachment
+            if att is not None:
+                raw = att.to_bytes()
+                if len(raw) == 8:
+                    self.counters.time_ms(f"transport.{self.topic}", (time.time_ns() - struct.unpack("<q", raw)[0]) * 1e-6)
             return msg
 
     def drain(self) -> list:
