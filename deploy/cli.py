@@ -25,6 +25,7 @@ def _demo(args, cfg) -> int:
         result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=rec.poll)
         rec.poll()
     write_gif(rec.pairs, out / "frames.gif")
+    rec.write_commands(out / "commands.csv")
     plot_trajectory(scene, out / "trajectory.csv", result, out / "trajectory.png")
     result["demo_wall_time_s"] = round(time.monotonic() - t0, 2)
     (out / "result.json").write_text(json.dumps(result, indent=2))

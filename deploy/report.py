@@ -10,21 +10,36 @@ import numpy as np
 import zenoh
 
 from common import keys
-from common.messages import DecodeError, Image, Mask, decode
+from common.messages import DecodeError, Image, Mask, VelocityCommand, decode
 from services.control.radial import radial_flow
 
 
 class FrameRecorder:
-    """Listens to camera frames and masks; keeps every `every`-th pair for the filmstrip."""
+    """Listens to frames, masks and commands: every `every`-th frame/mask pair for the filmstrip,
+    every command (mode, velocity) for commands.csv."""
 
     def __init__(self, session: zenoh.Session, vehicle: str, every: int = 3, max_frames: int = 400):
         self.every, self.max_frames = every, max_frames
         self._img = session.declare_subscriber(keys.key(vehicle, "image"), zenoh.handlers.FifoChannel(64))
         self._mask = session.declare_subscriber(keys.key(vehicle, "mask"), zenoh.handlers.FifoChannel(64))
+        self._cmd = session.declare_subscriber(keys.key(vehicle, "command"), zenoh.handlers.FifoChannel(256))
         self.images: dict[int, np.ndarray] = {}
         self.pairs: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self.commands: list[tuple] = []
+
+    def write_commands(self, path: Path) -> None:
+        with open(path, "w") as f:
+            f.write("seq,mode,failsafe,vx,vy,vz,yaw_rate\n")
+            for row in self.commands:
+                f.write("%d,%s,%d,%.4f,%.4f,%.4f,%.4f\n" % row)
 
     def poll(self) -> None:
+        while (s := self._cmd.handler.try_recv()) is not None:
+            try:
+                c = decode(s.payload.to_bytes(), VelocityCommand)
+            except DecodeError:
+                continue
+            self.commands.append((c.answers_seq, c.mode, c.failsafe, c.vx, c.vy, c.vz, c.yaw_rate))
         while (s := self._img.handler.try_recv()) is not None:
             try:
                 m = decode(s.payload.to_bytes(), Image)

@@ -60,3 +60,48 @@ def test_mask_selects_only_the_boc_label():
     labels = np.array([[0, 1, 2], [2, 2, 1]], np.uint16)
     assert (boc_mask(labels, 1) == np.array([[0, 0, 255], [255, 255, 0]])).all()
     assert boc_mask(labels, None).sum() == 0
+
+
+def test_box_distance():
+    from services.perception.boc import box_distance
+    b = np.array(box(0, 0, sx=10, sy=4, h=20, yaw_deg=90))  # rotated: 4 m along x, 10 m along y
+    assert abs(box_distance(np.array([5.0, 0.0, 10.0]), b) - 3.0) < 1e-9
+    assert abs(box_distance(np.array([0.0, 8.0, 10.0]), b) - 3.0) < 1e-9
+    assert box_distance(np.array([0.0, 0.0, 5.0]), b) == 0.0
+    assert abs(box_distance(np.array([0.0, 0.0, 23.0]), b) - 3.0) < 1e-9
+
+
+def _labels_with(idx_cols):
+    lab = np.zeros((24, 32), np.uint16)
+    for idx, cols in idx_cols.items():
+        lab[:, cols] = idx + 1
+    return lab
+
+
+def test_oracle_keeps_the_engaged_building_until_it_leaves_view():
+    from services.perception.masks import OracleMask
+    boxes = np.array([box(30, 0, sx=10, sy=10), box(20, -12, sx=6, sy=6)])
+    oracle = OracleMask(boxes, 4.0, 3.0, 80.0, hold_area=0.05)
+    lab = _labels_with({0: slice(10, 30)})
+    mask, d, track = oracle(None, POS, 0.0, lab)
+    assert track == 0 and abs(d - 25.0) < 1e-9 and mask[:, 15].all()
+    # sidestepped north: the corridor misses building 0, which is still in view -> still the BoC
+    side = np.array([0.0, 10.0, 10.0])
+    assert building_of_concern(side, 0.0, boxes)[0] is None
+    mask, d, track = oracle(None, side, 0.0, _labels_with({0: slice(26, 32)}))
+    assert track == 0 and mask[:, 28].all() and abs(d - math.hypot(25.0, 5.0)) < 1e-9  # to its corner
+    # out of view (area below hold_area): released
+    mask, d, track = oracle(None, side, 0.0, _labels_with({0: slice(31, 32)}))
+    assert track is None and mask.sum() == 0
+
+
+def test_oracle_switches_to_a_nearer_building_in_the_corridor():
+    from services.perception.masks import OracleMask
+    boxes = np.array([box(40, 0, sx=10, sy=10), box(20, -5, sx=4, sy=4)])
+    oracle = OracleMask(boxes, 4.0, 3.0, 80.0, hold_area=0.05)
+    # from y = 6 the corridor (y 2..10) meets building 0 only
+    _, _, track = oracle(None, np.array([0.0, 6.0, 10.0]), 0.0, _labels_with({0: slice(10, 30)}))
+    assert track == 0
+    # from y = -3 the corridor meets building 1 first, nearer than the held one: it takes over
+    mask, d, track = oracle(None, np.array([0.0, -3.0, 10.0]), 0.0, _labels_with({0: slice(20, 32), 1: slice(0, 8)}))
+    assert track == 1 and mask[:, 4].all() and not mask[:, 25].any()

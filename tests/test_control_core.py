@@ -273,7 +273,7 @@ def test_policy_boc_beyond_goal_ignored_and_near_boc_engages():
 
 
 def test_policy_avoid_goes_away_from_the_building():
-    for loss_over in ("all", "mask"):
+    for loss_over in ("all", "mask", "balanced"):
         cmds = {}
         for side in ("right", "left"):
             m, inv = building_scene(SMALL, side)
@@ -308,3 +308,16 @@ def test_policy_avoid_holds_goal_altitude():
     high = Policy(SMALL, DT).step(obs(m, position_enu=np.array([0.0, 0.0, 40.0])))
     assert low.mode == high.mode == "avoid"
     assert low.command[2] < 0 < high.command[2]  # 10 m below the goal climbs, above descends
+
+
+def test_balanced_loss_moves_away_from_a_near_sliver():
+    """A near building showing only a thin edge on the right: each loss still pushes left decisively."""
+    m = np.zeros((SMALL.h, SMALL.w), np.float32)
+    m[:, -8:] = 1.0
+    inv = np.where(m > 0.5, 1 / 8, 1 / 60).astype(np.float32)
+    flow = interaction_matrix(SMALL, inv, DT) @ np.array([1.0, 0, 0, 0])
+    for loss_over in ("all", "mask", "balanced"):
+        d = Policy(SMALL, DT, PolicyConfig(loss_over=loss_over)).step(obs(m, flow=flow, boc_distance_m=8.0))
+        assert d.mode == "avoid"
+        push = -(d.command[1] / 2.0 + d.command[3] / 0.5)  # leftward effort, in bound units
+        assert push > 0.9, (loss_over, d.command)

@@ -38,7 +38,11 @@ class PolicyConfig:
     mu: float = 0.1  # forward-speed damping when the centre patch is covered
     centre_patch: float = 0.1  # patch side as a fraction of image width / height
     centre_cov_threshold: float = 0.5  # mean mask over the patch that counts as covered
-    loss_over: str = "all"  # 'all': background penalises rotation flow; 'mask': paper-like
+    # 'all': every pixel alike (background penalises rotation flow); 'mask': the paper's masked
+    # pixels only; 'balanced': mean error over the mask + background_weight x mean error over
+    # the rest, so a thin sliver of a near building still outweighs the background.
+    loss_over: str = "all"
+    background_weight: float = 1.0
     avoid_min_vx: float = 0.0  # never back up: the camera cannot see behind
     avoid_max_vz: float = 0.5  # vertical mask asymmetry is a weak cue, keep it gentle
     avoid_alt_hold: float = 1.0  # weight of the altitude P-term added in avoid mode
@@ -86,8 +90,8 @@ class Policy:
     def __init__(self, intr: Intrinsics, dt: float = 0.1, cfg: PolicyConfig | None = None):
         self.intr, self.dt = intr, float(dt)
         self.cfg = cfg = cfg or PolicyConfig()
-        if cfg.loss_over not in ("all", "mask"):
-            raise ValueError(f"loss_over must be 'all' or 'mask', got {cfg.loss_over!r}")
+        if cfg.loss_over not in ("all", "mask", "balanced"):
+            raise ValueError(f"loss_over must be 'all', 'mask' or 'balanced', got {cfg.loss_over!r}")
         if cfg.derotate_from not in ("command", "attitude"):
             raise ValueError(f"derotate_from must be 'command' or 'attitude', got {cfg.derotate_from!r}")
         if not 0.0 <= cfg.release_area <= cfg.engage_area:
@@ -176,6 +180,14 @@ class Policy:
         vx = min(c.cruise_speed * max(0.0, math.cos(err)), c.k_approach * d_h, m[0])
         return np.array([vx, 0.0, self._vz_hold(obs), yaw_rate]), err
 
+    def _loss_weights(self, mask: np.ndarray) -> np.ndarray | None:
+        if self.cfg.loss_over == "all":
+            return None
+        if self.cfg.loss_over == "mask":
+            return mask
+        bg = 1.0 - mask
+        return mask / max(float(mask.sum()), 1.0) + self.cfg.background_weight * bg / max(float(bg.sum()), 1.0)
+
     def _avoid_command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
         c = self.cfg
         mask = obs.mask.astype(np.float32, copy=False)
@@ -193,7 +205,7 @@ class Policy:
         else:
             inv_z = np.broadcast_to(np.asarray(prior, dtype=np.float32), mask.shape)
         # == quadratic_terms(interaction_matrix(...), F*, w) without materialising L
-        A, b, c0 = self.quad.terms(inv_z, F, None if c.loss_over == "all" else mask)
+        A, b, c0 = self.quad.terms(inv_z, F, self._loss_weights(mask))
         t0 = time.perf_counter()
         v, loss = self.cem.solve(A, b, c0)
         diag["cem_ms"] = 1e3 * (time.perf_counter() - t0)

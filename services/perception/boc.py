@@ -77,3 +77,13 @@ def boc_mask(labels: np.ndarray, index: int | None) -> np.ndarray:
     if index is None:
         return np.zeros(labels.shape, np.uint8)
     return np.where(labels == index + 1, 255, 0).astype(np.uint8)
+
+
+def box_distance(position: np.ndarray, box: np.ndarray) -> float:
+    """Euclidean distance from a point to a box [cx, cy, sx, sy, height, yaw] (0 inside)."""
+    cx, cy, sx, sy, h, yaw = box
+    dx, dy = position[0] - cx, position[1] - cy
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.array([c * dx + s * dy, -s * dx + c * dy, position[2] - h / 2])
+    excess = np.maximum(np.abs(local) - np.array([sx / 2, sy / 2, h / 2]), 0.0)
+    return float(np.linalg.norm(excess))

@@ -7,18 +7,34 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.perception.boc import boc_mask, building_of_concern
+from services.perception.boc import boc_mask, box_distance, building_of_concern
 
 
 class OracleMask:
+    """The BoC rule on ground truth, with identity kept from frame to frame.
+
+    Once a building is the BoC it stays the BoC while it still covers `hold_area` of the
+    image and no nearer building enters the corridor: the vehicle sidestepping it moves the
+    corridor off it long before it is passed, and a mask that empties at that moment would
+    send the vehicle straight back into it (the 90 deg camera cannot see sideways).
+    """
     needs_truth = True
     source = "oracle"
 
-    def __init__(self, boxes: np.ndarray, half_width: float, half_height: float, max_range: float):
+    def __init__(self, boxes: np.ndarray, half_width: float, half_height: float, max_range: float,
+                 hold_area: float = 0.01):
         self.boxes = np.asarray(boxes, float).reshape(-1, 6)
         self.half_width, self.half_height, self.max_range = half_width, half_height, max_range
+        self.hold_area = hold_area
+        self.track: int | None = None
 
     def __call__(self, rgb: np.ndarray, position_enu: np.ndarray, yaw_enu: float, labels: np.ndarray):
         idx, dist = building_of_concern(position_enu, yaw_enu, self.boxes, self.half_width,
                                         self.half_height, self.max_range)
+        held = self.track
+        if held is not None and held != idx and (labels == held + 1).mean() >= self.hold_area:
+            held_dist = box_distance(position_enu, self.boxes[held])
+            if idx is None or held_dist <= dist:
+                return boc_mask(labels, held), held_dist, held
+        self.track = idx
         return boc_mask(labels, idx), dist, idx
