@@ -14,7 +14,7 @@ DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "default.yaml"
 
 def _demo(args, cfg) -> int:
     from deploy.launcher import Stack
-    from deploy.report import FrameRecorder, plot_trajectory, summary_line, write_gif
+    from deploy.report import FrameRecorder, SimProgress, plot_trajectory, summary_line, write_gif
     from sim_bridge.scene import load_scene
     scene = load_scene(args.scene)  # fail before starting anything on a bad file
     out = Path(args.out)
@@ -22,7 +22,11 @@ def _demo(args, cfg) -> int:
     t0 = time.monotonic()
     with Stack(cfg, args.scene, out) as stack:
         rec = FrameRecorder(stack.session, cfg["vehicle"])
-        result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=rec.poll)
+        with SimProgress(stack.session, cfg["vehicle"], scene.time_limit_s, cfg["timing"]["mode"]) as bar:
+            def observe():
+                rec.poll()
+                bar.poll()
+            result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=observe)
         rec.poll()
     write_gif(rec.pairs, out / "frames.gif")
     rec.write_commands(out / "commands.csv")

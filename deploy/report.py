@@ -10,7 +10,7 @@ import numpy as np
 import zenoh
 
 from common import keys
-from common.messages import DecodeError, Image, Mask, VelocityCommand, decode
+from common.messages import DecodeError, Header, Image, Mask, VelocityCommand, decode
 from services.control.radial import radial_flow
 
 
@@ -57,6 +57,37 @@ class FrameRecorder:
                 self.pairs.append((m.header.seq, img, m.probabilities()))
         for k in [k for k in self.images if k < (self.pairs[-1][0] if self.pairs else -1)]:
             del self.images[k]
+
+
+class SimProgress:
+    """tqdm bar of simulated seconds against the scene's time limit, fed by the sim clock."""
+
+    def __init__(self, session: zenoh.Session, vehicle: str, time_limit_s: float, timing: str):
+        from tqdm import tqdm
+        self._sub = session.declare_subscriber(keys.key(vehicle, "clock"), zenoh.handlers.RingChannel(1))
+        self._bar = tqdm(total=round(time_limit_s, 1), unit="sim s", desc="flight", leave=False, mininterval=1.0,
+                         bar_format="{desc} {n:.1f}/{total} sim s |{bar}| {elapsed} {postfix}")
+        self._t0_ns = None
+        self._wall = timing == "realtime"
+
+    def poll(self) -> None:
+        s = self._sub.handler.try_recv()
+        if s is None:
+            return
+        try:
+            h = decode(s.payload.to_bytes(), Header)
+        except DecodeError:
+            return
+        if self._t0_ns is None:
+            self._t0_ns = h.stamp_ns if self._wall else 0
+        self._bar.set_postfix_str(f"frame {h.seq}", refresh=False)
+        self._bar.update(round((h.stamp_ns - self._t0_ns) * 1e-9 - self._bar.n, 1))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._bar.close()
 
 
 def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, step: int = 16) -> np.ndarray:
