@@ -11,6 +11,7 @@ from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
 
 TRUTH_WAIT_S = 0.5
+TRUTH_KEEP = 32
 
 
 def fetch_scene(svc: Service, timeout_s: float = 30.0) -> SceneInfo:
@@ -44,13 +45,19 @@ class Perception:
         self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
         self._prev: Image | None = None
 
+    def _drain_truth(self) -> None:
+        for name, sub in (("odometry", self.odometry), ("labels", self.labels)):
+            store = self._truth[name]
+            for m in sub.drain():
+                store[m.header.seq] = m
+            for k in sorted(store)[:-TRUTH_KEEP]:  # bounded: frames that never come are forgotten
+                del store[k]
+
     def _truth_for(self, seq: int):
         """Odometry and labels of frame `seq`; they are published just before its image."""
         deadline = time.monotonic() + TRUTH_WAIT_S
         while True:
-            for name, sub in (("odometry", self.odometry), ("labels", self.labels)):
-                for m in sub.drain():
-                    self._truth[name][m.header.seq] = m
+            self._drain_truth()
             odo, lab = self._truth["odometry"].get(seq), self._truth["labels"].get(seq)
             if odo is not None and lab is not None:
                 for store in self._truth.values():
@@ -63,6 +70,7 @@ class Perception:
 
     def step(self) -> bool:
         img = self.images.poll()
+        self._drain_truth()  # take truth off the wire now, so its latency is not our compute time
         if img is None:
             return False
         self.svc.clock.observe(img.header.stamp_ns)
