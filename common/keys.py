@@ -38,6 +38,11 @@ def key(vehicle: str, topic: str) -> str:
     return f"{ROOT}/{vehicle}/{TOPICS[topic]}"
 
 
+def stats(vehicle: str, service: str) -> str:
+    """Queryable of every service: its counters and stage timings."""
+    return f"{ROOT}/{vehicle}/{service}/stats"
+
+
 def alive(vehicle: str, service: str) -> str:
     return f"{ROOT}/{vehicle}/alive/{service}"
 

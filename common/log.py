@@ -4,6 +4,7 @@ from __future__ import annotations
 import collections
 import logging
 import sys
+import threading
 import time
 
 
@@ -22,28 +23,34 @@ class Counters:
         self.counts: collections.Counter = collections.Counter()
         self._last_log: dict[str, float] = {}
         self.timings: dict[str, list[float]] = collections.defaultdict(list)
+        self._lock = threading.Lock()  # the stats queryable reads from a Zenoh thread
 
     def time_ms(self, stage: str, ms: float) -> None:
         """Keep per-stage durations (bounded) so a run can report its medians."""
-        t = self.timings[stage]
-        t.append(ms)
-        if len(t) > 5000:
-            del t[:1000]
+        with self._lock:
+            t = self.timings[stage]
+            t.append(ms)
+            if len(t) > 5000:
+                del t[:1000]
 
     def timing_summary(self) -> dict:
         import numpy as np
+        with self._lock:
+            timings = {k: list(v) for k, v in self.timings.items()}
         return {k: {"median_ms": round(float(np.median(v)), 3), "p95_ms": round(float(np.percentile(v, 95)), 3),
-                    "n": len(v)} for k, v in self.timings.items() if v}
+                    "n": len(v)} for k, v in timings.items() if v}
 
     def inc(self, name: str, n: int = 1) -> None:
-        self.counts[name] += n
+        with self._lock:
+            self.counts[name] += n
 
     def reject(self, reason: str, detail: str) -> None:
-        self.counts[f"rejected.{reason}"] += 1
+        self.inc(f"rejected.{reason}")
         now = time.monotonic()
         if now - self._last_log.get(reason, -1e9) >= self.period_s:
             self._last_log[reason] = now
             self.log.warning("rejected %s (%d so far): %s", reason, self.counts[f"rejected.{reason}"], detail)
 
     def as_dict(self) -> dict:
-        return {k: int(v) for k, v in self.counts.items()}
+        with self._lock:
+            return {k: int(v) for k, v in self.counts.items()}

@@ -164,6 +164,15 @@ class SceneInfo:
 
 
 @dataclass
+class Stats:
+    """A service's counters and per-stage timings (median/p95 ms), answered on <service>/stats."""
+    header: Header = field(default_factory=Header)
+    service: str = ""
+    counters: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+
+@dataclass
 class SimEvent:
     """Launcher <-> sim: 'start' an episode; the sim answers 'done' with the result."""
     header: Header = field(default_factory=Header)
@@ -173,7 +182,7 @@ class SimEvent:
 
 MESSAGE_TYPES = {cls.__name__: cls for cls in (
     Image, CameraInfo, GpsFix, Attitude, Odometry, DepthImage, LabelImage, Mask, FlowField,
-    VelocityCommand, VehicleStatus, Goal, SceneInfo, SimEvent)}
+    VelocityCommand, VehicleStatus, Goal, SceneInfo, Stats, SimEvent)}
 
 
 def _pack_value(v):

@@ -5,10 +5,11 @@ import argparse
 import signal
 import time
 
-from common import config
+from common import config, keys
 from common.bus import Bus
 from common.clock import Clock
 from common.log import Counters, setup
+from common.messages import Header, Stats, encode
 
 
 def parse(name: str, description: str, argv=None, extra=None) -> tuple[dict, argparse.Namespace]:
@@ -29,8 +30,15 @@ class Service:
         self.clock = Clock(cfg["timing"]["mode"])
         self.bus = Bus(cfg, name, self.counters)
         self.running = True
+        self._stats_q = self.bus.session.declare_queryable(keys.stats(cfg["vehicle"], name), self._answer_stats)
         signal.signal(signal.SIGTERM, self._stop)
         signal.signal(signal.SIGINT, self._stop)
+
+    def _answer_stats(self, query) -> None:
+        msg = Stats(header=Header(self.cfg["vehicle"], 0, self.clock.now_ns(), self.name), service=self.name,
+                    counters=self.counters.as_dict(), timings=self.counters.timing_summary())
+        query.reply(keys.stats(self.cfg["vehicle"], self.name), encode(msg))  # own key: replies to a wildcard
+        # query are consolidated per key
 
     def _stop(self, *_):
         self.running = False

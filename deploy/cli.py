@@ -28,6 +28,7 @@ def _demo(args, cfg) -> int:
                 bar.poll()
             result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=observe)
         rec.poll()
+        result["services"] = stack.stats()
     write_gif(rec.pairs, out / "frames.gif")
     rec.write_commands(out / "commands.csv")
     plot_trajectory(scene, out / "trajectory.csv", result, out / "trajectory.png")

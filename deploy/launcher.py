@@ -17,7 +17,7 @@ import zenoh
 
 from common.bus import client_config, wait_for_tokens
 from common.geometry import enu_to_geodetic
-from common.messages import Goal, Header, SimEvent, decode, encode
+from common.messages import Goal, Header, SimEvent, Stats, decode, encode
 from common import keys
 
 SERVICES = ("sim_bridge", "perception", "control", "vehicle_io")
@@ -135,6 +135,16 @@ class Stack:
                 observer()
             time.sleep(0.01)
         raise TimeoutError(f"no result within {on_done_timeout_s:.0f} s")
+
+    def stats(self, timeout_s: float = 2.0) -> dict:
+        """Counters and stage timings of every running service, by service name."""
+        out = {}
+        for reply in self.session.get(f"{keys.ROOT}/{self.cfg['vehicle']}/*/stats", timeout=timeout_s,
+                                      target=zenoh.QueryTarget.ALL):
+            if reply.ok is not None:
+                st = decode(reply.ok.payload.to_bytes(), Stats)
+                out[st.service] = {"counters": st.counters, "timings": st.timings}
+        return out
 
     def kill(self, name: str) -> None:
         self.procs[name].send_signal(signal.SIGKILL)

@@ -62,6 +62,7 @@ class Sim:
         info = encode(scene_info(self.scene, bus.vehicle))
         self._queryable = bus.session.declare_queryable(bus.key("scene"), lambda q: q.reply(q.key_expr, info))
         self.started = False
+        self.finished = False
         self.autostart = autostart
         self.seq = 0
         self.t = 0.0
@@ -133,6 +134,8 @@ class Sim:
                 return
 
     def step(self) -> bool:
+        if self.finished:
+            return False
         if not self.started:
             self.started = self.autostart or any(ev.event == "start" for ev in self.launcher.drain())
             if not self.started:
@@ -161,5 +164,4 @@ class Sim:
         self.svc.log.info("episode %s after %.1f s sim, %.1f s wall", self.status, self.t, wall)
         self.event_pub.send(SimEvent(header=Header(self.svc.bus.vehicle, self.seq, self._stamp_ns(), "sim"),
                                      event="done", result=result))
-        time.sleep(0.2)
-        self.svc.running = False
+        self.finished = True  # stay up (stats, logs) until the launcher or Ctrl-C stops us

@@ -18,7 +18,12 @@ def test_lockstep_flight_reaches_goal(name, tmp_path):
     scene_path = SCENES / f"{name}.yaml"
     with Stack(stack_config("lockstep"), scene_path, tmp_path) as stack:
         result = stack.fly(load_scene(scene_path), on_done_timeout_s=240)
+        stats = stack.stats()
     assert result["success"] and not result["collided"], result
+    assert set(stats) == {"sim_bridge", "perception", "control", "vehicle_io"}
+    frames = result["steps"] // 2  # two physics steps per frame
+    assert abs(stats["control"]["counters"]["received.mask"] - frames) <= 1
+    assert stats["control"]["timings"]["policy"]["n"] == stats["control"]["counters"]["received.mask"]
     assert result["missed_setpoints"] == 0
     if name == "head_on":
         assert result["min_dist_m"] > 1.0
