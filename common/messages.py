@@ -21,6 +21,7 @@ import msgpack
 import numpy as np
 
 SCHEMA_VERSION = 1
+MAX_IMAGE_SIDE = 4096  # px; a camera model beyond this is a bug, and control would allocate per pixel
 MAX_PAYLOAD_BYTES = 8 * 1024 * 1024  # a 640x480 float16 flow field is 1.2 MB; anything near this is an attack or a bug
 
 
@@ -310,6 +311,8 @@ def _check_mask(m: Mask):
 def _check_camera_info(c: CameraInfo):
     if c.width <= 0 or c.height <= 0 or c.fx <= 0 or c.fy <= 0:
         yield "width, height, fx, fy must be positive"
+    if c.width > MAX_IMAGE_SIDE or c.height > MAX_IMAGE_SIDE:
+        yield f"width and height must be at most {MAX_IMAGE_SIDE}"
 
 
 def _check_command(c: VelocityCommand):

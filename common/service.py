@@ -37,8 +37,8 @@ class Service:
     def _answer_stats(self, query) -> None:
         msg = Stats(header=Header(self.cfg["vehicle"], 0, self.clock.now_ns(), self.name), service=self.name,
                     counters=self.counters.as_dict(), timings=self.counters.timing_summary())
-        query.reply(keys.stats(self.cfg["vehicle"], self.name), encode(msg))  # own key: replies to a wildcard
-        # query are consolidated per key
+        # reply on our own key: replies to a wildcard query are consolidated per key
+        query.reply(keys.stats(self.cfg["vehicle"], self.name), encode(msg))
 
     def _stop(self, *_):
         self.running = False
@@ -51,7 +51,12 @@ class Service:
         last_status = time.monotonic()
         try:
             while self.running:
-                if not step():
+                try:
+                    busy = step()
+                except Exception as e:  # a bug or an input no check foresaw: count it, keep serving
+                    self.counters.reject("step_error", f"{type(e).__name__}: {e}")
+                    busy = False
+                if not busy:
                     time.sleep(idle_s)
                 if time.monotonic() - last_status > status_every_s:
                     last_status = time.monotonic()

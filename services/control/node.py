@@ -6,7 +6,7 @@ read as "no obstacle".
 """
 from __future__ import annotations
 
-import dataclasses
+import collections
 import time
 
 import numpy as np
@@ -18,6 +18,7 @@ from common.service import Service
 from services.control.policy import Observation, Policy, PolicyConfig
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
+PENDING_KEEP = 16
 
 
 class Control:
@@ -46,6 +47,7 @@ class Control:
         self.answered = -1
         self.last_cmd = None
         self._last_failsafe = 0.0
+        self.yaw_rates: collections.deque = collections.deque(maxlen=64)  # (stamp_ns, measured yaw rate)
 
     def _poll_inputs(self) -> None:
         clock = self.svc.clock
@@ -60,6 +62,7 @@ class Control:
                 self.origin = (g.lat_deg, g.lon_deg)
         if (a := self.att_sub.poll()) is not None:
             self.att = a
+            self.yaw_rates.append((a.header.stamp_ns, a.yaw_rate_frd))
         if (gl := self.goal_sub.poll()) is not None:
             if self.goal is None or (gl.lat_deg, gl.lon_deg, gl.alt_amsl) != (self.goal.lat_deg, self.goal.lon_deg,
                                                                             self.goal.alt_amsl):
@@ -71,17 +74,21 @@ class Control:
             if intr != self.intr:
                 self.intr, self.policy = intr, Policy(intr, self.dt, self.policy_cfg)
         for name, sub in (("mask", self.masks), ("flow", self.flows)):
+            store = self.pending[name]
             for m in sub.drain():
-                self.pending[name][m.header.seq] = m
+                store[m.header.seq] = m
+            for k in sorted(store)[:-PENDING_KEEP]:  # a mask whose flow never comes is forgotten
+                del store[k]
 
     def _enu(self, lat, lon, alt) -> np.ndarray:
         return geodetic_to_enu(lat, lon, alt, self.origin[0], self.origin[1], 0.0)
 
     def _stale(self, now_ns: int) -> str | None:
         grace = self.first_tick_ns  # inputs never seen count from the first frame, not from 0
+        if self.gps is None or self.att is None:
+            return "gps" if self.gps is None else "attitude"
         for name, stamp in (("mask", self.last_mask_ns), ("flow", self.last_flow_ns),
-                            ("gps", self.gps and self.gps.header.stamp_ns),
-                            ("attitude", self.att and self.att.header.stamp_ns)):
+                            ("gps", self.gps.header.stamp_ns), ("attitude", self.att.header.stamp_ns)):
             ref = stamp if stamp is not None else grace
             if ref is None or (now_ns - ref) * 1e-9 > self.stale_s:
                 return name
@@ -93,6 +100,8 @@ class Control:
                                       mode=mode, failsafe=failsafe, answers_seq=seq))
         self.answered = max(self.answered, seq)
         self.svc.counters.inc(f"mode.{mode}")
+        if failsafe:
+            self.last_cmd = None  # nothing commanded is being flown: derotation must not assume it
 
     def step(self) -> bool:
         self._poll_inputs()
@@ -122,8 +131,9 @@ class Control:
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
             return
         g = self.gps
+        flow_px, flow_yaw = self._flow_per_frame(flow)
         goal_enu = None if self.goal is None else self._enu(self.goal.lat_deg, self.goal.lon_deg, self.goal.alt_amsl)
-        obs = Observation(mask=mask.probabilities(), flow=flow.data.astype(np.float32),
+        obs = Observation(mask=mask.probabilities(), flow=flow_px, flow_yaw_rate=flow_yaw,
                           boc_distance_m=mask.boc_distance_m, track_id=mask.track_id,
                           position_enu=self._enu(g.lat_deg, g.lon_deg, g.alt_amsl), yaw_enu=self.att.yaw_enu_rad,
                           velocity_enu=ned_to_enu(g.vel_ned), goal_enu=goal_enu,
@@ -135,6 +145,20 @@ class Control:
             self.svc.counters.time_ms("cem", float(d.diagnostics["cem_ms"]))
         self.last_cmd = np.asarray(d.command, float)
         self._send(self.last_cmd, d.mode, False, seq, stamp)
+
+    def _flow_per_frame(self, flow: FlowField) -> tuple[np.ndarray | None, float | None]:
+        """Flow rescaled to one frame period, and the measured mean yaw rate over its interval.
+
+        In real time perception may skip frames, so a flow can span several periods; the first
+        frame has no flow at all (prev_seq < 0) and must not read as "nothing moves".
+        """
+        if flow.prev_seq < 0 or flow.dt_s <= 0:
+            return None, None
+        end = flow.header.stamp_ns
+        start = end - int(flow.dt_s * 1e9)
+        rates = [r for t, r in self.yaw_rates if start <= t <= end]
+        scale = self.dt / flow.dt_s
+        return flow.data.astype(np.float32) * np.float32(scale), (float(np.mean(rates)) if rates else None)
 
     def _failsafe_if_stale(self) -> bool:
         clock = self.svc.clock
@@ -151,5 +175,4 @@ class Control:
         self._last_failsafe = time.monotonic()
         self.svc.counters.reject("stale_input", f"{stale} older than {self.stale_s} s -> hover")
         self._send(np.zeros(4), "failsafe", True, self.frame_seq, clock.now_ns())
-        self.last_cmd = None
         return True

@@ -77,6 +77,7 @@ class Observation:
     goal_enu: np.ndarray | None = None
     goal_radius: float = 2.0
     last_command: np.ndarray | None = None  # (4,) FRD [vx, vy, vz, yaw_rate]
+    flow_yaw_rate: float | None = None  # measured mean yaw rate (FRD) over the flow interval, if known
 
 
 @dataclass
@@ -152,6 +153,8 @@ class Policy:
         caller skips frames. 'attitude' differences yaw between consecutive steps: closer to
         what a lagging real vehicle did, but only valid if step() sees every frame.
         """
+        if obs.flow_yaw_rate is not None:
+            return float(obs.flow_yaw_rate)
         if self.cfg.derotate_from == "attitude" and self.prev_yaw is not None:
             return -wrap_pi(obs.yaw_enu - self.prev_yaw) / self.dt
         if obs.last_command is not None:

@@ -5,12 +5,11 @@ import time
 
 import numpy as np
 
-from common.messages import FlowField, Header, Image, LabelImage, Mask, Odometry, SceneInfo, decode
+from common.messages import DecodeError, FlowField, Header, Image, LabelImage, Mask, Odometry, SceneInfo, decode
 from common.service import Service
 from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
 
-TRUTH_WAIT_S = 0.5
 TRUTH_KEEP = 32
 
 
@@ -20,7 +19,10 @@ def fetch_scene(svc: Service, timeout_s: float = 30.0) -> SceneInfo:
     while svc.running and time.monotonic() < deadline:
         for reply in svc.bus.session.get(svc.bus.key("scene"), timeout=1.0):
             if reply.ok is not None:
-                return decode(reply.ok.payload.to_bytes(), SceneInfo)
+                try:
+                    return decode(reply.ok.payload.to_bytes(), SceneInfo)
+                except DecodeError as e:
+                    svc.counters.reject("scene", str(e))
         time.sleep(0.2)
     raise RuntimeError("no simulator answered the scene query: the oracle mask needs sim_bridge")
 
@@ -44,6 +46,10 @@ class Perception:
                                  pc["corridor_range_m"])
         self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
         self._prev: Image | None = None
+        # lockstep: the sim waits for us anyway, so a slow machine must not turn into missing masks
+        self.truth_wait_s = svc.cfg["sim"]["lockstep_timeout_s"] if svc.clock.lockstep else 0.1
+        cam = svc.cfg["camera"]
+        self.shape = (int(cam["height"]), int(cam["width"]))
 
     def _drain_truth(self) -> None:
         for name, sub in (("odometry", self.odometry), ("labels", self.labels)):
@@ -55,7 +61,7 @@ class Perception:
 
     def _truth_for(self, seq: int):
         """Odometry and labels of frame `seq`; they are published just before its image."""
-        deadline = time.monotonic() + TRUTH_WAIT_S
+        deadline = time.monotonic() + self.truth_wait_s
         while True:
             self._drain_truth()
             odo, lab = self._truth["odometry"].get(seq), self._truth["labels"].get(seq)
@@ -73,6 +79,10 @@ class Perception:
         self._drain_truth()  # take truth off the wire now, so its latency is not our compute time
         if img is None:
             return False
+        if img.data.shape[:2] != self.shape:
+            self.svc.counters.reject("image_size", f"frame {img.header.seq} is {img.data.shape[:2]}, camera is "
+                                     f"{self.shape} (config camera.width/height)")
+            return True
         self.svc.clock.observe(img.header.stamp_ns)
         rgb = img.data
         t0 = time.perf_counter()
