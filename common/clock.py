@@ -7,15 +7,22 @@ from __future__ import annotations
 
 import time
 
+MAX_JUMP_NS = 10_000_000_000  # 10 s of sim time in one message: a bogus stamp, not a step
+
 
 class Clock:
     def __init__(self, mode: str):
         self.lockstep = mode == "lockstep"
         self._sim_ns = 0
 
-    def observe(self, stamp_ns: int) -> None:
-        if self.lockstep and stamp_ns > self._sim_ns:
-            self._sim_ns = stamp_ns
+    def observe(self, stamp_ns: int) -> bool:
+        """Advance sim time to stamp_ns; False (ignored) for a jump no stepping sim can make."""
+        if not self.lockstep or stamp_ns <= self._sim_ns:
+            return True
+        if self._sim_ns and stamp_ns - self._sim_ns > MAX_JUMP_NS:
+            return False
+        self._sim_ns = stamp_ns
+        return True
 
     def now_ns(self) -> int:
         return self._sim_ns if self.lockstep else time.time_ns()

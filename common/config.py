@@ -98,7 +98,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--router", help="Zenoh router endpoint, e.g. tcp/127.0.0.1:7447 (env SKYSERVO_ROUTER)")
     parser.add_argument("--timing", choices=["lockstep", "realtime"], help="time base (env SKYSERVO_TIMING)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="override one config value, e.g. --set control.cruise_speed=1.5")
+                        help="override one config value, e.g. --set vehicle_io.watchdog_s=0.5 or "
+                        "--set control.policy.cruise_speed=1.5")
 
 
 def from_args(args: argparse.Namespace) -> dict:

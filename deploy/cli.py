@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -69,7 +70,12 @@ def _goto(args, cfg) -> int:
     return 0
 
 
+def _terminate(*_):
+    raise SystemExit(143)  # unwinds through the Stack context manager, which stops every child
+
+
 def main(argv=None) -> int:
+    signal.signal(signal.SIGTERM, _terminate)
     ap = argparse.ArgumentParser(prog="skyservo", description="Monocular obstacle avoidance among high-rises "
                                  "(flow-synthesis visual servoing) over Zenoh.")
     sub = ap.add_subparsers(dest="cmd", required=True)

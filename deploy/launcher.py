@@ -17,7 +17,7 @@ import zenoh
 
 from common.bus import client_config, wait_for_tokens
 from common.geometry import enu_to_geodetic
-from common.messages import Goal, Header, SimEvent, Stats, decode, encode
+from common.messages import DecodeError, Goal, Header, SimEvent, Stats, decode, encode
 from common import keys
 
 SERVICES = ("sim_bridge", "perception", "control", "vehicle_io")
@@ -31,14 +31,6 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def _wait_port(port: int, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise RuntimeError(f"router did not open port {port}")
 
 
 class Stack:
@@ -49,6 +41,7 @@ class Stack:
         self.cfg = cfg
         self.scene = scene
         self.out = Path(out_dir)
+        self._fixed_port = port is not None
         self.port = port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.services = tuple(services)
@@ -75,11 +68,35 @@ class Stack:
         self.procs[name] = subprocess.Popen(argv, env=self._env(), stdout=log, stderr=subprocess.STDOUT,
                                             cwd=Path(__file__).resolve().parents[1])
 
+    def _start_router(self, fixed_port: bool, attempts: int = 3) -> None:
+        """Start the router and wait for its own 'listening' line: a port that merely accepts could be
+        another run's router, and a free port can be taken between picking and binding it."""
+        for _ in range(attempts):
+            self._spawn("router", [sys.executable, "-m", "deploy.router", "--listen", self.endpoint])
+            log = self.out / "logs" / "router.log"
+            deadline = time.monotonic() + 20.0
+            while time.monotonic() < deadline and self.procs["router"].poll() is None:
+                if "listening on" in log.read_text(errors="replace"):
+                    return
+                time.sleep(0.05)
+            self.procs.pop("router").kill()
+            if fixed_port:
+                break
+            self.port = free_port()
+            self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        raise RuntimeError(f"router did not come up on {self.endpoint}; see {self.out / 'logs' / 'router.log'}")
+
     def start(self, token_timeout_s: float = 60.0) -> "Stack":
+        try:
+            return self._start(token_timeout_s)
+        except BaseException:
+            self.stop()  # __exit__ does not run when __enter__ raises: never leave children behind
+            raise
+
+    def _start(self, token_timeout_s: float) -> "Stack":
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
+        self._start_router(self._fixed_port)
         (self.out / "config.yaml").write_text(yaml.safe_dump(self.cfg, sort_keys=False))
-        self._spawn("router", [sys.executable, "-m", "deploy.router", "--listen", self.endpoint])
-        _wait_port(self.port, 20.0)
         for name in self.services:
             argv = [sys.executable, "-m", MODULES[name]]
             if name == "sim_bridge":
@@ -91,7 +108,6 @@ class Stack:
         missing = wait_for_tokens(self.session, self.cfg["vehicle"], list(self.services), token_timeout_s)
         dead = [n for n, p in self.procs.items() if p.poll() is not None]
         if missing or dead:
-            self.stop()
             raise RuntimeError(f"stack did not come up: missing tokens {sorted(missing)}, exited {dead}; "
                                f"see {self.out / 'logs'}")
         return self
@@ -106,12 +122,17 @@ class Stack:
                     radius_m=scene.goal.radius)
         self.session.put(self.key("goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
 
-    def begin(self, scene) -> None:
-        """Publish the goal, then start the episode."""
+    def begin(self, scene, goal_timeout_s: float = 10.0) -> None:
+        """Publish the goal, wait until control has it (its stats count it), then start the episode."""
         if self._done is None:
             self._done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
-        self.publish_goal(scene)
-        time.sleep(0.3)  # control must hold the goal before frame 0: commands answer frames, not goals
+        deadline = time.monotonic() + goal_timeout_s
+        while True:
+            self.publish_goal(scene)
+            if "control" not in self.services or self.stats(0.5).get("control", {}).get("counters", {}).get("received.goal", 0) > 0:
+                break
+            if time.monotonic() > deadline:
+                raise RuntimeError("control did not take the goal")
         self.session.put(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]),
                                                                      event="start")))
 
@@ -126,7 +147,10 @@ class Stack:
         while time.monotonic() < deadline:
             s = done.handler.try_recv()
             if s is not None:
-                ev = decode(s.payload.to_bytes(), SimEvent)
+                try:
+                    ev = decode(s.payload.to_bytes(), SimEvent)
+                except DecodeError:
+                    continue
                 if ev.event == "done":
                     return ev.result
             if self.procs["sim_bridge"].poll() is not None:
@@ -142,7 +166,10 @@ class Stack:
         for reply in self.session.get(f"{keys.ROOT}/{self.cfg['vehicle']}/*/stats", timeout=timeout_s,
                                       target=zenoh.QueryTarget.ALL):
             if reply.ok is not None:
-                st = decode(reply.ok.payload.to_bytes(), Stats)
+                try:
+                    st = decode(reply.ok.payload.to_bytes(), Stats)
+                except DecodeError:
+                    continue
                 out[st.service] = {"counters": st.counters, "timings": st.timings}
         return out
 

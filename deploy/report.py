@@ -137,7 +137,7 @@ def plot_trajectory(scene, traj_csv: Path, result: dict, path: Path) -> None:
     ax.set_xlabel("x east [m]")
     ax.set_ylabel("y north [m]")
     ax.legend(loc="best")
-    ax.set_title(f"{scene.name}: success={result.get('success')} min dist {result.get('min_dist_m') or math.nan:.1f} m "
+    ax.set_title(f"{scene.name}: success={result.get('success')} min dist {math.nan if result.get('min_dist_m') is None else result['min_dist_m']:.1f} m "
                  f"length {result.get('traj_length_m', math.nan):.0f} m")
     az.plot(t[:, 0], t[:, 3], "b-")
     az.set_xlabel("t [s]")

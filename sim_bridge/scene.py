@@ -254,6 +254,8 @@ def load_scene(path: str | Path) -> Scene:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise SceneError(f"{path}: cannot read scene file ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise SceneError(f"{path}: not a UTF-8 text file") from None
     try:
         if path.suffix.lower() == ".json":
             d = json.loads(text)

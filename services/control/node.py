@@ -51,9 +51,11 @@ class Control:
 
     def _poll_inputs(self) -> None:
         clock = self.svc.clock
-        if (t := self.clock_sub.poll()) is not None:
-            clock.observe(t.stamp_ns)
-            self.frame_seq = max(self.frame_seq, t.seq)
+        t = self.clock_sub.poll()
+        if t is not None and not clock.observe(t.stamp_ns):
+            self.svc.counters.reject("clock_jump", f"stamp {t.stamp_ns} ns")
+        elif t is not None:
+            self.frame_seq = t.seq  # not a running max: one bogus seq must not silence the failsafe
             if self.first_tick_ns is None:
                 self.first_tick_ns = t.stamp_ns
         if (g := self.gps_sub.poll()) is not None:

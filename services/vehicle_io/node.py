@@ -9,6 +9,7 @@ from services.vehicle_io.backends import make_backend
 from services.vehicle_io.limits import Limits, Watchdog, hover
 
 STATUS_PERIOD_S = 0.2
+FUTURE_SEQ_SLACK = 10  # a command may overtake the clock tick of its frame, not ten of them
 REALTIME_HOVER_PERIOD_S = 0.05  # keep a hover stream going, as an autopilot's offboard mode wants
 
 
@@ -31,6 +32,10 @@ class VehicleIO:
         self._hovered_frame = -1
 
     def _accept(self, cmd: VelocityCommand) -> bool:
+        if self.frame_seq >= 0 and cmd.answers_seq > self.frame_seq + FUTURE_SEQ_SLACK:
+            self.svc.counters.reject("future_command", f"answers frame {cmd.answers_seq}, camera is at "
+                                     f"{self.frame_seq}")
+            return False
         if cmd.answers_seq >= 0 and cmd.answers_seq < self.last_seq:
             self.svc.counters.reject("stale_command", f"answers frame {cmd.answers_seq} after {self.last_seq}")
             return False
@@ -40,8 +45,9 @@ class VehicleIO:
         clock = self.svc.clock
         did = False
         tick = self.clock_sub.poll()
-        if tick is not None:
-            clock.observe(tick.stamp_ns)
+        if tick is not None and not clock.observe(tick.stamp_ns):
+            self.svc.counters.reject("clock_jump", f"stamp {tick.stamp_ns} ns")
+        elif tick is not None:
             self.frame_seq = tick.seq
             if clock.lockstep and self.watchdog.last_ns is None:
                 self.watchdog.feed(tick.stamp_ns)  # grace from the first sim frame: control has not answered yet
