@@ -38,9 +38,7 @@ def enu_to_ned(v: np.ndarray) -> np.ndarray:
     return np.array([v[1], v[0], -v[2]])
 
 
-def ned_to_enu(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    return np.array([v[1], v[0], -v[2]])
+ned_to_enu = enu_to_ned  # the swap is its own inverse
 
 
 def yaw_enu_to_ned(yaw_enu: float) -> float:
@@ -48,8 +46,7 @@ def yaw_enu_to_ned(yaw_enu: float) -> float:
     return wrap_pi(math.pi / 2.0 - yaw_enu)
 
 
-def yaw_ned_to_enu(yaw_ned: float) -> float:
-    return wrap_pi(math.pi / 2.0 - yaw_ned)
+yaw_ned_to_enu = yaw_enu_to_ned  # reflection about the NE diagonal: its own inverse
 
 
 def enu_to_geodetic(p_enu: np.ndarray, lat0: float, lon0: float, alt0: float) -> tuple[float, float, float]:

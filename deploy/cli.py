@@ -30,7 +30,7 @@ def _demo(args, cfg) -> int:
             result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=observe)
         rec.poll()
         result["services"] = stack.stats()
-    write_gif(rec.pairs, out / "frames.gif")
+    write_gif(rec.pairs, out / "frames.gif", lam=float(cfg["control"]["policy"].get("lam", 10.0)))
     rec.write_commands(out / "commands.csv")
     plot_trajectory(scene, out / "trajectory.csv", result, out / "trajectory.png")
     result["demo_wall_time_s"] = round(time.monotonic() - t0, 2)

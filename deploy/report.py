@@ -11,7 +11,7 @@ import zenoh
 
 from common import keys
 from common.messages import DecodeError, Header, Image, Mask, VelocityCommand, decode
-from services.control.radial import radial_flow
+from services.control.radial import desired_flow, radial_flow
 
 
 class FrameRecorder:
@@ -90,29 +90,29 @@ class SimProgress:
         self._bar.close()
 
 
-def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, step: int = 16) -> np.ndarray:
-    """Camera with the mask tinted red | desired flow F* = R * M as arrows."""
+def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, lam: float = 10.0, step: int = 16) -> np.ndarray:
+    """Camera with the mask tinted red | desired flow F* = R * M as arrows (u and v on one scale)."""
     h, w = mask.shape
     left = rgb.astype(np.float32)
     left[..., 0] = np.clip(left[..., 0] * (1 - 0.5 * mask) + 255 * 0.5 * mask, 0, 255)
     left = left.astype(np.uint8).copy()
     right = (0.4 * rgb).astype(np.uint8).copy()
-    f = radial_flow(h, w) * mask[..., None]
-    scale = step * 0.8 / 10.0  # |u| reaches lambda = 10 px: draw it as most of a grid cell
+    f = desired_flow(mask, radial_flow(h, w, lam))
+    scale = step * 0.8 / max(lam, 1.0)  # |u| reaches lambda px: draw that as most of a grid cell
     for i in range(step // 2, h, step):
         for j in range(step // 2, w, step):
             if mask[i, j] > 0.5:
                 u, v = f[i, j]
-                cv2.arrowedLine(right, (j, i), (int(j + u * scale), int(i + v * scale * 4)), (255, 220, 0), 1,
+                cv2.arrowedLine(right, (j, i), (int(j + u * scale), int(i + v * scale)), (255, 220, 0), 1,
                                 tipLength=0.3)
     cv2.putText(left, f"frame {seq}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
-    cv2.putText(right, "desired flow R*M", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
+    cv2.putText(right, f"desired flow R*M (lambda {lam:g})", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
     return np.concatenate([left, right], axis=1)
 
 
-def write_gif(pairs, path: Path, fps: float = 5.0) -> None:
+def write_gif(pairs, path: Path, lam: float = 10.0, fps: float = 5.0) -> None:
     import imageio.v2 as imageio
-    frames = [filmstrip_frame(rgb, m, seq) for seq, rgb, m in pairs]
+    frames = [filmstrip_frame(rgb, m, seq, lam) for seq, rgb, m in pairs]
     if not frames:
         frames = [np.zeros((240, 640, 3), np.uint8)]
     imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)

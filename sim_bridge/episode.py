@@ -74,15 +74,15 @@ class Episode:
             "steps": self.steps,
         }
 
-    def write(self, out_dir, wall_time_s: float) -> dict:
-        """Write trajectory.csv, result.json, scene.yaml into out_dir (created); returns the result dict."""
+    def write(self, out_dir, wall_time_s: float, extra: dict | None = None) -> dict:
+        """Write trajectory.csv, result.json (result + extra), scene.yaml into out_dir; returns the result."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         with open(out / "trajectory.csv", "w", encoding="utf-8") as f:
             f.write("t,x,y,z,yaw\n")
             for row in self.rows:
                 f.write("%.4f,%.4f,%.4f,%.4f,%.5f\n" % row)
-        res = self.result(wall_time_s)
+        res = {**self.result(wall_time_s), **(extra or {})}
         (out / "result.json").write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
         (out / "scene.yaml").write_text(yaml.safe_dump(scene_to_dict(self.scene), sort_keys=False), encoding="utf-8")
         return res

@@ -8,7 +8,6 @@ offboard-loss failsafe would).
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
@@ -156,11 +155,11 @@ class Sim:
 
     def finish(self) -> None:
         wall = time.monotonic() - self._wall_start
-        result = self.episode.result(wall)
-        result.update(missed_setpoints=self.misses, timing=self.svc.counters.timing_summary())
+        extra = {"missed_setpoints": self.misses, "timing": self.svc.counters.timing_summary()}
         if self.out_dir is not None:
-            self.episode.write(self.out_dir, wall)
-            (self.out_dir / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+            result = self.episode.write(self.out_dir, wall, extra)
+        else:
+            result = {**self.episode.result(wall), **extra}
         self.svc.log.info("episode %s after %.1f s sim, %.1f s wall", self.status, self.t, wall)
         self.event_pub.send(SimEvent(header=Header(self.svc.bus.vehicle, self.seq, self._stamp_ns(), "sim"),
                                      event="done", result=result))

@@ -33,8 +33,10 @@ class OracleMask:
                                         self.half_height, self.max_range)
         held = self.track
         if held is not None and held != idx and (labels == held + 1).mean() >= self.hold_area:
+            # like with like: the corridor's ray distance is along the heading, so compare both
+            # buildings by their straight-line distance, which is also what is published for the held one
             held_dist = box_distance(position_enu, self.boxes[held])
-            if idx is None or held_dist <= dist:
+            if idx is None or held_dist <= box_distance(position_enu, self.boxes[idx]):
                 return boc_mask(labels, held), held_dist, held
         self.track = idx
         return boc_mask(labels, idx), dist, idx
