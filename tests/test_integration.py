@@ -2,10 +2,13 @@
 import time
 from pathlib import Path
 
+import msgpack
+import numpy as np
 import pytest
 import zenoh
 
-from common.messages import Odometry, VehicleStatus, VelocityCommand, encode
+from common.messages import (MAX_PAYLOAD_BYTES, CameraInfo, Header, Image, Mask, Odometry, VehicleStatus,
+                             VelocityCommand, encode)
 from deploy.launcher import Stack
 from sim_bridge.scene import load_scene
 from tests.conftest import Tap, speed, stack_config
@@ -45,6 +48,21 @@ def _flying(stack, odo: Tap, min_speed=1.0, timeout_s=30.0):
     assert hit is not None, "vehicle never got going"
 
 
+def _send_bad_input(stack):
+    """Malformed, oversized, NaN, wrong-size and out-of-range payloads on the pipeline's topics."""
+    put = lambda topic, payload: stack.session.put(stack.key(topic), payload,  # noqa: E731
+                                                   congestion_control=zenoh.CongestionControl.BLOCK)
+    nan_cmd = msgpack.unpackb(encode(VelocityCommand(vx=1.0, mode="goal")), raw=False)
+    nan_cmd["vx"] = float("nan")
+    for payload in (b"\x00garbage", b"", encode(VehicleStatus(mode="x")), b"\x91" * 100,
+                    msgpack.packb(nan_cmd, use_bin_type=True)):
+        put("command", payload)
+    put("command", encode(VelocityCommand(vx=3.0, mode="goal", answers_seq=2**60)))
+    put("image", encode(Image(header=Header(seq=10**6), data=np.zeros((4, 4, 3), np.uint8))))
+    put("image", b"\x00" * (MAX_PAYLOAD_BYTES + 1))
+    put("camera_info", encode(CameraInfo(width=10**6, height=10**6, fx=1.0, fy=1.0, cx=0.0, cy=0.0)))
+
+
 def test_realtime_dead_control_makes_vehicle_io_hover(tmp_path):
     scene_path = SCENES / "head_on.yaml"
     cfg = stack_config("realtime")
@@ -54,13 +72,15 @@ def test_realtime_dead_control_makes_vehicle_io_hover(tmp_path):
         status = Tap(stack.session, cfg["vehicle"], "vehicle_status", VehicleStatus)
         stack.begin(load_scene(scene_path))
         _flying(stack, odo)
-        # bad input on the command topic is counted, logged and survived
-        cmd_key = stack.key("command")
-        for payload in (b"\x00garbage", b"", encode(VehicleStatus(mode="x")), b"\x91" * 100):
-            stack.session.put(cmd_key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
-        st = status.wait(lambda m: m.counters.get("rejected.command", 0) >= 4, 3.0)
+        _send_bad_input(stack)
+        st = status.wait(lambda m: m.counters.get("rejected.command", 0) >= 5, 3.0)
         assert st is not None, "vehicle_io did not count the malformed commands"
-        assert stack.procs["vehicle_io"].poll() is None
+        stats = stack.stats()
+        assert stats["perception"]["counters"].get("rejected.image_size", 0) >= 1
+        assert stats["perception"]["counters"].get("rejected.image", 0) >= 1  # the oversized one
+        assert stats["control"]["counters"].get("rejected.camera_info", 0) >= 1
+        assert stats["vehicle_io"]["counters"].get("rejected.future_command", 0) >= 1
+        assert all(p.poll() is None for p in stack.procs.values()), "a service died on bad input"
         assert setpoints.wait(lambda m: not m.failsafe and m.mode in ("goal", "avoid"), 2.0) is not None
         t_kill = time.monotonic()
         stack.kill("control")
@@ -78,6 +98,7 @@ def test_realtime_dead_perception_makes_control_hover(tmp_path):
     with Stack(cfg, scene_path, tmp_path) as stack:
         odo = Tap(stack.session, cfg["vehicle"], "odometry", Odometry)
         commands = Tap(stack.session, cfg["vehicle"], "command", VelocityCommand)
+        masks = Tap(stack.session, cfg["vehicle"], "mask", Mask)
         stack.begin(load_scene(scene_path))
         _flying(stack, odo)
         t_kill = time.monotonic()
@@ -85,6 +106,10 @@ def test_realtime_dead_perception_makes_control_hover(tmp_path):
         hover = commands.wait(lambda m: m.failsafe and m.mode == "failsafe", 5.0)
         assert hover is not None, "control kept flying without a mask"
         latency = hover[0] - t_kill
+        masks.poll()
+        n_masks = len(masks.items)
+        time.sleep(0.5)
+        assert len(masks.poll()) == n_masks, "masks still arriving: the failsafe was not for the dead perception"
         print(f"\nperception killed -> control failsafe hover after {latency * 1e3:.0f} ms")
         assert latency < 1.0
         assert odo.wait(lambda m: speed(m) < 0.1, 5.0) is not None
@@ -106,3 +131,10 @@ def test_lockstep_dead_control_makes_sim_hover(tmp_path):
         later = odo.wait(lambda m: m.header.seq >= seq0 + 10, 20.0)
         assert later is not None, "sim stopped stepping"
         assert ((later[1].position_enu - pos0) ** 2).sum() ** 0.5 < 0.05
+        # without vehicle_io's failsafe answers too, the sim's own timeout hovers: counted misses, no replay
+        stack.kill("vehicle_io")
+        misses0 = stack.stats()["sim_bridge"]["counters"].get("missed_setpoints", 0)
+        last = odo.wait(lambda m: m.header.seq >= later[1].header.seq + 6, 20.0)
+        assert last is not None, "sim stopped stepping without setpoints"
+        assert stack.stats()["sim_bridge"]["counters"].get("missed_setpoints", 0) >= misses0 + 5
+        assert ((last[1].position_enu - pos0) ** 2).sum() ** 0.5 < 0.05

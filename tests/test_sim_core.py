@@ -296,7 +296,7 @@ def test_limits():
     assert math.hypot(*v.velocity[:2]) * 1.5 == pytest.approx(4.0, rel=0.01)
     h = Vehicle((0, 0, 10), 0.0)
     h.step((float("nan"), 0, 0, 0), 1.0)  # garbage command: hover, don't crash
-    assert np.allclose(h.velocity, 0) and v.attitude()[:2] == (0.0, 0.0)
+    assert np.allclose(h.velocity, 0) and np.allclose(h.position, (0, 0, 10))
 
 
 def test_substeps_do_not_change_the_result():
@@ -324,14 +324,14 @@ def test_episode_goal_and_outputs(two_world, tmp_path):
     assert ep.status == "goal"
     assert ep.min_dist == pytest.approx(6.0)  # closest pass: between the buildings, 6 m from both
     assert ep.traj_length == pytest.approx(pos[0], abs=1e-6)
-    res = ep.write(tmp_path / "run", wall_time_s=1.5)
+    res = ep.write(tmp_path / "run", wall_time_s=1.5, extra={"missed_setpoints": 2})
     out = tmp_path / "run"
     lines = (out / "trajectory.csv").read_text().splitlines()
     assert lines[0] == "t,x,y,z,yaw" and len(lines) == ep.steps + 1
     rows = list(csv.DictReader(lines))
     assert float(rows[-1]["x"]) == pytest.approx(pos[0], abs=1e-3)
     r = json.loads((out / "result.json").read_text())
-    assert r == res
+    assert r == res and r["missed_setpoints"] == 2
     for k in ("success", "reached_goal", "collided", "timeout", "min_dist_m", "traj_length_m", "sim_time_s",
               "wall_time_s", "steps", "scene"):
         assert k in r
