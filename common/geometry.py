@@ -75,3 +75,19 @@ def camera_rotation_world(yaw_enu: float) -> np.ndarray:
 def world_to_camera(p_world: np.ndarray, cam_pos: np.ndarray, yaw_enu: float) -> np.ndarray:
     R = camera_rotation_world(yaw_enu)
     return (np.asarray(p_world, dtype=np.float64) - np.asarray(cam_pos, dtype=np.float64)) @ R
+
+
+def box_signed_distance(p: np.ndarray, center_xy, size, yaw_enu: float) -> np.ndarray:
+    """Exact signed distance from point(s) (..., 3) to a building box (negative inside).
+
+    The box stands on z = 0: footprint centre `center_xy`, extents `size` = (sx, sy, height) on
+    its own axes, turned by yaw_enu. In the box frame it is axis-aligned, so the outside distance
+    is the norm of how far each coordinate exceeds its half-extent.
+    """
+    p = np.asarray(p, dtype=np.float64)
+    c, s = math.cos(yaw_enu), math.sin(yaw_enu)
+    dx, dy = p[..., 0] - center_xy[0], p[..., 1] - center_xy[1]
+    half = np.array([size[0] / 2.0, size[1] / 2.0, size[2] / 2.0])
+    q = np.stack([c * dx + s * dy, -s * dx + c * dy, p[..., 2] - half[2]], axis=-1)
+    d = np.abs(q) - half
+    return np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(np.max(d, axis=-1), 0.0)

@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from common.geometry import box_signed_distance
+
 # Procedural facade styles the world knows how to draw (see world.py).
 TEXTURES = ("office", "glass", "brick", "concrete")
 # Start must be this far from every building and above the ground (vehicle radius + margin).
@@ -75,17 +77,8 @@ class Building:
         return np.stack([c * dx + s * dy, -s * dx + c * dy, p[..., 2]], axis=-1)
 
     def distance(self, p: np.ndarray) -> np.ndarray:
-        """Exact signed distance from point(s) (..., 3) to the box surface (negative inside).
-
-        Analytic oriented-box distance: in the box frame the box is axis-aligned, so the
-        outside distance is the norm of how far each coordinate exceeds its half-extent.
-        """
-        q = self.to_local(p)
-        hx, hy, hz = self.size[0] / 2.0, self.size[1] / 2.0, self.size[2] / 2.0
-        d = np.abs(q - np.array([0.0, 0.0, hz])) - np.array([hx, hy, hz])
-        outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
-        inside = np.minimum(np.max(d, axis=-1), 0.0)
-        return outside + inside
+        """Exact signed distance from point(s) (..., 3) to the box surface (negative inside)."""
+        return box_signed_distance(p, self.center, self.size, math.radians(self.yaw_deg))
 
     def contains_xy(self, x: float, y: float, margin: float = 0.0) -> bool:
         """True if (x, y) lies inside the footprint grown by margin (a box, not rounded)."""

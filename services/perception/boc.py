@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from common.geometry import box_signed_distance
+
 
 def corridor_rays(position: np.ndarray, yaw_enu: float, half_width: float, half_height: float,
                   n_lat: int = 9, n_vert: int = 7) -> tuple[np.ndarray, np.ndarray]:
@@ -80,10 +82,5 @@ def boc_mask(labels: np.ndarray, index: int | None) -> np.ndarray:
 
 
 def box_distance(position: np.ndarray, box: np.ndarray) -> float:
-    """Euclidean distance from a point to a box [cx, cy, sx, sy, height, yaw] (0 inside)."""
-    cx, cy, sx, sy, h, yaw = box
-    dx, dy = position[0] - cx, position[1] - cy
-    c, s = np.cos(yaw), np.sin(yaw)
-    local = np.array([c * dx + s * dy, -s * dx + c * dy, position[2] - h / 2])
-    excess = np.maximum(np.abs(local) - np.array([sx / 2, sy / 2, h / 2]), 0.0)
-    return float(np.linalg.norm(excess))
+    """Euclidean distance from a point to a box row [cx, cy, sx, sy, height, yaw] (0 inside)."""
+    return max(0.0, float(box_signed_distance(position, box[0:2], box[2:5], float(box[5]))))
