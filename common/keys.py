@@ -1,7 +1,7 @@
 """Every Zenoh key expression of the system: `skyservo/<vehicle>/<service>/<topic>`.
 
 `sensors` is whoever owns the hardware (sim_bridge in simulation, the camera driver and
-vehicle_io on a real vehicle), so control never cares where GPS comes from. `sim/truth/*`
+vehicle_io on a real vehicle), so control never cares where GPS comes from. `sim_bridge/truth/*`
 exists only in simulation and is read by evaluation and the oracle mask, never by control.
 """
 from __future__ import annotations
@@ -16,11 +16,11 @@ TOPICS = {
     "attitude": "sensors/attitude",
     "clock": "sensors/clock",  # Header only: the sensor time base (sim time in lockstep)
     # simulator ground truth (evaluation / oracle only)
-    "odometry": "sim/truth/odometry",
-    "depth": "sim/truth/depth",
-    "labels": "sim/truth/labels",
-    "scene": "sim/truth/scene",  # queryable: the scene's buildings, for the oracle
-    "sim_event": "sim/event",
+    "odometry": "sim_bridge/truth/odometry",
+    "depth": "sim_bridge/truth/depth",
+    "labels": "sim_bridge/truth/labels",
+    "scene": "sim_bridge/truth/scene",  # queryable: the scene's buildings, for the oracle
+    "sim_event": "sim_bridge/event",
     # pipeline
     "mask": "perception/mask",
     "flow": "perception/flow",

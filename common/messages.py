@@ -72,8 +72,8 @@ class GpsFix:
 @dataclass
 class Attitude:
     header: Header = field(default_factory=Header)
-    roll_rad: float = 0.0
-    pitch_rad: float = 0.0
+    roll_rad: float = 0.0  # FRD body: positive = right side down (0 in the sim: level camera)
+    pitch_rad: float = 0.0  # FRD body: positive = nose up
     yaw_enu_rad: float = 0.0  # CCW from east; a MAVLink ATTITUDE yaw (NED) is converted at the boundary
     yaw_rate_frd: float = 0.0  # positive turning right
 

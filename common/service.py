@@ -12,8 +12,17 @@ from common.log import Counters, setup
 from common.messages import Header, Stats, encode
 
 
-def parse(name: str, description: str, argv=None, extra=None) -> tuple[dict, argparse.Namespace]:
-    parser = argparse.ArgumentParser(prog=f"python -m {name}", description=description)
+def _settings_help(section: str | None) -> str:
+    shared = ", ".join(f"{s}.{k}={v}" for s in ("timing", "camera") for k, v in config.DEFAULTS[s].items())
+    items = [f"{k}={v}" for k, v in config.DEFAULTS.get(section or "", {}).items() if v != {}]
+    own = f"Settings (--set {section}.KEY=VALUE): {', '.join(items)}. " if items else ""
+    return own + f"Shared: {shared}."
+
+
+def parse(name: str, description: str, argv=None, extra=None, section: str | None = None
+          ) -> tuple[dict, argparse.Namespace]:
+    parser = argparse.ArgumentParser(prog=f"python -m {name}", description=description,
+                                     epilog=_settings_help(section))
     config.add_arguments(parser)
     if extra:
         extra(parser)
@@ -68,7 +77,7 @@ class Service:
 
 def main(name: str, module: str, description: str, make_node, argv=None, extra=None) -> None:
     """Entry point of every service: parse options, open the bus, build the node, spin its step()."""
-    cfg, args = parse(module, description, argv, extra)
+    cfg, args = parse(module, description, argv, extra, section={"sim_bridge": "sim"}.get(name, name))
     svc = Service(name, cfg)
     node = make_node(svc, args)
     svc.spin(node.step)
