@@ -26,7 +26,8 @@ def test_lockstep_flight_reaches_goal(name, tmp_path):
     assert set(stats) == {"sim_bridge", "perception", "control", "vehicle_io"}
     frames = result["steps"] // 2  # two physics steps per frame
     assert abs(stats["control"]["counters"]["received.mask"] - frames) <= 1
-    assert stats["control"]["timings"]["policy"]["n"] == stats["control"]["counters"]["received.mask"]
+    answered = sum(t["n"] for k, t in stats["control"]["timings"].items() if k.startswith("policy."))
+    assert answered == stats["control"]["counters"]["received.mask"]
     assert result["missed_setpoints"] == 0
     if name == "head_on":
         assert result["min_dist_m"] > 1.0

@@ -142,8 +142,8 @@ class Control:
                           goal_radius=self.goal.radius_m if self.goal else 3.0, last_command=self.last_cmd)
         t0 = time.perf_counter()
         d = self.policy.step(obs)
-        self.svc.counters.time_ms("policy", (time.perf_counter() - t0) * 1e3)
-        if "cem_ms" in d.diagnostics:
+        self.svc.counters.time_ms(f"policy.{d.mode}", (time.perf_counter() - t0) * 1e3)
+        if d.mode == "avoid":
             self.svc.counters.time_ms("cem", float(d.diagnostics["cem_ms"]))
         self.last_cmd = np.asarray(d.command, float)
         self._send(self.last_cmd, d.mode, False, seq, stamp)
