@@ -118,27 +118,42 @@ def write_gif(pairs, path: Path, lam: float = 10.0, fps: float = 5.0) -> None:
     imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
 
 
-def plot_trajectory(scene, traj_csv: Path, result: dict, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Polygon
+def read_trajectory(traj_csv: Path) -> np.ndarray:
+    """trajectory.csv -> (n, 5) array of t, x, y, z, yaw."""
     with open(traj_csv) as f:
         rows = [[float(x) for x in r.values()] for r in csv.DictReader(f)]
-    t = np.array(rows).reshape(-1, 5)
-    fig, (ax, az) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [2, 1]})
+    return np.array(rows).reshape(-1, 5)
+
+
+def draw_scene(ax, scene) -> None:
+    """Footprints, start and goal on a top-down axis (ENU metres)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
     for b in scene.buildings:
         ax.add_patch(Polygon(b.corners_xy(), closed=True, fc="0.6", ec="k"))
-    ax.plot(t[:, 1], t[:, 2], "b-", lw=1.5, label="flown")
     ax.plot(*scene.start.position[:2], "go", label="start")
     ax.add_patch(plt.Circle(scene.goal.position[:2], scene.goal.radius, color="r", alpha=0.4))
     ax.plot(*scene.goal.position[:2], "r*", ms=12, label="goal")
     ax.set_aspect("equal")
     ax.set_xlabel("x east [m]")
     ax.set_ylabel("y north [m]")
+
+
+def _fmt_m(v) -> str:
+    return "nan" if v is None else f"{v:.1f}"
+
+
+def plot_trajectory(scene, traj_csv: Path, result: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    t = read_trajectory(traj_csv)
+    fig, (ax, az) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [2, 1]})
+    draw_scene(ax, scene)
+    ax.plot(t[:, 1], t[:, 2], "b-", lw=1.5, label="flown")
     ax.legend(loc="best")
-    ax.set_title(f"{scene.name}: success={result.get('success')} min dist {math.nan if result.get('min_dist_m') is None else result['min_dist_m']:.1f} m "
-                 f"length {result.get('traj_length_m', math.nan):.0f} m")
+    ax.set_title(f"{scene.name}: success={result.get('success')} min dist {_fmt_m(result.get('min_dist_m'))} m "
+                 f"length {_fmt_m(result.get('traj_length_m'))} m")
     az.plot(t[:, 0], t[:, 3], "b-")
     az.set_xlabel("t [s]")
     az.set_ylabel("z up [m]")
