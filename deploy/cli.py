@@ -56,6 +56,21 @@ def _stack(args, cfg) -> int:
     return 0
 
 
+def _bench(args, cfg) -> int:
+    from deploy.bench import METHODS, run_bench, scene_files
+    methods = [m for m in args.methods.split(",") if m]
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        raise SystemExit(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
+    res = run_bench(cfg, scene_files(args.scenes), methods, args.perception, args.speed, args.seed, args.jobs,
+                    Path(args.out))
+    for m, v in res["summary"].items():
+        print(f"{m}: {v['success']}/{v['total']} success, median min dist {v['median_min_dist_m']} m, "
+              f"median length {v['median_traj_length_m']} m")
+    print(f"wall {res['wall_time_s']:.0f} s with {args.jobs} jobs; report in {Path(args.out) / 'report.md'}")
+    return 0
+
+
 def _goto(args, cfg) -> int:
     import zenoh
     from common.bus import client_config
@@ -95,7 +110,16 @@ def main(argv=None) -> int:
     g.add_argument("--lon", type=float, required=True)
     g.add_argument("--alt", type=float, required=True, help="metres above mean sea level")
     g.add_argument("--radius", type=float, default=3.0)
-    for p in (d, s, g):
+    b = sub.add_parser("bench", help="fly every scene with every method; results.json, report.md, plots/")
+    b.add_argument("--scenes", nargs="+", required=True, help="scene files or folders of them")
+    b.add_argument("--methods", default="fsvs,flow_balance,radial_flow_balance",
+                   help="comma-separated: fsvs, flow_balance, radial_flow_balance")
+    b.add_argument("--perception", default="oracle", choices=["oracle"], help="mask backend")
+    b.add_argument("--speed", type=float, default=2.0, help="cruise speed [m/s]")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--jobs", type=int, default=1, help="stacks flying in parallel")
+    b.add_argument("--out", default="out/bench")
+    for p in (d, s, g, b):
         config.add_arguments(p)
     args = ap.parse_args(argv)
     if args.cmd == "router":
@@ -103,7 +127,7 @@ def main(argv=None) -> int:
         router_main(["--listen", args.listen])
         return 0
     cfg = config.from_args(args)
-    return {"demo": _demo, "stack": _stack, "goto": _goto}[args.cmd](args, cfg)
+    return {"demo": _demo, "stack": _stack, "goto": _goto, "bench": _bench}[args.cmd](args, cfg)
 
 
 if __name__ == "__main__":

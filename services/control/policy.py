@@ -10,6 +10,14 @@ closed-loop study, *when* to avoid decides success more than *how*, hence three 
      given the low release threshold it has not earned);
   3. a BoC closer than `near_engage_m` engages (and holds) even as a small sliver, else
      the vehicle clips corners when it turns back toward the goal.
+
+`PolicyConfig.method` selects the avoidance law only: 'fsvs' (ours: CEM on the flow-synthesis
+loss), 'flow_balance' (the paper's naive flow balancing on the observed, derotated flow) or
+'radial_flow_balance' (the same law on the masked radial flow F* = R * M), see
+services/control/baselines.py. Every method shares the goal mode, the mode switching above
+(the same engage/release logic on the same mask) and the altitude hold, so a benchmark
+compares avoidance laws and nothing else. The mu damping is part of fsvs; the baselines fly
+at their own constant forward speed (fb_speed / rfb_speed), as the authors ran them.
 """
 from __future__ import annotations
 
@@ -21,16 +29,19 @@ import numpy as np
 
 from common.camera import Intrinsics
 from common.geometry import enu_to_body_frd, wrap_pi
+from services.control.baselines import FlowBalancer
 from services.control.cem import CEM, CEMConfig
 from services.control.flow_depth import INV_DEPTH_PRIOR, inverse_depth_from_flow
 from services.control.interaction import InteractionQuadratic
 from services.control.radial import radial_flow
 
 MODES = ("idle", "goal", "avoid", "arrived")
+METHODS = ("fsvs", "flow_balance", "radial_flow_balance")
 
 
 @dataclass
 class PolicyConfig:
+    method: str = "fsvs"  # avoidance law, one of METHODS; everything else is shared
     cruise_speed: float = 2.0  # m/s
     max_speed: tuple = (2.0, 2.0, 1.0, 0.5)  # |vx|, |vy|, |vz| m/s, |yaw_rate| rad/s
     # --- avoidance (paper) ---
@@ -63,6 +74,12 @@ class PolicyConfig:
     cem_iterations: int = 10  # ~1 ms; 5 leaves soft DoFs (vz, vx) unconverged on a cold start
     cem_horizon: int = 1
     cem_seed: int | None = 0  # deterministic by default: replays give the same commands
+    # --- baselines (authors' values, shared/notes/method-facts.md); yaw clipped to max_speed[3] ---
+    fb_gain: float = 5.0  # flow_balance k, rad/s per unit of (wL - wR)/(wL + wR)
+    fb_speed: float = 0.75  # flow_balance forward speed, m/s
+    fb_derotate: bool = True  # subtract the known yaw flow before balancing (else it feeds back)
+    rfb_gain: float = 7.5  # radial_flow_balance k
+    rfb_speed: float = 1.5  # radial_flow_balance forward speed, m/s
 
 
 @dataclass
@@ -91,6 +108,11 @@ class Policy:
     def __init__(self, intr: Intrinsics, dt: float = 0.1, cfg: PolicyConfig | None = None):
         self.intr, self.dt = intr, float(dt)
         self.cfg = cfg = cfg or PolicyConfig()
+        if cfg.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {cfg.method!r}")
+        for name in ("fb_gain", "fb_speed", "rfb_gain", "rfb_speed"):
+            if not (math.isfinite(getattr(cfg, name)) and getattr(cfg, name) >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {getattr(cfg, name)!r}")
         if cfg.loss_over not in ("all", "mask", "balanced"):
             raise ValueError(f"loss_over must be 'all', 'mask' or 'balanced', got {cfg.loss_over!r}")
         if cfg.derotate_from not in ("command", "attitude"):
@@ -103,6 +125,7 @@ class Policy:
         self.Ru = np.ascontiguousarray(self.R[..., 0])
         self.Rv = np.ascontiguousarray(self.R[..., 1])
         self.quad = InteractionQuadratic(intr, self.dt, grid=self.grid)
+        self.balancer = FlowBalancer(intr, self.dt, self.R, grid=self.grid)  # precomputed halves
         ph = max(1, round(cfg.centre_patch * intr.h))
         pw = max(1, round(cfg.centre_patch * intr.w))
         r0, c0 = (intr.h - ph) // 2, (intr.w - pw) // 2
@@ -192,6 +215,31 @@ class Policy:
         return mask / max(float(mask.sum()), 1.0) + self.cfg.background_weight * bg / max(float(bg.sum()), 1.0)
 
     def _avoid_command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
+        """The one dispatch point of the avoidance law (PolicyConfig.method)."""
+        if self.cfg.method == "fsvs":
+            return self._fsvs_command(obs, centre_cov, diag)
+        return self._balance_command(obs, diag)
+
+    def _balance_command(self, obs: Observation, diag: dict) -> np.ndarray:
+        """Baselines: constant forward speed, yaw from flow balancing, altitude hold, no sidestep."""
+        c, m = self.cfg, self.max_speed
+        if c.method == "flow_balance":
+            gain, speed = c.fb_gain, c.fb_speed
+            if obs.flow is None:  # first frame: nothing to balance yet
+                yaw_rate, w_left, w_right = 0.0, None, None
+            else:
+                # derotate: a turn's own flow would otherwise push the law further the same way
+                yaw_seen = self._yaw_rate_seen(obs) if c.fb_derotate else 0.0
+                diag["yaw_rate_derot"] = yaw_seen
+                yaw_rate, w_left, w_right = self.balancer.observed(obs.flow, yaw_seen, gain, m[3])
+        else:  # radial_flow_balance: the desired flow F* = R * M, not the observed one
+            gain, speed = c.rfb_gain, c.rfb_speed
+            yaw_rate, w_left, w_right = self.balancer.radial(obs.mask, gain, m[3])
+        diag["wL"], diag["wR"] = w_left, w_right
+        vz = float(np.clip(c.avoid_alt_hold * self._vz_hold(obs), -m[2], m[2])) if obs.goal_enu is not None else 0.0
+        return np.array([min(speed, m[0]), 0.0, vz, yaw_rate])
+
+    def _fsvs_command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
         c = self.cfg
         mask = obs.mask.astype(np.float32, copy=False)
         F = (self.Ru * mask, self.Rv * mask)  # F* = R * M, as two contiguous planes
@@ -229,7 +277,7 @@ class Policy:
     # ------------------------------------------------------------------ step
     def step(self, obs: Observation) -> Decision:
         area, centre_cov = self._mask_stats(obs.mask)
-        diag = {"mask_area": area, "centre_cov": centre_cov, "loss": None, "cem_ms": 0.0}
+        diag = {"method": self.cfg.method, "mask_area": area, "centre_cov": centre_cov, "loss": None, "cem_ms": 0.0}
         try:
             if obs.goal_enu is None:
                 self.engaged, self.engaged_track = False, None

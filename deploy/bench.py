@@ -1,0 +1,177 @@
+"""`skyservo bench`: every (scene, method) pair flown through the whole stack, judged, tabled, plotted.
+
+The method is a setting of the control service (control.policy.method), so every method runs the
+same services, sensors and vehicle. Each run gets its own stack (own router port and vehicle id),
+so `--jobs N` stacks fly side by side without cross-talk.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import statistics
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from pathlib import Path
+
+from tqdm import tqdm
+
+from deploy.launcher import Stack
+from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_trajectory
+from sim_bridge.scene import load_scene
+
+METHODS = ("fsvs", "flow_balance", "radial_flow_balance")  # depth_reactive: not yet (needs the stereo sensor)
+RUN_KEYS = ("scene", "method", "success", "reached_goal", "collided", "timeout", "min_dist_m", "traj_length_m",
+            "sim_time_s", "wall_time_s", "steps")
+COLOURS = {"fsvs": "tab:blue", "flow_balance": "tab:orange", "radial_flow_balance": "tab:green",
+           "depth_reactive": "tab:purple"}
+
+
+def scene_files(paths: list[str]) -> list[Path]:
+    out = []
+    for p in map(Path, paths):
+        out += sorted(q for q in p.iterdir() if q.suffix.lower() in (".yaml", ".yml", ".json")) if p.is_dir() else [p]
+    return out
+
+
+def run_config(base: dict, method: str, perception: str, speed: float, seed: int, run_id: int) -> dict:
+    cfg = copy.deepcopy(base)
+    cfg["vehicle"] = f"bench{run_id}"
+    cfg["control"]["policy"].update(method=method, cruise_speed=speed)
+    cfg["perception"]["mask_backend"] = perception
+    cfg["sim"]["seed"] = seed
+    return cfg
+
+
+def fly_one(cfg: dict, scene_path: Path, out_dir: Path, keep_frames: bool) -> tuple[dict, list]:
+    scene = load_scene(scene_path)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with Stack(cfg, scene_path, out_dir) as stack:
+        rec = FrameRecorder(stack.session, cfg["vehicle"], every=5) if keep_frames else None
+        result = stack.fly(scene, on_done_timeout_s=1800, observer=rec.poll if rec else None)
+        if rec:
+            rec.poll()
+    return result, (rec.pairs if rec else [])
+
+
+def summarise(runs: list[dict], methods: list[str]) -> dict:
+    out = {}
+    for m in methods:
+        mine = [r for r in runs if r["method"] == m]
+        ok = [r for r in mine if r["success"]]
+        dists = [r["min_dist_m"] for r in ok if r["min_dist_m"] is not None]
+        out[m] = {"success": len(ok), "total": len(mine),
+                  "success_rate": round(len(ok) / len(mine), 4) if mine else 0.0,
+                  "median_min_dist_m": round(statistics.median(dists), 3) if dists else None,
+                  "median_traj_length_m": round(statistics.median(r["traj_length_m"] for r in ok), 2) if ok else None}
+    return out
+
+
+SUITES = ("campus", "urban")  # scene-name prefixes of the public suite, like the paper's two benchmarks
+
+
+def suite_of(scene_name: str) -> str:
+    prefix = scene_name.split("_")[0]
+    return prefix if prefix in SUITES else "other"
+
+
+def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict) -> str:
+    scenes = sorted({r["scene"] for r in runs})
+    suites = sorted({suite_of(s) for s in scenes})
+    by = {(r["scene"], r["method"]): r for r in runs}
+    lines = ["# Benchmark", "", f"Perception `{cfg['perception']}`, cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
+             f"{len(scenes)} scenes x {len(methods)} methods, wall {cfg['wall_time_s']:.0f} s with {cfg['jobs']} jobs.",
+             "", "## Success rate", "", "| method | " + " | ".join(suites) + " | total |",
+             "|---|" + "---|" * (len(suites) + 1)]
+    for m in methods:
+        cells = []
+        for su in suites + [None]:
+            mine = [by[(s, m)] for s in scenes if (s, m) in by and (su is None or suite_of(s) == su)]
+            ok = sum(r["success"] for r in mine)
+            cells.append(f"{ok}/{len(mine)} ({100 * ok / max(len(mine), 1):.1f} %)")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    lines += ["", "## Per scene: min distance to any building [m] / trajectory length [m] (x = failed)", "",
+              "| scene | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    for s in scenes:
+        cells = []
+        for m in methods:
+            r = by.get((s, m))
+            if r is None or not r["success"]:
+                cells.append("x" if r is None or not r["collided"] else "x (collision)")
+            else:
+                md = "-" if r["min_dist_m"] is None else f"{r['min_dist_m']:.1f}"
+                cells.append(f"{md} / {r['traj_length_m']:.0f}")
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    lines += ["", "## Summary", "", "| method | success | median min dist [m] | median length [m] |",
+              "|---|---|---|---|"]
+    for m in methods:
+        v = summary[m]
+        lines.append(f"| {m} | {v['success']}/{v['total']} | {v['median_min_dist_m']} | {v['median_traj_length_m']} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_scene(scene, trajs: dict, runs: dict, frames: list, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    fig = plt.figure(figsize=(12, 8 if frames else 6))
+    ax = fig.add_axes([0.06, 0.36, 0.9, 0.6] if frames else [0.08, 0.1, 0.88, 0.85])
+    draw_scene(ax, scene)
+    for m, t in trajs.items():
+        r = runs[m]
+        tag = "ok" if r["success"] else ("collision" if r["collided"] else "timeout")
+        ax.plot(t[:, 1], t[:, 2], color=COLOURS.get(m, "k"), lw=1.5, label=f"{m} ({tag})")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(scene.name)
+    if frames:
+        pick = [frames[int(i)] for i in np.linspace(0, len(frames) - 1, min(5, len(frames)))]
+        for k, (seq, rgb, mask) in enumerate(pick):
+            a = fig.add_axes([0.02 + k * 0.196, 0.02, 0.19, 0.3])
+            a.imshow(filmstrip_frame(rgb, mask, seq)[:, : rgb.shape[1]])
+            a.axis("off")
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception: str, speed: float, seed: int,
+              jobs: int, out: Path) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "plots").mkdir(exist_ok=True)
+    names = {p: load_scene(p).name for p in scenes}
+    if len(set(names.values())) != len(names):
+        raise ValueError("scene names must be unique across the suite")
+    tasks = [(p, m) for p in scenes for m in methods]
+    runs, frames, lock = [], {}, threading.Lock()
+    t0 = time.monotonic()
+    bar = tqdm(total=len(tasks), unit="run", desc="bench")
+
+    def task(i, p, m):
+        cfg = run_config(base_cfg, m, perception, speed, seed, i)
+        result, pairs = fly_one(cfg, p, out / m / names[p], keep_frames=(m == "fsvs"))
+        return p, m, result, pairs
+
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(task, i, p, m) for i, (p, m) in enumerate(tasks)]
+        for f in as_completed(futures):
+            p, m, result, pairs = f.result()
+            with lock:
+                runs.append({k: result.get(k) for k in RUN_KEYS} | {"scene": names[p], "method": m})
+                if pairs:
+                    frames[names[p]] = pairs
+                bar.update(1)
+                bar.set_postfix_str(f"success {sum(r['success'] for r in runs)}/{len(runs)}")
+    bar.close()
+    wall = time.monotonic() - t0
+    runs.sort(key=lambda r: (r["scene"], methods.index(r["method"])))
+    summary = summarise(runs, methods)
+    cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods,
+           "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1)}
+    (out / "results.json").write_text(json.dumps({"runs": runs, "summary": summary, "config": cfg}, indent=2))
+    (out / "report.md").write_text(report_md(runs, methods, summary, cfg))
+    for p in scenes:
+        n = names[p]
+        trajs = {m: read_trajectory(out / m / n / "trajectory.csv") for m in methods}
+        plot_scene(load_scene(p), trajs, {r["method"]: r for r in runs if r["scene"] == n}, frames.get(n, []),
+                   out / "plots" / f"{n}.png")
+    return {"summary": summary, "wall_time_s": wall}
