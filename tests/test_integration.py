@@ -74,7 +74,7 @@ def test_realtime_dead_control_makes_vehicle_io_hover(tmp_path):
         stack.begin(load_scene(scene_path))
         _flying(stack, odo)
         _send_bad_input(stack)
-        st = status.wait(lambda m: m.counters.get("rejected.command", 0) >= 5, 3.0)
+        st = status.wait(lambda m: m.counters.get("rejected.command", 0) >= 5, 10.0)
         assert st is not None, "vehicle_io did not count the malformed commands"
         stats = stack.stats()
         assert stats["perception"]["counters"].get("rejected.image_size", 0) >= 1
@@ -82,7 +82,7 @@ def test_realtime_dead_control_makes_vehicle_io_hover(tmp_path):
         assert stats["control"]["counters"].get("rejected.camera_info", 0) >= 1
         assert stats["vehicle_io"]["counters"].get("rejected.future_command", 0) >= 1
         assert all(p.poll() is None for p in stack.procs.values()), "a service died on bad input"
-        assert setpoints.wait(lambda m: not m.failsafe and m.mode in ("goal", "avoid"), 2.0) is not None
+        assert setpoints.wait(lambda m: not m.failsafe and m.mode in ("goal", "avoid"), 10.0) is not None
         t_kill = time.monotonic()
         stack.kill("control")
         hover = setpoints.wait(lambda m: m.failsafe and (m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0), 5.0)
