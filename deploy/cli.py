@@ -121,7 +121,12 @@ def main(argv=None) -> int:
     b.add_argument("--out", default="out/bench")
     for p in (d, s, g, b):
         config.add_arguments(p)
+    from deploy.scenes_cli import add_parser as add_scenes_parser
+    add_scenes_parser(sub)
     args = ap.parse_args(argv)
+    if args.cmd == "scenes":
+        from deploy.scenes_cli import run as scenes_run
+        return scenes_run(args)
     if args.cmd == "router":
         from deploy.router import main as router_main
         router_main(["--listen", args.listen])

@@ -1,0 +1,97 @@
+"""`skyservo scenes generate|check`: random solvable scenes, and the solvability check.
+
+Wire into the main CLI with:
+
+    from deploy.scenes_cli import add_parser, run
+    add_parser(subparsers)          # adds "scenes"; args.func is not set, dispatch on args.cmd == "scenes"
+    ... return run(args)
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+SCENE_SUFFIXES = (".yaml", ".yml", ".json")
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the `scenes` command (subcommands generate, check) to an argparse subparsers object."""
+    p = subparsers.add_parser("scenes", help="generate random solvable scenes, or check scene files are solvable",
+                              description="Random solvable scenes, and the solvability check (a grid planner over "
+                              "the building footprints at flight altitude: is there a corridor at least "
+                              "--min-width m wide from start to goal?).")
+    sub = p.add_subparsers(dest="scenes_cmd", required=True)
+    g = sub.add_parser("generate", help="write N random scenes (each checked solvable) to DIR")
+    g.add_argument("--n", type=int, required=True, help="number of scenes")
+    g.add_argument("--seed", type=int, default=0, help="the same seed gives the same scenes")
+    g.add_argument("--out", required=True, help="output folder (created); files gen_<seed>_<k>.yaml")
+    g.add_argument("--kind", choices=("mixed", "campus", "urban"), default="mixed")
+    c = sub.add_parser("check", help="check scene files (or folders of them) are solvable; exit 1 if any is not")
+    c.add_argument("paths", nargs="+", metavar="PATH", help="scene file (.yaml/.yml/.json) or folder of them")
+    c.add_argument("--min-width", type=float, default=10.0, help="corridor width in m (default 10)")
+    c.add_argument("--cell", type=float, default=1.0, help="grid cell in m (default 1)")
+    return p
+
+
+def scene_files(paths) -> list[Path]:
+    """Files as given, plus every .yaml/.yml/.json directly in each folder (sorted); a missing path stays in
+    the list so that the check reports it."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out.extend(sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in SCENE_SUFFIXES))
+        else:
+            out.append(p)
+    return out
+
+
+def _generate(args) -> int:
+    from tqdm import tqdm
+
+    from sim_bridge.scenegen import generate_one, write
+    if args.n < 0:
+        print("scenes generate: --n must be >= 0", file=sys.stderr)
+        return 2
+    scenes = []
+    for k in tqdm(range(args.n), desc="scenes", unit="scene"):
+        scenes.extend(generate_one(args.seed, k, args.kind))
+    paths = write(scenes, args.out)
+    print(f"wrote {len(paths)} scenes to {args.out}")
+    return 0
+
+
+def _check(args) -> int:
+    from sim_bridge.solvable import check_path
+    files = scene_files(args.paths)
+    if not files:
+        print("scenes check: no scene files found", file=sys.stderr)
+        return 1
+    bad = 0
+    for f in files:
+        r = check_path(f, min_width_m=args.min_width, cell_m=args.cell)
+        length = f"{r.path_length_m:7.1f} m" if r.path_length_m is not None else "      - m"
+        reason = " ".join(r.reason.split())  # one line per scene, even for multi-line parser errors
+        print(f"{'OK  ' if r.ok else 'FAIL'} {length}  {f}: {reason}")
+        bad += not r.ok
+    print(f"{len(files) - bad}/{len(files)} solvable (corridor >= {args.min_width:g} m)")
+    return 1 if bad else 0
+
+
+def run(args) -> int:
+    """Run a parsed `scenes` command; returns the exit code."""
+    if args.scenes_cmd == "generate":
+        return _generate(args)
+    if args.scenes_cmd == "check":
+        return _check(args)
+    raise SystemExit(f"scenes: unknown subcommand {args.scenes_cmd!r}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="skyservo")
+    add_parser(ap.add_subparsers(dest="cmd", required=True))
+    return run(ap.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
