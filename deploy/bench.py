@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from deploy.launcher import Stack
 from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_trajectory
+from deploy.scenes_cli import scene_files  # noqa: F401  (re-exported: the bench takes files or folders)
 from sim_bridge.scene import load_scene
 
 METHODS = ("fsvs", "flow_balance", "radial_flow_balance")  # depth_reactive: not yet (needs the stereo sensor)
@@ -25,13 +26,6 @@ RUN_KEYS = ("scene", "method", "success", "reached_goal", "collided", "timeout",
             "sim_time_s", "wall_time_s", "steps")
 COLOURS = {"fsvs": "tab:blue", "flow_balance": "tab:orange", "radial_flow_balance": "tab:green",
            "depth_reactive": "tab:purple"}
-
-
-def scene_files(paths: list[str]) -> list[Path]:
-    out = []
-    for p in map(Path, paths):
-        out += sorted(q for q in p.iterdir() if q.suffix.lower() in (".yaml", ".yml", ".json")) if p.is_dir() else [p]
-    return out
 
 
 def run_config(base: dict, method: str, perception: str, speed: float, seed: int, run_id: int) -> dict:
