@@ -18,7 +18,7 @@ DEFAULTS: dict = {
     "timing": {"mode": "lockstep", "frame_period_s": 0.1, "stale_s": 0.3},
     "camera": {"width": 320, "height": 240, "hfov_deg": 90.0},
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,
-            "autostart": False, "tau_s": 0.3},
+            "autostart": False, "tau_s": 0.3, "stereo_range_m": 10.0, "stereo_noise": 0.01, "stereo_decimate": 4},
     "perception": {"mask_backend": "oracle", "corridor_half_width_m": 4.0, "corridor_half_height_m": 3.0,
                    "corridor_range_m": 80.0, "flow_preset": "medium"},
     # control.policy is open: its keys are the fields of services.control.policy.PolicyConfig

@@ -14,6 +14,7 @@ TOPICS = {
     "camera_info": "sensors/camera/info",
     "gps": "sensors/gps",
     "attitude": "sensors/attitude",
+    "stereo_depth": "sensors/stereo_depth",  # short-range noisy depth sensor (the depth_reactive baseline)
     "clock": "sensors/clock",  # Header only: the sensor time base (sim time in lockstep)
     # simulator ground truth (evaluation / oracle only)
     "odometry": "sim_bridge/truth/odometry",

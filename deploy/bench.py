@@ -21,7 +21,7 @@ from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_traje
 from deploy.scenes_cli import scene_files  # noqa: F401  (re-exported: the bench takes files or folders)
 from sim_bridge.scene import load_scene
 
-METHODS = ("fsvs", "flow_balance", "radial_flow_balance")  # depth_reactive: not yet (needs the stereo sensor)
+METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
 RUN_KEYS = ("scene", "method", "success", "reached_goal", "collided", "timeout", "min_dist_m", "traj_length_m",
             "sim_time_s", "wall_time_s", "steps")
 COLOURS = {"fsvs": "tab:blue", "flow_balance": "tab:orange", "radial_flow_balance": "tab:green",

@@ -64,3 +64,14 @@ class Camera:
         np.copyto(rgb, self._sky, where=sky[..., None])
         depth_m[sky] = f
         return rgb, depth_m, world.building_label_image(seg)
+
+
+def stereo_depth(depth_m: np.ndarray, rng: np.random.Generator, decimate: int = 4, noise: float = 0.01,
+                 max_range: float = 10.0) -> np.ndarray:
+    """A stereo depth sensor made from the rendered depth, not ground truth: decimated, with noise
+    growing as z^2 (disparity error), and nothing beyond its range (reported as the range)."""
+    k = max(1, int(decimate))
+    d = depth_m[k // 2::k, k // 2::k].astype(np.float64)
+    noisy = d + rng.normal(0.0, 1.0, d.shape) * noise * d * d
+    # beyond range there is no match at all: the sensor reports its range, not a noisy guess
+    return np.where(d >= max_range, max_range, np.clip(noisy, 0.1, max_range)).astype(np.float16)

@@ -19,7 +19,7 @@ from common.geometry import enu_to_geodetic, enu_to_ned
 from common.messages import (Attitude, CameraInfo, DepthImage, GpsFix, Header, Image, LabelImage, Odometry,
                              SceneInfo, SimEvent, VelocityCommand, encode)
 from common.service import Service
-from sim_bridge.camera import Camera
+from sim_bridge.camera import Camera, stereo_depth
 from sim_bridge.episode import Episode
 from sim_bridge.scene import load_scene
 from sim_bridge.vehicle import Vehicle
@@ -54,7 +54,7 @@ class Sim:
         self.episode = Episode(self.scene, self.world)
         bus = svc.bus
         self.pubs = {t: bus.stream(t) for t in ("image", "camera_info", "gps", "attitude", "clock", "odometry",
-                                                "depth", "labels")}
+                                                "depth", "labels", "stereo_depth")}
         self.event_pub = bus.command("sim_event")
         self.setpoints = bus.queue("setpoint", VelocityCommand, 64)
         self.launcher = bus.queue("launcher_event", SimEvent, 8)
@@ -86,6 +86,7 @@ class Sim:
         p["odometry"].send(Odometry(header=Header(vid, k, stamp, "enu"), position_enu=v.position.copy(),
                                     velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
         p["labels"].send(LabelImage(header=hdr, data=labels))
+        p["stereo_depth"].send(DepthImage(header=hdr, data=self._stereo(depth)))
         p["depth"].send(DepthImage(header=hdr, data=depth))
         noisy = v.position + self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m > 0 else v.position
         o = self.scene.origin
@@ -97,6 +98,11 @@ class Sim:
         p["clock"].send(Header(vid, k, stamp, "sim"))
         p["image"].send(Image(header=hdr, data=rgb))
         self._frame_wall = time.perf_counter()
+
+    def _stereo(self, depth: np.ndarray) -> np.ndarray:
+        sc = self.svc.cfg["sim"]
+        return stereo_depth(depth, self.rng, int(sc["stereo_decimate"]), float(sc["stereo_noise"]),
+                            float(sc["stereo_range_m"]))
 
     def _await_setpoint(self) -> VelocityCommand | None:
         """Lockstep: the setpoint answering this frame, or None after the timeout."""

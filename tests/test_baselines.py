@@ -7,6 +7,8 @@ from services.control.baselines import (FlowBalancer, balance_law, balance_yaw_r
                                         half_slices, radial_balance_yaw_rate)
 from services.control.interaction import interaction_matrix, yaw_flow
 from services.control.policy import METHODS, Observation, Policy, PolicyConfig
+
+MASK_METHODS = [m for m in METHODS if m != "depth_reactive"]  # depth_reactive triggers on its own sensor
 from services.control.radial import radial_flow
 
 SMALL = Intrinsics.from_hfov(160, 120, 90.0)
@@ -137,7 +139,7 @@ def test_policy_method_dispatch_speeds_and_diagnostics():
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0.0, 0.0, 0.0])
     cfg0 = PolicyConfig()
     out = {}
-    for method in METHODS:
+    for method in MASK_METHODS:
         d = Policy(SMALL, DT, PolicyConfig(method=method)).step(obs(m, flow=flow))
         assert d.mode == "avoid", method
         assert d.diagnostics["method"] == method
@@ -176,7 +178,7 @@ def test_policy_flow_balance_first_frame_and_derotation_source():
 
 
 def test_policy_baselines_share_goal_mode_and_altitude_hold():
-    for method in METHODS:
+    for method in MASK_METHODS:
         p = Policy(SMALL, DT, PolicyConfig(method=method))
         g = p.step(obs(None, goal_enu=np.array([0.0, 100.0, 40.0])))
         ref = Policy(SMALL, DT).step(obs(None, goal_enu=np.array([0.0, 100.0, 40.0])))
@@ -201,3 +203,37 @@ def test_policy_invalid_method_raises(bad):
         Policy(SMALL, DT, PolicyConfig(method=bad))
     with pytest.raises(ValueError):
         Policy(SMALL, DT, PolicyConfig(method="flow_balance", fb_gain=-1.0))
+
+
+# ---------------------------------------------------------------- depth_reactive
+def depth_wall(side, d=5.0, far=10.0):
+    img = np.full((60, 80), far, np.float32)
+    if side == "right":
+        img[:, 40:] = d
+    elif side == "left":
+        img[:, :40] = d
+    elif side == "both":
+        img[:] = d
+    return img
+
+
+def test_depth_reactive_turns_to_the_freer_side_and_slows():
+    p = PolicyConfig(method="depth_reactive")
+    d_right = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("right")))
+    d_left = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("left")))
+    assert d_right.mode == d_left.mode == "avoid"
+    assert d_right.command[3] < 0 < d_left.command[3]  # wall on the right: turn left, and mirrored
+    assert 0 < d_right.command[0] < p.dr_speed  # 5 m away: slowed, not stopped
+    stop = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("right", d=1.5)))
+    assert stop.command[0] == 0.0
+
+
+def test_depth_reactive_breaks_a_symmetric_wall_toward_the_goal_and_ignores_far_things():
+    p = PolicyConfig(method="depth_reactive")
+    goal_left = np.array([50.0, 50.0, 30.0])  # heading east, goal north-east: to the left
+    d = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("both"), goal_enu=goal_left))
+    assert d.mode == "avoid" and d.command[3] < 0
+    clear = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("none")))
+    ref = Policy(SMALL, DT).step(obs(None))
+    assert clear.mode == "goal" and np.allclose(clear.command, ref.command)
+    assert Policy(SMALL, DT, p).step(obs(half_mask("right"), depth_m=None)).mode == "goal"  # it never reads the mask

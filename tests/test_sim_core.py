@@ -367,3 +367,15 @@ def test_episode_collision_and_timeout(two_world, tmp_path):
         e = Episode(empty, w)
         e.record(0.0, (0, 0, 10), 0.0)
         assert e.write(tmp_path / "e", 0.0)["min_dist_m"] is None  # no building: JSON null, not Infinity
+
+
+def test_stereo_depth_is_a_short_range_noisy_sensor():
+    from sim_bridge.camera import stereo_depth
+    truth = np.full((240, 320), 50.0, np.float32)
+    truth[:, :160] = 4.0
+    a = stereo_depth(truth, np.random.default_rng(0))
+    b = stereo_depth(truth, np.random.default_rng(0))
+    assert a.shape == (60, 80) and a.dtype == np.float16 and np.array_equal(a, b)  # seeded
+    assert (a[:, 40:] == 10.0).all()  # the 50 m facade is beyond range
+    near = a[:, :40].astype(np.float64)
+    assert abs(near.mean() - 4.0) < 0.05 and 0.05 < near.std() < 0.3  # sigma = 0.01 z^2 = 0.16 m at 4 m

@@ -130,3 +130,30 @@ class FlowBalancer:
         w_left = float(np.vdot(self.absR_left, np.ascontiguousarray(m[:, self.left])))
         w_right = float(np.vdot(self.absR_right, np.ascontiguousarray(m[:, self.right])))
         return balance_law(w_left, w_right, gain, max_rate, self.eps), w_left, w_right
+
+
+def depth_reactive(depth_m: np.ndarray, max_range: float, near_stop: float, max_speed: float, gain: float,
+                   max_rate: float, tie_sign: float) -> tuple[bool, float, float]:
+    """Reactive avoidance on a short-range depth sensor (the paper's stereo-planner stand-in).
+
+    depth_m: (h, w) metres, `max_range` where the sensor saw nothing. Obstacle = anything nearer
+    than max_range in the central horizontal band (the vehicle's own height; the ground is below
+    it). Turn toward the freer side by the closeness c = 1 - d / max_range of each half (positive
+    yaw rate = turn right, away from a closer left), slow with the nearest return and stop
+    forward motion inside near_stop. A symmetric wall breaks the tie toward tie_sign (the goal).
+    Returns (obstacle seen, forward speed, yaw rate).
+    """
+    h, w = depth_m.shape
+    band = np.nan_to_num(depth_m[h // 3: 2 * h // 3], nan=max_range).astype(np.float64)
+    close = np.clip(1.0 - band / max_range, 0.0, 1.0)
+    if not (close > 0).any():
+        return False, max_speed, 0.0
+    left, right = half_slices(w)
+    cl, cr = float(close[:, left].sum()), float(close[:, right].sum())
+    ratio = (cl - cr) / (cl + cr)
+    if abs(ratio) < 0.05:
+        ratio = math.copysign(1.0, tie_sign)
+    yaw_rate = float(np.clip(gain * ratio, -max_rate, max_rate))
+    nearest = float(band.min())
+    vx = max_speed * float(np.clip((nearest - near_stop) / (max_range - near_stop), 0.0, 1.0))
+    return True, vx, yaw_rate

@@ -13,7 +13,7 @@ import numpy as np
 
 from common.camera import Intrinsics
 from common.geometry import geodetic_to_enu, ned_to_enu
-from common.messages import Attitude, CameraInfo, FlowField, GpsFix, Goal, Header, Mask, VelocityCommand
+from common.messages import Attitude, CameraInfo, DepthImage, FlowField, GpsFix, Goal, Header, Mask, VelocityCommand
 from common.service import Service
 from services.control.policy import Observation, Policy, PolicyConfig
 
@@ -35,6 +35,8 @@ class Control:
         self.info_sub = bus.latest("camera_info", CameraInfo)
         self.goal_sub = bus.latest("goal", Goal)
         self.clock_sub = bus.latest("clock", Header)
+        self.stereo_sub = bus.latest("stereo_depth", DepthImage)
+        self.stereo = None
         self.pub = bus.command("command")
         self.gps = self.att = self.goal = None
         self.origin = None  # (lat, lon): local ENU frame anchored at the first fix, z = metres AMSL
@@ -62,6 +64,8 @@ class Control:
             self.gps = g
             if self.origin is None:
                 self.origin = (g.lat_deg, g.lon_deg)
+        if (sd := self.stereo_sub.poll()) is not None:
+            self.stereo = sd
         if (a := self.att_sub.poll()) is not None:
             self.att = a
             self.yaw_rates.append((a.header.stamp_ns, a.yaw_rate_frd))
@@ -135,7 +139,7 @@ class Control:
         g = self.gps
         flow_px, flow_yaw = self._flow_per_frame(flow)
         goal_enu = None if self.goal is None else self._enu(self.goal.lat_deg, self.goal.lon_deg, self.goal.alt_amsl)
-        obs = Observation(mask=mask.probabilities(), flow=flow_px, flow_yaw_rate=flow_yaw,
+        obs = Observation(mask=mask.probabilities(), flow=flow_px, flow_yaw_rate=flow_yaw, depth_m=self._stereo_for(seq),
                           boc_distance_m=mask.boc_distance_m, track_id=mask.track_id,
                           position_enu=self._enu(g.lat_deg, g.lon_deg, g.alt_amsl), yaw_enu=self.att.yaw_enu_rad,
                           velocity_enu=ned_to_enu(g.vel_ned), goal_enu=goal_enu,
@@ -147,6 +151,13 @@ class Control:
             self.svc.counters.time_ms("cem", float(d.diagnostics["cem_ms"]))
         self.last_cmd = np.asarray(d.command, float)
         self._send(self.last_cmd, d.mode, False, seq, stamp)
+
+    def _stereo_for(self, seq: int) -> np.ndarray | None:
+        """The stereo frame of this camera frame, if fresh (only depth_reactive reads it)."""
+        sd = self.stereo
+        if sd is None or self.svc.clock.age_s(sd.header.stamp_ns) > self.stale_s:
+            return None
+        return sd.data.astype(np.float32)
 
     def _flow_per_frame(self, flow: FlowField) -> tuple[np.ndarray | None, float | None]:
         """Flow rescaled to one frame period, and the measured mean yaw rate over its interval.

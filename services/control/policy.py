@@ -29,14 +29,14 @@ import numpy as np
 
 from common.camera import Intrinsics
 from common.geometry import enu_to_body_frd, wrap_pi
-from services.control.baselines import FlowBalancer
+from services.control.baselines import FlowBalancer, depth_reactive
 from services.control.cem import CEM, CEMConfig
 from services.control.flow_depth import INV_DEPTH_PRIOR, inverse_depth_from_flow
 from services.control.interaction import InteractionQuadratic
 from services.control.radial import radial_flow
 
 MODES = ("idle", "goal", "avoid", "arrived")
-METHODS = ("fsvs", "flow_balance", "radial_flow_balance")
+METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
 
 
 @dataclass
@@ -80,6 +80,11 @@ class PolicyConfig:
     fb_derotate: bool = True  # subtract the known yaw flow before balancing (else it feeds back)
     rfb_gain: float = 7.5  # radial_flow_balance k
     rfb_speed: float = 1.5  # radial_flow_balance forward speed, m/s
+    # depth_reactive: the short-range stereo stand-in; it triggers on its own sensor, not the mask
+    dr_range: float = 10.0  # m, the sensor's range (what it reports for "nothing")
+    dr_stop: float = 2.0  # m, no forward motion with anything nearer
+    dr_speed: float = 1.0  # m/s forward when the way is clear of near returns
+    dr_gain: float = 1.0  # rad/s per unit of closeness asymmetry
 
 
 @dataclass
@@ -95,6 +100,7 @@ class Observation:
     goal_radius: float = 2.0
     last_command: np.ndarray | None = None  # (4,) FRD [vx, vy, vz, yaw_rate]
     flow_yaw_rate: float | None = None  # measured mean yaw rate (FRD) over the flow interval, if known
+    depth_m: np.ndarray | None = None  # short-range stereo depth (m), for depth_reactive only
 
 
 @dataclass
@@ -275,6 +281,20 @@ class Policy:
         return v
 
     # ------------------------------------------------------------------ step
+    def _depth_reactive_step(self, obs: Observation, d_h: float, diag: dict) -> Decision:
+        """depth_reactive: avoid while the stereo sensor has a return in range, else goal mode."""
+        c = self.cfg
+        goal_cmd, err = self._goal_command(obs, d_h)
+        diag["heading_error"] = err
+        if obs.depth_m is None:
+            return Decision(goal_cmd, "goal", diag)
+        seen, vx, yaw = depth_reactive(obs.depth_m, c.dr_range, c.dr_stop, c.dr_speed, c.dr_gain,
+                                       self.max_speed[3], tie_sign=-err)
+        self.engaged = seen
+        if not seen:
+            return Decision(goal_cmd, "goal", diag)
+        return Decision(np.array([vx, 0.0, self._vz_hold(obs), yaw]), "avoid", diag)
+
     def step(self, obs: Observation) -> Decision:
         area, centre_cov = self._mask_stats(obs.mask)
         diag = {"method": self.cfg.method, "mask_area": area, "centre_cov": centre_cov, "loss": None, "cem_ms": 0.0}
@@ -289,6 +309,8 @@ class Policy:
                 self.engaged, self.engaged_track = False, None
                 return Decision(np.zeros(4), "arrived", diag)
 
+            if self.cfg.method == "depth_reactive":
+                return self._depth_reactive_step(obs, d_h, diag)
             boc = obs.boc_distance_m
             ignored = boc is not None and boc > d_h
             diag["boc_ignored"] = ignored
