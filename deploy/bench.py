@@ -74,7 +74,9 @@ def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict) ->
     suites = sorted({suite_of(s) for s in scenes})
     by = {(r["scene"], r["method"]): r for r in runs}
     lines = ["# Benchmark", "", f"Perception `{cfg['perception']}`, cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
-             f"{len(scenes)} scenes x {len(methods)} methods, wall {cfg['wall_time_s']:.0f} s with {cfg['jobs']} jobs.",
+             f"{len(scenes)} scenes x {len(methods)} methods, wall {cfg['wall_time_s']:.0f} s with {cfg['jobs']} jobs "
+             f"(flights alone would take {cfg['flight_wall_time_sum_s']:.0f} s one after another: "
+             f"x{cfg['parallel_speedup']}).",
              "", "## Success rate", "", "| method | " + " | ".join(suites) + " | total |",
              "|---|" + "---|" * (len(suites) + 1)]
     for m in methods:
@@ -159,8 +161,10 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
     wall = time.monotonic() - t0
     runs.sort(key=lambda r: (r["scene"], methods.index(r["method"])))
     summary = summarise(runs, methods)
+    serial = sum(r["wall_time_s"] or 0.0 for r in runs)  # flight wall time as if run one after another
     cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods,
-           "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1)}
+           "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1),
+           "flight_wall_time_sum_s": round(serial, 1), "parallel_speedup": round(serial / wall, 2) if wall else None}
     (out / "results.json").write_text(json.dumps({"runs": runs, "summary": summary, "config": cfg}, indent=2))
     (out / "report.md").write_text(report_md(runs, methods, summary, cfg))
     for p in scenes:
@@ -168,4 +172,4 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
         trajs = {m: read_trajectory(out / m / n / "trajectory.csv") for m in methods}
         plot_scene(load_scene(p), trajs, {r["method"]: r for r in runs if r["scene"] == n}, frames.get(n, []),
                    out / "plots" / f"{n}.png")
-    return {"summary": summary, "wall_time_s": wall}
+    return {"summary": summary, "wall_time_s": wall, "parallel_speedup": cfg["parallel_speedup"]}

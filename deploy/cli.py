@@ -67,7 +67,8 @@ def _bench(args, cfg) -> int:
     for m, v in res["summary"].items():
         print(f"{m}: {v['success']}/{v['total']} success, median min dist {v['median_min_dist_m']} m, "
               f"median length {v['median_traj_length_m']} m")
-    print(f"wall {res['wall_time_s']:.0f} s with {args.jobs} jobs; report in {Path(args.out) / 'report.md'}")
+    print(f"wall {res['wall_time_s']:.0f} s with {args.jobs} jobs (x{res['parallel_speedup']} over the flights one "
+          f"after another); report in {Path(args.out) / 'report.md'}")
     return 0
 
 
@@ -113,7 +114,7 @@ def main(argv=None) -> int:
     b = sub.add_parser("bench", help="fly every scene with every method; results.json, report.md, plots/")
     b.add_argument("--scenes", nargs="+", required=True, help="scene files or folders of them")
     b.add_argument("--methods", default="fsvs,flow_balance,radial_flow_balance",
-                   help="comma-separated: fsvs, flow_balance, radial_flow_balance")
+                   help="comma-separated: fsvs, flow_balance, radial_flow_balance, depth_reactive")
     b.add_argument("--perception", default="oracle", choices=["oracle"], help="mask backend")
     b.add_argument("--speed", type=float, default=2.0, help="cruise speed [m/s]")
     b.add_argument("--seed", type=int, default=0)
