@@ -24,6 +24,10 @@ class Clock:
         self._sim_ns = stamp_ns
         return True
 
+    def reset(self) -> None:
+        """A new episode: lockstep time starts again at 0."""
+        self._sim_ns = 0
+
     def now_ns(self) -> int:
         return self._sim_ns if self.lockstep else time.time_ns()
 

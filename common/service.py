@@ -9,7 +9,7 @@ from common import config, keys
 from common.bus import Bus
 from common.clock import Clock
 from common.log import Counters, setup
-from common.messages import Header, Stats, encode
+from common.messages import Header, SimEvent, Stats, encode
 
 
 def _settings_help(section: str | None) -> str:
@@ -39,6 +39,7 @@ class Service:
         self.clock = Clock(cfg["timing"]["mode"])
         self.bus = Bus(cfg, name, self.counters)
         self.running = True
+        self._events = self.bus.queue("launcher_event", SimEvent, 16)
         self._stats_q = self.bus.session.declare_queryable(keys.stats(cfg["vehicle"], name), self._answer_stats)
         signal.signal(signal.SIGTERM, self._stop)
         signal.signal(signal.SIGINT, self._stop)
@@ -52,7 +53,20 @@ class Service:
     def _stop(self, *_):
         self.running = False
 
-    def spin(self, step, idle_s: float = 0.001, status_every_s: float = 10.0) -> None:
+    def _handle_events(self, reset) -> None:
+        """A launcher 'reset' starts a new episode without restarting the process (bench reuse)."""
+        for ev in self._events.drain():
+            if ev.event != "reset" or reset is None or self.name not in ev.result.get("targets", [self.name]):
+                continue
+            try:
+                self.clock.reset()
+                reset(ev.result)
+                self.counters.inc("resets")
+                self.log.info("reset for %s", ev.result.get("scene", "?"))
+            except Exception as e:  # a bad reset must not kill the service: count it, stay up
+                self.counters.reject("reset", f"{type(e).__name__}: {e}")
+
+    def spin(self, step, idle_s: float = 0.001, status_every_s: float = 10.0, reset=None) -> None:
         """Call step() until stopped; sleep idle_s whenever it reports it had nothing to do."""
         self.bus.announce()
         self.log.info("up (vehicle %s, router %s, %s)", self.cfg["vehicle"], self.cfg["zenoh"]["router"],
@@ -60,6 +74,7 @@ class Service:
         last_status = time.monotonic()
         try:
             while self.running:
+                self._handle_events(reset)
                 try:
                     busy = step()
                 except Exception as e:  # a bug or an input no check foresaw: count it, keep serving
@@ -80,4 +95,4 @@ def main(name: str, module: str, description: str, make_node, argv=None, extra=N
     cfg, args = parse(module, description, argv, extra, section={"sim_bridge": "sim"}.get(name, name))
     svc = Service(name, cfg)
     node = make_node(svc, args)
-    svc.spin(node.step)
+    svc.spin(node.step, reset=getattr(node, "reset", None))

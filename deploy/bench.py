@@ -1,17 +1,19 @@
 """`skyservo bench`: every (scene, method) pair flown through the whole stack, judged, tabled, plotted.
 
 The method is a setting of the control service (control.policy.method), so every method runs the
-same services, sensors and vehicle. Each run gets its own stack (own router port and vehicle id),
-so `--jobs N` stacks fly side by side without cross-talk.
+same services, sensors and vehicle. Each job starts one stack (own router port and vehicle id, so
+`--jobs N` stacks fly side by side without cross-talk) and resets it between runs: new scene,
+output folder and method in the running processes, replaying exactly like a fresh start.
 """
 from __future__ import annotations
 
 import copy
 import json
+import queue
 import statistics
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from tqdm import tqdm
@@ -37,14 +39,15 @@ def run_config(base: dict, method: str, perception: str, speed: float, seed: int
     return cfg
 
 
-def fly_one(cfg: dict, scene_path: Path, out_dir: Path, keep_frames: bool) -> tuple[dict, list]:
-    scene = load_scene(scene_path)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with Stack(cfg, scene_path, out_dir) as stack:
-        rec = FrameRecorder(stack.session, cfg["vehicle"], every=5) if keep_frames else None
-        result = stack.fly(scene, on_done_timeout_s=1800, observer=rec.poll if rec else None)
+def fly_one(stack: Stack, scene_path: Path, keep_frames: bool) -> tuple[dict, list]:
+    """One episode on a stack that has been reset to this scene."""
+    rec = FrameRecorder(stack.session, stack.cfg["vehicle"], every=5) if keep_frames else None
+    try:
+        result = stack.fly(load_scene(scene_path), on_done_timeout_s=1800, observer=rec.poll if rec else None)
+    finally:
         if rec:
             rec.poll()
+            rec.close()
     return result, (rec.pairs if rec else [])
 
 
@@ -142,21 +145,35 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
     t0 = time.monotonic()
     bar = tqdm(total=len(tasks), unit="run", desc="bench")
 
-    def task(i, p, m):
-        cfg = run_config(base_cfg, m, perception, speed, seed, i)
-        result, pairs = fly_one(cfg, p, out / m / names[p], keep_frames=(m == "fsvs"))
-        return p, m, result, pairs
+    todo: queue.Queue = queue.Queue()
+    for t in tasks:
+        todo.put(t)
+
+    def worker(j: int) -> None:
+        """One stack per job, started once; every run is a reset of it (scene, output folder, method)."""
+        first_method = tasks[0][1]
+        stack = Stack(run_config(base_cfg, first_method, perception, speed, seed, j), scenes[0],
+                      out / "_stacks" / f"job{j}").start()
+        try:
+            while True:
+                try:
+                    p, m = todo.get_nowait()
+                except queue.Empty:
+                    return
+                stack.reset(p, out / m / names[p], policy={"method": m, "cruise_speed": speed})
+                result, pairs = fly_one(stack, p, keep_frames=(m == "fsvs"))
+                with lock:
+                    runs.append({k: result.get(k) for k in RUN_KEYS} | {"scene": names[p], "method": m})
+                    if pairs:
+                        frames[names[p]] = pairs
+                    bar.update(1)
+                    bar.set_postfix_str(f"success {sum(r['success'] for r in runs)}/{len(runs)}")
+        finally:
+            stack.stop()
 
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(task, i, p, m) for i, (p, m) in enumerate(tasks)]
-        for f in as_completed(futures):
-            p, m, result, pairs = f.result()
-            with lock:
-                runs.append({k: result.get(k) for k in RUN_KEYS} | {"scene": names[p], "method": m})
-                if pairs:
-                    frames[names[p]] = pairs
-                bar.update(1)
-                bar.set_postfix_str(f"success {sum(r['success'] for r in runs)}/{len(runs)}")
+        for f in [pool.submit(worker, j) for j in range(min(jobs, len(tasks)))]:
+            f.result()
     bar.close()
     wall = time.monotonic() - t0
     runs.sort(key=lambda r: (r["scene"], methods.index(r["method"])))

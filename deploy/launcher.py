@@ -49,6 +49,7 @@ class Stack:
         self.procs: dict[str, subprocess.Popen] = {}
         self.session: zenoh.Session | None = None
         self._done = None
+        self._resets = 0
         self._logs = []
 
     def _env(self) -> dict:
@@ -133,8 +134,7 @@ class Stack:
                 break
             if time.monotonic() > deadline:
                 raise RuntimeError("control did not take the goal")
-        self.session.put(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]),
-                                                                     event="start")))
+        self._event("start", {})
 
     def fly(self, scene, on_done_timeout_s: float, observer=None) -> dict:
         """begin(), then wait for the sim's result; observer() is called between polls."""
@@ -172,6 +172,35 @@ class Stack:
                     continue
                 out[st.service] = {"counters": st.counters, "timings": st.timings}
         return out
+
+    def _event(self, event: str, payload: dict) -> None:
+        self.session.put(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]),
+                                                                     event=event, result=payload)))
+
+    def _await_resets(self, services, n: int, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            stats = self.stats(0.5)
+            late = [s for s in services if stats.get(s, {}).get("counters", {}).get("resets", 0) < n]
+            if not late:
+                return
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"no reset from {late} within {timeout_s:.0f} s")
+            time.sleep(0.05)
+
+    def reset(self, scene, out_dir, policy: dict | None = None, timeout_s: float = 60.0) -> None:
+        """Next episode in the running processes: the sim loads `scene` first (perception then asks
+        it for the new buildings), then every other service starts afresh, control with `policy`."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        n = self._resets + 1
+        self._event("reset", {"scene": str(scene), "out": str(out), "targets": ["sim_bridge"]})
+        self._await_resets(["sim_bridge"], n, timeout_s)
+        others = [s for s in self.services if s != "sim_bridge"]
+        self._event("reset", {"policy": policy or {}, "targets": others})
+        self._await_resets(others, n, timeout_s)
+        self._resets = n
+        self.scene = scene
 
     def kill(self, name: str) -> None:
         self.procs[name].send_signal(signal.SIGKILL)

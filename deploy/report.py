@@ -27,6 +27,10 @@ class FrameRecorder:
         self.pairs: list[tuple[int, np.ndarray, np.ndarray]] = []
         self.commands: list[tuple] = []
 
+    def close(self) -> None:
+        for sub in (self._img, self._mask, self._cmd):
+            sub.undeclare()
+
     def write_commands(self, path: Path) -> None:
         with open(path, "w") as f:
             f.write("seq,mode,failsafe,vx,vy,vz,yaw_rate\n")

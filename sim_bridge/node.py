@@ -40,36 +40,45 @@ class Sim:
         self.svc = svc
         cfg = svc.cfg
         sc = cfg["sim"]
-        self.scene = load_scene(scene_path)
-        self.out_dir = Path(out_dir) if out_dir else None
         self.frame_dt = float(cfg["timing"]["frame_period_s"])
         self.lockstep_timeout_s = float(sc["lockstep_timeout_s"])
         self.gps_noise_m = float(sc["gps_noise_m"])
-        self.rng = np.random.default_rng(sc["seed"])
-        self.world = World(self.scene, seed=sc["seed"])
         cam = cfg["camera"]
         self.intr = Intrinsics.from_hfov(cam["width"], cam["height"], cam["hfov_deg"])
         self.camera = Camera(self.intr)
-        self.vehicle = Vehicle(np.array(self.scene.start.position, float), self.scene.start.yaw_rad, tau=sc["tau_s"])
-        self.episode = Episode(self.scene, self.world)
+        self.world = None
+        self._load(scene_path, out_dir)
         bus = svc.bus
         self.pubs = {t: bus.stream(t) for t in ("image", "camera_info", "gps", "attitude", "clock", "odometry",
                                                 "depth", "labels", "stereo_depth")}
         self.event_pub = bus.command("sim_event")
         self.setpoints = bus.queue("setpoint", VelocityCommand, 64)
         self.launcher = bus.queue("launcher_event", SimEvent, 8)
-        info = encode(scene_info(self.scene, bus.vehicle))
-        self._queryable = bus.session.declare_queryable(bus.key("scene"), lambda q: q.reply(q.key_expr, info))
-        self.started = False
-        self.finished = False
+        self._queryable = bus.session.declare_queryable(bus.key("scene"),
+                                                        lambda q: q.reply(q.key_expr, self._scene_info))
         self.autostart = autostart
-        self.seq = 0
-        self.t = 0.0
-        self.misses = 0
-        self.status = "running"
+
+    def _load(self, scene_path: str, out_dir: str | None) -> None:
+        """Everything an episode owns, from scratch: a reset replays exactly like a fresh process."""
+        sc = self.svc.cfg["sim"]
+        self.scene = load_scene(scene_path)
+        self.out_dir = Path(out_dir) if out_dir else None
+        self.rng = np.random.default_rng(sc["seed"])
+        if self.world is not None:
+            self.world.close()
+        self.world = World(self.scene, seed=sc["seed"])
+        self.vehicle = Vehicle(np.array(self.scene.start.position, float), self.scene.start.yaw_rad, tau=sc["tau_s"])
+        self.episode = Episode(self.scene, self.world)
+        self._scene_info = encode(scene_info(self.scene, self.svc.bus.vehicle))
+        self.started = self.finished = False
+        self.seq, self.t, self.misses, self.status = 0, 0.0, 0, "running"
         self._latest: VelocityCommand | None = None
-        self._latest_wall = 0.0
-        self._wall_start = 0.0
+        self._latest_wall = self._wall_start = 0.0
+
+    def reset(self, payload: dict) -> None:
+        """Launcher reset: a new scene (and output folder) in this process."""
+        self._load(payload["scene"], payload.get("out"))
+        self.setpoints.drain()  # answers to the last episode's frames
 
     def _stamp_ns(self) -> int:
         return time.time_ns() if not self.svc.clock.lockstep else int(round(self.t * 1e9))

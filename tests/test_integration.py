@@ -34,14 +34,21 @@ def test_lockstep_flight_reaches_goal(name, tmp_path):
     assert (tmp_path / "trajectory.csv").read_text().startswith("t,x,y,z,yaw\n")
 
 
-def test_lockstep_replay_is_identical(tmp_path):
-    """Lockstep + seed: the same scene gives the same trajectory, however busy the machine is."""
-    scene_path = SCENES / "head_on.yaml"
-    for run in ("a", "b"):
-        with Stack(stack_config("lockstep"), scene_path, tmp_path / run) as stack:
-            stack.fly(load_scene(scene_path), on_done_timeout_s=240)
-    a, b = ((tmp_path / r / "trajectory.csv").read_text() for r in ("a", "b"))
-    assert len(a.splitlines()) > 100 and a == b
+def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
+    """Lockstep + seed: the same scene gives the same trajectory, however busy the machine is, and a
+    stack reset to it in running processes (after another scene and method) flies it like a fresh one."""
+    head_on, empty = SCENES / "head_on.yaml", SCENES / "empty.yaml"
+    with Stack(stack_config("lockstep"), head_on, tmp_path / "a") as stack:
+        stack.fly(load_scene(head_on), on_done_timeout_s=240)
+        stack.reset(empty, tmp_path / "b", policy={"method": "radial_flow_balance"})
+        r_empty = stack.fly(load_scene(empty), on_done_timeout_s=240)
+        stack.reset(head_on, tmp_path / "c", policy={"method": "fsvs"})
+        stack.fly(load_scene(head_on), on_done_timeout_s=240)
+        stats = stack.stats()
+    assert r_empty["success"] and r_empty["scene"] == "empty"
+    assert all(stats[s]["counters"]["resets"] == 2 for s in stats)
+    a, c = ((tmp_path / r / "trajectory.csv").read_text() for r in ("a", "c"))
+    assert len(a.splitlines()) > 100 and a == c
 
 
 def _flying(stack, odo: Tap, min_speed=1.0, timeout_s=30.0):

@@ -36,9 +36,11 @@ class Control:
         self.goal_sub = bus.latest("goal", Goal)
         self.clock_sub = bus.latest("clock", Header)
         self.stereo_sub = bus.latest("stereo_depth", DepthImage)
-        self.stereo = None
         self.pub = bus.command("command")
-        self.gps = self.att = self.goal = None
+        self._new_episode()
+
+    def _new_episode(self) -> None:
+        self.gps = self.att = self.goal = self.stereo = None
         self.origin = None  # (lat, lon): local ENU frame anchored at the first fix, z = metres AMSL
         self.policy: Policy | None = None
         self.intr: Intrinsics | None = None
@@ -50,6 +52,15 @@ class Control:
         self.last_cmd = None
         self._last_failsafe = 0.0
         self.yaw_rates: collections.deque = collections.deque(maxlen=64)  # (stamp_ns, measured yaw rate)
+
+    def reset(self, payload: dict) -> None:
+        """New episode; payload["policy"] overrides policy settings (the bench switches methods so)."""
+        cfg = {**self.svc.cfg["control"]["policy"], **payload.get("policy", {})}
+        self.policy_cfg = PolicyConfig(**cfg)
+        for sub in (self.masks, self.flows, self.gps_sub, self.att_sub, self.info_sub, self.goal_sub, self.clock_sub,
+                    self.stereo_sub):
+            sub.drain()
+        self._new_episode()
 
     def _poll_inputs(self) -> None:
         clock = self.svc.clock

@@ -40,16 +40,26 @@ class Perception:
         self.flow = FlowEstimator(pc["flow_preset"])
         if pc["mask_backend"] != "oracle":
             raise ValueError(f"unknown mask backend {pc['mask_backend']!r} (available: oracle)")
-        scene = fetch_scene(svc)
-        svc.log.info("oracle mask on scene %r (%d buildings)", scene.name, len(scene.buildings))
-        self.masker = OracleMask(scene.buildings, pc["corridor_half_width_m"], pc["corridor_half_height_m"],
-                                 pc["corridor_range_m"])
-        self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
-        self._prev: Image | None = None
+        self._new_episode()
         # lockstep: the sim waits for us anyway, so a slow machine must not turn into missing masks
         self.truth_wait_s = svc.cfg["sim"]["lockstep_timeout_s"] if svc.clock.lockstep else 0.1
         cam = svc.cfg["camera"]
         self.shape = (int(cam["height"]), int(cam["width"]))
+
+    def _new_episode(self) -> None:
+        pc = self.svc.cfg["perception"]
+        scene = fetch_scene(self.svc)
+        self.svc.log.info("oracle mask on scene %r (%d buildings)", scene.name, len(scene.buildings))
+        self.masker = OracleMask(scene.buildings, pc["corridor_half_width_m"], pc["corridor_half_height_m"],
+                                 pc["corridor_range_m"])
+        self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
+        self._prev: Image | None = None
+        self.flow.reset()
+
+    def reset(self, payload: dict) -> None:
+        for sub in (self.images, self.odometry, self.labels):
+            sub.drain()
+        self._new_episode()  # the sim has reloaded before the launcher asks us: its scene answers now
 
     def _drain_truth(self) -> None:
         for name, sub in (("odometry", self.odometry), ("labels", self.labels)):

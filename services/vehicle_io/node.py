@@ -18,11 +18,19 @@ class VehicleIO:
         self.svc = svc
         c = svc.cfg["vehicle_io"]
         self.limits = Limits.from_config(c)
-        self.watchdog = Watchdog(c["watchdog_s"])
         self.commands = svc.bus.queue("command", VelocityCommand, 64)
         self.clock_sub = svc.bus.latest("clock", Header)
         self.status_pub = svc.bus.stream("vehicle_status")
         self.backend = make_backend(c["backend"], svc.bus)
+        self._new_episode()
+
+    def reset(self, payload: dict) -> None:
+        self.commands.drain()
+        self.clock_sub.drain()
+        self._new_episode()
+
+    def _new_episode(self) -> None:
+        self.watchdog = Watchdog(self.svc.cfg["vehicle_io"]["watchdog_s"])
         self.failsafe = True  # nothing commanded yet: hold position
         self.mode = "hover"
         self.last_seq = -1
