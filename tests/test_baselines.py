@@ -6,10 +6,11 @@ from common.camera import Intrinsics
 from services.control.baselines import (FlowBalancer, balance_law, balance_yaw_rate, derotate, half_magnitudes,
                                         half_slices, radial_balance_yaw_rate)
 from services.control.interaction import interaction_matrix, yaw_flow
-from services.control.policy import METHODS, Observation, Policy, PolicyConfig
+from services.control.policy import METHODS, Policy, PolicyConfig
+from services.control.radial import radial_flow
+from tests.test_control_core import obs  # the one Observation builder of the policy tests
 
 MASK_METHODS = [m for m in METHODS if m != "depth_reactive"]  # depth_reactive triggers on its own sensor
-from services.control.radial import radial_flow
 
 SMALL = Intrinsics.from_hfov(160, 120, 90.0)
 DT = 0.1
@@ -31,14 +32,6 @@ def half_mask(side, intr=SMALL):
     else:
         m[:, : intr.w // 2] = 1
     return m
-
-
-def obs(mask=None, **kw):
-    d = dict(mask=mask, flow=None, boc_distance_m=None, track_id=1, position_enu=np.array([0.0, 0.0, 30.0]),
-             yaw_enu=0.0, velocity_enu=np.array([2.0, 0.0, 0.0]), goal_enu=np.array([100.0, 0.0, 30.0]),
-             goal_radius=2.0, last_command=np.array([2.0, 0.0, 0.0, 0.0]))
-    d.update(kw)
-    return Observation(**d)
 
 
 # ---------------------------------------------------------------- pure laws
