@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import time
 
@@ -39,6 +40,7 @@ class Service:
         self.clock = Clock(cfg["timing"]["mode"])
         self.bus = Bus(cfg, name, self.counters)
         self.running = True
+        self._parent = os.getppid()  # a launcher that dies, even by SIGKILL, must not leave us flying
         self._events = self.bus.queue("launcher_event", SimEvent, 16)
         self._stats_q = self.bus.session.declare_queryable(keys.stats(cfg["vehicle"], name), self._answer_stats)
         signal.signal(signal.SIGTERM, self._stop)
@@ -82,6 +84,9 @@ class Service:
                     busy = False
                 if not busy:
                     time.sleep(idle_s)
+                if os.getppid() != self._parent:
+                    self.log.warning("parent process %d is gone: stopping", self._parent)
+                    break
                 if time.monotonic() - last_status > status_every_s:
                     last_status = time.monotonic()
                     self.log.info("counters %s", self.counters.as_dict())

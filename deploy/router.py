@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import threading
 
@@ -20,7 +21,10 @@ def main(argv=None):
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     session = zenoh.open(router_config(args.listen))
     print(f"router {session.info.zid()} listening on {args.listen}", flush=True)
-    stop.wait()
+    parent = os.getppid()
+    while not stop.wait(1.0):
+        if os.getppid() != parent:  # the launcher is gone: nobody will stop us
+            break
     session.close()
 
 

@@ -1,4 +1,5 @@
 """All services as separate processes through a real router on a free loopback port."""
+import textwrap
 import time
 from pathlib import Path
 
@@ -146,3 +147,46 @@ def test_lockstep_dead_control_makes_sim_hover(tmp_path):
         assert last is not None, "sim stopped stepping without setpoints"
         assert stack.stats()["sim_bridge"]["counters"].get("missed_setpoints", 0) >= misses0 + 5
         assert ((last[1].position_enu - pos0) ** 2).sum() ** 0.5 < 0.05
+
+
+def test_children_stop_when_the_launcher_is_killed(tmp_path):
+    """A launcher that dies by SIGKILL cannot stop its children: they notice and stop themselves."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from deploy.launcher import free_port
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    launcher = textwrap.dedent(f"""
+        import os, subprocess, sys, time
+        env = dict(os.environ, SKYSERVO_ROUTER="{ep}", SKYSERVO_VEHICLE="orphan")
+        quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        r = subprocess.Popen([sys.executable, "-m", "deploy.router", "--listen", "{ep}"], **quiet)
+        time.sleep(1.5)
+        v = subprocess.Popen([sys.executable, "-m", "services.vehicle_io"], env=env, **quiet)
+        print(r.pid, v.pid, flush=True)
+        time.sleep(120)
+    """)
+    parent = subprocess.Popen([sys.executable, "-c", launcher], stdout=subprocess.PIPE, text=True,
+                              cwd=Path(__file__).resolve().parents[1])
+    pids = [int(x) for x in parent.stdout.readline().split()]
+    time.sleep(3.0)  # vehicle_io is up and spinning
+    assert all(_alive(p) for p in pids)
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and any(_alive(p) for p in pids):
+        time.sleep(0.1)
+    left = [p for p in pids if _alive(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, "children outlived their launcher"
+
+
+def _alive(pid: int) -> bool:
+    """Running and not a zombie (an orphan's zombie is reaped by init)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1][0] != "Z"
+    except (FileNotFoundError, IndexError):
+        return False
