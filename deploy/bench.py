@@ -95,8 +95,10 @@ def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict) ->
         cells = []
         for m in methods:
             r = by.get((s, m))
-            if r is None or not r["success"]:
-                cells.append("x" if r is None or not r["collided"] else "x (collision)")
+            if r is None:
+                cells.append("not run")
+            elif not r["success"]:
+                cells.append("x (collision)" if r["collided"] else "x")
             else:
                 md = "-" if r["min_dist_m"] is None else f"{r['min_dist_m']:.1f}"
                 cells.append(f"{md} / {r['traj_length_m']:.0f}")
@@ -131,6 +133,39 @@ def plot_scene(scene, trajs: dict, runs: dict, frames: list, path: Path) -> None
             a.axis("off")
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+def write_outputs(out: Path, scenes: list[Path], methods: list[str], runs: list[dict], frames: dict,
+                  cfg: dict) -> dict:
+    """results.json, report.md and plots/ from the runs; returns the summary."""
+    names = {p: load_scene(p).name for p in scenes}
+    runs.sort(key=lambda r: (r["scene"], methods.index(r["method"])))
+    summary = summarise(runs, methods)
+    serial = sum(r["wall_time_s"] or 0.0 for r in runs)  # flight wall time as if run one after another
+    wall = cfg.get("wall_time_s")
+    cfg.update(flight_wall_time_sum_s=round(serial, 1), parallel_speedup=round(serial / wall, 2) if wall else None)
+    (out / "results.json").write_text(json.dumps({"runs": runs, "summary": summary, "config": cfg}, indent=2))
+    (out / "report.md").write_text(report_md(runs, methods, summary, cfg))
+    (out / "plots").mkdir(exist_ok=True)
+    for p in scenes:
+        n = names[p]
+        here = {r["method"]: r for r in runs if r["scene"] == n}
+        trajs = {m: read_trajectory(out / m / n / "trajectory.csv") for m in methods if m in here}
+        plot_scene(load_scene(p), trajs, here, frames.get(n, []), out / "plots" / f"{n}.png")
+    return summary
+
+
+def report_from_disk(out: Path, scenes: list[Path], methods: list[str], cfg: dict) -> dict:
+    """Rebuild the outputs from the per-run result.json files already in `out` (no filmstrips)."""
+    runs = []
+    for p in scenes:
+        n = load_scene(p).name
+        for m in methods:
+            f = out / m / n / "result.json"
+            if f.exists():
+                r = json.loads(f.read_text())
+                runs.append({k: r.get(k) for k in RUN_KEYS} | {"scene": n, "method": m})
+    return write_outputs(out, scenes, methods, runs, {}, cfg)
 
 
 def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception: str, speed: float, seed: int,
@@ -176,17 +211,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
             f.result()
     bar.close()
     wall = time.monotonic() - t0
-    runs.sort(key=lambda r: (r["scene"], methods.index(r["method"])))
-    summary = summarise(runs, methods)
-    serial = sum(r["wall_time_s"] or 0.0 for r in runs)  # flight wall time as if run one after another
     cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods,
-           "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1),
-           "flight_wall_time_sum_s": round(serial, 1), "parallel_speedup": round(serial / wall, 2) if wall else None}
-    (out / "results.json").write_text(json.dumps({"runs": runs, "summary": summary, "config": cfg}, indent=2))
-    (out / "report.md").write_text(report_md(runs, methods, summary, cfg))
-    for p in scenes:
-        n = names[p]
-        trajs = {m: read_trajectory(out / m / n / "trajectory.csv") for m in methods}
-        plot_scene(load_scene(p), trajs, {r["method"]: r for r in runs if r["scene"] == n}, frames.get(n, []),
-                   out / "plots" / f"{n}.png")
+           "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1)}
+    summary = write_outputs(out, scenes, methods, runs, frames, cfg)
     return {"summary": summary, "wall_time_s": wall, "parallel_speedup": cfg["parallel_speedup"]}

@@ -62,8 +62,16 @@ def _bench(args, cfg) -> int:
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise SystemExit(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
-    res = run_bench(cfg, scene_files(args.scenes), methods, args.perception, args.speed, args.seed, args.jobs,
-                    Path(args.out))
+    if args.report_only:
+        from deploy.bench import report_from_disk
+        summary = report_from_disk(Path(args.out), scene_files(args.scenes), methods,
+                                   {"perception": args.perception, "speed": args.speed, "seed": args.seed,
+                                    "jobs": args.jobs, "methods": methods, "scenes": args.scenes,
+                                    "wall_time_s": args.report_wall_s})
+        res = {"summary": summary, "wall_time_s": args.report_wall_s, "parallel_speedup": None}
+    else:
+        res = run_bench(cfg, scene_files(args.scenes), methods, args.perception, args.speed, args.seed, args.jobs,
+                        Path(args.out))
     for m, v in res["summary"].items():
         print(f"{m}: {v['success']}/{v['total']} success, median min dist {v['median_min_dist_m']} m, "
               f"median length {v['median_traj_length_m']} m")
@@ -120,6 +128,9 @@ def main(argv=None) -> int:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--jobs", type=int, default=1, help="stacks flying in parallel")
     b.add_argument("--out", default="out/bench")
+    b.add_argument("--report-only", action="store_true", help="rebuild results.json, report.md and plots from the "
+                   "runs already in --out (e.g. after an interrupted bench), flying nothing")
+    b.add_argument("--report-wall-s", type=float, default=0.0, help="with --report-only: the wall time to report")
     for p in (d, s, g, b):
         config.add_arguments(p)
     from deploy.scenes_cli import add_parser as add_scenes_parser
