@@ -52,7 +52,7 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
     assert len(a.splitlines()) > 100 and a == c
 
 
-def _flying(stack, odo: Tap, min_speed=1.0, timeout_s=30.0):
+def _flying(odo: Tap, min_speed=1.0, timeout_s=30.0):
     hit = odo.wait(lambda m: speed(m) > min_speed, timeout_s)
     assert hit is not None, "vehicle never got going"
 
@@ -72,6 +72,18 @@ def _send_bad_input(stack):
     put("camera_info", encode(CameraInfo(width=10**6, height=10**6, fx=1.0, fy=1.0, cx=0.0, cy=0.0)))
 
 
+def _kill_and_expect_hover(stack, victim: str, tap: Tap, odo: Tap, who: str, is_hover) -> None:
+    """Kill one service mid-flight: within 1 s (generous) `who` must command a hover, and the vehicle stop."""
+    t_kill = time.monotonic()
+    stack.kill(victim)
+    hover = tap.wait(is_hover, 5.0)
+    assert hover is not None, f"no failsafe hover from {who} after {victim} died"
+    latency = hover[0] - t_kill
+    print(f"\n{victim} killed -> {who} failsafe hover after {latency * 1e3:.0f} ms")
+    assert latency < 1.0
+    assert odo.wait(lambda m: speed(m) < 0.1, 5.0) is not None, "vehicle did not come to a hover"
+
+
 def test_realtime_dead_control_makes_vehicle_io_hover(tmp_path):
     scene_path = SCENES / "head_on.yaml"
     cfg = stack_config("realtime")
@@ -80,7 +92,7 @@ def test_realtime_dead_control_makes_vehicle_io_hover(tmp_path):
         setpoints = Tap(stack.session, cfg["vehicle"], "setpoint", VelocityCommand)
         status = Tap(stack.session, cfg["vehicle"], "vehicle_status", VehicleStatus)
         stack.begin(load_scene(scene_path))
-        _flying(stack, odo)
+        _flying(odo)
         _send_bad_input(stack)
         st = status.wait(lambda m: m.counters.get("rejected.command", 0) >= 5, 10.0)
         assert st is not None, "vehicle_io did not count the malformed commands"
@@ -91,14 +103,8 @@ def test_realtime_dead_control_makes_vehicle_io_hover(tmp_path):
         assert stats["vehicle_io"]["counters"].get("rejected.future_command", 0) >= 1
         assert all(p.poll() is None for p in stack.procs.values()), "a service died on bad input"
         assert setpoints.wait(lambda m: not m.failsafe and m.mode in ("goal", "avoid"), 10.0) is not None
-        t_kill = time.monotonic()
-        stack.kill("control")
-        hover = setpoints.wait(lambda m: m.failsafe and (m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0), 5.0)
-        assert hover is not None, "no failsafe hover after control died"
-        latency = hover[0] - t_kill
-        print(f"\ncontrol killed -> vehicle_io hover after {latency * 1e3:.0f} ms")
-        assert latency < 1.0
-        assert odo.wait(lambda m: speed(m) < 0.1, 5.0) is not None, "vehicle did not come to a hover"
+        _kill_and_expect_hover(stack, "control", setpoints, odo, "vehicle_io",
+                               lambda m: m.failsafe and (m.vx, m.vy, m.vz, m.yaw_rate) == (0, 0, 0, 0))
 
 
 def test_realtime_dead_perception_makes_control_hover(tmp_path):
@@ -109,19 +115,13 @@ def test_realtime_dead_perception_makes_control_hover(tmp_path):
         commands = Tap(stack.session, cfg["vehicle"], "command", VelocityCommand)
         masks = Tap(stack.session, cfg["vehicle"], "mask", Mask)
         stack.begin(load_scene(scene_path))
-        _flying(stack, odo)
-        t_kill = time.monotonic()
-        stack.kill("perception")
-        hover = commands.wait(lambda m: m.failsafe and m.mode == "failsafe", 5.0)
-        assert hover is not None, "control kept flying without a mask"
-        latency = hover[0] - t_kill
+        _flying(odo)
+        _kill_and_expect_hover(stack, "perception", commands, odo, "control",
+                               lambda m: m.failsafe and m.mode == "failsafe")
         masks.poll()
         n_masks = len(masks.items)
         time.sleep(0.5)
         assert len(masks.poll()) == n_masks, "masks still arriving: the failsafe was not for the dead perception"
-        print(f"\nperception killed -> control failsafe hover after {latency * 1e3:.0f} ms")
-        assert latency < 1.0
-        assert odo.wait(lambda m: speed(m) < 0.1, 5.0) is not None
 
 
 def test_lockstep_dead_control_makes_sim_hover(tmp_path):
@@ -131,7 +131,7 @@ def test_lockstep_dead_control_makes_sim_hover(tmp_path):
     with Stack(cfg, scene_path, tmp_path) as stack:
         odo = Tap(stack.session, cfg["vehicle"], "odometry", Odometry)
         stack.begin(load_scene(scene_path))
-        _flying(stack, odo)
+        _flying(odo)
         stack.kill("control")
         # the sim keeps stepping (frames keep coming) but the vehicle stops and stays put
         still = odo.wait(lambda m: speed(m) < 0.05, 20.0)
