@@ -1,4 +1,5 @@
 """All services as separate processes through a real router on a free loopback port."""
+import json
 import textwrap
 import time
 from pathlib import Path
@@ -39,7 +40,11 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
     """Lockstep + seed: the same scene gives the same trajectory, however busy the machine is, and a
     stack reset to it in running processes (after another scene and method) flies it like a fresh one."""
     head_on, empty = SCENES / "head_on.yaml", SCENES / "empty.yaml"
-    with Stack(stack_config("lockstep"), head_on, tmp_path / "a") as stack:
+    cfg = stack_config("lockstep")
+    # a missed setpoint hovers one frame and the replay diverges; a loaded CI machine can stall the
+    # cold first frame past the 2 s default, and the dead-peer timeout has its own test
+    cfg["sim"]["lockstep_timeout_s"] = 30.0
+    with Stack(cfg, head_on, tmp_path / "a") as stack:
         stack.fly(load_scene(head_on), on_done_timeout_s=240)
         stack.reset(empty, tmp_path / "b", policy={"method": "radial_flow_balance"})
         r_empty = stack.fly(load_scene(empty), on_done_timeout_s=240)
@@ -48,8 +53,15 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
         stats = stack.stats()
     assert r_empty["success"] and r_empty["scene"] == "empty"
     assert all(stats[s]["counters"]["resets"] == 2 for s in stats)
-    a, c = ((tmp_path / r / "trajectory.csv").read_text() for r in ("a", "c"))
-    assert len(a.splitlines()) > 100 and a == c
+    misses = {r: json.loads((tmp_path / r / "result.json").read_text())["missed_setpoints"] for r in "abc"}
+    assert misses == {"a": 0, "b": 0, "c": 0}
+    a, c = ((tmp_path / r / "trajectory.csv").read_text().splitlines() for r in ("a", "c"))
+    assert len(a) > 100
+    # compared line by line: a failing `a == c` on two long strings sends pytest into a minutes-long diff
+    first = next((i for i, (la, lc) in enumerate(zip(a, c)) if la != lc), None)
+    assert first is None and len(a) == len(c), (
+        f"replay differs from line {first} of {len(a)}/{len(c)}: {a[first] if first is not None else ''!r} vs "
+        f"{c[first] if first is not None else ''!r}")
 
 
 def _flying(odo: Tap, min_speed=1.0, timeout_s=30.0):
