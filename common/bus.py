@@ -1,7 +1,7 @@
 """Zenoh set-up in one place: the router, client sessions, QoS per kind of data, liveliness.
 
 Streams (frames, masks, flow, sensors) are latest-value: CongestionControl.DROP + express on
-the publisher, RingChannel(1) on the subscriber, so a slow consumer sees the newest sample
+the publisher, a one-sample inbox on the subscriber, so a slow consumer sees the newest sample
 and never a backlog. In lockstep, streams BLOCK instead: the sim waits for each answer, so no
 backlog can form, and a frame dropped under a burst would cost a timeout and make the
 result depend on the machine's speed. Commands are BLOCK with high priority: a setpoint is
@@ -10,8 +10,10 @@ Multicast scouting is off everywhere: parallel runs must never discover each oth
 """
 from __future__ import annotations
 
+import collections
 import json
 import struct
+import threading
 import time
 
 import zenoh
@@ -51,16 +53,39 @@ class Publisher:
         self._pub.put(payload, attachment=struct.pack("<q", time.time_ns()))
 
 
+class Inbox:
+    """Zenoh callback handler: keeps the newest `size` samples and wakes the service loop, which
+    then sleeps on one event instead of polling every subscription (that polling cost each idle
+    service 6 % of a core). A full inbox drops its oldest sample, counted, and never blocks
+    Zenoh's receive thread."""
+
+    def __init__(self, size: int, wake: threading.Event, counters: Counters, topic: str):
+        self._q: collections.deque = collections.deque(maxlen=size)
+        self._wake, self._counters, self._topic = wake, counters, topic
+
+    def __call__(self, sample) -> None:
+        if len(self._q) == self._q.maxlen:
+            self._counters.inc(f"dropped.{self._topic}")
+        self._q.append(sample)
+        self._wake.set()
+
+    def try_recv(self):
+        try:
+            return self._q.popleft()
+        except IndexError:
+            return None
+
+
 class Subscription:
     """Typed subscription; every payload that fails to decode is counted and logged, never raised."""
 
-    def __init__(self, sub: zenoh.Subscriber, cls: type, counters: Counters, topic: str):
-        self._sub, self.cls, self.counters, self.topic = sub, cls, counters, topic
+    def __init__(self, sub: zenoh.Subscriber, inbox: Inbox, cls: type, counters: Counters, topic: str):
+        self._sub, self._inbox, self.cls, self.counters, self.topic = sub, inbox, cls, counters, topic
 
     def poll(self):
         """Newest valid message, or None when nothing (valid) is waiting."""
         while True:
-            sample = self._sub.handler.try_recv()
+            sample = self._inbox.try_recv()
             if sample is None:
                 return None
             try:
@@ -92,6 +117,7 @@ class Bus:
         self.counters = counters
         self.lockstep = cfg["timing"]["mode"] == "lockstep"
         self.session = zenoh.open(client_config(cfg))
+        self.wake = threading.Event()
         self._token = None
 
     def key(self, topic: str) -> str:
@@ -111,12 +137,22 @@ class Bus:
             priority=zenoh.Priority.INTERACTIVE_HIGH, express=True))
 
     def latest(self, topic: str, cls: type) -> Subscription:
-        return Subscription(self.session.declare_subscriber(self.key(topic), zenoh.handlers.RingChannel(1)),
-                            cls, self.counters, topic)
+        return self._subscribe(topic, cls, 1)
 
     def queue(self, topic: str, cls: type, size: int = 256) -> Subscription:
-        return Subscription(self.session.declare_subscriber(self.key(topic), zenoh.handlers.FifoChannel(size)),
-                            cls, self.counters, topic)
+        return self._subscribe(topic, cls, size)
+
+    def _subscribe(self, topic: str, cls: type, size: int) -> Subscription:
+        inbox = Inbox(size, self.wake, self.counters, topic)
+        return Subscription(self.session.declare_subscriber(self.key(topic), inbox), inbox, cls, self.counters,
+                            topic)
+
+    def wait(self, timeout_s: float) -> bool:
+        """Sleep until a sample arrives on any subscription (or timeout_s). Poll after it returns:
+        a sample that arrives while the caller works sets the event again, so none is missed."""
+        woken = self.wake.wait(timeout_s)
+        self.wake.clear()
+        return woken
 
     def close(self) -> None:
         if self._token is not None:

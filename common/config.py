@@ -20,7 +20,10 @@ DEFAULTS: dict = {
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,
             "autostart": False, "tau_s": 0.3, "stereo_range_m": 10.0, "stereo_noise": 0.01, "stereo_decimate": 4},
     "perception": {"mask_backend": "oracle", "corridor_half_width_m": 4.0, "corridor_half_height_m": 3.0,
-                   "corridor_range_m": 80.0, "flow_preset": "medium"},
+                   "corridor_range_m": 80.0, "flow_preset": "medium",
+                   # OpenCV threads: the services share the cores, and a second DIS thread costs
+                   # 50 % more CPU for 20 % less latency (measured: 11.4 vs 7.5 ms CPU per frame)
+                   "threads": 1},
     # control.policy is open: its keys are the fields of services.control.policy.PolicyConfig
     "control": {"policy": {}},
     "vehicle_io": {"backend": "sim", "watchdog_s": 0.3, "max_vx": 3.0, "max_vy": 2.0, "max_vz": 1.0,

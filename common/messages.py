@@ -25,6 +25,14 @@ MAX_IMAGE_SIDE = 4096  # px; a camera model beyond this is a bug, and control wo
 MAX_PAYLOAD_BYTES = 8 * 1024 * 1024  # a 640x480 float16 flow field is 1.2 MB; anything near this is an attack or a bug
 
 
+def half(x: np.ndarray) -> np.ndarray:
+    """float16 for the wire. Values below float16's normal range are flushed to zero first: numpy
+    converts subnormals in software, and half of a DIS flow field is such noise (5 ms vs 0.6 ms)."""
+    x = np.array(x, np.float32)
+    x[np.abs(x) < np.float32(2.0 ** -14)] = 0.0
+    return x.astype(np.float16)
+
+
 class DecodeError(ValueError):
     """The one error decoding raises: the payload is not a valid message of the expected type."""
 

@@ -54,6 +54,7 @@ class Service:
 
     def _stop(self, *_):
         self.running = False
+        self.bus.wake.set()
 
     def _handle_events(self, reset) -> None:
         """A launcher 'reset' starts a new episode without restarting the process (bench reuse)."""
@@ -68,8 +69,9 @@ class Service:
             except Exception as e:  # a bad reset must not kill the service: count it, stay up
                 self.counters.reject("reset", f"{type(e).__name__}: {e}")
 
-    def spin(self, step, idle_s: float = 0.001, status_every_s: float = 10.0, reset=None) -> None:
-        """Call step() until stopped; sleep idle_s whenever it reports it had nothing to do."""
+    def spin(self, step, idle_s: float = 0.02, status_every_s: float = 10.0, reset=None) -> None:
+        """Call step() until stopped. When it had nothing to do, sleep until a sample arrives, or at
+        most idle_s: time-driven checks (watchdog, stale inputs) run at least that often."""
         self.bus.announce()
         self.log.info("up (vehicle %s, router %s, %s)", self.cfg["vehicle"], self.cfg["zenoh"]["router"],
                       self.cfg["timing"]["mode"])
@@ -83,7 +85,7 @@ class Service:
                     self.counters.reject("step_error", f"{type(e).__name__}: {e}")
                     busy = False
                 if not busy:
-                    time.sleep(idle_s)
+                    self.bus.wait(idle_s)
                 if os.getppid() != self._parent:
                     self.log.warning("parent process %d is gone: stopping", self._parent)
                     break

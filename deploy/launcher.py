@@ -124,13 +124,18 @@ class Stack:
         self.session.put(self.key("goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
 
     def begin(self, scene, goal_timeout_s: float = 10.0) -> None:
-        """Publish the goal, wait until control has it (its stats count it), then start the episode."""
+        """Publish the goal, wait until control has taken it, then start the episode.
+
+        Taken = control's goal count went up: the count survives resets, so "> 0" would let the
+        second episode start before control has its goal, and its first frames would hover."""
         if self._done is None:
             self._done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
+        goals = lambda: self.stats(0.5).get("control", {}).get("counters", {}).get("received.goal", 0)  # noqa: E731
+        before = goals() if "control" in self.services else 0
         deadline = time.monotonic() + goal_timeout_s
         while True:
             self.publish_goal(scene)
-            if "control" not in self.services or self.stats(0.5).get("control", {}).get("counters", {}).get("received.goal", 0) > 0:
+            if "control" not in self.services or goals() > before:
                 break
             if time.monotonic() > deadline:
                 raise RuntimeError("control did not take the goal")

@@ -74,4 +74,4 @@ def stereo_depth(depth_m: np.ndarray, rng: np.random.Generator, decimate: int = 
     d = depth_m[k // 2::k, k // 2::k].astype(np.float64)
     noisy = d + rng.normal(0.0, 1.0, d.shape) * noise * d * d
     # beyond range there is no match at all: the sensor reports its range, not a noisy guess
-    return np.where(d >= max_range, max_range, np.clip(noisy, 0.1, max_range)).astype(np.float16)
+    return np.where(d >= max_range, max_range, np.clip(noisy, 0.1, max_range)).astype(np.float16)  # >= 0.1: no subnormals

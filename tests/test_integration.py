@@ -53,6 +53,7 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
         stats = stack.stats()
     assert r_empty["success"] and r_empty["scene"] == "empty"
     assert all(stats[s]["counters"]["resets"] == 2 for s in stats)
+    assert stats["control"]["counters"].get("mode.idle", 0) == 0  # every episode began with its goal known
     misses = {r: json.loads((tmp_path / r / "result.json").read_text())["missed_setpoints"] for r in "abc"}
     assert misses == {"a": 0, "b": 0, "c": 0}
     a, c = ((tmp_path / r / "trajectory.csv").read_text().splitlines() for r in ("a", "c"))

@@ -121,3 +121,12 @@ def test_semantic_checks():
         decode(encode(m.Goal(radius_m=0.0)), m.Goal)
     with pytest.raises(DecodeError, match="positive"):
         decode(encode(m.CameraInfo(width=0, height=4, fx=1, fy=1)), m.CameraInfo)
+
+
+def test_half_flushes_subnormals_and_keeps_the_rest():
+    x = np.array([[1e-7, -3e-6, 0.5], [-2.25, 1e-3, 6e4]], np.float32)
+    h = m.half(x)
+    assert h.dtype == np.float16
+    assert np.array_equal(h[:, :2], np.array([[0, 0], [-2.25, 1e-3]], np.float16))
+    assert h[0, 2] == 0.5 and h[1, 2] == np.float16(6e4)
+    assert x[0, 0] == np.float32(1e-7)  # the input is not modified

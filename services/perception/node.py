@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import time
 
+import cv2
 import numpy as np
 
-from common.messages import DecodeError, FlowField, Header, Image, LabelImage, Mask, Odometry, SceneInfo, decode
+from common.messages import DecodeError, FlowField, Header, Image, LabelImage, Mask, Odometry, SceneInfo, decode, half
 from common.service import Service
 from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
@@ -37,6 +38,7 @@ class Perception:
         self.labels = bus.queue("labels", LabelImage, 16)
         self.mask_pub = bus.stream("mask")
         self.flow_pub = bus.stream("flow")
+        cv2.setNumThreads(int(pc["threads"]))
         self.flow = FlowEstimator(pc["flow_preset"])
         if pc["mask_backend"] != "oracle":
             raise ValueError(f"unknown mask backend {pc['mask_backend']!r} (available: oracle)")
@@ -82,7 +84,7 @@ class Perception:
                 return odo, lab
             if time.monotonic() > deadline or not self.svc.running:
                 return None, None
-            time.sleep(0.0005)
+            self.svc.bus.wait(max(0.0, min(0.05, deadline - time.monotonic())))
 
     def step(self) -> bool:
         img = self.images.poll()
@@ -105,7 +107,7 @@ class Perception:
             prev_seq, dt = prev.header.seq, (img.header.stamp_ns - prev.header.stamp_ns) * 1e-9
         t1 = time.perf_counter()
         hdr = Header(self.svc.bus.vehicle, img.header.seq, img.header.stamp_ns, "camera")
-        self.flow_pub.send(FlowField(header=hdr, data=flow.astype(np.float16), prev_seq=prev_seq, dt_s=dt))
+        self.flow_pub.send(FlowField(header=hdr, data=half(flow), prev_seq=prev_seq, dt_s=dt))
         odo, lab = self._truth_for(img.header.seq)
         if odo is None:
             self.svc.counters.reject("truth_missing", f"no odometry/labels for frame {img.header.seq}")
