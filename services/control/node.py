@@ -27,6 +27,7 @@ class Control:
         bus = svc.bus
         self.stale_s = float(svc.cfg["timing"]["stale_s"])
         self.dt = float(svc.cfg["timing"]["frame_period_s"])
+        self.sensor_wait_s = float(svc.cfg["sim"]["lockstep_timeout_s"])
         self.policy_cfg = PolicyConfig(**svc.cfg["control"]["policy"])
         self.masks = bus.queue("mask", Mask, 16)
         self.flows = bus.queue("flow", FlowField, 16)
@@ -40,7 +41,7 @@ class Control:
         self._new_episode()
 
     def _new_episode(self) -> None:
-        self.gps = self.att = self.goal = self.stereo = None
+        self.gps = self.att = self.goal = self.stereo = self.info = None
         self.origin = None  # (lat, lon): local ENU frame anchored at the first fix, z = metres AMSL
         self.policy: Policy | None = None
         self.intr: Intrinsics | None = None
@@ -87,6 +88,7 @@ class Control:
                                   gl.radius_m)
             self.goal = gl
         if (ci := self.info_sub.poll()) is not None:
+            self.info = ci
             intr = Intrinsics(ci.width, ci.height, ci.fx, ci.fy, ci.cx, ci.cy)
             if intr != self.intr:
                 self.intr, self.policy = intr, Policy(intr, self.dt, self.policy_cfg)
@@ -125,6 +127,8 @@ class Control:
         ready = sorted(set(self.pending["mask"]) & set(self.pending["flow"]))
         if ready:
             seq = ready[-1]
+            if self.svc.clock.lockstep:
+                self._await_sensors(seq)
             mask, flow = self.pending["mask"][seq], self.pending["flow"][seq]
             for store in self.pending.values():
                 for k in [k for k in store if k <= seq]:
@@ -134,6 +138,20 @@ class Control:
             self._answer(mask, flow)
             return True
         return self._failsafe_if_stale()
+
+    def _await_sensors(self, seq: int) -> None:
+        """Lockstep: the GPS, attitude, camera info and stereo of frame `seq` come on other topics
+        than its mask, in no guaranteed order, and answering without them would make a replay
+        depend on the machine's timing. Wait for them (the sim waits for us anyway)."""
+        def have(m) -> bool:
+            return m is not None and m.header.seq >= seq
+        deadline = time.monotonic() + self.sensor_wait_s
+        while not all(have(m) for m in (self.gps, self.att, self.info, self.stereo)):
+            if time.monotonic() > deadline or not self.svc.running:
+                self.svc.counters.inc("sensors_late")
+                return
+            self.svc.bus.wait(max(0.0, min(0.05, deadline - time.monotonic())))
+            self._poll_inputs()
 
     def _answer(self, mask: Mask, flow: FlowField) -> None:
         seq, stamp = mask.header.seq, mask.header.stamp_ns
