@@ -105,3 +105,18 @@ def test_oracle_switches_to_a_nearer_building_in_the_corridor():
     # from y = -3 the corridor meets building 1 first, nearer than the held one: it takes over
     mask, d, track = oracle(None, np.array([0.0, -3.0, 10.0]), 0.0, _labels_with({0: slice(20, 32), 1: slice(0, 8)}))
     assert track == 1 and mask[:, 4].all() and not mask[:, 25].any()
+
+
+def test_oracle_masks_flanking_buildings_only_while_there_is_a_boc():
+    from services.perception.masks import OracleMask
+    # BoC 25 m ahead; building 1 alongside, 5 m off the path; building 2 far to the side
+    boxes = np.array([box(30, 0, sx=10, sy=10), box(5, -8, sx=6, sy=6), box(10, -40, sx=6, sy=6)])
+    lab = _labels_with({0: slice(10, 20), 1: slice(24, 32), 2: slice(0, 4)})
+    plain = OracleMask(boxes, 4.0, 3.0, 80.0)(None, POS, 0.0, lab)[0]
+    mask, d, track = OracleMask(boxes, 4.0, 3.0, 80.0, flank_m=8.0)(None, POS, 0.0, lab)
+    assert track == 0 and abs(d - 25.0) < 1e-9  # the BoC and its distance are unchanged
+    assert plain[:, 15].all() and not plain[:, 28].any()
+    assert mask[:, 15].all() and mask[:, 28].all() and not mask[:, 2].any()  # the far one stays out
+    # nothing ahead: a building alongside alone is not a concern
+    away = OracleMask(boxes, 4.0, 3.0, 80.0, flank_m=8.0)(None, POS, math.pi / 2, lab)
+    assert away[2] is None and away[0].sum() == 0

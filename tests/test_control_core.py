@@ -321,3 +321,15 @@ def test_balanced_loss_moves_away_from_a_near_sliver():
         assert d.mode == "avoid"
         push = -(d.command[1] / 2.0 + d.command[3] / 0.5)  # leftward effort, in bound units
         assert push > 0.9, (loss_over, d.command)
+
+
+def test_policy_view_cone_keeps_the_sidestep_in_view():
+    m, inv = building_scene(SMALL, "right")
+    flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0, 0, 0])
+    free = Policy(SMALL, DT, PolicyConfig()).step(obs(m, flow=flow)).command
+    cfg = PolicyConfig(view_cone_deg=20.0, view_slack=0.05)
+    d = Policy(SMALL, DT, cfg).step(obs(m, flow=flow))
+    lim = math.tan(math.radians(20.0)) * max(d.command[0], 0.0) + 0.05
+    assert free[1] < -(lim + 0.05), free  # unconstrained, it sidesteps wider than the cone allows
+    assert d.command[1] == pytest.approx(-lim) and d.diagnostics["sidestep_cut"] > 0
+    np.testing.assert_allclose(d.command[[0, 3]], free[[0, 3]])  # only the sidestep is limited

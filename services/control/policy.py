@@ -55,6 +55,10 @@ class PolicyConfig:
     loss_over: str = "all"
     background_weight: float = 1.0
     avoid_min_vx: float = 0.0  # never back up: the camera cannot see behind
+    # nor sideways: horizontal motion stays within this angle of the optical axis (|vy| <=
+    # tan(cone) * vx + view_slack), so a sidestep never heads for a building out of view; 0 = off
+    view_cone_deg: float = 0.0
+    view_slack: float = 0.1  # m/s of sidestep always allowed, so a stopped vehicle can still edge away
     avoid_max_vz: float = 0.5  # vertical mask asymmetry is a weak cue, keep it gentle
     avoid_alt_hold: float = 1.0  # weight of the altitude P-term added in avoid mode
     inv_depth_prior: float = INV_DEPTH_PRIOR  # m^-1 where flow cannot tell depth
@@ -273,6 +277,10 @@ class Policy:
         if centre_cov >= c.centre_cov_threshold:
             # the radial flow always asks for full speed at the building: only this holds it back
             v[0] *= c.mu
+        if c.view_cone_deg > 0:
+            lim = math.tan(math.radians(c.view_cone_deg)) * max(float(v[0]), 0.0) + c.view_slack
+            diag["sidestep_cut"] = float(abs(v[1]) - lim) if abs(v[1]) > lim else 0.0
+            v[1] = float(np.clip(v[1], -lim, lim))
         if obs.goal_enu is not None and c.avoid_alt_hold > 0:
             # Added, not replaced: the CEM's vz is bounded to avoid_max_vz, so the P-term wins
             # once the altitude error exceeds ~avoid_max_vz / k_alt and the vehicle cannot

@@ -22,10 +22,10 @@ class OracleMask:
     source = "oracle"
 
     def __init__(self, boxes: np.ndarray, half_width: float, half_height: float, max_range: float,
-                 hold_area: float = 0.01):
+                 hold_area: float = 0.01, flank_m: float = 0.0):
         self.boxes = np.asarray(boxes, float).reshape(-1, 6)
         self.half_width, self.half_height, self.max_range = half_width, half_height, max_range
-        self.hold_area = hold_area
+        self.hold_area, self.flank_m = hold_area, float(flank_m)
         self.track: int | None = None
 
     def __call__(self, rgb: np.ndarray, position_enu: np.ndarray, yaw_enu: float, labels: np.ndarray):
@@ -37,6 +37,18 @@ class OracleMask:
             # buildings by their straight-line distance, which is also what is published for the held one
             held_dist = box_distance(position_enu, self.boxes[held])
             if idx is None or held_dist <= box_distance(position_enu, self.boxes[idx]):
-                return boc_mask(labels, held), held_dist, held
+                return self._with_flanks(labels, held, position_enu), held_dist, held
         self.track = idx
-        return boc_mask(labels, idx), dist, idx
+        return self._with_flanks(labels, idx, position_enu), dist, idx
+
+    def _with_flanks(self, labels: np.ndarray, idx: int | None, position_enu: np.ndarray) -> np.ndarray:
+        """BoC mask plus, while there is a BoC, every other building nearer than flank_m.
+
+        In a street the sidestep away from the BoC heads for the building across the street,
+        which the BoC alone never shows; masked too, its radial flow pushes back, and the
+        vehicle settles between the two."""
+        if idx is None or self.flank_m <= 0:
+            return boc_mask(labels, idx)
+        near = [i for i in range(len(self.boxes))
+                if i != idx and box_distance(position_enu, self.boxes[i]) < self.flank_m]
+        return np.where(np.isin(labels, np.array([idx, *near]) + 1), 255, 0).astype(np.uint8)

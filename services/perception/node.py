@@ -53,7 +53,7 @@ class Perception:
         scene = fetch_scene(self.svc)
         self.svc.log.info("oracle mask on scene %r (%d buildings)", scene.name, len(scene.buildings))
         self.masker = OracleMask(scene.buildings, pc["corridor_half_width_m"], pc["corridor_half_height_m"],
-                                 pc["corridor_range_m"])
+                                 pc["corridor_range_m"], flank_m=pc["flank_m"])
         self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
         self._prev: Image | None = None
         self.flow.reset()
