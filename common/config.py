@@ -20,7 +20,9 @@ DEFAULTS: dict = {
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,
             "autostart": False, "tau_s": 0.3, "stereo_range_m": 10.0, "stereo_noise": 0.01, "stereo_decimate": 4},
     "perception": {"mask_backend": "oracle", "corridor_half_width_m": 4.0, "corridor_half_height_m": 3.0,
-                   "corridor_range_m": 80.0, "flank_m": 0.0, "flow_preset": "medium",
+                   "corridor_range_m": 80.0,
+                   # buildings nearer than this join the BoC's mask while it is engaged (0 = BoC only)
+                   "flank_m": 8.0, "flow_preset": "medium",
                    # OpenCV threads: the services share the cores, and a second DIS thread costs
                    # 50 % more CPU for 20 % less latency (measured: 11.4 vs 7.5 ms CPU per frame)
                    "threads": 1},

@@ -57,7 +57,7 @@ class PolicyConfig:
     avoid_min_vx: float = 0.0  # never back up: the camera cannot see behind
     # nor sideways: horizontal motion stays within this angle of the optical axis (|vy| <=
     # tan(cone) * vx + view_slack), so a sidestep never heads for a building out of view; 0 = off
-    view_cone_deg: float = 0.0
+    view_cone_deg: float = 40.0  # the camera's half field of view is 45 deg
     view_slack: float = 0.1  # m/s of sidestep always allowed, so a stopped vehicle can still edge away
     avoid_max_vz: float = 0.5  # vertical mask asymmetry is a weak cue, keep it gentle
     avoid_alt_hold: float = 1.0  # weight of the altitude P-term added in avoid mode
