@@ -25,7 +25,9 @@ DEFAULTS: dict = {
                    "flank_m": 8.0, "flow_preset": "medium",
                    # OpenCV threads: the services share the cores, and a second DIS thread costs
                    # 50 % more CPU for 20 % less latency (measured: 11.4 vs 7.5 ms CPU per frame)
-                   "threads": 1},
+                   "threads": 1,
+                   # mask_backend learned: the network shipped in models/ (see models/README.md)
+                   "model_path": "models/boc_saliency.pt", "saliency_threads": 1},
     # control.policy is open: its keys are the fields of services.control.policy.PolicyConfig
     "control": {"policy": {}},
     "vehicle_io": {"backend": "sim", "watchdog_s": 0.3, "max_vx": 3.0, "max_vy": 2.0, "max_vz": 1.0,

@@ -1,4 +1,4 @@
-"""`skyservo`: demo, stack, router, goto — the one entry point."""
+"""`skyservo`: demo, stack, router, goto, bench, scenes, saliency — the one entry point."""
 from __future__ import annotations
 
 import argparse
@@ -123,7 +123,8 @@ def main(argv=None) -> int:
     b.add_argument("--scenes", nargs="+", required=True, help="scene files or folders of them")
     b.add_argument("--methods", default="fsvs,flow_balance,radial_flow_balance",
                    help="comma-separated: fsvs, flow_balance, radial_flow_balance, depth_reactive")
-    b.add_argument("--perception", default="oracle", choices=["oracle"], help="mask backend")
+    b.add_argument("--perception", default="oracle", choices=["oracle", "learned"],
+                   help="mask backend: the oracle BoC rule on sim truth, or the trained network (perception.model_path)")
     b.add_argument("--speed", type=float, default=2.0, help="cruise speed [m/s]")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--jobs", type=int, default=1, help="stacks flying in parallel")
@@ -133,12 +134,17 @@ def main(argv=None) -> int:
     b.add_argument("--report-wall-s", type=float, default=0.0, help="with --report-only: the wall time to report")
     for p in (d, s, g, b):
         config.add_arguments(p)
+    from deploy.saliency_cli import add_parser as add_saliency_parser
     from deploy.scenes_cli import add_parser as add_scenes_parser
     add_scenes_parser(sub)
+    add_saliency_parser(sub)
     args = ap.parse_args(argv)
     if args.cmd == "scenes":
         from deploy.scenes_cli import run as scenes_run
         return scenes_run(args)
+    if args.cmd == "saliency":
+        from deploy.saliency_cli import run as saliency_run
+        return saliency_run(args)
     if args.cmd == "router":
         from deploy.router import main as router_main
         router_main(["--listen", args.listen])

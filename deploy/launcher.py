@@ -61,6 +61,7 @@ class Stack:
         # four single-threaded processes share two cores: BLAS thread pools only fight each other
         env.setdefault("OPENBLAS_NUM_THREADS", "1")
         env.setdefault("OMP_NUM_THREADS", "1")
+        env.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # a spinning OpenMP wait steals the other services' core
         return env
 
     def _spawn(self, name: str, argv: list[str]) -> None:

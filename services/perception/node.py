@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -12,6 +13,17 @@ from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
 
 TRUTH_KEEP = 32
+MASK_BACKENDS = ("oracle", "learned")
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+
+
+def model_path(path: str) -> Path:
+    """A relative model path is tried from the working directory, then from the project root
+    (where the shipped checkpoint lives), so services started anywhere find it."""
+    p = Path(path)
+    if p.is_absolute() or p.exists():
+        return p
+    return PROJECT_ROOT / p
 
 
 def fetch_scene(svc: Service, timeout_s: float = 30.0) -> SceneInfo:
@@ -40,8 +52,13 @@ class Perception:
         self.flow_pub = bus.stream("flow")
         cv2.setNumThreads(int(pc["threads"]))
         self.flow = FlowEstimator(pc["flow_preset"])
-        if pc["mask_backend"] != "oracle":
-            raise ValueError(f"unknown mask backend {pc['mask_backend']!r} (available: oracle)")
+        if pc["mask_backend"] not in MASK_BACKENDS:
+            raise ValueError(f"unknown mask backend {pc['mask_backend']!r} (available: {', '.join(MASK_BACKENDS)})")
+        self.learned = None
+        if pc["mask_backend"] == "learned":
+            from services.perception.saliency.backend import SaliencyMask  # torch only when it is used
+            self.learned = SaliencyMask(model_path(pc["model_path"]), threads=int(pc["saliency_threads"]))
+            svc.log.info("learned mask from %s (input %s)", pc["model_path"], self.learned.size)
         self._new_episode()
         # lockstep: the sim waits for us anyway, so a slow machine must not turn into missing masks
         self.truth_wait_s = svc.cfg["sim"]["lockstep_timeout_s"] if svc.clock.lockstep else 0.1
@@ -50,13 +67,16 @@ class Perception:
 
     def _new_episode(self) -> None:
         pc = self.svc.cfg["perception"]
+        self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
+        self._prev: Image | None = None
+        self.flow.reset()
+        if self.learned is not None:  # needs no truth, and so no simulator
+            self.masker = self.learned
+            return
         scene = fetch_scene(self.svc)
         self.svc.log.info("oracle mask on scene %r (%d buildings)", scene.name, len(scene.buildings))
         self.masker = OracleMask(scene.buildings, pc["corridor_half_width_m"], pc["corridor_half_height_m"],
                                  pc["corridor_range_m"], flank_m=pc["flank_m"])
-        self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
-        self._prev: Image | None = None
-        self.flow.reset()
 
     def reset(self, payload: dict) -> None:
         for sub in (self.images, self.odometry, self.labels):
@@ -108,12 +128,16 @@ class Perception:
         t1 = time.perf_counter()
         hdr = Header(self.svc.bus.vehicle, img.header.seq, img.header.stamp_ns, "camera")
         self.flow_pub.send(FlowField(header=hdr, data=half(flow), prev_seq=prev_seq, dt_s=dt))
-        odo, lab = self._truth_for(img.header.seq)
-        if odo is None:
-            self.svc.counters.reject("truth_missing", f"no odometry/labels for frame {img.header.seq}")
-            return True  # no mask: control sees it go stale and hovers
+        if self.masker.needs_truth:
+            odo, lab = self._truth_for(img.header.seq)
+            if odo is None:
+                self.svc.counters.reject("truth_missing", f"no odometry/labels for frame {img.header.seq}")
+                return True  # no mask: control sees it go stale and hovers
+            truth = (odo.position_enu, odo.yaw_enu_rad, lab.data)
+        else:
+            truth = (None, None, None)
         t2 = time.perf_counter()
-        mask, dist, track = self.masker(rgb, odo.position_enu, odo.yaw_enu_rad, lab.data)
+        mask, dist, track = self.masker(rgb, *truth)
         t3 = time.perf_counter()
         self.mask_pub.send(Mask(header=hdr, data=mask, source=self.masker.source, boc_distance_m=dist,
                                 track_id=track))

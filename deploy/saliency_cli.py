@@ -1,0 +1,90 @@
+"""`skyservo saliency dataset|train|eval|speed`: the learned Building-of-Concern mask, end to end.
+
+The work itself lives in services/perception/saliency/; this is only its command line.
+"""
+from __future__ import annotations
+
+import json
+
+DEFAULT_MODEL = "models/boc_saliency.pt"
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("saliency", help="data, training, evaluation and speed of the learned BoC mask",
+                              description="The BASNet-style Building-of-Concern network: render a labelled "
+                              "dataset, train it, evaluate it on fresh frames of any scene files, time it.")
+    sub = p.add_subparsers(dest="saliency_cmd", required=True)
+    d = sub.add_parser("dataset", help="render N labelled frames (DUTS layout: images/, masks/) to DIR")
+    d.add_argument("--n", type=int, required=True)
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--out", required=True)
+    d.add_argument("--scenes", nargs="*", default=None, help="scene files flown besides the generated ones")
+    t = sub.add_parser("train", help="train on a DUTS-layout folder (ours or real images with masks)")
+    t.add_argument("--data", required=True)
+    t.add_argument("--out", default=DEFAULT_MODEL, help="checkpoint written at the end (best validation IoU)")
+    t.add_argument("--epochs", type=int, default=30)
+    t.add_argument("--batch", type=int, default=8)
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
+    t.add_argument("--width", type=int, default=8, help="channels of the first encoder stage")
+    t.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"), help="network input")
+    t.add_argument("--threads", type=int, default=2)
+    e = sub.add_parser("eval", help="IoU, F-beta, MAE, empty-frame accuracy and speed on fresh frames")
+    e.add_argument("--scenes", nargs="+", required=True, help="scene files or folders of them")
+    e.add_argument("--frames", type=int, default=200, help="total, split over the scenes")
+    e.add_argument("--model", default=DEFAULT_MODEL)
+    e.add_argument("--out", required=True)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--threads", type=int, default=1)
+    s = sub.add_parser("speed", help="parameter count and CPU latency of the network per thread count")
+    s.add_argument("--width", type=int, default=8)
+    s.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"))
+    s.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    s.add_argument("--rounds", type=int, default=10, help="configurations alternate, so load changes hit all alike")
+    s.add_argument("--frames", type=int, default=20, help="frames per configuration and round")
+
+
+def _speed(args) -> int:
+    import copy
+    import os
+    import statistics
+
+    import torch
+
+    from services.perception.saliency.model import BASNetLite, count_parameters, inference_ms
+    torch.manual_seed(0)
+    plain = BASNetLite(width=args.width).eval()
+    models = {"plain": plain, "fused": copy.deepcopy(plain).fuse()}
+    print(f"width {args.width}: {count_parameters(plain)} parameters; load average {os.getloadavg()[0]:.2f}")
+    times: dict = {(m, n): [] for m in models for n in args.threads}
+    for _ in range(args.rounds):
+        for (m, n), t in times.items():
+            t += inference_ms(models[m], tuple(args.size), n, args.frames, warmup=3)
+    for (m, n), t in times.items():
+        print(f"  {m} threads {n}: p50 {statistics.median(t):.2f} ms, p95 {statistics.quantiles(t, n=20)[-1]:.2f} ms")
+    return 0
+
+
+def run(args) -> int:
+    import services.perception.saliency  # noqa: F401  (sets OpenMP's passive wait before torch loads)
+    cmd = args.saliency_cmd
+    if cmd == "dataset":
+        from services.perception.saliency.dataset import make_dataset
+        meta = make_dataset(args.out, args.n, args.seed, scenes=args.scenes)
+        print(f"wrote {args.n} frames to {args.out} ({meta['empty_fraction']:.0%} without a BoC)")
+    elif cmd == "train":
+        from services.perception.saliency.train import train
+        res = train(args.data, args.out, args.epochs, args.batch, args.lr, args.seed, args.resume,
+                    input_size=tuple(args.size), width=args.width, threads=args.threads)
+        print(f"best val IoU {res['best_val_iou']} at epoch {res['best_epoch']} -> {args.out}")
+    elif cmd == "eval":
+        from deploy.scenes_cli import scene_files
+        from services.perception.saliency.evaluate import evaluate
+        res = evaluate(scene_files(args.scenes), args.frames, args.model, args.out, args.seed, args.threads)
+        print(json.dumps(res, indent=1))
+    elif cmd == "speed":
+        return _speed(args)
+    else:
+        raise SystemExit(f"saliency: unknown subcommand {cmd!r}")
+    return 0

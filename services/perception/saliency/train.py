@@ -1,0 +1,156 @@
+"""Training of BASNetLite on a SaliencyFolder, resumable epoch by epoch.
+
+Two files: `<out>.last.pt` after every epoch (model, optimiser, epoch, config, history and the
+best weights so far) to resume from, and `out` at the end with the best-validation-IoU weights
+and the model config that `load_model` rebuilds the network from. Everything random is a
+function of (seed, epoch): the split, the shuffling and the augmentations, so a resumed run
+is the same run.
+"""
+from __future__ import annotations
+
+import copy
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from services.perception.saliency import check_threads
+from services.perception.saliency.dataset import SaliencyFolder
+from services.perception.saliency.loss import total_loss
+from services.perception.saliency.model import BASNetLite, count_parameters
+
+DEFAULT_WIDTH = 8
+BETAS = (0.9, 0.999)
+
+
+def last_path(out_path: str | Path) -> Path:
+    """Where the per-epoch checkpoint of a run writing `out_path` lives."""
+    out = Path(out_path)
+    return out.with_name(out.stem + ".last" + out.suffix)
+
+
+def split(n: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """(train, val) indices from a seeded permutation; at least one of each when n >= 2."""
+    perm = np.random.default_rng([seed, 7]).permutation(n).tolist()  # own stream: not the model's init
+    n_val = min(max(1, round(val_fraction * n)), n - 1) if n >= 2 and val_fraction > 0 else 0
+    return sorted(perm[n_val:]), sorted(perm[:n_val])
+
+
+def image_iou(prob: torch.Tensor, target: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:
+    """IoU per image of the binarised maps; 1 when both are empty (a correct "no BoC")."""
+    p, g = prob.flatten(1) >= threshold, target.flatten(1) >= 0.5
+    inter, union = (p & g).sum(1).float(), (p | g).sum(1).float()
+    return torch.where(union > 0, inter / union.clamp(min=1), torch.ones_like(union))
+
+
+def validate(model: BASNetLite, data: SaliencyFolder, batch: int) -> dict:
+    """Mean hybrid loss and mean IoU (empty frames included: a false alarm there scores 0)."""
+    if len(data) == 0:
+        return {"val_loss": None, "val_iou": None}
+    model.eval()
+    losses, ious = [], []
+    with torch.inference_mode():
+        for x, y in torch.utils.data.DataLoader(data, batch_size=batch):
+            out = model(x)
+            losses.append(float(total_loss(out, y)) * len(x))
+            ious.append(image_iou(torch.sigmoid(out[0]), y))
+    return {"val_loss": sum(losses) / len(data), "val_iou": float(torch.cat(ious).mean())}
+
+
+def train(data_dir: str | Path, out_path: str | Path, epochs: int, batch: int, lr: float = 1e-3, seed: int = 0,
+          resume: bool = False, val_fraction: float = 0.1, input_size: tuple[int, int] = (160, 120),
+          width: int = DEFAULT_WIDTH, threads: int = 2, progress: bool = True) -> dict:
+    """Train up to `epochs` epochs in total; with resume, continue from `<out>.last.pt` if there is one
+    (its epochs count). Returns the final checkpoint (also saved to out_path)."""
+    check_threads(threads)
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        return _train(Path(data_dir), Path(out_path), epochs, batch, lr, seed, resume, val_fraction,
+                      tuple(input_size), width, progress)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+def _train(data_dir: Path, out_path: Path, epochs: int, batch: int, lr: float, seed: int, resume: bool,
+           val_fraction: float, input_size: tuple[int, int], width: int, progress: bool) -> dict:
+    n_images = len(SaliencyFolder(data_dir, input_size))
+    config = {"data_dir": str(data_dir), "n_images": n_images, "batch": batch, "lr": lr, "betas": BETAS,
+              "seed": seed, "val_fraction": val_fraction, "input_size": list(input_size), "width": width}
+    torch.manual_seed(seed)
+    model = BASNetLite(width=width)
+    opt = torch.optim.Adam(model.parameters(), lr=lr, betas=BETAS, weight_decay=0.0)
+    state = {"epoch": 0, "history": [], "best_iou": None, "best_epoch": 0, "best_model": None}
+    if resume and last_path(out_path).is_file():
+        ck = torch.load(last_path(out_path), map_location="cpu", weights_only=False)
+        for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images"):  # else not the same run
+            if ck["config"][key] != config[key]:
+                raise ValueError(f"resume: {key} is {config[key]!r}, the checkpoint was trained with "
+                                 f"{ck['config'][key]!r}")
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        state = {k: ck[k] for k in state}
+    train_idx, val_idx = split(n_images, val_fraction, seed)
+    train_set = SaliencyFolder(data_dir, input_size, augment=True, seed=seed, indices=train_idx)
+    val_set = SaliencyFolder(data_dir, input_size, augment=False, indices=val_idx)
+    steps = -(-len(train_set) // batch)
+    bar = tqdm(total=max(0, epochs - state["epoch"]) * steps, desc="train", unit="batch", disable=not progress)
+    bar.set_postfix_str(f"{count_parameters(model)} params")
+    for epoch in range(state["epoch"] + 1, epochs + 1):
+        t0 = time.perf_counter()
+        train_set.set_epoch(epoch)
+        order = torch.Generator().manual_seed(seed * 100003 + epoch)  # one shuffle per (seed, epoch)
+        loader = torch.utils.data.DataLoader(train_set, batch_size=batch, shuffle=True, generator=order)
+        model.train()
+        total, seen = 0.0, 0
+        for x, y in loader:
+            loss = total_loss(model(x), y)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            total, seen = total + loss.item() * len(x), seen + len(x)
+            bar.update(1)
+            bar.set_postfix(epoch=epoch, loss=f"{total / seen:.3f}", val_iou=_fmt(state["history"]))
+        metrics = {"epoch": epoch, "train_loss": total / max(seen, 1), **validate(model, val_set, batch),
+                   "seconds": time.perf_counter() - t0}
+        state["history"].append(metrics)
+        score = metrics["val_iou"]
+        if score is None or state["best_model"] is None or score > state["best_iou"]:  # no val set: the latest
+            state.update(best_iou=score, best_epoch=epoch, best_model=copy.deepcopy(model.state_dict()))
+        state["epoch"] = epoch
+        bar.set_postfix(epoch=epoch, loss=f"{metrics['train_loss']:.3f}", val_iou=_fmt(state["history"]))
+        _save(last_path(out_path), {"model": model.state_dict(), "optimizer": opt.state_dict(), "config": config,
+                                    "model_config": model.config, **state})
+    bar.close()
+    final = {"model": state["best_model"] if state["best_model"] is not None else model.state_dict(),
+             "model_config": model.config, "config": config, "epoch": state["epoch"],
+             "best_epoch": state["best_epoch"], "best_val_iou": state["best_iou"], "history": state["history"],
+             "parameters": count_parameters(model)}
+    _save(out_path, final)
+    return final
+
+
+def _fmt(history: list[dict]) -> str:
+    v = history[-1]["val_iou"] if history else None
+    return "-" if v is None else f"{v:.3f}"
+
+
+def _save(path: Path, obj: dict) -> None:
+    # write then rename: an interrupted save must not destroy the checkpoint a resume needs
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    tmp.replace(path)
+
+
+def load_model(path: str | Path) -> tuple[BASNetLite, dict]:
+    """-> (model in eval mode, config with input_size, width, ...) from a final or per-epoch checkpoint."""
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    mc = dict(ck["model_config"])
+    mc["blocks"] = tuple(mc["blocks"])
+    model = BASNetLite(**mc)
+    model.load_state_dict(ck["model"])
+    cfg = {**ck["config"], "model_config": mc, "input_size": tuple(ck["config"]["input_size"])}
+    return model.eval(), cfg
