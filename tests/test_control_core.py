@@ -333,3 +333,30 @@ def test_policy_view_cone_keeps_the_sidestep_in_view():
     assert free[1] < -(lim + 0.05), free  # unconstrained, it sidesteps wider than the cone allows
     assert d.command[1] == pytest.approx(-lim) and d.diagnostics["sidestep_cut"] > 0
     np.testing.assert_allclose(d.command[[0, 3]], free[[0, 3]])  # only the sidestep is limited
+
+
+def test_distance_from_flow_finds_the_masked_building():
+    from services.control.flow_depth import distance_from_flow
+    m, inv = building_scene(SMALL, "right")  # building at 20 m, background at 200 m
+    v = np.array([2.0, 0.3, 0.0])
+    flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, 0.0])
+    assert distance_from_flow(flow, m, SMALL, DT, v, 0.0) == pytest.approx(20.0, rel=0.02)
+    assert distance_from_flow(flow, 1 - m, SMALL, DT, v, 0.0) == pytest.approx(200.0, rel=0.02)
+    assert distance_from_flow(flow, m, SMALL, DT, np.zeros(3), 0.0) is None  # hovering: no depth in flow
+    assert distance_from_flow(flow, np.zeros_like(m), SMALL, DT, v, 0.0) is None
+
+
+def test_policy_estimates_a_missing_boc_distance_from_flow():
+    """A learned mask has no distance: near / beyond-the-goal rules must still act on one from flow."""
+    sliver = np.zeros((SMALL.h, SMALL.w), np.float32)
+    sliver[:, -max(2, SMALL.w // 25):] = 1  # a few per cent of the image: below engage_area
+    v = np.array([2.0, 0.0, 0.0])
+    for dist, mode in ((8.0, "avoid"), (60.0, "goal")):
+        inv = np.where(sliver > 0.5, 1 / dist, 1 / 200).astype(np.float32)
+        flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, 0.0])
+        d = Policy(SMALL, DT).step(obs(sliver, flow=flow, boc_distance_m=None, track_id=None))
+        assert d.mode == mode and d.diagnostics["boc_distance_flow"] == pytest.approx(dist, rel=0.05)
+    off = Policy(SMALL, DT, PolicyConfig(distance_from_flow=False)).step(
+        obs(sliver, flow=interaction_matrix(SMALL, np.where(sliver > 0.5, 1 / 8.0, 1 / 200).astype(np.float32), DT)
+            @ np.array([*v, 0.0]), boc_distance_m=None, track_id=None))
+    assert off.mode == "goal"  # without the estimate a near sliver goes unnoticed

@@ -77,3 +77,19 @@ def inverse_depth_from_flow(flow_px, intr: Intrinsics, dt: float, speed: float, 
     if bad.any():
         inv[bad] = np.broadcast_to(np.asarray(prior, dtype=np.float32), inv.shape)[bad]
     return np.clip(inv, inv_range[0], inv_range[1], out=inv)
+
+
+def distance_from_flow(flow_px, mask, intr: Intrinsics, dt: float, velocity_body, yaw_rate: float,
+                       quantile: float = 0.75, min_pixels: int = 50, grid=None) -> float | None:
+    """Distance (m) to the masked building from flow, for masks that carry none (the learned one).
+
+    The `quantile` of the masked pixels' inverse depth: the nearer part of the building is what
+    the vehicle would hit, and a high quantile is still robust to a few noisy pixels. None when
+    fewer than min_pixels masked pixels have informative flow (FOE, hover, empty mask).
+    """
+    inv = metric_inverse_depth(flow_px, intr, dt, velocity_body, yaw_rate, grid=grid)
+    vals = inv[(np.asarray(mask) >= 0.5) & np.isfinite(inv)]
+    if vals.size < min_pixels:
+        return None
+    q = float(np.quantile(vals, quantile))
+    return 1.0 / min(max(q, INV_DEPTH_RANGE[0]), INV_DEPTH_RANGE[1])

@@ -31,7 +31,7 @@ from common.camera import Intrinsics
 from common.geometry import enu_to_body_frd, wrap_pi
 from services.control.baselines import FlowBalancer, depth_reactive
 from services.control.cem import CEM, CEMConfig
-from services.control.flow_depth import INV_DEPTH_PRIOR, inverse_depth_from_flow
+from services.control.flow_depth import INV_DEPTH_PRIOR, distance_from_flow, inverse_depth_from_flow
 from services.control.interaction import InteractionQuadratic
 from services.control.radial import radial_flow
 
@@ -68,6 +68,9 @@ class PolicyConfig:
     release_area: float = 0.08
     near_engage_m: float = 15.0
     near_min_area: float = 0.002  # a "near" BoC must still be visible to be avoided
+    # a mask without a distance (the learned one): estimate it from flow depth over the mask,
+    # so rules 1 and 3 still work
+    distance_from_flow: bool = True
     # --- goal mode ---
     k_yaw: float = 1.0  # rad/s per rad of heading error (saturated at max yaw rate)
     k_alt: float = 0.5  # m/s per m of altitude error
@@ -201,6 +204,15 @@ class Policy:
             return np.asarray(obs.last_command[:3], dtype=np.float64)
         return np.zeros(3)
 
+    def _distance_from_flow(self, obs: Observation) -> float | None:
+        """The masked building's distance from flow when the mask brings none (learned masks)."""
+        if obs.mask is None or obs.flow is None or float(obs.mask.mean()) < self.cfg.near_min_area:
+            return None
+        v = self._velocity_body(obs)
+        if float(np.linalg.norm(v)) < 0.3:  # hovering: flow carries no depth
+            return None
+        return distance_from_flow(obs.flow, obs.mask, self.intr, self.dt, v, self._yaw_rate_seen(obs), grid=self.grid)
+
     def _vz_hold(self, obs: Observation) -> float:
         err_up = float(obs.goal_enu[2] - obs.position_enu[2])
         return float(np.clip(-self.cfg.k_alt * err_up, -self.max_speed[2], self.max_speed[2]))
@@ -320,6 +332,9 @@ class Policy:
             if self.cfg.method == "depth_reactive":
                 return self._depth_reactive_step(obs, d_h, diag)
             boc = obs.boc_distance_m
+            if boc is None and self.cfg.distance_from_flow:
+                boc = self._distance_from_flow(obs)
+                diag["boc_distance_flow"] = boc
             ignored = boc is not None and boc > d_h
             diag["boc_ignored"] = ignored
             if ignored or obs.mask is None:
