@@ -204,9 +204,9 @@ class Policy:
             return np.asarray(obs.last_command[:3], dtype=np.float64)
         return np.zeros(3)
 
-    def _distance_from_flow(self, obs: Observation) -> float | None:
+    def _distance_from_flow(self, obs: Observation, area: float) -> float | None:
         """The masked building's distance from flow when the mask brings none (learned masks)."""
-        if obs.mask is None or obs.flow is None or float(obs.mask.mean()) < self.cfg.near_min_area:
+        if obs.mask is None or obs.flow is None or area < self.cfg.near_min_area:
             return None
         v = self._velocity_body(obs)
         if float(np.linalg.norm(v)) < 0.3:  # hovering: flow carries no depth
@@ -333,7 +333,7 @@ class Policy:
                 return self._depth_reactive_step(obs, d_h, diag)
             boc = obs.boc_distance_m
             if boc is None and self.cfg.distance_from_flow:
-                boc = self._distance_from_flow(obs)
+                boc = self._distance_from_flow(obs, area)
                 diag["boc_distance_flow"] = boc
             ignored = boc is not None and boc > d_h
             diag["boc_ignored"] = ignored
