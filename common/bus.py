@@ -154,6 +154,10 @@ class Bus:
         self.wake.clear()
         return woken
 
+    def wait_until(self, deadline: float, step_s: float = 0.05) -> None:
+        """wait() toward a time.monotonic() deadline, in steps short enough to notice a stop."""
+        self.wait(max(0.0, min(step_s, deadline - time.monotonic())))
+
     def close(self) -> None:
         if self._token is not None:
             self._token.undeclare()

@@ -122,7 +122,7 @@ class Sim:
                     self.svc.counters.time_ms("pipeline", (time.perf_counter() - self._frame_wall) * 1e3)
                     return cmd
                 self.svc.counters.inc("setpoint_other_frame")
-            self.svc.bus.wait(max(0.0, min(0.05, deadline - time.monotonic())))
+            self.svc.bus.wait_until(deadline)
         return None
 
     def _realtime_setpoint(self) -> VelocityCommand | None:

@@ -150,7 +150,7 @@ class Control:
             if time.monotonic() > deadline or not self.svc.running:
                 self.svc.counters.inc("sensors_late")
                 return
-            self.svc.bus.wait(max(0.0, min(0.05, deadline - time.monotonic())))
+            self.svc.bus.wait_until(deadline)
             self._poll_inputs()
 
     def _answer(self, mask: Mask, flow: FlowField) -> None:

@@ -108,7 +108,7 @@ class Perception:
                 return odo, lab
             if time.monotonic() > deadline or not self.svc.running:
                 return None, None
-            self.svc.bus.wait(max(0.0, min(0.05, deadline - time.monotonic())))
+            self.svc.bus.wait_until(deadline)
 
     def step(self) -> bool:
         img = self.images.poll()
