@@ -45,7 +45,9 @@ class PolicyConfig:
     cruise_speed: float = 2.0  # m/s
     max_speed: tuple = (2.0, 2.0, 1.0, 0.5)  # |vx|, |vy|, |vz| m/s, |yaw_rate| rad/s
     # --- avoidance (paper) ---
-    lam: float = 10.0  # horizontal exaggeration of the radial flow
+    # horizontal exaggeration of the radial flow. At the paper's 10 the background's zero-flow
+    # term outweighs a small mask and the push comes late (sweep in README, "The method as built")
+    lam: float = 20.0
     mu: float = 0.1  # forward-speed damping when the centre patch is covered
     centre_patch: float = 0.1  # patch side as a fraction of image width / height
     centre_cov_threshold: float = 0.5  # mean mask over the patch that counts as covered
