@@ -80,17 +80,19 @@ def _send_bad_input(stack):
                     msgpack.packb(nan_cmd, use_bin_type=True)):
         put("command", payload)
     put("command", encode(VelocityCommand(vx=3.0, mode="goal", answers_seq=2**60)))
-    put("camera_info", encode(CameraInfo(width=10**6, height=10**6, fx=1.0, fy=1.0, cx=0.0, cy=0.0)))
-    # Real time keeps only the newest image: on a loaded machine the sim's next frame can replace
-    # a bad one before perception reads it (counted as dropped). Resend until it is rejected.
-    for payload, counter in ((encode(Image(header=Header(seq=10**6), data=np.zeros((4, 4, 3), np.uint8))),
-                              "rejected.image_size"),
-                             (b"\x00" * (MAX_PAYLOAD_BYTES + 1), "rejected.image")):
+    # Real time keeps only the newest image and camera info: on a loaded machine the sim's next
+    # frame can replace a bad one before the service reads it (counted as dropped). Resend until
+    # it is rejected.
+    bad_image = encode(Image(header=Header(seq=10**6), data=np.zeros((4, 4, 3), np.uint8)))
+    bad_info = encode(CameraInfo(width=10**6, height=10**6, fx=1.0, fy=1.0, cx=0.0, cy=0.0))
+    for topic, payload, service, counter in (("image", bad_image, "perception", "rejected.image_size"),
+                                             ("image", b"\x00" * (MAX_PAYLOAD_BYTES + 1), "perception", "rejected.image"),
+                                             ("camera_info", bad_info, "control", "rejected.camera_info")):
         deadline = time.monotonic() + 15.0
         while time.monotonic() < deadline:
-            put("image", payload)
+            put(topic, payload)
             time.sleep(0.3)
-            if stack.stats().get("perception", {}).get("counters", {}).get(counter, 0) >= 1:
+            if stack.stats().get(service, {}).get("counters", {}).get(counter, 0) >= 1:
                 break
 
 
