@@ -13,6 +13,10 @@ from common.log import Counters, setup
 from common.messages import Header, SimEvent, Stats, encode
 
 
+class StartupError(Exception):
+    """A setting or file the service cannot start with: main() logs it and exits, no traceback."""
+
+
 def _settings_help(section: str | None) -> str:
     shared = ", ".join(f"{s}.{k}={v}" for s in ("timing", "camera") for k, v in config.DEFAULTS[s].items())
     items = [f"{k}={v}" for k, v in config.DEFAULTS.get(section or "", {}).items() if v != {}]
@@ -101,5 +105,10 @@ def main(name: str, module: str, description: str, make_node, argv=None, extra=N
     """Entry point of every service: parse options, open the bus, build the node, spin its step()."""
     cfg, args = parse(module, description, argv, extra, section={"sim_bridge": "sim"}.get(name, name))
     svc = Service(name, cfg)
-    node = make_node(svc, args)
+    try:
+        node = make_node(svc, args)
+    except StartupError as e:
+        svc.log.error("cannot start: %s", e)
+        svc.bus.close()
+        raise SystemExit(f"{name}: {e}") from None
     svc.spin(node.step, reset=getattr(node, "reset", None))

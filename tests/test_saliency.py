@@ -5,6 +5,7 @@ thread): the point is behaviour that can break, not accuracy.
 """
 import json
 import math
+import time
 from pathlib import Path
 
 import cv2
@@ -270,3 +271,28 @@ def test_cli_dataset_and_eval(trained, tmp_path, capsys):
                  str(trained[0]), "--out", str(tmp_path / "e")]) == 0
     res = json.loads((tmp_path / "e" / "saliency.json").read_text())
     assert res["frames"] == 4 and res["threads"] == 1 and '"iou_mean"' in capsys.readouterr().out
+
+
+def test_perception_refuses_a_missing_or_corrupt_checkpoint_without_a_traceback(tmp_path):
+    import subprocess
+    import sys
+
+    from deploy.launcher import free_port
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    root = Path(__file__).resolve().parents[1]
+    router = subprocess.Popen([sys.executable, "-m", "deploy.router", "--listen", ep], cwd=root,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"\x80\x02 not a checkpoint")
+    try:
+        time.sleep(1.5)
+        for path, says in ((tmp_path / "missing.pt", "no such checkpoint"), (corrupt, "not a usable saliency checkpoint")):
+            run = subprocess.run([sys.executable, "-m", "services.perception", "--router", ep,
+                                  "--set", "perception.mask_backend=learned", "--set", f"perception.model_path={path}"],
+                                 cwd=root, capture_output=True, text=True, timeout=120)
+            assert run.returncode != 0
+            assert says in run.stderr and str(path) in run.stderr
+            assert "Traceback" not in run.stderr
+    finally:
+        router.terminate()
+        router.wait(10)

@@ -57,11 +57,7 @@ class Perception:
         self.learned = None
         if pc["mask_backend"] == "learned":
             from services.perception.saliency.backend import SaliencyMask  # torch only when it is used
-            path = model_path(pc["model_path"])
-            if not path.is_file():
-                raise FileNotFoundError(f"perception.model_path {pc['model_path']!r}: no such checkpoint (train one "
-                                        "with `skyservo saliency train`, see models/README.md)")
-            self.learned = SaliencyMask(path, threads=int(pc["saliency_threads"]))
+            self.learned = SaliencyMask(model_path(pc["model_path"]), threads=int(pc["saliency_threads"]))
             svc.log.info("learned mask from %s (input %s)", pc["model_path"], self.learned.size)
         self._new_episode()
         # lockstep: the sim waits for us anyway, so a slow machine must not turn into missing masks
