@@ -65,6 +65,27 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
         f"{c[first] if first is not None else ''!r}")
 
 
+def test_lockstep_control_waits_for_a_first_frame_whose_gps_is_late(tmp_path):
+    """Frame 0's clock tick can reach control before its GPS. That is not a stale GPS: calling it one
+    hovered frame 0 on a loaded CI machine and broke the replay. A GPS that stays away is."""
+    cfg = stack_config("lockstep")
+    with Stack(cfg, SCENES / "head_on.yaml", tmp_path, services=("control",)) as stack:
+        commands = Tap(stack.session, cfg["vehicle"], "command", VelocityCommand)
+
+        def tick(seq: int, t_s: float) -> None:
+            stack.session.put(stack.key("clock"), encode(Header(cfg["vehicle"], seq, int(t_s * 1e9), "sim")),
+                              congestion_control=zenoh.CongestionControl.BLOCK)
+
+        tick(0, 0.0)
+        assert commands.wait(lambda m: True, 2.0) is None, "control answered frame 0 before its GPS came"
+        stale_s = cfg["timing"]["stale_s"]
+        tick(5, 0.5 + stale_s)
+        hover = commands.wait(lambda m: True, 10.0)
+        assert hover is not None, "no GPS for longer than stale_s, and no failsafe"
+        assert hover[1].failsafe and hover[1].answers_seq == 5 and hover[1].vx == 0.0
+        assert stack.stats()["control"]["counters"].get("rejected.stale_input", 0) == 1
+
+
 def _flying(odo: Tap, min_speed=1.0, timeout_s=30.0):
     hit = odo.wait(lambda m: speed(m) > min_speed, timeout_s)
     assert hit is not None, "vehicle never got going"

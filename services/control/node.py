@@ -103,11 +103,12 @@ class Control:
         return geodetic_to_enu(lat, lon, alt, self.origin[0], self.origin[1], 0.0)
 
     def _stale(self, now_ns: int) -> str | None:
-        grace = self.first_tick_ns  # inputs never seen count from the first frame, not from 0
-        if self.gps is None or self.att is None:
-            return "gps" if self.gps is None else "attitude"
+        # inputs never seen count from the first frame, not from 0: frame 0's clock tick can beat its
+        # GPS to us, and calling that stale would hover frame 0 on a busy machine only
+        grace = self.first_tick_ns
         for name, stamp in (("mask", self.last_mask_ns), ("flow", self.last_flow_ns),
-                            ("gps", self.gps.header.stamp_ns), ("attitude", self.att.header.stamp_ns)):
+                            ("gps", self.gps and self.gps.header.stamp_ns),
+                            ("attitude", self.att and self.att.header.stamp_ns)):
             ref = stamp if stamp is not None else grace
             if ref is None or (now_ns - ref) * 1e-9 > self.stale_s:
                 return name
@@ -156,8 +157,9 @@ class Control:
     def _answer(self, mask: Mask, flow: FlowField) -> None:
         seq, stamp = mask.header.seq, mask.header.stamp_ns
         stale = self._stale(self.svc.clock.now_ns())
-        if stale or self.policy is None or self.origin is None:
-            self.svc.counters.reject("stale_input", f"frame {seq}: {stale or 'camera_info/gps'} missing or stale")
+        if stale or self.policy is None or self.origin is None or self.att is None:
+            self.svc.counters.reject("stale_input", f"frame {seq}: {stale or 'camera_info/gps/attitude'} missing "
+                                     "or stale")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
             return
         if flow.data.shape[:2] != mask.data.shape or mask.data.shape != (self.intr.h, self.intr.w):
