@@ -19,14 +19,17 @@ def add_parser(subparsers) -> None:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", required=True)
     d.add_argument("--scenes", nargs="*", default=None, help="scene files flown besides the generated ones")
+    d.add_argument("--per-scene", type=int, default=10, help="frames per scene (fewer: more scenes, slower)")
     t = sub.add_parser("train", help="train on a DUTS-layout folder (ours or real images with masks)")
-    t.add_argument("--data", required=True)
+    t.add_argument("--data", required=True, nargs="+", help="one or more DUTS-layout folders, read as one set")
     t.add_argument("--out", default=DEFAULT_MODEL, help="checkpoint written at the end (best validation IoU)")
     t.add_argument("--epochs", type=int, default=30)
     t.add_argument("--batch", type=int, default=8)
     t.add_argument("--lr", type=float, default=1e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
+    t.add_argument("--init", default=None, help="start from this checkpoint's weights (fine-tune, e.g. on real "
+                   "footage); a fresh optimiser, the checkpoint's network size")
     t.add_argument("--width", type=int, default=8, help="channels of the first encoder stage")
     t.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"), help="network input")
     t.add_argument("--threads", type=int, default=2)
@@ -71,12 +74,12 @@ def run(args) -> int:
     cmd = args.saliency_cmd
     if cmd == "dataset":
         from services.perception.saliency.dataset import make_dataset
-        meta = make_dataset(args.out, args.n, args.seed, scenes=args.scenes)
+        meta = make_dataset(args.out, args.n, args.seed, scenes=args.scenes, frames_per_scene=args.per_scene)
         print(f"wrote {args.n} frames to {args.out} ({meta['empty_fraction']:.0%} without a BoC)")
     elif cmd == "train":
         from services.perception.saliency.train import train
         res = train(args.data, args.out, args.epochs, args.batch, args.lr, args.seed, args.resume,
-                    input_size=tuple(args.size), width=args.width, threads=args.threads)
+                    input_size=tuple(args.size), width=args.width, threads=args.threads, init=args.init)
         print(f"best val IoU {res['best_val_iou']} at epoch {res['best_epoch']} -> {args.out}")
     elif cmd == "eval":
         from deploy.scenes_cli import scene_files

@@ -19,11 +19,12 @@ LIGHT = dict(lightDirection=[0.45, 0.75, 1.0], lightColor=[1.0, 1.0, 1.0], light
 
 
 class Camera:
-    def __init__(self, intr: Intrinsics, near: float = 0.1, far: float = 400.0):
+    def __init__(self, intr: Intrinsics, near: float = 0.1, far: float = 400.0, light: dict | None = None):
         # pybullet's projection is symmetric: the principal point must be the image centre.
         if abs(intr.cx - intr.w / 2.0) > 1e-6 or abs(intr.cy - intr.h / 2.0) > 1e-6:
             raise ValueError("Camera: pybullet needs cx = w/2 and cy = h/2")
         self.intr = intr
+        self.light = dict(LIGHT if light is None else light)  # the saliency data varies it per scene
         self.near, self.far = float(near), float(far)
         # computeProjectionMatrixFOV takes the VERTICAL fov; aspect = w/h * fy/fx makes the
         # horizontal focal length come out as fx even for non-square pixels.
@@ -52,7 +53,7 @@ class Camera:
         w, h = self.intr.w, self.intr.h
         _, _, rgba, depth, seg = p.getCameraImage(
             w, h, self.view_matrix(pos_enu, yaw_enu), self.proj, renderer=p.ER_TINY_RENDERER,
-            physicsClientId=world.client, **LIGHT)
+            physicsClientId=world.client, **self.light)
         rgb = np.ascontiguousarray(np.asarray(rgba, np.uint8).reshape(h, w, 4)[:, :, :3])
         d = np.asarray(depth, np.float64).reshape(h, w)  # float64: f - (f - n) d cancels near d = 1
         seg = np.asarray(seg, np.int32).reshape(h, w)

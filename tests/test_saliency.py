@@ -17,7 +17,7 @@ from common.camera import Intrinsics
 from common.config import DEFAULTS
 from services.perception.boc import boc_mask, box_distance, building_of_concern
 from services.perception.saliency.backend import SaliencyMask
-from services.perception.saliency.dataset import SaliencyFolder, augment, make_dataset, rotate
+from services.perception.saliency.dataset import SaliencyFolder, augment, make_dataset, random_look, relight, rotate
 from services.perception.saliency.evaluate import evaluate
 from services.perception.saliency.loss import hybrid_loss, ssim, total_loss
 from services.perception.saliency.model import BASNetLite, count_parameters
@@ -184,6 +184,35 @@ def test_folder_reads_real_images_as_jpg_with_png_masks(tmp_path):
         SaliencyFolder(tmp_path, INPUT)
 
 
+def test_relight_paints_the_ground_in_the_looks_colour_and_leaves_buildings_grey():
+    intr = Intrinsics.from_hfov(80, 60, 90.0)
+    rgb = np.full((60, 80, 3), 128, np.uint8)
+    depth = np.full((60, 80), 10.0, np.float32)  # no sky: every pixel is ground or building
+    ground = np.zeros((60, 80), bool)
+    ground[30:] = True
+    look = {**random_look(np.random.default_rng(0)), "ground_tint": np.array([200, 40, 40], np.float32),
+            "ground_mix": 1.0}
+    out = relight(rgb, depth, 400.0, intr, np.random.default_rng(1), ground=ground, look=look).astype(float)
+    r_g = out[..., 0] / np.maximum(out[..., 1], 1)
+    assert r_g[30:].min() > 3.0  # the ground took the tint
+    assert 0.8 < r_g[:30].min() and r_g[:30].max() < 1.25  # buildings only the frame-wide exposure
+
+
+def test_a_scene_look_changes_the_shading_not_the_geometry():
+    scene = load_scene(SCENES / "head_on.yaml")
+    intr = Intrinsics.from_hfov(*SIZE, 90.0)
+    pose = (np.array(scene.start.position, float), scene.start.yaw_rad)
+    with World(scene, seed=0) as world:
+        a = Camera(intr).render(world, *pose)
+        # a sun behind the camera lights the facade it faces, which the default sun leaves in shade
+        b = Camera(intr, light={**random_look(np.random.default_rng(5))["light"],
+                                "lightDirection": [-1.0, 0.2, 0.5]}).render(world, *pose)
+    building = a[2] > 0
+    assert building.any()
+    assert np.abs(a[0][building].astype(int) - b[0][building]).mean() > 5  # another sun on the facades
+    assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
+
+
 # ------------------------------------------------------------------ training
 
 def test_training_checkpoints_resumes_exactly_and_reloads(trained, data_dir, tmp_path):
@@ -218,6 +247,21 @@ def test_training_checkpoints_resumes_exactly_and_reloads(trained, data_dir, tmp
 
 
 # ------------------------------------------------------------------ evaluation and backend
+
+def test_fine_tuning_starts_from_the_given_weights_and_reads_several_folders(trained, data_dir, tmp_path):
+    out, final = trained
+    # lr 0: Adam moves nothing, so the result holds exactly the weights it started from
+    ft = train([data_dir, data_dir], tmp_path / "ft.pt", epochs=1, batch=4, lr=0.0, seed=0, input_size=INPUT,
+               threads=1, progress=False, init=out)
+    assert ft["config"]["n_images"] == 2 * N_FRAMES and ft["config"]["init"] == str(out)
+    names = [n for n, _ in BASNetLite(**final["model_config"]).named_parameters()]
+    assert all(torch.equal(ft["model"][n], final["model"][n]) for n in names)
+    moved = train(data_dir, tmp_path / "moved.pt", epochs=1, batch=4, lr=1e-3, seed=0, input_size=INPUT,
+                  threads=1, progress=False, init=out)
+    assert not all(torch.equal(moved["model"][n], final["model"][n]) for n in names)
+    with pytest.raises(ValueError, match="input"):
+        train(data_dir, tmp_path / "bad.pt", epochs=1, batch=4, input_size=SIZE, threads=1, progress=False, init=out)
+
 
 def test_evaluate_writes_metrics_and_examples(trained, tmp_path):
     res = evaluate(["scenes/head_on.yaml"], 4, trained[0], tmp_path, seed=0, threads=1, progress=False)

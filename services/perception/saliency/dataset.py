@@ -28,7 +28,7 @@ from common.config import DEFAULTS
 from services.perception.boc import building_of_concern
 from services.perception.masks import OracleMask
 from sim_bridge import scenegen
-from sim_bridge.camera import Camera
+from sim_bridge.camera import LIGHT, Camera
 from sim_bridge.node import scene_info
 from sim_bridge.scene import TEXTURES, Scene, load_scene, scene_to_dict
 from sim_bridge.world import World
@@ -41,7 +41,8 @@ FLANK_M = float(_P["flank_m"])
 MIN_EMPTY, MAX_EMPTY = 0.2, 0.4  # share of frames without a BoC: the network must learn to say "none"
 Z_RANGE = (5.0, 40.0)            # flight altitudes sampled
 MIN_CLEARANCE_M = 1.0            # a camera pose never closer than this to a facade (or inside a building)
-FRAMES_PER_SCENE = 20            # a new World per 20 frames: building one costs ~15 renders
+FRAMES_PER_SCENE = 10            # a new World per 10 frames: building one costs ~15 renders, and
+                                 # 20 per scene overfitted to the scenes (val IoU 0.80, unseen 0.74)
 MAX_TRIES = 400                  # pose draws per frame before the empty-share wish is given up
 MAX_RENDERS = 8                  # and renders
 IMAGE_EXT = (".png", ".jpg", ".jpeg")
@@ -117,16 +118,39 @@ _SKIES = np.array([  # (horizon, zenith) RGB: clear, hazy, overcast, dusk
     [[190, 192, 196], [150, 153, 160]], [[235, 190, 150], [90, 110, 170]]], np.float32)
 
 
-def relight(rgb: np.ndarray, depth: np.ndarray, far: float, intr: Intrinsics, rng: np.random.Generator) -> np.ndarray:
-    """Another sky, haze growing with distance and another exposure / white balance.
+_GROUNDS = np.array([  # ground tints: grass, dry grass, asphalt, concrete, sand, dark soil
+    [95, 135, 70], [150, 140, 85], [70, 72, 75], [160, 160, 155], [195, 175, 135], [90, 70, 55]], np.float32)
 
-    World and Camera fix the sky gradient and the light (their constants), so the variation is
-    put on the rendered frame here; the depth buffer tells sky (depth == far) from the rest."""
+
+def random_look(rng: np.random.Generator) -> dict:
+    """One scene's light and ground: the sim's are constants, so a net trained on them alone would
+    key on one sun direction and one lawn."""
+    az, el = rng.uniform(0, 2 * math.pi), rng.uniform(math.radians(20), math.radians(75))
+    light = dict(LIGHT, lightDirection=[math.cos(az) * math.cos(el), math.sin(az) * math.cos(el), math.sin(el)],
+                 lightAmbientCoeff=rng.uniform(0.4, 0.7), lightDiffuseCoeff=rng.uniform(0.3, 0.6),
+                 lightColor=list(rng.uniform(0.9, 1.0, 3)))
+    tint = _GROUNDS[int(rng.integers(len(_GROUNDS)))] * rng.uniform(0.8, 1.2, 3)
+    return {"light": light, "ground_tint": np.clip(tint, 0, 255).astype(np.float32),
+            "ground_mix": float(rng.uniform(0.2, 1.0))}
+
+
+def relight(rgb: np.ndarray, depth: np.ndarray, far: float, intr: Intrinsics, rng: np.random.Generator,
+            ground: np.ndarray | None = None, look: dict | None = None) -> np.ndarray:
+    """Another sky, ground colour, haze growing with distance and another exposure / white balance.
+
+    World and Camera fix the sky gradient and the ground texture, so that variation is put on
+    the rendered frame here; the depth buffer tells sky (depth == far) from the rest, and
+    `ground` (not a building, not sky) says which pixels take the look's ground tint."""
     sky_h, sky_z = _SKIES[int(rng.integers(len(_SKIES)))] + rng.uniform(-12, 12, (2, 3)).astype(np.float32)
     v = np.arange(intr.h, dtype=np.float32) + 0.5
     t = np.clip(np.sin(np.arctan2(intr.cy - v, intr.fy)), 0.0, 1.0)[:, None, None] ** 0.6
     sky = sky_h * (1 - t) + sky_z * t
     img = rgb.astype(np.float32)
+    if ground is not None and look is not None and look["ground_mix"] > 0:
+        lum = img.mean(axis=2, keepdims=True)
+        lum /= max(float(lum[ground].mean()), 1.0) if ground.any() else 1.0  # the texture's light and dark, the tint's colour
+        a = look["ground_mix"]
+        img = np.where(ground[..., None], img * (1 - a) + lum * look["ground_tint"] * a, img)
     is_sky = depth >= far
     img = np.where(is_sky[..., None], np.broadcast_to(sky, img.shape), img)
     visibility = rng.uniform(300.0, 3000.0)
@@ -149,15 +173,15 @@ def _scene_plan(n: int, seed: int, files: list[Path], per_scene: int) -> list[tu
 
 
 def render_labelled(world: World, camera: Camera, boxes: np.ndarray, pos: np.ndarray, yaw: float):
-    """-> rgb, depth, 0/255 BoC mask, BoC index, distance of one pose."""
+    """-> rgb, depth, 0/255 BoC mask, BoC index, distance, building labels of one pose."""
     rgb, depth, labels = camera.render(world, pos, yaw)
     mask, idx, dist = boc_label(boxes, pos, yaw, labels)
-    return rgb, depth, mask, idx, dist
+    return rgb, depth, mask, idx, dist, labels
 
 
 def _draw_frame(scene: Scene, world: World, camera: Camera, boxes: np.ndarray, rng: np.random.Generator,
                 want_empty: bool | None):
-    """-> (pos, yaw, rgb, depth, mask, idx, dist) of a random pose, drawn again until the frame is
+    """-> (pos, yaw, rgb, depth, mask, idx, dist, labels) of a random pose, drawn again until the frame is
     empty or not as wanted. The BoC rule is checked before rendering (cheap), the visible mask
     after (the BoC can be out of view); past the try limits the last render is kept."""
     frame, renders = None, 0
@@ -210,15 +234,21 @@ def make_dataset(out_dir: str | Path, n: int, seed: int, scenes: list[str | Path
         if generated or rng.random() < 0.5:  # half of the given scenes keep their own look
             scene = restyle(scene, rng)
         world_seed = int(rng.integers(2 ** 31))
+        look = random_look(rng)
+        camera.light = look["light"]
         (out / "scenes" / f"{scene.name}.yaml").write_text(yaml.safe_dump(scene_to_dict(scene), sort_keys=False),
                                                             encoding="utf-8")
-        meta["scenes"].append({"name": scene.name, "source": source, "world_seed": world_seed, "frames": count})
+        meta["scenes"].append({"name": scene.name, "source": source, "world_seed": world_seed, "frames": count,
+                               "light": look["light"], "ground_tint": look["ground_tint"].tolist(),
+                               "ground_mix": look["ground_mix"]})
         boxes = scene_boxes(scene)
         with World(scene, seed=world_seed) as world:
             for _ in range(count):
                 k = len(meta["frames"])
-                pos, yaw, rgb, depth, mask, idx, dist = _draw_frame(scene, world, camera, boxes, rng, _wanted(k, empty))
-                rgb = relight(rgb, depth, camera.far, intr, rng)
+                pos, yaw, rgb, depth, mask, idx, dist, labels = _draw_frame(scene, world, camera, boxes, rng,
+                                                                            _wanted(k, empty))
+                rgb = relight(rgb, depth, camera.far, intr, rng, ground=(labels == 0) & (depth < camera.far),
+                              look=look)
                 has = bool(mask.any())
                 empty += not has
                 stem = f"{k:06d}"
@@ -300,20 +330,25 @@ def to_input(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 class SaliencyFolder(torch.utils.data.Dataset):
     """images/<stem>.png|jpg with masks/<stem>.png -> (3, h, w) RGB in [0, 1], (1, h, w) mask in [0, 1].
 
-    Masks are resized with area averaging and kept soft at the edges. Augmentation draws from
-    a generator seeded by (seed, epoch, index): the same seed and epoch give the same batch,
-    which makes a resumed training identical to an uninterrupted one."""
+    `root` is one such folder or a list of them (rendered frames beside real footage), read as
+    one set in the order given. Masks are resized with area averaging and kept soft at the
+    edges. Augmentation draws from a generator seeded by (seed, epoch, index): the same seed and
+    epoch give the same batch, which makes a resumed training identical to an uninterrupted one."""
 
-    def __init__(self, root: str | Path, size: tuple[int, int] = (160, 120), augment: bool = False, seed: int = 0,
-                 indices: list[int] | None = None):
-        self.root, self.size, self.augment, self.seed, self.epoch = Path(root), tuple(size), augment, seed, 0
-        images = sorted(p for p in (self.root / "images").iterdir() if p.suffix.lower() in IMAGE_EXT)
-        missing = [p.name for p in images if not (self.root / "masks" / f"{p.stem}.png").is_file()]
-        if missing:
-            raise FileNotFoundError(f"{self.root}/masks: no mask for {', '.join(missing[:5])}"
-                                    f"{' ...' if len(missing) > 5 else ''}")
-        if not images:
-            raise FileNotFoundError(f"{self.root}/images: no .png/.jpg images")
+    def __init__(self, root: str | Path | list, size: tuple[int, int] = (160, 120), augment: bool = False,
+                 seed: int = 0, indices: list[int] | None = None):
+        self.roots = [Path(r) for r in (root if isinstance(root, (list, tuple)) else [root])]
+        self.size, self.augment, self.seed, self.epoch = tuple(size), augment, seed, 0
+        images = []
+        for r in self.roots:
+            found = sorted(p for p in (r / "images").iterdir() if p.suffix.lower() in IMAGE_EXT)
+            missing = [p.name for p in found if not _mask_of(p).is_file()]
+            if missing:
+                raise FileNotFoundError(f"{r}/masks: no mask for {', '.join(missing[:5])}"
+                                        f"{' ...' if len(missing) > 5 else ''}")
+            if not found:
+                raise FileNotFoundError(f"{r}/images: no .png/.jpg images")
+            images += found
         self.images = images if indices is None else [images[i] for i in indices]
 
     def set_epoch(self, epoch: int) -> None:
@@ -325,7 +360,7 @@ class SaliencyFolder(torch.utils.data.Dataset):
     def load(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Resized, not augmented: float32 RGB 0..255 (h, w, 3), float32 mask 0..1 (h, w)."""
         bgr = cv2.imread(str(self.images[i]), cv2.IMREAD_COLOR)
-        mask = cv2.imread(str(self.root / "masks" / f"{self.images[i].stem}.png"), cv2.IMREAD_GRAYSCALE)
+        mask = cv2.imread(str(_mask_of(self.images[i])), cv2.IMREAD_GRAYSCALE)
         if bgr is None or mask is None:
             raise OSError(f"cannot read {self.images[i]} or its mask")
         img = to_input(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), self.size)
@@ -338,3 +373,7 @@ class SaliencyFolder(torch.utils.data.Dataset):
             img, mask = augment(img, mask, np.random.default_rng([self.seed, self.epoch, i]))
         x = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)) / 255.0).float()
         return x, torch.from_numpy(mask).float()[None]
+
+
+def _mask_of(image: Path) -> Path:
+    return image.parent.parent / "masks" / f"{image.stem}.png"

@@ -73,7 +73,7 @@ def evaluate(scenes: list[str | Path], frames: int, model_path: str | Path, out_
             boxes = scene_boxes(scene)
             with World(scene, seed=int(rng.integers(2 ** 31))) as world:
                 for pos, yaw in _flight_poses(scene, count, rng):
-                    rgb, _, mask, _, _ = render_labelled(world, camera, boxes, pos, yaw)
+                    rgb, _, mask, _, _, _ = render_labelled(world, camera, boxes, pos, yaw)
                     t = time.perf_counter()
                     prob = masker.probability(rgb)
                     ms.append((time.perf_counter() - t) * 1e3)

@@ -60,42 +60,52 @@ def validate(model: BASNetLite, data: SaliencyFolder, batch: int) -> dict:
     return {"val_loss": sum(losses) / len(data), "val_iou": float(torch.cat(ious).mean())}
 
 
-def train(data_dir: str | Path, out_path: str | Path, epochs: int, batch: int, lr: float = 1e-3, seed: int = 0,
-          resume: bool = False, val_fraction: float = 0.1, input_size: tuple[int, int] = (160, 120),
-          width: int = DEFAULT_WIDTH, threads: int = 2, progress: bool = True) -> dict:
+def train(data_dir: str | Path | list, out_path: str | Path, epochs: int, batch: int, lr: float = 1e-3,
+          seed: int = 0, resume: bool = False, val_fraction: float = 0.1, input_size: tuple[int, int] = (160, 120),
+          width: int = DEFAULT_WIDTH, threads: int = 2, progress: bool = True, init: str | Path | None = None) -> dict:
     """Train up to `epochs` epochs in total; with resume, continue from `<out>.last.pt` if there is one
-    (its epochs count). Returns the final checkpoint (also saved to out_path)."""
+    (its epochs count). `init` starts from another checkpoint's weights (fine-tuning, e.g. on real
+    footage) with a fresh optimiser; its network settings replace `width`. `data_dir` may be a
+    list of folders. Returns the final checkpoint (also saved to out_path)."""
     check_threads(threads)
     old_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        return _train(Path(data_dir), Path(out_path), epochs, batch, lr, seed, resume, val_fraction,
-                      tuple(input_size), width, progress)
+        dirs = [Path(d) for d in (data_dir if isinstance(data_dir, (list, tuple)) else [data_dir])]
+        return _train(dirs, Path(out_path), epochs, batch, lr, seed, resume, val_fraction,
+                      tuple(input_size), width, progress, None if init is None else Path(init))
     finally:
         torch.set_num_threads(old_threads)
 
 
-def _train(data_dir: Path, out_path: Path, epochs: int, batch: int, lr: float, seed: int, resume: bool,
-           val_fraction: float, input_size: tuple[int, int], width: int, progress: bool) -> dict:
-    n_images = len(SaliencyFolder(data_dir, input_size))
-    config = {"data_dir": str(data_dir), "n_images": n_images, "batch": batch, "lr": lr, "betas": BETAS,
-              "seed": seed, "val_fraction": val_fraction, "input_size": list(input_size), "width": width}
+def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: float, seed: int, resume: bool,
+           val_fraction: float, input_size: tuple[int, int], width: int, progress: bool, init: Path | None) -> dict:
+    n_images = len(SaliencyFolder(data_dirs, input_size))
     torch.manual_seed(seed)
-    model = BASNetLite(width=width)
+    if init is not None:
+        model, init_cfg = load_model(init)
+        if list(init_cfg["input_size"]) != list(input_size):
+            raise ValueError(f"init: {init} takes input {init_cfg['input_size']}, not {input_size}")
+        width = model.config["width"]
+    else:
+        model = BASNetLite(width=width)
+    config = {"data_dir": [str(d) for d in data_dirs], "n_images": n_images, "batch": batch, "lr": lr,
+              "betas": BETAS, "seed": seed, "val_fraction": val_fraction, "input_size": list(input_size),
+              "width": width, "init": None if init is None else str(init)}
     opt = torch.optim.Adam(model.parameters(), lr=lr, betas=BETAS, weight_decay=0.0)
     state = {"epoch": 0, "history": [], "best_iou": None, "best_epoch": 0, "best_model": None}
     if resume and last_path(out_path).is_file():
         ck = torch.load(last_path(out_path), map_location="cpu", weights_only=False)
-        for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images"):  # else not the same run
-            if ck["config"][key] != config[key]:
+        for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images", "init"):  # else not the same run
+            if ck["config"].get(key) != config[key]:
                 raise ValueError(f"resume: {key} is {config[key]!r}, the checkpoint was trained with "
                                  f"{ck['config'][key]!r}")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         state = {k: ck[k] for k in state}
     train_idx, val_idx = split(n_images, val_fraction, seed)
-    train_set = SaliencyFolder(data_dir, input_size, augment=True, seed=seed, indices=train_idx)
-    val_set = SaliencyFolder(data_dir, input_size, augment=False, indices=val_idx)
+    train_set = SaliencyFolder(data_dirs, input_size, augment=True, seed=seed, indices=train_idx)
+    val_set = SaliencyFolder(data_dirs, input_size, augment=False, indices=val_idx)
     steps = -(-len(train_set) // batch)
     bar = tqdm(total=max(0, epochs - state["epoch"]) * steps, desc="train", unit="batch", disable=not progress)
     bar.set_postfix_str(f"{count_parameters(model)} params")
