@@ -18,7 +18,9 @@ DEFAULTS: dict = {
     "timing": {"mode": "lockstep", "frame_period_s": 0.1, "stale_s": 0.3},
     "camera": {"width": 320, "height": 240, "hfov_deg": 90.0},
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,
-            "autostart": False, "tau_s": 0.3, "stereo_range_m": 10.0, "stereo_noise": 0.01, "stereo_decimate": 4},
+            "autostart": False, "tau_s": 0.3, "stereo_range_m": 10.0, "stereo_noise": 0.01, "stereo_decimate": 4,
+            # ground-truth keys (sim_bridge/truth/*): auto = only for the oracle mask, which needs them
+            "truth": "auto"},
     "perception": {"mask_backend": "oracle", "corridor_half_width_m": 4.0, "corridor_half_height_m": 3.0,
                    "corridor_range_m": 80.0,
                    # buildings nearer than this join the BoC's mask while it is engaged (0 = BoC only)

@@ -18,7 +18,7 @@ from common.camera import Intrinsics
 from common.geometry import enu_to_geodetic, enu_to_ned
 from common.messages import (Attitude, CameraInfo, DepthImage, GpsFix, Header, Image, LabelImage, Odometry,
                              SceneInfo, SimEvent, VelocityCommand, encode)
-from common.service import Service
+from common.service import Service, StartupError
 from sim_bridge.camera import Camera, stereo_depth
 from sim_bridge.episode import Episode
 from sim_bridge.scene import load_scene
@@ -27,6 +27,19 @@ from sim_bridge.world import World
 
 PHYSICS_DT_S = 0.05  # two physics steps per 10 Hz frame: a 0.3 m sphere cannot skip a wall at 5 m/s
 SETPOINT_LOSS_S = 0.5
+
+
+TRUTH_TOPICS = ("odometry", "depth", "labels")  # and the "scene" queryable
+
+
+def publishes_truth(cfg: dict) -> bool:
+    """sim.truth: true, false, or auto (only when perception runs the oracle, the one reader)."""
+    t = cfg["sim"]["truth"]
+    if t == "auto":
+        return cfg["perception"]["mask_backend"] == "oracle"
+    if isinstance(t, bool):
+        return t
+    raise StartupError(f"sim.truth must be true, false or auto, not {t!r}")
 
 
 def scene_info(scene, vehicle: str) -> SceneInfo:
@@ -49,13 +62,17 @@ class Sim:
         self.world = None
         self._load(scene_path, out_dir)
         bus = svc.bus
-        self.pubs = {t: bus.stream(t) for t in ("image", "camera_info", "gps", "attitude", "clock", "odometry",
-                                                "depth", "labels", "stereo_depth")}
+        self.truth = publishes_truth(cfg)
+        self.pubs = {t: bus.stream(t) for t in ("image", "camera_info", "gps", "attitude", "clock", "stereo_depth")
+                     + (TRUTH_TOPICS if self.truth else ())}
         self.event_pub = bus.command("sim_event")
         self.setpoints = bus.queue("setpoint", VelocityCommand, 64)
         self.launcher = bus.queue("launcher_event", SimEvent, 8)
-        self._queryable = bus.session.declare_queryable(bus.key("scene"),
-                                                        lambda q: q.reply(q.key_expr, self._scene_info))
+        self._queryable = None
+        if self.truth:
+            self._queryable = bus.session.declare_queryable(bus.key("scene"),
+                                                            lambda q: q.reply(q.key_expr, self._scene_info))
+        svc.log.info("ground truth on sim_bridge/truth/*: %s", "published" if self.truth else "off")
         self.autostart = autostart
 
     def _load(self, scene_path: str, out_dir: str | None) -> None:
@@ -92,11 +109,12 @@ class Sim:
         hdr = Header(vid, k, stamp, "camera")
         body = Header(vid, k, stamp, "base_link")
         p = self.pubs
-        p["odometry"].send(Odometry(header=Header(vid, k, stamp, "enu"), position_enu=v.position.copy(),
-                                    velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
-        p["labels"].send(LabelImage(header=hdr, data=labels))
+        if self.truth:
+            p["odometry"].send(Odometry(header=Header(vid, k, stamp, "enu"), position_enu=v.position.copy(),
+                                        velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
+            p["labels"].send(LabelImage(header=hdr, data=labels))
+            p["depth"].send(DepthImage(header=hdr, data=depth))
         p["stereo_depth"].send(DepthImage(header=hdr, data=self._stereo(depth)))
-        p["depth"].send(DepthImage(header=hdr, data=depth))
         noisy = v.position + self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m > 0 else v.position
         o = self.scene.origin
         lat, lon, alt = enu_to_geodetic(noisy, o.lat, o.lon, o.alt)

@@ -288,8 +288,11 @@ def test_saliency_mask_backend_gives_a_full_size_float16_probability(trained):
 
 def test_perception_service_publishes_learned_masks_without_truth(trained, tmp_path):
     """The whole stack with `perception.mask_backend: learned`: every frame gets a float16 mask
-    from the network (source 'learned'), and perception never needs the sim's truth for it."""
+    from the network (source 'learned'), and the flight needs none of the sim's truth: the sim
+    publishes none (sim.truth auto) and answers no scene query."""
+    import zenoh
     from deploy.launcher import Stack
+    from common import keys
     from common.messages import Mask
     from tests.conftest import Tap, stack_config
     scene_path = SCENES / "empty.yaml"
@@ -297,9 +300,13 @@ def test_perception_service_publishes_learned_masks_without_truth(trained, tmp_p
     cfg["perception"].update(mask_backend="learned", model_path=str(trained[0]))
     with Stack(cfg, scene_path, tmp_path) as stack:
         masks = Tap(stack.session, cfg["vehicle"], "mask", Mask)
+        truth = stack.session.declare_subscriber(f"{keys.ROOT}/{cfg['vehicle']}/sim_bridge/truth/**",
+                                                 zenoh.handlers.FifoChannel(64))
         result = stack.fly(load_scene(scene_path), on_done_timeout_s=240)
         stats = stack.stats()
         got = [m for _, m in masks.poll()]
+        assert truth.handler.try_recv() is None, "the sim published ground truth in learned mode"
+        assert not list(stack.session.get(stack.key("scene"), timeout=1.0)), "the scene query was answered"
     frames = result["steps"] // 2
     assert len(got) >= frames - 1 and all(m.source == "learned" and m.data.dtype == np.float16 for m in got)
     assert got[0].data.shape == (240, 320) and got[0].boc_distance_m is None
