@@ -20,7 +20,10 @@ DEFAULTS: dict = {
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,
             "autostart": False, "tau_s": 0.3, "stereo_range_m": 10.0, "stereo_noise": 0.01, "stereo_decimate": 4,
             # ground-truth keys (sim_bridge/truth/*): auto = only for the oracle mask, which needs them
-            "truth": "auto"},
+            "truth": "auto",
+            # behave like a PX4 autopilot on this MAVLink link (e.g. udpout:127.0.0.1:14540): setpoints
+            # come from it, not from Zenoh, and physics runs in real time
+            "mavlink": None, "mavlink_system_id": 1},
     "perception": {"mask_backend": "oracle", "corridor_half_width_m": 4.0, "corridor_half_height_m": 3.0,
                    "corridor_range_m": 80.0,
                    # buildings nearer than this join the BoC's mask while it is engaged (0 = BoC only)
@@ -33,7 +36,14 @@ DEFAULTS: dict = {
     # control.policy is open: its keys are the fields of services.control.policy.PolicyConfig
     "control": {"policy": {}},
     "vehicle_io": {"backend": "sim", "watchdog_s": 0.3, "max_vx": 3.0, "max_vy": 2.0, "max_vz": 1.0,
-                   "max_yaw_rate": 1.0},
+                   "max_yaw_rate": 1.0,
+                   # safety limits that need the vehicle's position (MAVLink backend): no descent below
+                   # min_alt_m above the take-off point, no flight beyond geofence_m from home
+                   "min_alt_m": 2.0, "geofence_m": 1000.0,
+                   "mavlink": {"url": "udpin:0.0.0.0:14540", "baud": 57600, "autopilot": "px4",
+                               "system_id": 1, "component_id": 191,  # MAV_COMP_ID_ONBOARD_COMPUTER
+                               "setpoint_hz": 20.0, "telemetry_hz": 20.0, "link_timeout_s": 2.0,
+                               "ack_timeout_s": 1.0, "ack_retries": 3, "takeoff_alt_m": 10.0}},
 }
 
 ENV_SHORTCUTS = {

@@ -16,6 +16,7 @@ TOPICS = {
     "attitude": "sensors/attitude",
     "stereo_depth": "sensors/stereo_depth",  # short-range noisy depth sensor (the depth_reactive baseline)
     "clock": "sensors/clock",  # Header only: the sensor time base (sim time in lockstep)
+    "vehicle_state": "sensors/state",  # the autopilot's position estimate (vehicle_io, MAVLink backend)
     # simulator ground truth (evaluation / oracle only)
     "odometry": "sim_bridge/truth/odometry",
     "depth": "sim_bridge/truth/depth",
@@ -28,6 +29,7 @@ TOPICS = {
     "command": "control/command",
     "setpoint": "vehicle_io/setpoint",  # clamped command forwarded to the vehicle backend
     "vehicle_status": "vehicle_io/status",
+    "vehicle_request": "vehicle_io/request",  # engage / release, from the operator or the launcher
     "goal": "mission/goal",
     "launcher_event": "launcher/event",
 }

@@ -149,10 +149,39 @@ class VelocityCommand:
 
 @dataclass
 class VehicleStatus:
+    """vehicle_io's report: control's mode as forwarded, and with a MAVLink autopilot its link,
+    arming and flight mode (`link`: "sim" for the sim backend, else "waiting" | "ok" | "lost")."""
     header: Header = field(default_factory=Header)
     mode: str = ""
     failsafe: bool = False
     counters: dict = field(default_factory=dict)
+    link: str = "sim"
+    armed: bool = False
+    autopilot_mode: str = ""
+    engaged: bool = False  # vehicle_io is the one commanding (PX4 OFFBOARD / ArduPilot GUIDED, armed)
+    error: str = ""  # the last engage failure, naming the command and the result code
+
+
+@dataclass
+class VehicleState:
+    """The autopilot's own estimate (LOCAL_POSITION_NED and ATTITUDE), converted to ENU at
+    vehicle_io: position relative to the autopilot's local origin, not ground truth."""
+    header: Header = field(default_factory=Header)
+    position_enu: np.ndarray = _arr(("float64",), 1, (3,))
+    velocity_enu: np.ndarray = _arr(("float64",), 1, (3,))
+    yaw_enu_rad: float = 0.0
+    yaw_rate_frd: float = 0.0
+
+
+VEHICLE_REQUESTS = ("engage", "release")
+
+
+@dataclass
+class VehicleRequest:
+    """Operator -> vehicle_io: "engage" (take control: mode, arm, take-off as the autopilot needs)
+    or "release" (stop commanding, hold). vehicle_io never engages by itself."""
+    header: Header = field(default_factory=Header)
+    action: str = ""
 
 
 @dataclass
@@ -191,7 +220,7 @@ class SimEvent:
 
 MESSAGE_TYPES = {cls.__name__: cls for cls in (
     Image, CameraInfo, GpsFix, Attitude, Odometry, DepthImage, LabelImage, Mask, FlowField,
-    VelocityCommand, VehicleStatus, Goal, SceneInfo, Stats, SimEvent)}
+    VelocityCommand, VehicleStatus, VehicleState, VehicleRequest, Goal, SceneInfo, Stats, SimEvent)}
 
 
 def _pack_value(v):
@@ -334,4 +363,6 @@ _CHECKS = {
     CameraInfo: _check_camera_info,
     VelocityCommand: _check_command,
     Goal: lambda g: ["radius_m must be positive"] if g.radius_m <= 0 else [],
+    VehicleRequest: lambda r: [] if r.action in VEHICLE_REQUESTS else [f"action {r.action!r} is not one of "
+                                                                       f"{VEHICLE_REQUESTS}"],
 }
