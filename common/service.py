@@ -111,4 +111,8 @@ def main(name: str, module: str, description: str, make_node, argv=None, extra=N
         svc.log.error("cannot start: %s", e)
         svc.bus.close()
         raise SystemExit(f"{name}: {e}") from None
-    svc.spin(node.step, reset=getattr(node, "reset", None))
+    try:
+        svc.spin(node.step, reset=getattr(node, "reset", None))
+    finally:
+        if hasattr(node, "close"):  # threads and links a node owns (e.g. a MAVLink connection)
+            node.close()

@@ -1,12 +1,13 @@
-"""vehicle_io shell: control's commands in -> clamped setpoints to the backend; watchdog hover."""
+"""vehicle_io shell: control's commands in -> clamped, fenced setpoints to the backend; watchdog
+hover; engage/release requests to the backend; its status out."""
 from __future__ import annotations
 
 import time
 
-from common.messages import Header, VehicleStatus, VelocityCommand
-from common.service import Service
+from common.messages import Header, VehicleRequest, VehicleStatus, VelocityCommand
+from common.service import Service, StartupError
 from services.vehicle_io.backends import make_backend
-from services.vehicle_io.limits import Limits, Watchdog, hover
+from services.vehicle_io.limits import Fence, Limits, Watchdog, hover
 
 STATUS_PERIOD_S = 0.2
 FUTURE_SEQ_SLACK = 10  # a command may overtake the clock tick of its frame, not ten of them
@@ -18,11 +19,19 @@ class VehicleIO:
         self.svc = svc
         c = svc.cfg["vehicle_io"]
         self.limits = Limits.from_config(c)
+        self.fence = Fence.from_config(c)
         self.commands = svc.bus.queue("command", VelocityCommand, 64)
+        self.requests = svc.bus.queue("vehicle_request", VehicleRequest, 8)
         self.clock_sub = svc.bus.latest("clock", Header)
         self.status_pub = svc.bus.stream("vehicle_status")
-        self.backend = make_backend(c["backend"], svc.bus)
+        try:
+            self.backend = make_backend(c["backend"], svc.bus, c, svc.counters, svc.log)
+        except (ValueError, OSError) as e:  # a bad backend name, autopilot kind or serial device
+            raise StartupError(f"vehicle backend {c['backend']!r}: {e}") from None
         self._new_episode()
+
+    def close(self) -> None:
+        self.backend.close()
 
     def reset(self, payload: dict) -> None:
         self.commands.drain()
@@ -49,6 +58,19 @@ class VehicleIO:
             return False
         return True
 
+    def _limited(self, cmd: VelocityCommand) -> VelocityCommand:
+        """Speed and yaw-rate limits, then the altitude floor and geofence where the position is known."""
+        out, cut = self.limits.clamp(cmd)
+        if cut:
+            self.svc.counters.inc("clamped")
+        pos = self.backend.position_from_home_enu()
+        if pos is not None:
+            out, cuts = self.fence.apply(out, pos, self.backend.yaw_enu())
+            for c in cuts:
+                self.svc.counters.inc(f"fenced.{c}")
+            out = self.limits.clamp(out)[0]
+        return out
+
     def step(self) -> bool:
         clock = self.svc.clock
         did = False
@@ -59,14 +81,14 @@ class VehicleIO:
             self.frame_seq = tick.seq
             if clock.lockstep and self.watchdog.last_ns is None:
                 self.watchdog.feed(tick.stamp_ns)  # grace from the first sim frame: control has not answered yet
+        for req in self.requests.drain():
+            self.svc.log.info("request: %s", req.action)
+            self.backend.request(req.action)
         for cmd in self.commands.drain():
             did = True
             if not self._accept(cmd):
                 continue
-            out, cut = self.limits.clamp(cmd)
-            if cut:
-                self.svc.counters.inc("clamped")
-            self.backend.send(out)
+            self.backend.send(self._limited(cmd))
             self.svc.counters.inc("forwarded")
             self.last_seq = max(self.last_seq, cmd.answers_seq)
             self.mode = cmd.mode
@@ -83,9 +105,10 @@ class VehicleIO:
         t = time.monotonic()
         if t - self._last_status > STATUS_PERIOD_S:
             self._last_status = t
+            st = self.backend.status()
             self.status_pub.send(VehicleStatus(header=Header(self.svc.bus.vehicle, 0, now, "base_link"),
-                                               mode=self.mode, failsafe=self.failsafe,
-                                               counters=self.svc.counters.as_dict()))
+                                               mode=self.mode, failsafe=self.failsafe or st["link"] == "lost",
+                                               counters=self.svc.counters.as_dict(), **st))
         return did
 
     def _hover(self, now_ns: int) -> None:
