@@ -44,3 +44,81 @@ class Intrinsics:
         x = (u - self.cx) / self.fx
         y = (v - self.cy) / self.fy
         return np.broadcast_to(x[None, :], (self.h, self.w)).copy(), np.broadcast_to(y[:, None], (self.h, self.w)).copy()
+
+
+class CalibrationError(ValueError):
+    """A calibration file that cannot be used; the message names the file and what is wrong."""
+
+
+DISTORTION_MODELS = ("plumb_bob", "rational_polynomial")  # ROS's names for OpenCV's own model
+
+
+def _fs_value(n):
+    if n.isMap():  # !!opencv-matrix
+        return n.mat()
+    if n.isSeq():
+        return [n.at(i).real() for i in range(n.size())]
+    return n.string() if n.isString() else n.real()
+
+
+def load_calibration(path) -> tuple[Intrinsics, np.ndarray, tuple[int, int]]:
+    """Pinhole calibration from a ROS camera_calibration YAML or an OpenCV FileStorage file (YAML
+    `%YAML:1.0` with `!!opencv-matrix`, or XML) -> (intrinsics, distortion coefficients in OpenCV
+    order, (w, h) the calibration was made at).
+
+    Both formats put pixel centres at integer coordinates, this module at +0.5: cx and cy gain half
+    a pixel (a centred 320x240 camera is cx = 159.5, cy = 119.5 in the file).
+    """
+    import cv2
+    import yaml
+
+    def fail(why: str):
+        raise CalibrationError(f"calibration {path}: {why}")
+
+    try:
+        text = open(path, errors="replace").read()
+    except OSError as e:
+        fail(e.strerror or str(e))
+    if text.lstrip().startswith(("%YAML:", "<?xml")) or "!!opencv-matrix" in text:
+        try:
+            fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        except cv2.error as e:
+            fail(f"not an OpenCV FileStorage file ({e.err})")
+        cal = {k: _fs_value(fs.getNode(k)) for k in fs.root().keys()}
+        fs.release()
+    else:
+        try:
+            cal = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            fail(f"not YAML ({str(e).splitlines()[0]})")
+        if not isinstance(cal, dict):
+            fail("top level must be a mapping")
+        for k in ("camera_matrix", "distortion_coefficients"):
+            if isinstance(cal.get(k), dict):  # ROS: {rows, cols, data}
+                m = cal[k]
+                try:
+                    cal[k] = np.asarray(m["data"], np.float64).reshape(int(m["rows"]), int(m["cols"]))
+                except (KeyError, TypeError, ValueError) as e:
+                    fail(f"{k} must be {{rows, cols, data}} with rows x cols numbers ({e})")
+    missing = [k for k in ("image_width", "image_height", "camera_matrix") if cal.get(k) is None]
+    if missing:
+        fail(f"missing {', '.join(missing)}")
+    model = cal.get("distortion_model") or "plumb_bob"
+    if model not in DISTORTION_MODELS:
+        fail(f"distortion_model {model!r} is not supported (only {', '.join(DISTORTION_MODELS)})")
+    try:
+        w, h = int(cal["image_width"]), int(cal["image_height"])
+        k = np.asarray(cal["camera_matrix"], np.float64)
+        d = cal.get("distortion_coefficients")
+        d = np.asarray([] if d is None else d, np.float64).ravel()
+    except (TypeError, ValueError) as e:
+        fail(f"unreadable value ({e})")
+    if w <= 0 or h <= 0:
+        fail(f"image size {w}x{h} must be positive")
+    if k.shape != (3, 3) or not np.isfinite(k).all() or k[0, 0] <= 0 or k[1, 1] <= 0:
+        fail(f"camera_matrix must be a finite 3x3 matrix with positive fx, fy, got {k.tolist()}")
+    if d.size not in (0, 4, 5, 8, 12, 14) or not np.isfinite(d).all():
+        fail(f"distortion_coefficients must be 0, 4, 5, 8, 12 or 14 finite numbers, got {d.tolist()}")
+    intr = Intrinsics(w=w, h=h, fx=float(k[0, 0]), fy=float(k[1, 1]), cx=float(k[0, 2]) + 0.5,
+                      cy=float(k[1, 2]) + 0.5)
+    return intr, d, (w, h)

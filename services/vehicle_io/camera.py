@@ -16,6 +16,7 @@ dropped. A video file is a replay: every frame in order, one per period.
 """
 from __future__ import annotations
 
+import logging
 import os
 import re
 import threading
@@ -33,6 +34,7 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CALIBRATION = "deploy/calibration/sim_320x240.yaml"
 RETRY_S = 1.0  # between reopen attempts of a live source that stopped
 STALL_S = 2.0  # a live source silent this long is worth a warning
+TO_RGB = {1: cv2.COLOR_GRAY2RGB, 3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGB}  # by channels: OpenCV gives BGR
 
 
 class Latest:
@@ -68,6 +70,12 @@ def _resolve(path: str) -> str:
     return str(p if p.is_absolute() or p.exists() else PROJECT_ROOT / p)
 
 
+def _capture(source: str) -> cv2.VideoCapture:
+    if "!" in source:
+        return cv2.VideoCapture(source, cv2.CAP_GSTREAMER)
+    return cv2.VideoCapture(int(source) if source.isdigit() else source)
+
+
 def open_source(source: str) -> cv2.VideoCapture:
     if "!" in source:
         if not re.search(r"GStreamer:\s*YES", cv2.getBuildInformation()):
@@ -75,13 +83,9 @@ def open_source(source: str) -> cv2.VideoCapture:
                                "is built without GStreamer (the pip wheel never has it): use the system OpenCV "
                                "built with GStreamer, e.g. JetPack's python3-opencv in a venv made with "
                                "--system-site-packages and without opencv-python-headless")
-        cap = cv2.VideoCapture(source, cv2.CAP_GSTREAMER)
-    elif source.isdigit():
-        cap = cv2.VideoCapture(int(source))
-    elif "://" not in source and not os.path.exists(source):
+    elif not source.isdigit() and "://" not in source and not os.path.exists(source):
         raise StartupError(f"source {source!r}: no such file or device")
-    else:
-        cap = cv2.VideoCapture(source)
+    cap = _capture(source)
     if not cap.isOpened():
         raise StartupError(f"source {source!r} cannot be opened")
     return cap
@@ -91,7 +95,7 @@ class CameraNode:
     def __init__(self, svc: Service, source: str, calibration: str, rate_hz: float | None, loop: bool):
         self.svc, self.source, self.loop = svc, source, loop
         log = svc.log
-        rate_hz = rate_hz or 1.0 / float(svc.cfg["timing"]["frame_period_s"])
+        rate_hz = 1.0 / float(svc.cfg["timing"]["frame_period_s"]) if rate_hz is None else rate_hz
         if not 0 < rate_hz <= 1000:
             raise StartupError(f"--rate {rate_hz} must be in (0, 1000] Hz")
         self.period = 1.0 / rate_hz
@@ -146,8 +150,7 @@ class CameraNode:
                             self.source, c.as_dict()["read_failures"], RETRY_S)
                 cap.release()
             time.sleep(RETRY_S)
-            cap = cv2.VideoCapture(int(self.source) if self.source.isdigit() else self.source,
-                                   cv2.CAP_GSTREAMER if "!" in self.source else cv2.CAP_ANY)
+            cap = _capture(self.source)
             if cap.isOpened():
                 c.inc("reopens")
                 log.info("source %r reopened", self.source)
@@ -175,8 +178,11 @@ class CameraNode:
         if (w, h) not in self._geometry:
             intr = self.calib
             if (intr.w, intr.h) != (w, h):
-                self.svc.log.info("calibration is for %dx%d, the source gives %dx%d: scaled to it", intr.w, intr.h,
-                                  w, h)
+                # another mode of the same sensor; a different aspect ratio usually means a crop, not a scale
+                odd = abs(intr.w * h - intr.h * w) > 0.01 * intr.w * h
+                self.svc.log.log(logging.WARNING if odd else logging.INFO, "calibration is for %dx%d, the source "
+                                 "gives %dx%d: scaled to it%s", intr.w, intr.h, w, h,
+                                 " (another aspect ratio: recalibrate at this size)" if odd else "")
                 intr = scaled(intr, w, h)
             maps = None
             if np.any(self.dist != 0):
@@ -194,7 +200,7 @@ class CameraNode:
         if (w, h) != self.out_size:
             shrink = w > self.out_size[0]
             frame = cv2.resize(frame, self.out_size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-        rgb = cv2.cvtColor(frame, cv2.COLOR_GRAY2RGB if frame.ndim == 2 else cv2.COLOR_BGR2RGB)
+        rgb = cv2.cvtColor(frame, TO_RGB[1 if frame.ndim == 2 else frame.shape[2]])
         vid, k = self.bus.vehicle, self.seq
         hdr = Header(vid, k, stamp_ns, "camera")
         self.pubs["camera_info"].send(CameraInfo(header=hdr, width=intr.w, height=intr.h, fx=intr.fx, fy=intr.fy,
