@@ -1,4 +1,4 @@
-"""`skyservo`: demo, stack, router, goto, bench, scenes, saliency — the one entry point."""
+"""`skyservo`: demo, stack, sim, router, goto, bench, scenes, saliency — the one entry point."""
 from __future__ import annotations
 
 import argparse
@@ -54,6 +54,40 @@ def _stack(args, cfg) -> int:
         except KeyboardInterrupt:
             pass
     return 0
+
+
+def _sim(args, cfg) -> int:
+    """The simulator alone, in real time, as a PX4 vehicle on a MAVLink link; the camera stays on Zenoh."""
+    import copy
+    from sim_bridge.scene import load_scene
+    load_scene(args.scene)  # fail before starting anything on a bad file
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    link = f"PX4 autopilot (system {cfg['sim']['mavlink_system_id']}) on MAVLink {args.mavlink}"
+    if args.router:  # a router runs already: this process becomes the sim
+        from sim_bridge.__main__ import run
+        argv = ["--scene", str(args.scene), "--out", str(out), "--mavlink", args.mavlink, "--autostart",
+                "--router", args.router, "--timing", "realtime"]
+        argv += ["--config", args.config] if args.config else []
+        argv += ["--vehicle", args.vehicle] if args.vehicle else []
+        argv += [a for item in args.set for a in ("--set", item)]
+        print(f"sim on Zenoh router {args.router} (vehicle {cfg['vehicle']}), {link}; Ctrl-C stops it", flush=True)
+        run(argv)
+        return 0
+    from deploy.launcher import Stack
+    cfg = copy.deepcopy(cfg)
+    cfg["sim"]["mavlink"] = args.mavlink
+    cfg["timing"]["mode"] = "realtime"
+    with Stack(cfg, args.scene, out, services=("sim_bridge",), extra_args={"sim_bridge": ["--autostart"]}) as stack:
+        print(f"sim up on Zenoh router {stack.endpoint} (vehicle {cfg['vehicle']}), {link}; logs in "
+              f"{out / 'logs'}; Ctrl-C stops it", flush=True)
+        try:
+            while all(p.poll() is None for p in stack.procs.values()):
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            return 0
+    print(f"sim_bridge exited; see {out / 'logs' / 'sim_bridge.log'}", file=sys.stderr)
+    return 1
 
 
 def _bench(args, cfg) -> int:
@@ -112,6 +146,13 @@ def main(argv=None) -> int:
     s.add_argument("--out", default="out/stack")
     s.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
     s.add_argument("--fly", action="store_true", help="publish the scene goal, fly once, exit")
+    m = sub.add_parser("sim", help="run only the simulator, in real time, as a PX4 vehicle on a MAVLink link "
+                       "(camera on Zenoh); starts its own router unless --router is given")
+    m.add_argument("--scene", default=str(DEFAULT_SCENE))
+    m.add_argument("--mavlink", default="udpout:127.0.0.1:14540", metavar="URL",
+                   help="the link: udpout:HOST:PORT (send to a peer listening there, e.g. MAVSDK's udpin://), "
+                   "udpin:HOST:PORT, tcp:, tcpin: or a serial device (default: %(default)s)")
+    m.add_argument("--out", default="out/sim")
     r = sub.add_parser("router", help="run only the Zenoh router")
     r.add_argument("--listen", default="tcp/127.0.0.1:7447")
     g = sub.add_parser("goto", help="publish a GPS goal by hand")
@@ -132,8 +173,8 @@ def main(argv=None) -> int:
     b.add_argument("--report-only", action="store_true", help="rebuild results.json, report.md and plots from the "
                    "runs already in --out (e.g. after an interrupted bench), flying nothing")
     b.add_argument("--report-wall-s", type=float, default=0.0, help="with --report-only: the wall time to report")
-    for p in (d, s, g, b):
-        config.add_arguments(p)
+    for p in (d, s, m, g, b):
+        config.add_arguments(p)  # sim: --router = an existing router (else it starts its own)
     from deploy.saliency_cli import add_parser as add_saliency_parser
     from deploy.scenes_cli import add_parser as add_scenes_parser
     add_scenes_parser(sub)
@@ -150,7 +191,7 @@ def main(argv=None) -> int:
         router_main(["--listen", args.listen])
         return 0
     cfg = config.from_args(args)
-    return {"demo": _demo, "stack": _stack, "goto": _goto, "bench": _bench}[args.cmd](args, cfg)
+    return {"demo": _demo, "stack": _stack, "sim": _sim, "goto": _goto, "bench": _bench}[args.cmd](args, cfg)
 
 
 if __name__ == "__main__":

@@ -7,15 +7,25 @@ def _options(p):
     p.add_argument("--out", help="directory for trajectory.csv, result.json, scene.yaml")
     p.add_argument("--autostart", action="store_true", help="start flying at once instead of waiting for the "
                    "launcher's start event")
+    p.add_argument("--mavlink", metavar="URL", help="behave like a PX4 autopilot on this MAVLink link (e.g. "
+                   "udpout:127.0.0.1:14540 or udpin:0.0.0.0:14540) and fly its setpoints in real time; sets "
+                   "sim.mavlink")
 
 
 def _make(svc, args):
     scene = args.scene or svc.cfg["sim"]["scene"]
     if not scene:
         raise SystemExit("sim_bridge: give --scene FILE (or config sim.scene)")
+    if args.mavlink:
+        svc.cfg["sim"]["mavlink"] = args.mavlink
     return Sim(svc, scene, args.out or svc.cfg["sim"]["out"], autostart=args.autostart or svc.cfg["sim"]["autostart"])
 
 
-if __name__ == "__main__":
+def run(argv=None) -> None:
     main("sim_bridge", "sim_bridge", "sim_bridge: pybullet city, vehicle, camera, GPS and attitude over Zenoh; "
-         "lockstep or real time. Config section `sim`.", _make, extra=_options)
+         "lockstep or real time, or a PX4 autopilot on a MAVLink link (--mavlink). Config section `sim`.", _make,
+         argv=argv, extra=_options)
+
+
+if __name__ == "__main__":
+    run()

@@ -5,6 +5,10 @@ then advance physics by one frame period. No answer in time: hover for that step
 miss; an old command is never replayed. Real time: physics follows the wall clock and the
 newest setpoint flies, until it is older than `SETPOINT_LOSS_S` (then hover, as an autopilot's
 offboard-loss failsafe would).
+MAVLink (`sim.mavlink` = a URL): the vehicle behaves like a PX4 autopilot on that link
+(sim_bridge.autopilot) and flies the setpoints it takes there, in real time whatever
+`timing.mode` says; hold = hover. GPS and attitude then go out as MAVLink telemetry only (on Zenoh
+vehicle_io publishes them from it: one owner per topic); camera, stereo depth and truth stay here.
 """
 from __future__ import annotations
 
@@ -27,6 +31,7 @@ from sim_bridge.world import World
 
 PHYSICS_DT_S = 0.05  # two physics steps per 10 Hz frame: a 0.3 m sphere cannot skip a wall at 5 m/s
 SETPOINT_LOSS_S = 0.5
+HOVER = (0.0, 0.0, 0.0, 0.0)
 
 
 TRUTH_TOPICS = ("odometry", "depth", "labels")  # and the "scene" queryable
@@ -59,14 +64,18 @@ class Sim:
         cam = cfg["camera"]
         self.intr = Intrinsics.from_hfov(cam["width"], cam["height"], cam["hfov_deg"])
         self.camera = Camera(self.intr)
-        self.world = None
+        self.world = self.autopilot = None
         self._load(scene_path, out_dir)
         bus = svc.bus
         self.truth = publishes_truth(cfg)
-        self.pubs = {t: bus.stream(t) for t in ("image", "camera_info", "gps", "attitude", "clock", "stereo_depth")
+        if sc["mavlink"]:
+            self._start_autopilot(str(sc["mavlink"]), int(sc["mavlink_system_id"]))
+        sensors = ("gps", "attitude") if self.autopilot is None else ()  # else MAVLink telemetry carries them
+        self.pubs = {t: bus.stream(t) for t in ("image", "camera_info", "clock", "stereo_depth") + sensors
                      + (TRUTH_TOPICS if self.truth else ())}
         self.event_pub = bus.command("sim_event")
-        self.setpoints = bus.queue("setpoint", VelocityCommand, 64)
+        # MAVLink mode: setpoints come from the autopilot link only
+        self.setpoints = bus.queue("setpoint", VelocityCommand, 64) if self.autopilot is None else None
         self.launcher = bus.queue("launcher_event", SimEvent, 8)
         self._queryable = None
         if self.truth:
@@ -74,6 +83,20 @@ class Sim:
                                                             lambda q: q.reply(q.key_expr, self._scene_info))
         svc.log.info("ground truth on sim_bridge/truth/*: %s", "published" if self.truth else "off")
         self.autostart = autostart
+
+    def _start_autopilot(self, url: str, system_id: int) -> None:
+        from common.mavlink import connect, mavlink  # pymavlink only in this mode
+        from sim_bridge.autopilot import Px4Autopilot
+        o, v = self.scene.origin, self.vehicle
+        try:
+            conn = connect(url, system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        except (OSError, ValueError) as e:
+            raise StartupError(f"sim.mavlink {url!r}: {e}") from None
+        self.autopilot = Px4Autopilot(conn, (o.lat, o.lon, o.alt), v.position, v.yaw_enu, system_id=system_id,
+                                      log=self.svc.log, counters=self.svc.counters).start()
+        self.svc.log.info("PX4 autopilot emulated on %s (system %d, component 1): setpoints come from MAVLink, "
+                          "physics runs in real time%s", url, system_id,
+                          " (timing.mode lockstep is ignored by the sim)" if self.svc.clock.lockstep else "")
 
     def _load(self, scene_path: str, out_dir: str | None) -> None:
         """Everything an episode owns, from scratch: a reset replays exactly like a fresh process."""
@@ -91,14 +114,19 @@ class Sim:
         self.seq, self.t, self.misses, self.status = 0, 0.0, 0, "running"
         self._latest: VelocityCommand | None = None
         self._latest_wall = self._wall_start = 0.0
+        if self.autopilot is not None:  # a new scene: the autopilot boots afresh at its origin and spawn point
+            o = self.scene.origin
+            self.autopilot.reboot((o.lat, o.lon, o.alt), self.vehicle.position, self.vehicle.yaw_enu)
 
     def reset(self, payload: dict) -> None:
         """Launcher reset: a new scene (and output folder) in this process."""
         self._load(payload["scene"], payload.get("out"))
-        self.setpoints.drain()  # answers to the last episode's frames
+        if self.setpoints is not None:
+            self.setpoints.drain()  # answers to the last episode's frames
 
     def _stamp_ns(self) -> int:
-        return time.time_ns() if not self.svc.clock.lockstep else int(round(self.t * 1e9))
+        lockstep = self.svc.clock.lockstep and self.autopilot is None
+        return int(round(self.t * 1e9)) if lockstep else time.time_ns()
 
     def publish_frame(self) -> None:
         v, vid, k = self.vehicle, self.svc.bus.vehicle, self.seq
@@ -115,11 +143,13 @@ class Sim:
             p["labels"].send(LabelImage(header=hdr, data=labels))
             p["depth"].send(DepthImage(header=hdr, data=depth))
         p["stereo_depth"].send(DepthImage(header=hdr, data=self._stereo(depth)))
-        noisy = v.position + self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m > 0 else v.position
-        o = self.scene.origin
-        lat, lon, alt = enu_to_geodetic(noisy, o.lat, o.lon, o.alt)
-        p["gps"].send(GpsFix(header=body, lat_deg=lat, lon_deg=lon, alt_amsl=alt, vel_ned=enu_to_ned(v.velocity)))
-        p["attitude"].send(Attitude(header=body, yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
+        if self.autopilot is None:
+            noisy = v.position + self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m > 0 else v.position
+            o = self.scene.origin
+            lat, lon, alt = enu_to_geodetic(noisy, o.lat, o.lon, o.alt)
+            p["gps"].send(GpsFix(header=body, lat_deg=lat, lon_deg=lon, alt_amsl=alt,
+                                 vel_ned=enu_to_ned(v.velocity)))
+            p["attitude"].send(Attitude(header=body, yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
         i = self.intr
         p["camera_info"].send(CameraInfo(header=hdr, width=i.w, height=i.h, fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy))
         p["clock"].send(Header(vid, k, stamp, "sim"))
@@ -154,9 +184,12 @@ class Sim:
         if cmd is None:
             self.misses += 1
             self.svc.counters.inc("missed_setpoints")
-            u = (0.0, 0.0, 0.0, 0.0)
+            self.fly(HOVER)
         else:
-            u = (cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate)
+            self.fly((cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate))
+
+    def fly(self, u) -> None:
+        """One frame period of physics holding the FRD command u = (vx, vy, vz, yaw_rate)."""
         for _ in range(int(round(self.frame_dt / PHYSICS_DT_S))):
             self.vehicle.step(u, PHYSICS_DT_S)
             self.t += PHYSICS_DT_S
@@ -175,16 +208,31 @@ class Sim:
             self._wall_start = time.monotonic()
             self.svc.log.info("episode start: scene %r", self.scene.name)
         self.publish_frame()
-        if self.svc.clock.lockstep:
-            cmd = self._await_setpoint()
+        if self.autopilot is not None:
+            self._sleep_to_wall_clock()
+            self.fly(self.autopilot.setpoint_for(time.monotonic()) or HOVER)  # None: hold, disarmed
+            self._report_state()
+        elif self.svc.clock.lockstep:
+            self.advance(self._await_setpoint())
         else:
-            time.sleep(max(0.0, self._wall_start + self.t + self.frame_dt - time.monotonic()))
-            cmd = self._realtime_setpoint()
-        self.advance(cmd)
+            self._sleep_to_wall_clock()
+            self.advance(self._realtime_setpoint())
         self.seq += 1
         if self.status != "running":
             self.finish()
         return True
+
+    def _sleep_to_wall_clock(self) -> None:
+        time.sleep(max(0.0, self._wall_start + self.t + self.frame_dt - time.monotonic()))
+
+    def _report_state(self, at_rest: bool = False) -> None:
+        """The vehicle's state to the autopilot emulation, whose telemetry reports it."""
+        v = self.vehicle
+        if at_rest:
+            self.autopilot.update_state(v.position, np.zeros(3), v.yaw_enu, 0.0)
+        else:
+            roll, pitch, _ = v.attitude(tilt=True)
+            self.autopilot.update_state(v.position, v.velocity, v.yaw_enu, v.yaw_rate, roll, pitch)
 
     def finish(self) -> None:
         wall = time.monotonic() - self._wall_start
@@ -197,3 +245,6 @@ class Sim:
         self.event_pub.send(SimEvent(header=Header(self.svc.bus.vehicle, self.seq, self._stamp_ns(), "sim"),
                                      event="done", result=result))
         self.finished = True  # stay up (stats, logs) until the launcher or Ctrl-C stops us
+        if self.autopilot is not None:  # the vehicle stays where the episode ended; the link stays up
+            self._report_state(at_rest=True)
+            self.svc.log.info("episode over: the vehicle stays at its last position, MAVLink keeps answering")
