@@ -113,7 +113,7 @@ def load(path: str | None = None, overrides: list[str] | None = None, env=None) 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options every process shares."""
     parser.add_argument("--config", help="YAML config file (default: $SKYSERVO_CONFIG or built-in defaults)")
-    parser.add_argument("--vehicle", help="vehicle id in key expressions (env SKYSERVO_VEHICLE)")
+    parser.add_argument("--vehicle-id", dest="vehicle_id", help="vehicle id in key expressions (env SKYSERVO_VEHICLE)")
     parser.add_argument("--router", help="Zenoh router endpoint, e.g. tcp/127.0.0.1:7447 (env SKYSERVO_ROUTER)")
     parser.add_argument("--timing", choices=["lockstep", "realtime"], help="time base (env SKYSERVO_TIMING)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
@@ -123,8 +123,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def from_args(args: argparse.Namespace) -> dict:
     sets = list(args.set)
-    if args.vehicle:
-        sets.append(f"vehicle={args.vehicle}")
+    if args.vehicle_id:
+        sets.append(f"vehicle={args.vehicle_id}")
     if args.router:
         sets.append(f"zenoh.router={args.router}")
     if args.timing:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from deploy.launcher import Stack
+from deploy.launcher import Stack, with_vehicle
 from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_trajectory
 from deploy.scenes_cli import scene_files  # noqa: F401  (re-exported: the bench takes files or folders)
 from sim_bridge.scene import load_scene
@@ -76,7 +76,8 @@ def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict) ->
     scenes = sorted({r["scene"] for r in runs})
     suites = sorted({suite_of(s) for s in scenes})
     by = {(r["scene"], r["method"]): r for r in runs}
-    lines = ["# Benchmark", "", f"Perception `{cfg['perception']}`, cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
+    vehicle = f"vehicle `{cfg.get('vehicle', 'sim')}` ({cfg.get('timing', 'lockstep')}), "
+    lines = ["# Benchmark", "", f"Perception `{cfg['perception']}`, {vehicle}cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
              f"{len(scenes)} scenes x {len(methods)} methods, wall {cfg['wall_time_s']:.0f} s with {cfg['jobs']} jobs "
              f"(flights alone would take {cfg['flight_wall_time_sum_s']:.0f} s one after another: "
              f"x{cfg['parallel_speedup']}).",
@@ -169,7 +170,7 @@ def report_from_disk(out: Path, scenes: list[Path], methods: list[str], cfg: dic
 
 
 def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception: str, speed: float, seed: int,
-              jobs: int, out: Path) -> dict:
+              jobs: int, out: Path, vehicle: str = "sim") -> dict:
     out.mkdir(parents=True, exist_ok=True)
     (out / "plots").mkdir(exist_ok=True)
     names = {p: load_scene(p).name for p in scenes}
@@ -187,7 +188,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
     def worker(j: int) -> None:
         """One stack per job, started once; every run is a reset of it (scene, output folder, method)."""
         first_method = tasks[0][1]
-        stack = Stack(run_config(base_cfg, first_method, perception, speed, seed, j), scenes[0],
+        stack = Stack(with_vehicle(run_config(base_cfg, first_method, perception, speed, seed, j), vehicle), scenes[0],
                       out / "_stacks" / f"job{j}").start()
         try:
             while True:
@@ -211,7 +212,8 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
             f.result()
     bar.close()
     wall = time.monotonic() - t0
-    cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods,
+    cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods, "vehicle": vehicle,
+           "timing": "realtime" if vehicle == "mavlink" else base_cfg["timing"]["mode"],
            "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1)}
     summary = write_outputs(out, scenes, methods, runs, frames, cfg)
     return {"summary": summary, "wall_time_s": wall, "parallel_speedup": cfg["parallel_speedup"]}

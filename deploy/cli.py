@@ -14,7 +14,8 @@ DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "default.yaml"
 
 
 def _demo(args, cfg) -> int:
-    from deploy.launcher import Stack
+    from deploy.launcher import Stack, with_vehicle
+    cfg = with_vehicle(cfg, args.vehicle)
     from deploy.report import FrameRecorder, SimProgress, plot_trajectory, summary_line, write_gif
     from sim_bridge.scene import load_scene
     scene = load_scene(args.scene)  # fail before starting anything on a bad file
@@ -40,7 +41,8 @@ def _demo(args, cfg) -> int:
 
 
 def _stack(args, cfg) -> int:
-    from deploy.launcher import Stack
+    from deploy.launcher import Stack, with_vehicle
+    cfg = with_vehicle(cfg, args.vehicle)
     stack = Stack(cfg, args.scene, Path(args.out), port=args.port)
     with stack:
         print(f"stack up on {stack.endpoint} (vehicle {cfg['vehicle']}); Ctrl-C stops it", flush=True)
@@ -69,7 +71,7 @@ def _sim(args, cfg) -> int:
         argv = ["--scene", str(args.scene), "--out", str(out), "--mavlink", args.mavlink, "--autostart",
                 "--router", args.router, "--timing", "realtime"]
         argv += ["--config", args.config] if args.config else []
-        argv += ["--vehicle", args.vehicle] if args.vehicle else []
+        argv += ["--vehicle-id", args.vehicle_id] if args.vehicle_id else []
         argv += [a for item in args.set for a in ("--set", item)]
         print(f"sim on Zenoh router {args.router} (vehicle {cfg['vehicle']}), {link}; Ctrl-C stops it", flush=True)
         run(argv)
@@ -105,7 +107,7 @@ def _bench(args, cfg) -> int:
         res = {"summary": summary, "wall_time_s": args.report_wall_s, "parallel_speedup": None}
     else:
         res = run_bench(cfg, scene_files(args.scenes), methods, args.perception, args.speed, args.seed, args.jobs,
-                        Path(args.out))
+                        Path(args.out), vehicle=args.vehicle)
     for m, v in res["summary"].items():
         print(f"{m}: {v['success']}/{v['total']} success, median min dist {v['median_min_dist_m']} m, "
               f"median length {v['median_traj_length_m']} m")
@@ -126,6 +128,36 @@ def _goto(args, cfg) -> int:
         time.sleep(0.2)
     print(f"goal sent: {args.lat} {args.lon} {args.alt} m AMSL, radius {args.radius} m")
     return 0
+
+
+def _request(args, cfg) -> int:
+    """engage / release: what an operator sends vehicle_io on a real vehicle; waits for its answer."""
+    import zenoh
+    from common.bus import client_config
+    from common.keys import key
+    from common.messages import DecodeError, Header, VehicleRequest, VehicleStatus, decode, encode
+    with zenoh.open(client_config(cfg)) as s:
+        sub = s.declare_subscriber(key(cfg["vehicle"], "vehicle_status"), zenoh.handlers.FifoChannel(64))
+        s.put(key(cfg["vehicle"], "vehicle_request"), encode(VehicleRequest(header=Header(cfg["vehicle"], 0,
+              time.time_ns(), "operator"), action=args.cmd)), congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.monotonic() + args.timeout
+        while time.monotonic() < deadline:
+            sample = sub.handler.try_recv()
+            if sample is None:
+                time.sleep(0.05)
+                continue
+            try:
+                st = decode(sample.payload.to_bytes(), VehicleStatus)
+            except DecodeError:
+                continue
+            if st.error and args.cmd == "engage":
+                print(f"engage failed: {st.error}", file=sys.stderr)
+                return 1
+            if st.engaged == (args.cmd == "engage"):
+                print(f"{args.cmd}: {st.autopilot_mode or 'sim'}, {'armed' if st.armed else 'disarmed'}, link {st.link}")
+                return 0
+    print(f"{args.cmd}: no confirmation from vehicle_io within {args.timeout:.0f} s", file=sys.stderr)
+    return 1
 
 
 def _terminate(*_):
@@ -173,7 +205,16 @@ def main(argv=None) -> int:
     b.add_argument("--report-only", action="store_true", help="rebuild results.json, report.md and plots from the "
                    "runs already in --out (e.g. after an interrupted bench), flying nothing")
     b.add_argument("--report-wall-s", type=float, default=0.0, help="with --report-only: the wall time to report")
-    for p in (d, s, m, g, b):
+    e = [sub.add_parser(a, help=h) for a, h in (("engage", "ask vehicle_io to take control of the autopilot "
+                                                 "(PX4: OFFBOARD + arm; ArduPilot: GUIDED + arm + take-off)"),
+                                                ("release", "ask vehicle_io to stop commanding (autopilot holds)"))]
+    for p in e:
+        p.add_argument("--timeout", type=float, default=30.0)
+    for p in (d, s, b):
+        p.add_argument("--vehicle", default="sim", choices=["sim", "mavlink"],
+                       help="sim: setpoints to the sim over Zenoh; mavlink: vehicle_io flies the sim's PX4 "
+                       "endpoint over MAVLink (real time)")
+    for p in (d, s, m, g, b, *e):
         config.add_arguments(p)  # sim: --router = an existing router (else it starts its own)
     from deploy.saliency_cli import add_parser as add_saliency_parser
     from deploy.scenes_cli import add_parser as add_scenes_parser
@@ -191,7 +232,8 @@ def main(argv=None) -> int:
         router_main(["--listen", args.listen])
         return 0
     cfg = config.from_args(args)
-    return {"demo": _demo, "stack": _stack, "sim": _sim, "goto": _goto, "bench": _bench}[args.cmd](args, cfg)
+    return {"demo": _demo, "stack": _stack, "sim": _sim, "goto": _goto, "bench": _bench, "engage": _request,
+            "release": _request}[args.cmd](args, cfg)
 
 
 if __name__ == "__main__":

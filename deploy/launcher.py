@@ -17,7 +17,8 @@ import zenoh
 
 from common.bus import client_config, wait_for_tokens
 from common.geometry import enu_to_geodetic
-from common.messages import DecodeError, Goal, Header, SimEvent, Stats, decode, encode
+from common.messages import (DecodeError, Goal, Header, SimEvent, Stats, VehicleRequest, VehicleStatus, decode,
+                             encode)
 from common import keys
 
 SERVICES = ("sim_bridge", "perception", "control", "vehicle_io")
@@ -25,10 +26,26 @@ MODULES = {"sim_bridge": "sim_bridge", "perception": "services.perception", "con
            "vehicle_io": "services.vehicle_io"}
 
 
-def free_port() -> int:
-    with socket.socket() as s:
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def with_vehicle(cfg: dict, vehicle: str) -> dict:
+    """`sim`: vehicle_io sends setpoints to the sim over Zenoh. `mavlink`: vehicle_io's MAVLink
+    backend flies the sim's PX4 endpoint over a loopback UDP link of its own; setpoints carry
+    no frame number there, so the whole loop runs in real time."""
+    if vehicle == "sim":
+        return cfg
+    if vehicle != "mavlink":
+        raise ValueError(f"unknown vehicle {vehicle!r} (sim or mavlink)")
+    port = free_port(socket.SOCK_DGRAM)
+    cfg = dict(cfg, timing=dict(cfg["timing"], mode="realtime"), sim=dict(cfg["sim"], mavlink=f"udpout:127.0.0.1:{port}"))
+    vio = dict(cfg["vehicle_io"], backend="mavlink")
+    vio["mavlink"] = dict(vio["mavlink"], url=f"udpin:127.0.0.1:{port}", autopilot="px4")
+    cfg["vehicle_io"] = vio
+    return cfg
 
 
 
@@ -140,7 +157,39 @@ class Stack:
                 break
             if time.monotonic() > deadline:
                 raise RuntimeError("control did not take the goal")
+        if self.cfg["vehicle_io"]["backend"] == "mavlink" and "vehicle_io" in self.services:
+            self.engage()
         self._event("start", {})
+
+    def engage(self, timeout_s: float = 30.0) -> None:
+        """Ask vehicle_io to take control of the autopilot, once it reports the autopilot disarmed
+        (after a reset the sim's autopilot reboots; engaging before its reboot shows would be
+        undone by the next heartbeat)."""
+        sub = self.session.declare_subscriber(self.key("vehicle_status"), zenoh.handlers.FifoChannel(64))
+        try:
+            self._await_status(sub, lambda st: st.link == "ok" and not st.armed, "link up, disarmed", timeout_s)
+            self.session.put(self.key("vehicle_request"), encode(VehicleRequest(action="engage")),
+                             congestion_control=zenoh.CongestionControl.BLOCK)
+            st = self._await_status(sub, lambda st: st.engaged or st.error, "engaged", timeout_s)
+            if not st.engaged:
+                raise RuntimeError(f"vehicle_io could not engage: {st.error}")
+        finally:
+            sub.undeclare()
+
+    def _await_status(self, sub, pred, what: str, timeout_s: float) -> VehicleStatus:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            s = sub.handler.try_recv()
+            if s is None:
+                time.sleep(0.02)
+                continue
+            try:
+                st = decode(s.payload.to_bytes(), VehicleStatus)
+            except DecodeError:
+                continue
+            if pred(st):
+                return st
+        raise RuntimeError(f"vehicle_io: not {what} within {timeout_s:.0f} s")
 
     def fly(self, scene, on_done_timeout_s: float, observer=None) -> dict:
         """begin(), then wait for the sim's result; observer() is called between polls."""

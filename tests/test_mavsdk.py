@@ -51,7 +51,7 @@ def sim_process(tmp_path):
     sdk.add_any_connection(f"udpin://0.0.0.0:{port}")  # listening before the sim sends
     env = {k: v for k, v in os.environ.items() if not k.startswith("SKYSERVO")}
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "sim", "--scene", str(SCENE), "--mavlink",
-                             f"udpout:127.0.0.1:{port}", "--out", str(tmp_path), "--vehicle",
+                             f"udpout:127.0.0.1:{port}", "--out", str(tmp_path), "--vehicle-id",
                              "t" + uuid.uuid4().hex[:8]], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []

@@ -325,7 +325,7 @@ def test_skyservo_sim_joins_a_given_router_and_stops_on_ctrl_c(tmp_path):
         env = {k: v for k, v in os.environ.items() if not k.startswith("SKYSERVO")}
         proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "sim", "--scene", str(SCENES / "empty.yaml"),
                                  "--mavlink", f"udpout:127.0.0.1:{port}", "--router", router.endpoint, "--out",
-                                 str(tmp_path / "sim"), "--vehicle", cfg["vehicle"]],
+                                 str(tmp_path / "sim"), "--vehicle-id", cfg["vehicle"]],
                                 cwd=Path(__file__).resolve().parents[1], env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
         try:

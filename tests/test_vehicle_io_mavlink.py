@@ -231,3 +231,24 @@ def test_engaged_setpoints_are_fenced_and_counted(rig):
     time.sleep(0.15)
     sp = rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED", t1)[-1]
     assert (sp.vx, sp.vy) == pytest.approx((0.5, 0.0), abs=1e-5)
+
+
+def test_a_bad_link_or_autopilot_setting_stops_vehicle_io_with_a_message(tmp_path):
+    import subprocess
+    import sys
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    root = Path(__file__).resolve().parents[1]
+    router = subprocess.Popen([sys.executable, "-m", "deploy.router", "--listen", ep], cwd=root,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.5)
+        for setting, says in (("vehicle_io.mavlink.url=/dev/ttyNOPE0:921600", "/dev/ttyNOPE0"),
+                              ("vehicle_io.mavlink.url=udpfoo:1.2.3.4:5", "udpfoo:1.2.3.4:5"),
+                              ("vehicle_io.mavlink.autopilot=inav", "px4 or ardupilot")):
+            run = subprocess.run([sys.executable, "-m", "services.vehicle_io", "--router", ep, "--timing", "realtime",
+                                  "--set", "vehicle_io.backend=mavlink", "--set", setting],
+                                 cwd=root, capture_output=True, text=True, timeout=60)
+            assert run.returncode != 0 and says in run.stderr and "Traceback" not in run.stderr, run.stderr
+    finally:
+        router.terminate()
+        router.wait(10)

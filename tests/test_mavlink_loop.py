@@ -1,0 +1,23 @@
+"""The whole loop over MAVLink: vehicle_io's MAVLink backend flies the sim's PX4 endpoint."""
+from pathlib import Path
+
+from deploy.launcher import Stack, with_vehicle
+from sim_bridge.scene import load_scene
+from tests.conftest import stack_config
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+
+
+def test_mavlink_vehicle_avoids_the_tower_and_reaches_the_goal(tmp_path):
+    scene_path = SCENES / "head_on.yaml"
+    cfg = with_vehicle(stack_config("lockstep"), "mavlink")
+    assert cfg["timing"]["mode"] == "realtime" and cfg["sim"]["mavlink"].startswith("udpout:")
+    with Stack(cfg, scene_path, tmp_path) as stack:
+        result = stack.fly(load_scene(scene_path), on_done_timeout_s=300)
+        stats = stack.stats()
+    assert result["success"] and not result["collided"], result
+    assert result["min_dist_m"] > 1.0
+    vio, ctl, sim = (stats[s]["counters"] for s in ("vehicle_io", "control", "sim_bridge"))
+    assert vio["engaged"] == 1 and vio["setpoints_sent"] > 10 * result["sim_time_s"] * 0.8  # >= 10 Hz, loosely
+    assert ctl["received.gps"] > 0 and ctl.get("mode.avoid", 0) > 0  # GPS from vehicle_io's telemetry
+    assert "received.setpoint" not in sim  # the sim flew MAVLink setpoints only
