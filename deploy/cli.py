@@ -134,30 +134,18 @@ def _request(args, cfg) -> int:
     """engage / release: what an operator sends vehicle_io on a real vehicle; waits for its answer."""
     import zenoh
     from common.bus import client_config
-    from common.keys import key
-    from common.messages import DecodeError, Header, VehicleRequest, VehicleStatus, decode, encode
+    from deploy.launcher import request_vehicle
     with zenoh.open(client_config(cfg)) as s:
-        sub = s.declare_subscriber(key(cfg["vehicle"], "vehicle_status"), zenoh.handlers.FifoChannel(64))
-        s.put(key(cfg["vehicle"], "vehicle_request"), encode(VehicleRequest(header=Header(cfg["vehicle"], 0,
-              time.time_ns(), "operator"), action=args.cmd)), congestion_control=zenoh.CongestionControl.BLOCK)
-        deadline = time.monotonic() + args.timeout
-        while time.monotonic() < deadline:
-            sample = sub.handler.try_recv()
-            if sample is None:
-                time.sleep(0.05)
-                continue
-            try:
-                st = decode(sample.payload.to_bytes(), VehicleStatus)
-            except DecodeError:
-                continue
-            if st.error and args.cmd == "engage":
-                print(f"engage failed: {st.error}", file=sys.stderr)
-                return 1
-            if st.engaged == (args.cmd == "engage"):
-                print(f"{args.cmd}: {st.autopilot_mode or 'sim'}, {'armed' if st.armed else 'disarmed'}, link {st.link}")
-                return 0
-    print(f"{args.cmd}: no confirmation from vehicle_io within {args.timeout:.0f} s", file=sys.stderr)
-    return 1
+        try:
+            st = request_vehicle(s, cfg["vehicle"], args.cmd, args.timeout)
+        except RuntimeError as e:
+            print(f"{args.cmd}: {e}", file=sys.stderr)
+            return 1
+    if st.engaged != (args.cmd == "engage"):
+        print(f"{args.cmd} failed: {st.error or 'the autopilot did not follow'}", file=sys.stderr)
+        return 1
+    print(f"{args.cmd}: {st.autopilot_mode or 'sim'}, {'armed' if st.armed else 'disarmed'}, link {st.link}")
+    return 0
 
 
 def _terminate(*_):

@@ -50,6 +50,38 @@ def with_vehicle(cfg: dict, vehicle: str) -> dict:
 
 
 
+def request_vehicle(session: zenoh.Session, vehicle: str, action: str, timeout_s: float,
+                    ready=lambda st: True) -> VehicleStatus:
+    """Send vehicle_io an engage / release request once a status satisfies `ready`, and return the
+    first status that counts the request as done (an older status could carry an older error)."""
+    sub = session.declare_subscriber(keys.key(vehicle, "vehicle_status"), zenoh.handlers.FifoChannel(64))
+    try:
+        first = _await_status(sub, ready, timeout_s, "ready")
+        before = first.counters.get(f"{action}_done", 0)
+        session.put(keys.key(vehicle, "vehicle_request"), encode(VehicleRequest(header=Header(vehicle, 0, time.time_ns(),
+                    "operator"), action=action)), congestion_control=zenoh.CongestionControl.BLOCK)
+        return _await_status(sub, lambda st: st.counters.get(f"{action}_done", 0) > before, timeout_s,
+                             f"done with {action}")
+    finally:
+        sub.undeclare()
+
+
+def _await_status(sub, pred, timeout_s: float, what: str) -> VehicleStatus:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        s = sub.handler.try_recv()
+        if s is None:
+            time.sleep(0.02)
+            continue
+        try:
+            st = decode(s.payload.to_bytes(), VehicleStatus)
+        except DecodeError:
+            continue
+        if pred(st):
+            return st
+    raise RuntimeError(f"vehicle_io: not {what} within {timeout_s:.0f} s")
+
+
 class Stack:
     """Router and services for one vehicle. Use as a context manager: every child is stopped on exit."""
 
@@ -165,31 +197,10 @@ class Stack:
         """Ask vehicle_io to take control of the autopilot, once it reports the autopilot disarmed
         (after a reset the sim's autopilot reboots; engaging before its reboot shows would be
         undone by the next heartbeat)."""
-        sub = self.session.declare_subscriber(self.key("vehicle_status"), zenoh.handlers.FifoChannel(64))
-        try:
-            self._await_status(sub, lambda st: st.link == "ok" and not st.armed, "link up, disarmed", timeout_s)
-            self.session.put(self.key("vehicle_request"), encode(VehicleRequest(action="engage")),
-                             congestion_control=zenoh.CongestionControl.BLOCK)
-            st = self._await_status(sub, lambda st: st.engaged or st.error, "engaged", timeout_s)
-            if not st.engaged:
-                raise RuntimeError(f"vehicle_io could not engage: {st.error}")
-        finally:
-            sub.undeclare()
-
-    def _await_status(self, sub, pred, what: str, timeout_s: float) -> VehicleStatus:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            s = sub.handler.try_recv()
-            if s is None:
-                time.sleep(0.02)
-                continue
-            try:
-                st = decode(s.payload.to_bytes(), VehicleStatus)
-            except DecodeError:
-                continue
-            if pred(st):
-                return st
-        raise RuntimeError(f"vehicle_io: not {what} within {timeout_s:.0f} s")
+        st = request_vehicle(self.session, self.cfg["vehicle"], "engage", timeout_s,
+                             ready=lambda st: st.link == "ok" and not st.armed)
+        if not st.engaged:
+            raise RuntimeError(f"vehicle_io could not engage: {st.error}")
 
     def fly(self, scene, on_done_timeout_s: float, observer=None) -> dict:
         """begin(), then wait for the sim's result; observer() is called between polls."""

@@ -9,9 +9,9 @@ import pytest
 import zenoh
 
 from common.mavlink import TYPE_MASK_VELOCITY_YAW_RATE, mavlink
-from common.messages import (Attitude, GpsFix, Header, VehicleRequest, VehicleState, VehicleStatus, VelocityCommand,
+from common.messages import (Attitude, GpsFix, Header, VehicleState, VehicleStatus, VelocityCommand,
                              encode)
-from deploy.launcher import Stack, free_port
+from deploy.launcher import Stack, free_port, request_vehicle
 from services.vehicle_io.limits import Fence
 from tests.conftest import Tap, stack_config
 from tests.mavlink_peer import ScriptedAutopilot
@@ -41,8 +41,8 @@ class Rig:
                                             vx=vx, vy=vy, vz=vz, yaw_rate=yaw_rate, mode="goal"))
 
     def engage(self, timeout_s=15.0):
-        self.put("vehicle_request", VehicleRequest(action="engage"))
-        return self.status.wait(lambda m: m.engaged or m.error, timeout_s)
+        """The status that answers the request (engaged, or the error)."""
+        return request_vehicle(self.stack.session, self.cfg["vehicle"], "engage", timeout_s)
 
     def wait_status(self, pred, timeout_s=10.0):
         hit = self.status.wait(pred, timeout_s)
@@ -93,8 +93,8 @@ def test_heartbeat_link_up_telemetry_and_no_setpoint_before_engage(rig):
 def test_px4_engage_streams_first_then_offboard_then_arms_and_keeps_streaming(rig):
     rig.wait_status(lambda m: m.link == "ok")
     rig.fc.drop_acks[mavlink.MAV_CMD_DO_SET_MODE] = 1  # the first OFFBOARD request is lost on the link
-    hit = rig.engage()
-    assert hit and hit[1].engaged, hit and hit[1].error
+    st = rig.engage()
+    assert st.engaged, st.error
     assert rig.fc.mode == "OFFBOARD" and rig.fc.armed
     cmds = [(t, m) for t, m in rig.fc.received if m.get_type() == "COMMAND_LONG"
             and m.command in (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM)]
@@ -121,9 +121,9 @@ def test_px4_engage_streams_first_then_offboard_then_arms_and_keeps_streaming(ri
 def test_a_refused_arm_names_the_command_and_result_and_stops_the_stream(rig):
     rig.wait_status(lambda m: m.link == "ok")
     rig.fc.refuse[mavlink.MAV_CMD_COMPONENT_ARM_DISARM] = mavlink.MAV_RESULT_DENIED
-    hit = rig.engage()
-    assert hit and not hit[1].engaged
-    assert "MAV_CMD_COMPONENT_ARM_DISARM" in hit[1].error and "MAV_RESULT_DENIED" in hit[1].error
+    st = rig.engage()
+    assert not st.engaged
+    assert "MAV_CMD_COMPONENT_ARM_DISARM" in st.error and "MAV_RESULT_DENIED" in st.error
     time.sleep(0.3)
     t0 = time.monotonic()
     time.sleep(0.5)
@@ -133,15 +133,15 @@ def test_a_refused_arm_names_the_command_and_result_and_stops_the_stream(rig):
 def test_unacknowledged_command_gives_up_after_the_retries(rig):
     rig.wait_status(lambda m: m.link == "ok")
     rig.fc.drop_acks[mavlink.MAV_CMD_COMPONENT_ARM_DISARM] = 99
-    hit = rig.engage()
-    assert hit and not hit[1].engaged and "no COMMAND_ACK after 3 tries" in hit[1].error
+    st = rig.engage()
+    assert not st.engaged and "no COMMAND_ACK after 3 tries" in st.error
     arms = [m for m in rig.fc.of_type("COMMAND_LONG") if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
     assert [m.confirmation for m in arms] == [0, 1, 2]
 
 
 def test_link_loss_stops_commanding_and_the_return_does_not_reengage(rig):
     rig.wait_status(lambda m: m.link == "ok")
-    assert rig.engage()[1].engaged
+    assert rig.engage().engaged
     rig.fc.heartbeat = False
     t_lost = time.monotonic()
     st = rig.wait_status(lambda m: m.link == "lost", 6.0)
@@ -159,12 +159,12 @@ def test_link_loss_stops_commanding_and_the_return_does_not_reengage(rig):
     new = [m.command for m in rig.fc.of_type("COMMAND_LONG")[n_cmds:]]
     assert mavlink.MAV_CMD_DO_SET_MODE not in new and mavlink.MAV_CMD_COMPONENT_ARM_DISARM not in new
     assert not rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED", t0)
-    assert rig.engage()[1].engaged  # an explicit engage works again
+    assert rig.engage().engaged  # an explicit engage works again
 
 
 def test_pilot_leaving_offboard_ends_commanding_for_good(rig):
     rig.wait_status(lambda m: m.link == "ok")
-    assert rig.engage()[1].engaged
+    assert rig.engage().engaged
     rig.fc.set_mode("POSCTL")
     st = rig.wait_status(lambda m: not m.engaged and m.autopilot_mode == "POSCTL", 5.0)
     assert st.counters.get("pilot_took_over") == 1
@@ -181,8 +181,8 @@ def test_ardupilot_guided_arm_takeoff_then_setpoints(tmp_path):
     try:
         r.fc.alt_m = 0.0  # on the ground
         r.wait_status(lambda m: m.link == "ok")
-        hit = r.engage(30.0)
-        assert hit and hit[1].engaged, hit and hit[1].error
+        st = r.engage(30.0)
+        assert st.engaged, st.error
         cmds = [m for m in r.fc.of_type("COMMAND_LONG")
                 if m.command not in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE)]
         assert [m.command for m in cmds] == [mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
@@ -214,7 +214,7 @@ def test_fence_holds_the_floor_and_the_radius():
 
 def test_engaged_setpoints_are_fenced_and_counted(rig):
     rig.wait_status(lambda m: m.link == "ok")
-    assert rig.engage()[1].engaged  # home = where it engaged: the scripted FC reports no HOME_POSITION
+    assert rig.engage().engaged  # home = where it engaged: the scripted FC reports no HOME_POSITION
     rig.fc.alt_m = 2.5  # 0.5 m above the 2 m floor (relative altitude = above home)
     time.sleep(0.3)
     t0 = time.monotonic()
@@ -252,3 +252,21 @@ def test_a_bad_link_or_autopilot_setting_stops_vehicle_io_with_a_message(tmp_pat
     finally:
         router.terminate()
         router.wait(10)
+
+
+def test_operator_engage_and_release_from_the_command_line(rig, capsys):
+    from deploy.cli import main
+    rig.wait_status(lambda m: m.link == "ok")
+    common = ["--router", rig.stack.endpoint, "--vehicle-id", rig.cfg["vehicle"], "--timeout", "20"]
+    assert main(["engage", *common]) == 0
+    assert "engage: OFFBOARD, armed, link ok" in capsys.readouterr().out
+    assert rig.fc.mode == "OFFBOARD" and rig.fc.armed
+    assert main(["release", *common]) == 0
+    assert rig.fc.mode == "HOLD"
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    time.sleep(0.5)
+    assert not rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED", t0)
+    rig.fc.refuse[mavlink.MAV_CMD_COMPONENT_ARM_DISARM] = mavlink.MAV_RESULT_DENIED
+    assert main(["engage", *common]) == 1
+    assert "MAV_RESULT_DENIED" in capsys.readouterr().err

@@ -248,6 +248,8 @@ class MavlinkBackend:
                     self._disengage(f"engage failed: {e}")
             except KeyError:
                 self.counters.reject("request", f"unknown request {job!r}")
+            finally:
+                self.counters.inc(f"{job}_done")
 
     def command(self, cmd: int, *params: float) -> None:
         """COMMAND_LONG until acknowledged: resent with confirmation + 1 after each ack timeout;

@@ -105,10 +105,11 @@ class VehicleIO:
         t = time.monotonic()
         if t - self._last_status > STATUS_PERIOD_S:
             self._last_status = t
+            counters = self.svc.counters.as_dict()  # first: a request counted done has its outcome in st
             st = self.backend.status()
             self.status_pub.send(VehicleStatus(header=Header(self.svc.bus.vehicle, 0, now, "base_link"),
                                                mode=self.mode, failsafe=self.failsafe or st["link"] == "lost",
-                                               counters=self.svc.counters.as_dict(), **st))
+                                               counters=counters, **st))
         return did
 
     def _hover(self, now_ns: int) -> None:
