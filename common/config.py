@@ -24,7 +24,9 @@ DEFAULTS: dict = {
             # behave like a PX4 autopilot on this MAVLink link (e.g. udpout:127.0.0.1:14540): setpoints
             # come from it, not from Zenoh, and physics runs in real time
             "mavlink": None, "mavlink_system_id": 1},
-    "perception": {"mask_backend": "oracle", "corridor_half_width_m": 4.0, "corridor_half_height_m": 3.0,
+    # mask_backend: learned (the network, from the image alone) or oracle (the BoC rule on the sim's
+    # ground truth: ablations and the benchmark's yardstick)
+    "perception": {"mask_backend": "learned", "corridor_half_width_m": 4.0, "corridor_half_height_m": 3.0,
                    "corridor_range_m": 80.0,
                    # buildings nearer than this join the BoC's mask while it is engaged (0 = BoC only)
                    "flank_m": 8.0, "flow_preset": "medium",

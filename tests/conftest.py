@@ -9,9 +9,12 @@ from common import config, keys
 from common.messages import DecodeError, decode
 
 
-def stack_config(timing: str) -> dict:
+def stack_config(timing: str, mask: str = "oracle") -> dict:
+    """Stack tests fly the oracle mask unless they are about the network: the oracle is the
+    deterministic, torch-free yardstick (the service's default is `learned`)."""
     cfg = config.load(env={})
     cfg["timing"]["mode"] = timing
+    cfg["perception"]["mask_backend"] = mask
     cfg["vehicle"] = "t" + uuid.uuid4().hex[:8]  # plus a free port each: runs never cross-talk
     return cfg
 
