@@ -360,3 +360,34 @@ def test_policy_estimates_a_missing_boc_distance_from_flow():
         obs(sliver, flow=interaction_matrix(SMALL, np.where(sliver > 0.5, 1 / 8.0, 1 / 200).astype(np.float32), DT)
             @ np.array([*v, 0.0]), boc_distance_m=None, track_id=None))
     assert off.mode == "goal"  # without the estimate a near sliver goes unnoticed
+
+
+def test_policy_lets_a_distant_unmeasured_tower_go_and_probes_when_it_cannot_tell():
+    """Learned masks: a held BoC that flow puts beyond far_release_m is released even above
+    release_area, and a vehicle that hovers in front of a covered centre keeps probe_speed
+    forward, so flow can measure the distance at all (it once crept sideways until timeout)."""
+    cfg = PolicyConfig()
+    tower = area_mask((cfg.engage_area + cfg.release_area) / 2, centre=True)  # held, not enough to engage
+    v = np.array([2.0, 0.0, 0.0])
+
+    def seen_at(dist, mask=tower):
+        inv = np.where(mask > 0.5, 1 / dist, 1 / 200).astype(np.float32)
+        return interaction_matrix(SMALL, inv, DT) @ np.array([*v, 0.0])
+    for dist, mode in ((20.0, "avoid"), (45.0, "goal")):
+        p = Policy(SMALL, DT, cfg)
+        assert p.step(obs(area_mask(0.5, centre=True), boc_distance_m=None, track_id=None)).mode == "avoid"
+        d = p.step(obs(tower, flow=seen_at(dist), boc_distance_m=None, track_id=None))
+        assert d.mode == mode, (dist, d.diagnostics)
+    # the oracle's own distance is never second-guessed: 45 m and held stays held
+    p = Policy(SMALL, DT, cfg)
+    p.step(obs(area_mask(0.5, centre=True), boc_distance_m=45.0))
+    assert p.step(obs(tower, flow=seen_at(45.0), boc_distance_m=45.0)).mode == "avoid"
+    # hovering (no depth from flow) with the centre covered: forward at probe_speed, not mu x cruise
+    p = Policy(SMALL, DT, cfg)
+    still = dict(velocity_enu=np.zeros(3), last_command=np.zeros(4), boc_distance_m=None, track_id=None)
+    d = p.step(obs(area_mask(0.5, centre=True), flow=np.zeros((SMALL.h, SMALL.w, 2), np.float32), **still))
+    assert d.mode == "avoid" and d.command[0] == pytest.approx(cfg.probe_speed)
+    known = p.step(obs(area_mask(0.5, centre=True), boc_distance_m=20.0, flow=np.zeros((SMALL.h, SMALL.w, 2),
+                                                                                       np.float32),
+                       **{k: v for k, v in still.items() if k != "boc_distance_m"}))
+    assert known.command[0] < cfg.probe_speed  # with a distance, mu damping as in the paper

@@ -73,6 +73,12 @@ class PolicyConfig:
     # a mask without a distance (the learned one): estimate it from flow depth over the mask,
     # so rules 1 and 3 still work
     distance_from_flow: bool = True
+    # a flow-estimated BoC (no distance from perception) farther than this is let go even above
+    # release_area: a distant tower in the middle of the view held the mu damping on forever
+    far_release_m: float = 30.0
+    # and while its distance is unknown (hovering: no flow depth) the vehicle keeps this much
+    # forward speed, so the flow can measure it at all
+    probe_speed: float = 0.5
     # --- goal mode ---
     k_yaw: float = 1.0  # rad/s per rad of heading error (saturated at max yaw rate)
     k_alt: float = 0.5  # m/s per m of altitude error
@@ -291,6 +297,8 @@ class Policy:
         if centre_cov >= c.centre_cov_threshold:
             # the radial flow always asks for full speed at the building: only this holds it back
             v[0] *= c.mu
+            if obs.boc_distance_m is None and diag.get("boc_distance_flow") is None and speed < c.probe_speed:
+                v[0] = max(float(v[0]), min(c.probe_speed, float(self.max_speed[0])))  # move to see depth
         if c.view_cone_deg > 0:
             lim = math.tan(math.radians(c.view_cone_deg)) * max(float(v[0]), 0.0) + c.view_slack
             diag["sidestep_cut"] = float(abs(v[1]) - lim) if abs(v[1]) > lim else 0.0
@@ -343,7 +351,9 @@ class Policy:
                 area_eff, near = 0.0, False
             else:
                 area_eff, near = area, boc is not None and boc < self.cfg.near_engage_m
-            self._update_engagement(area_eff, near, obs.track_id)
+            far = obs.boc_distance_m is None and boc is not None and boc > self.cfg.far_release_m
+            diag["boc_far"] = far
+            self._update_engagement(0.0 if far and area_eff < self.cfg.engage_area else area_eff, near, obs.track_id)
             diag["engaged_track"] = self.engaged_track
 
             if self.engaged:

@@ -11,6 +11,7 @@ from common.messages import DecodeError, FlowField, Header, Image, LabelImage, M
 from common.service import Service
 from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
+from services.perception.track import MaskTracker
 
 TRUTH_KEEP = 32
 MASK_BACKENDS = ("oracle", "learned")
@@ -72,7 +73,9 @@ class Perception:
         self.flow.reset()
         if self.learned is not None:  # needs no truth, and so no simulator
             self.masker = self.learned
+            self.tracker = MaskTracker()
             return
+        self.tracker = None
         scene = fetch_scene(self.svc)
         self.svc.log.info("oracle mask on scene %r (%d buildings)", scene.name, len(scene.buildings))
         self.masker = OracleMask(scene.buildings, pc["corridor_half_width_m"], pc["corridor_half_height_m"],
@@ -138,6 +141,8 @@ class Perception:
             truth = (None, None, None)
         t2 = time.perf_counter()
         mask, dist, track = self.masker(rgb, *truth)
+        if track is None and self.tracker is not None:  # the network names no building: overlap does
+            track = self.tracker.update(mask, flow if prev_seq >= 0 else None)
         t3 = time.perf_counter()
         self.mask_pub.send(Mask(header=hdr, data=mask, source=self.masker.source, boc_distance_m=dist,
                                 track_id=track))

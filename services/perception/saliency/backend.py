@@ -16,12 +16,9 @@ from services.perception.saliency.train import load_model
 class SaliencyMask:
     """BASNetLite on the camera frame -> Building-of-Concern probability at the frame's size.
 
-    Distance and track id are None: the network sees neither. A track id made up here (say,
-    a counter bumped whenever the mask reappears) would be worse than none, because the
-    control policy treats None as "the same building" and keeps its release hysteresis,
-    whereas a spurious new id after one flickering frame forces re-engagement at the high
-    threshold in the middle of an avoidance. Identity from mask overlap and distance from
-    flow belong with the flow, not in this backend.
+    Distance and track id are None: the network sees neither. The perception node gives the
+    mask its identity from overlap along the optical flow (services/perception/track.py), and
+    control estimates the distance from flow depth.
     """
     needs_truth = False
     source = "learned"
