@@ -141,7 +141,8 @@ def _request(args, cfg) -> int:
         except RuntimeError as e:
             print(f"{args.cmd}: {e}", file=sys.stderr)
             return 1
-    if st.engaged != (args.cmd == "engage"):
+    done = st.engaged if args.cmd == "engage" else (not st.engaged or st.link == "sim")  # the sim needs no engage
+    if not done or st.error:
         print(f"{args.cmd} failed: {st.error or 'the autopilot did not follow'}", file=sys.stderr)
         return 1
     print(f"{args.cmd}: {st.autopilot_mode or 'sim'}, {'armed' if st.armed else 'disarmed'}, link {st.link}")

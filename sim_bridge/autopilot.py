@@ -17,7 +17,7 @@ Frames (MAVLink is NED / FRD, the project ENU; converted here at the boundary on
   LOCAL_POSITION_NED: origin = the scene's geodetic origin (scene.origin lat/lon at its alt AMSL,
     i.e. ENU (0, 0, 0)); ENU (x, y, z) -> NED (y, x, -z). GPS_GLOBAL_ORIGIN says the same.
   GLOBAL_POSITION_INT: lat/lon 1e7 deg from the origin by common.geometry.enu_to_geodetic, alt mm
-    AMSL, relative_alt mm above home (the spawn point), vx/vy/vz cm/s NED, hdg cdeg.
+    AMSL, relative_alt mm above home (the ground below the spawn point), vx/vy/vz cm/s NED, hdg cdeg.
   ATTITUDE: yaw NED = pi/2 - yaw_enu (wrapped), yawspeed = FRD yaw rate (> 0 turning right).
   Setpoints: SET_POSITION_TARGET_LOCAL_NED velocity (+ yaw rate or yaw), any type_mask that ignores
     position and acceleration; MAV_FRAME_BODY_NED / BODY_OFFSET_NED: velocity in body FRD (heading
@@ -26,7 +26,7 @@ Frames (MAVLink is NED / FRD, the project ENU; converted here at the boundary on
 
 PX4 behaviour emulated (PX4 1.14/1.15 Commander and mavlink module):
   - boots disarmed in HOLD (AUTO.LOITER); HOLD/disarmed = hold still (the vehicle spawns airborne
-    and never falls); home = spawn point.
+    and never falls); home = the ground below the spawn point.
   - DO_SET_MODE (COMMAND_LONG/COMMAND_INT, and the SET_MODE message): ACCEPTED for HOLD, TAKEOFF,
     LAND, RTL and OFFBOARD; OFFBOARD only while setpoints stream: as PX4's offboard check, the newest
     setpoint must be younger than COM_OF_LOSS_T = 0.5 s (a stream must run > 2 Hz to stay there;
@@ -157,14 +157,17 @@ class Px4Autopilot:
     # ------------------------------------------------------------------ physics-loop interface
 
     def reboot(self, origin: tuple[float, float, float], home_enu, yaw_enu: float = 0.0) -> None:
-        """Fresh boot at a (new) scene: disarmed, HOLD, default rates, home and state at the spawn point."""
+        """Fresh boot at a (new) scene: disarmed, HOLD, default rates, the state at the spawn point and
+        home on the ground below it (PX4 sets home where it took off, so relative_alt is the height
+        above ground, as vehicle_io's altitude floor expects)."""
         now = time.monotonic()
+        spawn = np.array(home_enu, float).reshape(3)
         with self._lock:
             self.origin = tuple(float(v) for v in origin)
-            self.home = np.array(home_enu, float).reshape(3)
+            self.home = np.array([spawn[0], spawn[1], 0.0])
             self._boot = now
             self.armed, self.mode = False, "HOLD"
-            self._state = (self.home.copy(), np.zeros(3), float(yaw_enu), 0.0, 0.0, 0.0, now)
+            self._state = (spawn, np.zeros(3), float(yaw_enu), 0.0, 0.0, 0.0, now)
             self._sp = None  # (t_rx, frame, vx, vy, vz, yaw or None, yaw_rate or None)
             self._takeoff_z = self._landed_since = None
             self._intervals = {mid: 1.0 / hz for mid, hz in DEFAULT_RATES_HZ.items()}

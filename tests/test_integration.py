@@ -67,7 +67,8 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
 
 def test_lockstep_control_waits_for_a_first_frame_whose_gps_is_late(tmp_path):
     """Frame 0's clock tick can reach control before its GPS. That is not a stale GPS: calling it one
-    hovered frame 0 on a loaded CI machine and broke the replay. A GPS that stays away is."""
+    hovered frame 0 on a loaded CI machine and broke the replay. Inputs that stay away past
+    stale_s (here: none ever comes) still give the failsafe hover."""
     cfg = stack_config("lockstep")
     with Stack(cfg, SCENES / "head_on.yaml", tmp_path, services=("control",)) as stack:
         commands = Tap(stack.session, cfg["vehicle"], "command", VelocityCommand)
@@ -81,7 +82,7 @@ def test_lockstep_control_waits_for_a_first_frame_whose_gps_is_late(tmp_path):
         stale_s = cfg["timing"]["stale_s"]
         tick(5, 0.5 + stale_s)
         hover = commands.wait(lambda m: True, 10.0)
-        assert hover is not None, "no GPS for longer than stale_s, and no failsafe"
+        assert hover is not None, "no inputs for longer than stale_s, and no failsafe"
         assert hover[1].failsafe and hover[1].answers_seq == 5 and hover[1].vx == 0.0
         assert stack.stats()["control"]["counters"].get("rejected.stale_input", 0) == 1
 

@@ -17,7 +17,7 @@ def test_mavlink_vehicle_avoids_the_tower_and_reaches_the_goal(tmp_path):
         stats = stack.stats()
     assert result["success"] and not result["collided"], result
     assert result["min_dist_m"] > 1.0
-    vio, ctl, sim = (stats[s]["counters"] for s in ("vehicle_io", "control", "sim_bridge"))
+    vio, ctl = (stats[s]["counters"] for s in ("vehicle_io", "control"))
     assert vio["engaged"] == 1 and vio["setpoints_sent"] > 10 * result["sim_time_s"] * 0.8  # >= 10 Hz, loosely
     assert ctl["received.gps"] > 0 and ctl.get("mode.avoid", 0) > 0  # GPS from vehicle_io's telemetry
-    assert "received.setpoint" not in sim  # the sim flew MAVLink setpoints only
+    assert vio.get("fenced.min_alt", 0) == 0 and vio.get("fenced.geofence", 0) == 0  # home on the ground, 10 m up

@@ -80,7 +80,7 @@ def test_mavsdk_flies_the_sim_forward_in_offboard(sim_process):
     pos = _wait("a global position", lambda: (p := telemetry.position()) and math.isfinite(p.latitude_deg) and p,
                 10.0)
     assert pos.latitude_deg == pytest.approx(47.3769, abs=1e-6) and pos.longitude_deg == pytest.approx(8.5417, abs=1e-6)
-    assert pos.absolute_altitude_m == pytest.approx(418.0, abs=0.1) and abs(pos.relative_altitude_m) < 0.1
+    assert pos.absolute_altitude_m == pytest.approx(418.0, abs=0.1) and abs(pos.relative_altitude_m - 10.0) < 0.1  # home on the ground
     assert _wait("flight mode HOLD", lambda: telemetry.flight_mode() == FlightMode.HOLD, 5.0)
     assert telemetry.in_air() and not telemetry.armed()
 
@@ -101,7 +101,7 @@ def test_mavsdk_flies_the_sim_forward_in_offboard(sim_process):
     assert 0.7 * speed * seconds < east < 1.15 * speed * seconds, (east, north, down)
     assert abs(north) < 0.4 and abs(down) < 0.3, (east, north, down)
     g = telemetry.position()
-    assert g.longitude_deg > 8.5417 and abs(g.relative_altitude_m) < 0.3  # east of the origin, same height
+    assert g.longitude_deg > 8.5417 and abs(g.relative_altitude_m - 10.0) < 0.3  # east of the origin, same height
 
     offboard.stop()  # MAVSDK: back to HOLD
     assert _wait("flight mode HOLD after offboard stop", lambda: telemetry.flight_mode() == FlightMode.HOLD, 5.0)

@@ -141,11 +141,11 @@ def test_heartbeat_and_telemetry_say_px4_disarmed_in_hold_at_the_spawn_point(rig
     assert np.allclose(peer.position(), START, atol=1e-3)
     g = peer.wait("GLOBAL_POSITION_INT")
     assert np.allclose(geodetic_to_enu(g.lat * 1e-7, g.lon * 1e-7, g.alt / 1000, *ORIGIN), START, atol=0.05)
-    assert g.relative_alt == 0 and abs(g.hdg - 6000) <= 1  # ENU yaw 30 deg = heading 60 deg
+    assert g.relative_alt == round(START[2] * 1000) and abs(g.hdg - 6000) <= 1  # home on the ground; heading 60
     att = peer.wait("ATTITUDE")
     assert att.yaw == pytest.approx(math.radians(60.0), abs=1e-4)
     home = peer.wait("HOME_POSITION", timeout_s=5.0)
-    assert (home.x, home.y, home.z) == pytest.approx((START[1], START[0], -START[2]), abs=1e-3)
+    assert (home.x, home.y, home.z) == pytest.approx((START[1], START[0], 0.0), abs=1e-3)  # on the ground
     ext = peer.wait("EXTENDED_SYS_STATE")
     assert ext.landed_state == M.MAV_LANDED_STATE_IN_AIR
     assert peer.wait("SYS_STATUS") is not None
@@ -185,7 +185,7 @@ def test_body_forward_setpoint_flies_along_the_heading_by_speed_times_time(rig):
     assert np.linalg.norm(d - forward * heading) < 0.3, d
     enu = geodetic_to_enu(g.lat * 1e-7, g.lon * 1e-7, g.alt / 1000, *ORIGIN)
     assert np.allclose(enu, [local.y, local.x, -local.z], atol=0.3), (enu, local)
-    assert g.relative_alt == pytest.approx((-local.z - START[2]) * 1000, abs=300)
+    assert g.relative_alt == pytest.approx(-local.z * 1000, abs=300)  # home on the ground at the origin altitude
     assert math.hypot(g.vx, g.vy) == pytest.approx(200, abs=40)  # cm/s
 
 

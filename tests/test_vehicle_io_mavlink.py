@@ -242,10 +242,11 @@ def test_a_bad_link_or_autopilot_setting_stops_vehicle_io_with_a_message(tmp_pat
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.5)
-        for setting, says in (("vehicle_io.mavlink.url=/dev/ttyNOPE0:921600", "/dev/ttyNOPE0"),
-                              ("vehicle_io.mavlink.url=udpfoo:1.2.3.4:5", "udpfoo:1.2.3.4:5"),
-                              ("vehicle_io.mavlink.autopilot=inav", "px4 or ardupilot")):
-            run = subprocess.run([sys.executable, "-m", "services.vehicle_io", "--router", ep, "--timing", "realtime",
+        for timing, setting, says in (("realtime", "vehicle_io.mavlink.url=/dev/ttyNOPE0:921600", "/dev/ttyNOPE0"),
+                                      ("realtime", "vehicle_io.mavlink.url=udpfoo:1.2.3.4:5", "udpfoo:1.2.3.4:5"),
+                                      ("realtime", "vehicle_io.mavlink.autopilot=inav", "px4 or ardupilot"),
+                                      ("lockstep", "vehicle_io.watchdog_s=0.3", "needs --timing realtime")):
+            run = subprocess.run([sys.executable, "-m", "services.vehicle_io", "--router", ep, "--timing", timing,
                                   "--set", "vehicle_io.backend=mavlink", "--set", setting],
                                  cwd=root, capture_output=True, text=True, timeout=60)
             assert run.returncode != 0 and says in run.stderr and "Traceback" not in run.stderr, run.stderr

@@ -297,7 +297,8 @@ class Policy:
         if centre_cov >= c.centre_cov_threshold:
             # the radial flow always asks for full speed at the building: only this holds it back
             v[0] *= c.mu
-            if obs.boc_distance_m is None and diag.get("boc_distance_flow") is None and speed < c.probe_speed:
+            unmeasured = c.distance_from_flow and diag.get("boc_distance_flow") is None
+            if obs.boc_distance_m is None and unmeasured and speed < c.probe_speed:
                 v[0] = max(float(v[0]), min(c.probe_speed, float(self.max_speed[0])))  # move to see depth
         if c.view_cone_deg > 0:
             lim = math.tan(math.radians(c.view_cone_deg)) * max(float(v[0]), 0.0) + c.view_slack

@@ -17,13 +17,13 @@ import cv2
 import numpy as np
 
 
-def warp(mask: np.ndarray, flow: np.ndarray | None) -> np.ndarray:
+def warp(mask: np.ndarray, flow: np.ndarray | None, grid: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """A boolean mask of the previous frame carried to the current one (backward lookup along
     the flow, which is a fine approximation for the few pixels a frame moves)."""
     if flow is None:
         return mask
     h, w = mask.shape
-    x, y = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    x, y = grid if grid is not None else np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     f = flow.astype(np.float32, copy=False)
     out = cv2.remap(mask.astype(np.uint8), x - f[..., 0], y - f[..., 1], cv2.INTER_NEAREST,
                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)
@@ -46,19 +46,23 @@ class MaskTracker:
         self._ref: np.ndarray | None = None  # the track's last accepted mask
         self._candidate: np.ndarray | None = None  # the last mask that did not match it
         self._misses = 0
+        self._grid: tuple[np.ndarray, np.ndarray] | None = None
 
     def update(self, prob: np.ndarray, flow: np.ndarray | None) -> int | None:
         """Mask probabilities of this frame, flow from the previous frame -> track id (None: none yet)."""
         m = np.asarray(prob) >= 0.5
+        if flow is not None and (self._grid is None or self._grid[0].shape != m.shape):
+            h, w = m.shape
+            self._grid = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
         if m.mean() < self.min_area:
             return self.track
         if self._ref is None:
             return self._start(m)
-        self._ref = warp(self._ref, flow)
+        self._ref = warp(self._ref, flow, self._grid)
         if iou(self._ref, m) >= self.keep_iou:
             self._ref, self._candidate, self._misses = m, None, 0
             return self.track
-        if self._candidate is not None and iou(warp(self._candidate, flow), m) >= self.keep_iou:
+        if self._candidate is not None and iou(warp(self._candidate, flow, self._grid), m) >= self.keep_iou:
             self._misses += 1
         else:
             self._misses = 1

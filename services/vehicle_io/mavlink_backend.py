@@ -64,6 +64,8 @@ class MavlinkBackend:
         self._last_hb_rx = 0.0
         self._streaming = False
         self._setpoint = (0.0, 0.0, 0.0, 0.0)
+        self._setpoint_at = 0.0
+        self.setpoint_timeout_s = float(cfg["watchdog_s"])
         self._yaw_ned = 0.0
         self._yaw_rate = 0.0
         self.position_ned: np.ndarray | None = None
@@ -83,7 +85,7 @@ class MavlinkBackend:
     def send(self, cmd: VelocityCommand) -> None:
         """The setpoint to stream from now on (body FRD = BODY_NED); flown only while engaged."""
         with self._lock:
-            self._setpoint = (cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate)
+            self._setpoint, self._setpoint_at = (cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate), time.monotonic()
 
     def request(self, action: str) -> None:
         self._jobs.put(action)
@@ -138,6 +140,10 @@ class MavlinkBackend:
     def _send_setpoint(self) -> None:
         with self._lock:
             vx, vy, vz, r = self._setpoint
+            stale = time.monotonic() - self._setpoint_at > self.setpoint_timeout_s
+        if stale:  # nobody fed us (a stalled node): hover, whatever the node's watchdog believes
+            vx = vy = vz = r = 0.0
+            self.counters.inc("stale_setpoint_hover")
         if self.target is None:
             return
         with self._send_lock:
@@ -234,20 +240,23 @@ class MavlinkBackend:
     # ------------------------------------------------------------------ worker thread
 
     def _work_loop(self) -> None:
+        jobs = {"intervals": self._request_intervals, "engage": self._engage, "release": self._release}
         while self._running:
             job = self._jobs.get()
             if job is None:
                 return
-            try:
-                {"intervals": self._request_intervals, "engage": self._engage, "release": self._release}[job]()
-            except CommandError as e:
-                with self._lock:
-                    self.error = str(e)
-                self.counters.reject("engage" if job == "engage" else job, str(e))
-                if job == "engage":
-                    self._disengage(f"engage failed: {e}")
-            except KeyError:
+            if job not in jobs:
                 self.counters.reject("request", f"unknown request {job!r}")
+                continue
+            try:
+                jobs[job]()
+            except Exception as e:  # refused, unanswered, or the link itself failed: report, keep serving
+                text = str(e) if isinstance(e, CommandError) else f"{job}: {type(e).__name__}: {e}"
+                with self._lock:
+                    self.error = text
+                self.counters.reject(job, text)
+                if job == "engage":
+                    self._disengage(f"engage failed: {text}")
             finally:
                 self.counters.inc(f"{job}_done")
 
@@ -305,6 +314,8 @@ class MavlinkBackend:
     def _await(self, what: str, ok, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
         while not ok():
+            if self.link != "ok":
+                raise CommandError(f"{what}: the autopilot link is {self.link}")
             if time.monotonic() > deadline:
                 raise CommandError(f"{what}: not reached within {timeout_s:.0f} s (autopilot says {self.mode}, "
                                    f"{'armed' if self.armed else 'disarmed'})")
@@ -336,6 +347,8 @@ class MavlinkBackend:
         self._await(f"{self._own_mode()} and armed", lambda: self.armed and self.mode == self._own_mode(),
                     MODE_CONFIRM_S)
         with self._lock:
+            if self.link != "ok" or not self._streaming:  # lost (and disengaged) while we waited
+                raise CommandError(f"engage: the autopilot link is {self.link}")
             self.engaged = True
             if self.home_ned is None and self.position_ned is not None and not self._home_reported:
                 self.home_ned = self.position_ned.copy()

@@ -24,6 +24,9 @@ class VehicleIO:
         self.requests = svc.bus.queue("vehicle_request", VehicleRequest, 8)
         self.clock_sub = svc.bus.latest("clock", Header)
         self.status_pub = svc.bus.stream("vehicle_status")
+        if c["backend"] == "mavlink" and svc.clock.lockstep:
+            raise StartupError("vehicle_io.backend mavlink needs --timing realtime: an autopilot flies on wall "
+                               "time, and lockstep time stops whenever the camera does")
         try:
             self.backend = make_backend(c["backend"], svc.bus, c, svc.counters, svc.log)
         except (ValueError, OSError) as e:  # a bad backend name, autopilot kind or serial device

@@ -99,7 +99,7 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
         for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images", "init"):  # else not the same run
             if ck["config"].get(key) != config[key]:
                 raise ValueError(f"resume: {key} is {config[key]!r}, the checkpoint was trained with "
-                                 f"{ck['config'][key]!r}")
+                                 f"{ck['config'].get(key)!r}")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         state = {k: ck[k] for k in state}
