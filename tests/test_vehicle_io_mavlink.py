@@ -114,8 +114,8 @@ def test_px4_engage_streams_first_then_offboard_then_arms_and_keeps_streaming(ri
     rig.command(vx=1.5, vy=-0.5, vz=0.2, yaw_rate=0.3)
     t1 = time.monotonic()
     time.sleep(0.15)
-    sp = rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED", t1)[-1]
-    assert (sp.vx, sp.vy, sp.vz, sp.yaw_rate) == pytest.approx((1.5, -0.5, 0.2, 0.3))
+    sps = rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED", t1)  # before the watchdog's hover, it is streamed
+    assert any((m.vx, m.vy, m.vz, m.yaw_rate) == pytest.approx((1.5, -0.5, 0.2, 0.3)) for m in sps)
 
 
 def test_a_refused_arm_names_the_command_and_result_and_stops_the_stream(rig):
@@ -221,7 +221,9 @@ def test_engaged_setpoints_are_fenced_and_counted(rig):
     rig.command(vz=1.0)  # descend at 1 m/s: 0.5 m/s is all the floor allows over the 1 s horizon
     rig.wait_status(lambda m: m.counters.get("fenced.min_alt", 0) >= 1, 5.0)
     time.sleep(0.15)
-    assert rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED", t0)[-1].vz == pytest.approx(0.5)
+    # the command, then (0.3 s later) the watchdog's hover: the fenced one is among them, nothing faster
+    vz = [m.vz for m in rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED", t0)]
+    assert any(v == pytest.approx(0.5) for v in vz) and max(vz) <= 0.5 + 1e-5, vz
     rig.fc.alt_m = 20.0
     rig.fc.position_ned[1] = rig.cfg["vehicle_io"]["geofence_m"] - 0.5  # 0.5 m inside, east; facing east
     time.sleep(0.3)
@@ -229,8 +231,9 @@ def test_engaged_setpoints_are_fenced_and_counted(rig):
     rig.command(vx=2.0)
     rig.wait_status(lambda m: m.counters.get("fenced.geofence", 0) >= 1, 5.0)
     time.sleep(0.15)
-    sp = rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED", t1)[-1]
-    assert (sp.vx, sp.vy) == pytest.approx((0.5, 0.0), abs=1e-5)
+    sps = rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED", t1)
+    assert any((m.vx, m.vy) == pytest.approx((0.5, 0.0), abs=1e-5) for m in sps)
+    assert max(m.vx for m in sps) <= 0.5 + 1e-5
 
 
 def test_a_bad_link_or_autopilot_setting_stops_vehicle_io_with_a_message(tmp_path):
