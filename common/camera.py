@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -76,7 +77,7 @@ def load_calibration(path) -> tuple[Intrinsics, np.ndarray, tuple[int, int]]:
         raise CalibrationError(f"calibration {path}: {why}")
 
     try:
-        text = open(path, errors="replace").read()
+        text = Path(path).read_text(errors="replace")
     except OSError as e:
         fail(e.strerror or str(e))
     if text.lstrip().startswith(("%YAML:", "<?xml")) or "!!opencv-matrix" in text:

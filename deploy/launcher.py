@@ -48,8 +48,6 @@ def with_vehicle(cfg: dict, vehicle: str) -> dict:
     return cfg
 
 
-
-
 def request_vehicle(session: zenoh.Session, vehicle: str, action: str, timeout_s: float,
                     ready=lambda st: True) -> VehicleStatus:
     """Send vehicle_io an engage / release request once a status satisfies `ready`, and return the

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from common.geometry import wrap_pi
+from common.geometry import ned_to_enu, yaw_ned_to_enu
 from common.mavlink import (ARDUCOPTER_MODES, TYPE_MASK_VELOCITY_YAW_RATE, command_name, connect, mavlink,
                             mode_name, px4_custom_mode, result_name)
 from common.messages import Attitude, GpsFix, Header, VehicleState, VelocityCommand
@@ -101,11 +101,11 @@ class MavlinkBackend:
         with self._lock:
             if self.position_ned is None or self.home_ned is None or self.relative_alt_m is None:
                 return None
-            d = self.position_ned - self.home_ned
-            return np.array([d[1], d[0], self.relative_alt_m])
+            east, north, _ = ned_to_enu(self.position_ned - self.home_ned)
+            return np.array([east, north, self.relative_alt_m])
 
     def yaw_enu(self) -> float:
-        return wrap_pi(math.pi / 2 - self._yaw_ned)
+        return yaw_ned_to_enu(self._yaw_ned)
 
     def close(self) -> None:
         self._running = False
@@ -229,8 +229,8 @@ class MavlinkBackend:
         with self._lock:
             self.position_ned = np.array([m.x, m.y, m.z], float)
         self.pubs["vehicle_state"].send(VehicleState(
-            header=self._header("enu"), position_enu=np.array([m.y, m.x, -m.z], float),
-            velocity_enu=np.array([m.vy, m.vx, -m.vz], float), yaw_enu_rad=self.yaw_enu(),
+            header=self._header("enu"), position_enu=ned_to_enu([m.x, m.y, m.z]),
+            velocity_enu=ned_to_enu([m.vx, m.vy, m.vz]), yaw_enu_rad=self.yaw_enu(),
             yaw_rate_frd=self._yaw_rate))
 
     def _on_home_position(self, m) -> None:
