@@ -31,6 +31,8 @@ def add_parser(subparsers) -> None:
     t.add_argument("--init", default=None, help="start from this checkpoint's weights (fine-tune, e.g. on real "
                    "footage); a fresh optimiser, the checkpoint's network size")
     t.add_argument("--width", type=int, default=8, help="channels of the first encoder stage")
+    t.add_argument("--coords", action="store_true", help="pixel column and row as two more input channels "
+                   "(CoordConv); with --init, an RGB-only checkpoint gains them at zero weight")
     t.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"), help="network input")
     t.add_argument("--threads", type=int, default=2)
     e = sub.add_parser("eval", help="IoU, F-beta, MAE, empty-frame accuracy and speed on fresh frames")
@@ -42,6 +44,7 @@ def add_parser(subparsers) -> None:
     e.add_argument("--threads", type=int, default=1)
     s = sub.add_parser("speed", help="parameter count and CPU latency of the network per thread count")
     s.add_argument("--width", type=int, default=8)
+    s.add_argument("--coords", action="store_true", help="with the two coordinate channels")
     s.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"))
     s.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     s.add_argument("--rounds", type=int, default=10, help="configurations alternate, so load changes hit all alike")
@@ -57,7 +60,7 @@ def _speed(args) -> int:
 
     from services.perception.saliency.model import BASNetLite, count_parameters, inference_ms
     torch.manual_seed(0)
-    plain = BASNetLite(width=args.width).eval()
+    plain = BASNetLite(width=args.width, coords=args.coords).eval()
     models = {"plain": plain, "fused": copy.deepcopy(plain).fuse()}
     print(f"width {args.width}: {count_parameters(plain)} parameters; load average {os.getloadavg()[0]:.2f}")
     times: dict = {(m, n): [] for m in models for n in args.threads}
@@ -79,7 +82,8 @@ def run(args) -> int:
     elif cmd == "train":
         from services.perception.saliency.train import train
         res = train(args.data, args.out, args.epochs, args.batch, args.lr, args.seed, args.resume,
-                    input_size=tuple(args.size), width=args.width, threads=args.threads, init=args.init)
+                    input_size=tuple(args.size), width=args.width, threads=args.threads, init=args.init,
+                    coords=args.coords)
         print(f"best val IoU {res['best_val_iou']} at epoch {res['best_epoch']} -> {args.out}")
     elif cmd == "eval":
         from deploy.scenes_cli import scene_files

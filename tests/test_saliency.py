@@ -3,6 +3,7 @@
 Small on purpose (one tiny dataset and one tiny training shared by the tests, torch on one
 thread): the point is behaviour that can break, not accuracy.
 """
+import copy
 import json
 import math
 import time
@@ -99,6 +100,33 @@ def test_fusing_batchnorm_keeps_the_prediction():
     x = torch.rand(1, 3, 60, 80)
     before = model.predict(x)
     assert torch.allclose(model.fuse().predict(x), before, atol=1e-5)
+
+
+def test_coordinate_channels_let_the_network_tell_the_centre_from_the_edge():
+    torch.manual_seed(2)
+    plain = BASNetLite().eval()
+    flat = torch.full((1, 3, 60, 80), 0.5)  # one colour: only the coordinates vary across the image
+    coords = plain.with_coords().eval()
+    assert coords.config["coords"] and coords.stem.conv.in_channels == 5
+    x = torch.rand(2, 3, 60, 80)
+    assert torch.equal(coords.predict(x), plain.predict(x))  # zero weights: the same network at first
+    with torch.no_grad():
+        coords.stem.conv.weight[:, 3:] = torch.randn_like(coords.stem.conv.weight[:, 3:])
+    assert float((coords.predict(flat) - plain.predict(flat)).abs().max()) > 1e-3  # the coordinates count
+    assert torch.allclose(copy.deepcopy(coords).fuse().predict(x), coords.predict(x), atol=1e-5)
+
+
+def test_fine_tuning_with_coords_keeps_the_rgb_weights_and_reloads(trained, data_dir, tmp_path):
+    out, final = trained
+    ft = train(data_dir, tmp_path / "c.pt", epochs=1, batch=4, lr=0.0, seed=0, input_size=INPUT, threads=1,
+               progress=False, init=out, coords=True)
+    assert ft["model_config"]["coords"] and ft["config"]["coords"]
+    assert torch.equal(ft["model"]["stem.conv.weight"][:, :3], final["model"]["stem.conv.weight"])
+    model, cfg = load_model(tmp_path / "c.pt")
+    assert model.coords and model.stem.conv.in_channels == 5
+    with pytest.raises(ValueError, match="coords"):  # resuming it as an RGB-only run is another run
+        train(data_dir, tmp_path / "c.pt", epochs=2, batch=4, lr=0.0, seed=0, input_size=INPUT, threads=1,
+              progress=False, init=out, resume=True)
 
 
 # ------------------------------------------------------------------ dataset

@@ -10,6 +10,12 @@ most), one or two blocks per stage instead of ResNet-34's 3-6, channels `width` 
 and the RRM at the last decoder stage's resolution (input / 2) with 8 channels: at the
 input resolution it alone took 7 of 13 ms, at half of it 2 ms. Its output is upsampled like
 every other output.
+
+Added to BASNet: with `coords`, two input channels hold each pixel's column and row in
+[-1, 1] (CoordConv, Liu et al. 2018). The BoC rule is about *where* a facade is: the building
+under the image centre, below the horizon row by the corridor's height. A plain CNN can only
+guess the position from the zero padding, and the held-out misses were mostly a neighbour of
+the centre building taken for it.
 """
 from __future__ import annotations
 
@@ -110,14 +116,15 @@ class BASNetLite(nn.Module):
     side of the bridge]; `predict` -> refined probabilities only (no side heads evaluated)."""
 
     def __init__(self, width: int = 8, refine_width: int = 8, refine_levels: int = 4,
-                 blocks: tuple[int, ...] = (1, 1, 2, 2, 1)):
+                 blocks: tuple[int, ...] = (1, 1, 2, 2, 1), coords: bool = False):
         super().__init__()
         self.config = {"width": width, "refine_width": refine_width, "refine_levels": refine_levels,
-                       "blocks": tuple(blocks)}
+                       "blocks": tuple(blocks), "coords": bool(coords)}
+        self.coords = bool(coords)
         ch = [width * m for m in (1, 2, 4, 8, 8)]
         self.register_buffer("mean", torch.tensor(RGB_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
-        self.stem = ConvBNReLU(3, ch[0], stride=2)
+        self.stem = ConvBNReLU(5 if coords else 3, ch[0], stride=2)
         stages, cin = [], ch[0]
         for i, (c, n) in enumerate(zip(ch, blocks)):
             # stage 0 works at the stem's resolution, 1-3 halve with a strided block,
@@ -145,7 +152,7 @@ class BASNetLite(nn.Module):
         """-> (coarse logits at the last decoder stage's resolution, i.e. input / 2; side logits at the
         input size, from the bridge up to decoder stage 2 -- empty unless with_sides)."""
         size = x.shape[-2:]
-        h = self.stem((x - self.mean) / self.std)
+        h = self.stem(self._inputs(x))
         feats = []
         for stage in self.encoder:
             h = stage(h)
@@ -157,6 +164,27 @@ class BASNetLite(nn.Module):
             if with_sides and k < len(self.decoder) - 1:
                 sides.append(_resize(self.sides[k](h), size))
         return self.sides[-1](h), sides
+
+    def _inputs(self, x: torch.Tensor) -> torch.Tensor:
+        x = (x - self.mean) / self.std
+        if not self.coords:
+            return x
+        n, _, h, w = x.shape
+        col = torch.linspace(-1 + 1 / w, 1 - 1 / w, w, dtype=x.dtype).view(1, 1, 1, w).expand(n, 1, h, w)
+        row = torch.linspace(-1 + 1 / h, 1 - 1 / h, h, dtype=x.dtype).view(1, 1, h, 1).expand(n, 1, h, w)
+        return torch.cat([x, col, row], 1)
+
+    def with_coords(self) -> "BASNetLite":
+        """A copy that also sees the coordinate channels and computes exactly what this one does
+        (their stem weights start at zero): fine-tuning an RGB-only checkpoint into one with coords."""
+        if self.coords:
+            return self
+        new = BASNetLite(**{**self.config, "coords": True})
+        state = self.state_dict()
+        w = state["stem.conv.weight"]
+        state["stem.conv.weight"] = torch.cat([w, w.new_zeros(w.shape[0], 2, *w.shape[2:])], 1)
+        new.load_state_dict(state)
+        return new
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         coarse, sides = self._decode(x, with_sides=True)

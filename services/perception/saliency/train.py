@@ -62,24 +62,26 @@ def validate(model: BASNetLite, data: SaliencyFolder, batch: int) -> dict:
 
 def train(data_dir: str | Path | list, out_path: str | Path, epochs: int, batch: int, lr: float = 1e-3,
           seed: int = 0, resume: bool = False, val_fraction: float = 0.1, input_size: tuple[int, int] = (160, 120),
-          width: int = DEFAULT_WIDTH, threads: int = 2, progress: bool = True, init: str | Path | None = None) -> dict:
+          width: int = DEFAULT_WIDTH, threads: int = 2, progress: bool = True, init: str | Path | None = None,
+          coords: bool = False) -> dict:
     """Train up to `epochs` epochs in total; with resume, continue from `<out>.last.pt` if there is one
     (its epochs count). `init` starts from another checkpoint's weights (fine-tuning, e.g. on real
-    footage) with a fresh optimiser; its network settings replace `width`. `data_dir` may be a
-    list of folders. Returns the final checkpoint (also saved to out_path)."""
+    footage) with a fresh optimiser; its network settings replace `width`, and `coords` adds the
+    coordinate channels to it if it lacks them. `data_dir` may be a list of folders. Returns the final checkpoint (also saved to out_path)."""
     check_threads(threads)
     old_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
         dirs = [Path(d) for d in (data_dir if isinstance(data_dir, (list, tuple)) else [data_dir])]
         return _train(dirs, Path(out_path), epochs, batch, lr, seed, resume, val_fraction,
-                      tuple(input_size), width, progress, None if init is None else Path(init))
+                      tuple(input_size), width, progress, None if init is None else Path(init), coords)
     finally:
         torch.set_num_threads(old_threads)
 
 
 def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: float, seed: int, resume: bool,
-           val_fraction: float, input_size: tuple[int, int], width: int, progress: bool, init: Path | None) -> dict:
+           val_fraction: float, input_size: tuple[int, int], width: int, progress: bool, init: Path | None,
+           coords: bool) -> dict:
     n_images = len(SaliencyFolder(data_dirs, input_size))
     torch.manual_seed(seed)
     if init is not None:
@@ -87,16 +89,19 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
         if list(init_cfg["input_size"]) != list(input_size):
             raise ValueError(f"init: {init} takes input {init_cfg['input_size']}, not {input_size}")
         width = model.config["width"]
+        if coords:
+            model = model.with_coords()
     else:
-        model = BASNetLite(width=width)
+        model = BASNetLite(width=width, coords=coords)
     config = {"data_dir": [str(d) for d in data_dirs], "n_images": n_images, "batch": batch, "lr": lr,
               "betas": BETAS, "seed": seed, "val_fraction": val_fraction, "input_size": list(input_size),
-              "width": width, "init": None if init is None else str(init)}
+              "width": width, "init": None if init is None else str(init),
+              "coords": model.coords}
     opt = torch.optim.Adam(model.parameters(), lr=lr, betas=BETAS, weight_decay=0.0)
     state = {"epoch": 0, "history": [], "best_iou": None, "best_epoch": 0, "best_model": None}
     if resume and last_path(out_path).is_file():
         ck = torch.load(last_path(out_path), map_location="cpu", weights_only=False)
-        for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images", "init"):  # else not the same run
+        for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images", "init", "coords"):  # else not the same run
             if ck["config"].get(key) != config[key]:
                 raise ValueError(f"resume: {key} is {config[key]!r}, the checkpoint was trained with "
                                  f"{ck['config'].get(key)!r}")
