@@ -45,3 +45,13 @@ def test_empty_frames_keep_the_id_and_two_disagreeing_misses_do_not_switch():
     assert t.update(square(30, top=0), still) == 0  # a miss, but not the same one as before
     t.reset()
     assert t.update(np.zeros((60, 80), np.float16), None) is None
+
+
+def test_the_track_is_carried_by_the_flow_through_frames_without_a_mask():
+    t = MaskTracker()
+    empty = np.zeros((60, 80), np.float16)
+    assert t.update(square(5), None) == 0
+    for _ in range(3):  # the network loses the facade for three frames while it slides on
+        assert t.update(empty, shift_flow(6)) == 0
+    # it is back 24 px on, where the flow put it: the same building, not a new one
+    assert [t.update(square(5 + 6 * k), shift_flow(6)) for k in (4, 5, 6)] == [0, 0, 0]

@@ -54,15 +54,20 @@ class MaskTracker:
         if flow is not None and (self._grid is None or self._grid[0].shape != m.shape):
             h, w = m.shape
             self._grid = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        # carried along every frame, empty ones too: after a few frames without a mask the
+        # building has moved on in the image, and a reference left behind would miss it
+        if self._ref is not None:
+            self._ref = warp(self._ref, flow, self._grid)
+        if self._candidate is not None:
+            self._candidate = warp(self._candidate, flow, self._grid)
         if m.mean() < self.min_area:
             return self.track
         if self._ref is None:
             return self._start(m)
-        self._ref = warp(self._ref, flow, self._grid)
         if iou(self._ref, m) >= self.keep_iou:
             self._ref, self._candidate, self._misses = m, None, 0
             return self.track
-        if self._candidate is not None and iou(warp(self._candidate, flow, self._grid), m) >= self.keep_iou:
+        if self._candidate is not None and iou(self._candidate, m) >= self.keep_iou:
             self._misses += 1
         else:
             self._misses = 1
