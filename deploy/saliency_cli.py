@@ -33,6 +33,9 @@ def add_parser(subparsers) -> None:
     t.add_argument("--width", type=int, default=8, help="channels of the first encoder stage")
     t.add_argument("--coords", action="store_true", help="pixel column and row as two more input channels "
                    "(CoordConv); with --init, an RGB-only checkpoint gains them at zero weight")
+    t.add_argument("--average-from", type=int, default=None, metavar="EPOCH",
+                   help="also average the weights of every epoch from this one on (SWA) and keep the average "
+                   "if it validates better than the best epoch; may be switched on at a --resume")
     t.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"), help="network input")
     t.add_argument("--threads", type=int, default=2)
     e = sub.add_parser("eval", help="IoU, F-beta, MAE, empty-frame accuracy and speed on fresh frames")
@@ -83,8 +86,10 @@ def run(args) -> int:
         from services.perception.saliency.train import train
         res = train(args.data, args.out, args.epochs, args.batch, args.lr, args.seed, args.resume,
                     input_size=tuple(args.size), width=args.width, threads=args.threads, init=args.init,
-                    coords=args.coords)
-        print(f"best val IoU {res['best_val_iou']} at epoch {res['best_epoch']} -> {args.out}")
+                    coords=args.coords, average_from=args.average_from)
+        kept = (f"the average of epochs {res['averaged_epochs']}" if res["averaged_epochs"]
+                else f"epoch {res['best_epoch']}")
+        print(f"best val IoU {res['best_val_iou']} at epoch {res['best_epoch']}; kept {kept} -> {args.out}")
     elif cmd == "eval":
         from deploy.scenes_cli import scene_files
         from services.perception.saliency.evaluate import evaluate

@@ -291,6 +291,29 @@ def test_fine_tuning_starts_from_the_given_weights_and_reads_several_folders(tra
         train(data_dir, tmp_path / "bad.pt", epochs=1, batch=4, input_size=SIZE, threads=1, progress=False, init=out)
 
 
+def test_weight_averaging_is_the_mean_of_the_epochs_and_can_start_at_a_resume(data_dir, tmp_path):
+    kw = dict(batch=4, seed=0, input_size=INPUT, threads=1, progress=False)
+    one = train(data_dir, tmp_path / "a.pt", epochs=3, average_from=2, **kw)
+    hist = one["history"]
+    assert "avg_val_iou" not in hist[0] and all("avg_val_iou" in h for h in hist[1:])
+    assert one["average_val_iou"] == hist[-1]["avg_val_iou"]
+    ck = torch.load(last_path(tmp_path / "a.pt"), weights_only=False)
+    assert ck["avg_epochs"] == [2, 3]
+    # the mean of epoch 2's and epoch 3's weights: epoch 2's from a run stopped there
+    two = train(data_dir, tmp_path / "b.pt", epochs=2, **kw)
+    w2 = torch.load(last_path(tmp_path / "b.pt"), weights_only=False)["model"]
+    name = "decoder.0.0.conv.weight"
+    assert torch.allclose(ck["avg_model"][name], (w2[name] + ck["model"][name]) / 2, atol=1e-6)
+    # switched on when resuming that run: the same average, the same choice
+    resumed = train(data_dir, tmp_path / "b.pt", epochs=3, resume=True, average_from=2, **kw)
+    assert resumed["averaged_epochs"] == one["averaged_epochs"]
+    assert all(torch.equal(resumed["model"][k], one["model"][k]) for k in one["model"])
+    kept = one["model"] if one["averaged_epochs"] else None
+    assert (one["averaged_epochs"] is not None) == (one["average_val_iou"] >= one["best_val_iou"])
+    if kept is not None:  # the file holds the average, BatchNorm statistics measured again
+        assert torch.allclose(kept[name], ck["avg_model"][name])
+
+
 def test_evaluate_writes_metrics_and_examples(trained, tmp_path):
     res = evaluate(["scenes/head_on.yaml"], 4, trained[0], tmp_path, seed=0, threads=1, progress=False)
     saved = json.loads((tmp_path / "saliency.json").read_text())

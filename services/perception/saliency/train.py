@@ -2,7 +2,13 @@
 
 Two files: `<out>.last.pt` after every epoch (model, optimiser, epoch, config, history and the
 best weights so far) to resume from, and `out` at the end with the best-validation-IoU weights
-and the model config that `load_model` rebuilds the network from. Everything random is a
+and the model config that `load_model` rebuilds the network from.
+
+With `average_from`, the weights after each epoch from that one on are also averaged (SWA,
+Izmailov et al. 2018: the mean of the points a constant learning rate bounces between sits in a
+flatter, better-generalising spot than any one of them), the average's BatchNorm statistics are
+measured again on training batches, and the average is validated like an epoch. The final
+file holds whichever of the average and the best epoch validates better. Everything random is a
 function of (seed, epoch): the split, the shuffling and the augmentations, so a resumed run
 is the same run.
 """
@@ -23,6 +29,7 @@ from services.perception.saliency.loss import total_loss
 from services.perception.saliency.model import BASNetLite, count_parameters
 
 DEFAULT_WIDTH = 8
+BN_BATCHES = 100  # training batches that re-measure the averaged weights' BatchNorm statistics
 BETAS = (0.9, 0.999)
 
 
@@ -63,7 +70,7 @@ def validate(model: BASNetLite, data: SaliencyFolder, batch: int) -> dict:
 def train(data_dir: str | Path | list, out_path: str | Path, epochs: int, batch: int, lr: float = 1e-3,
           seed: int = 0, resume: bool = False, val_fraction: float = 0.1, input_size: tuple[int, int] = (160, 120),
           width: int = DEFAULT_WIDTH, threads: int = 2, progress: bool = True, init: str | Path | None = None,
-          coords: bool = False) -> dict:
+          coords: bool = False, average_from: int | None = None) -> dict:
     """Train up to `epochs` epochs in total; with resume, continue from `<out>.last.pt` if there is one
     (its epochs count). `init` starts from another checkpoint's weights (fine-tuning, e.g. on real
     footage) with a fresh optimiser; its network settings replace `width`, and `coords` adds the
@@ -74,14 +81,15 @@ def train(data_dir: str | Path | list, out_path: str | Path, epochs: int, batch:
     try:
         dirs = [Path(d) for d in (data_dir if isinstance(data_dir, (list, tuple)) else [data_dir])]
         return _train(dirs, Path(out_path), epochs, batch, lr, seed, resume, val_fraction,
-                      tuple(input_size), width, progress, None if init is None else Path(init), coords)
+                      tuple(input_size), width, progress, None if init is None else Path(init), coords,
+                      average_from)
     finally:
         torch.set_num_threads(old_threads)
 
 
 def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: float, seed: int, resume: bool,
            val_fraction: float, input_size: tuple[int, int], width: int, progress: bool, init: Path | None,
-           coords: bool) -> dict:
+           coords: bool, average_from: int | None) -> dict:
     n_images = len(SaliencyFolder(data_dirs, input_size))
     torch.manual_seed(seed)
     if init is not None:
@@ -98,7 +106,8 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
               "width": width, "init": None if init is None else str(init),
               "coords": model.coords}
     opt = torch.optim.Adam(model.parameters(), lr=lr, betas=BETAS, weight_decay=0.0)
-    state = {"epoch": 0, "history": [], "best_iou": None, "best_epoch": 0, "best_model": None}
+    state = {"epoch": 0, "history": [], "best_iou": None, "best_epoch": 0, "best_model": None,
+             "avg_model": None, "avg_epochs": []}
     if resume and last_path(out_path).is_file():
         ck = torch.load(last_path(out_path), map_location="cpu", weights_only=False)
         for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images", "init", "coords"):  # else not the same run
@@ -107,7 +116,11 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
                                  f"{ck['config'].get(key)!r}")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
-        state = {k: ck[k] for k in state}
+        state = {k: ck.get(k, state[k]) for k in state}  # runs saved before averaging existed have none
+        if average_from is not None and state["epoch"] >= average_from and not state["avg_epochs"]:
+            # averaging switched on at a resume: the saved epoch is the first averaged one,
+            # exact when that is average_from itself
+            state.update(avg_model=copy.deepcopy(model.state_dict()), avg_epochs=[state["epoch"]])
     train_idx, val_idx = split(n_images, val_fraction, seed)
     train_set = SaliencyFolder(data_dirs, input_size, augment=True, seed=seed, indices=train_idx)
     val_set = SaliencyFolder(data_dirs, input_size, augment=False, indices=val_idx)
@@ -129,8 +142,14 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
             total, seen = total + loss.item() * len(x), seen + len(x)
             bar.update(1)
             bar.set_postfix(epoch=epoch, loss=f"{total / seen:.3f}", val_iou=_fmt(state["history"]))
-        metrics = {"epoch": epoch, "train_loss": total / max(seen, 1), **validate(model, val_set, batch),
-                   "seconds": time.perf_counter() - t0}
+        metrics = {"epoch": epoch, "train_loss": total / max(seen, 1), **validate(model, val_set, batch)}
+        if average_from is not None and epoch >= average_from:
+            state["avg_model"] = _running_mean(state["avg_model"], model.state_dict(), len(state["avg_epochs"]))
+            state["avg_epochs"].append(epoch)
+            avg = _averaged(model, state["avg_model"], train_set, batch, seed, epoch)
+            state["avg_model"] = avg.state_dict()
+            metrics["avg_val_iou"] = validate(avg, val_set, batch)["val_iou"]
+        metrics["seconds"] = time.perf_counter() - t0
         state["history"].append(metrics)
         score = metrics["val_iou"]
         if score is None or state["best_model"] is None or score > state["best_iou"]:  # no val set: the latest
@@ -140,12 +159,39 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
         _save(last_path(out_path), {"model": model.state_dict(), "optimizer": opt.state_dict(), "config": config,
                                     "model_config": model.config, **state})
     bar.close()
-    final = {"model": state["best_model"] if state["best_model"] is not None else model.state_dict(),
+    weights = state["best_model"] if state["best_model"] is not None else model.state_dict()
+    averaged = bool(state["avg_epochs"]) and state["history"][-1].get("avg_val_iou") is not None and (
+        state["best_iou"] is None or state["history"][-1]["avg_val_iou"] >= state["best_iou"])
+    if averaged:
+        weights = state["avg_model"]
+    final = {"model": weights, "averaged_epochs": list(state["avg_epochs"]) if averaged else None,
              "model_config": model.config, "config": config, "epoch": state["epoch"],
              "best_epoch": state["best_epoch"], "best_val_iou": state["best_iou"], "history": state["history"],
+             "average_val_iou": state["history"][-1].get("avg_val_iou") if state["history"] else None,
              "parameters": count_parameters(model)}
     _save(out_path, final)
     return final
+
+
+def _running_mean(mean: dict | None, new: dict, count: int) -> dict:
+    """Equal-weight mean of `count` earlier state dicts (`mean`) and `new`; integer buffers
+    (BatchNorm's batch counter) are taken from `new`."""
+    if mean is None:
+        return copy.deepcopy(new)
+    return {k: (mean[k] + (v - mean[k]) / (count + 1)) if v.is_floating_point() else v.clone()
+            for k, v in new.items()}
+
+
+def _averaged(model: BASNetLite, weights: dict, train_set: SaliencyFolder, batch: int, seed: int,
+              epoch: int) -> BASNetLite:
+    """A copy of `model` with `weights`, its BatchNorm statistics measured on BN_BATCHES training batches
+    (averaged weights do not match any epoch's running statistics)."""
+    avg = copy.deepcopy(model)
+    avg.load_state_dict(weights)
+    pick = torch.randperm(len(train_set), generator=torch.Generator().manual_seed(seed * 100003 + epoch + 50021))
+    subset = torch.utils.data.Subset(train_set, pick[:BN_BATCHES * batch].tolist())
+    torch.optim.swa_utils.update_bn(torch.utils.data.DataLoader(subset, batch_size=batch), avg)
+    return avg.eval()
 
 
 def _fmt(history: list[dict]) -> str:
