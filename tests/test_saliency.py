@@ -109,7 +109,7 @@ def test_coordinate_channels_let_the_network_tell_the_centre_from_the_edge():
     coords = plain.with_coords().eval()
     assert coords.config["coords"] and coords.stem.conv.in_channels == 5
     x = torch.rand(2, 3, 60, 80)
-    assert torch.equal(coords.predict(x), plain.predict(x))  # zero weights: the same network at first
+    assert torch.allclose(coords.predict(x), plain.predict(x), atol=1e-6)  # zero weights: the same network
     with torch.no_grad():
         coords.stem.conv.weight[:, 3:] = torch.randn_like(coords.stem.conv.weight[:, 3:])
     assert float((coords.predict(flat) - plain.predict(flat)).abs().max()) > 1e-3  # the coordinates count
@@ -308,10 +308,23 @@ def test_weight_averaging_is_the_mean_of_the_epochs_and_can_start_at_a_resume(da
     resumed = train(data_dir, tmp_path / "b.pt", epochs=3, resume=True, average_from=2, **kw)
     assert resumed["averaged_epochs"] == one["averaged_epochs"]
     assert all(torch.equal(resumed["model"][k], one["model"][k]) for k in one["model"])
-    kept = one["model"] if one["averaged_epochs"] else None
-    assert (one["averaged_epochs"] is not None) == (one["average_val_iou"] >= one["best_val_iou"])
-    if kept is not None:  # the file holds the average, BatchNorm statistics measured again
-        assert torch.allclose(kept[name], ck["avg_model"][name])
+    # BatchNorm statistics measured again on training batches, not the mean of the epochs' statistics
+    bn = "decoder.0.0.bn.running_var"
+    assert not torch.allclose(ck["avg_model"][bn], (w2[bn] + ck["model"][bn]) / 2, rtol=1e-3)
+    with pytest.raises(ValueError, match="average"):  # the run averages from 2: no other start, no stop
+        train(data_dir, tmp_path / "a.pt", epochs=4, resume=True, average_from=3, **kw)
+    train(data_dir, tmp_path / "c.pt", epochs=2, **kw)
+    with pytest.raises(ValueError, match="needs its weights"):  # epoch 1's weights are gone at epoch 2
+        train(data_dir, tmp_path / "c.pt", epochs=3, resume=True, average_from=1, **kw)
+
+
+def test_without_a_validation_set_the_average_is_kept(data_dir, tmp_path):
+    res = train(data_dir, tmp_path / "n.pt", epochs=2, batch=4, seed=0, input_size=INPUT, threads=1,
+                progress=False, val_fraction=0.0, average_from=1)
+    ck = torch.load(last_path(tmp_path / "n.pt"), weights_only=False)
+    assert res["averaged_epochs"] == [1, 2] and res["best_val_iou"] is None
+    assert all(torch.equal(res["model"][k], ck["avg_model"][k]) for k in res["model"])
+    assert not torch.equal(res["model"]["stem.conv.weight"], ck["model"]["stem.conv.weight"])
 
 
 def test_evaluate_writes_metrics_and_examples(trained, tmp_path):

@@ -55,3 +55,13 @@ def test_the_track_is_carried_by_the_flow_through_frames_without_a_mask():
         assert t.update(empty, shift_flow(6)) == 0
     # it is back 24 px on, where the flow put it: the same building, not a new one
     assert [t.update(square(5 + 6 * k), shift_flow(6)) for k in (4, 5, 6)] == [0, 0, 0]
+
+
+def test_a_facade_back_where_it_was_after_frames_without_a_mask_keeps_its_id():
+    t = MaskTracker()
+    empty = np.zeros((60, 80), np.float16)
+    assert t.update(square(50), None) == 0
+    # the vehicle yaws away (the flow carries the reference out of the image, where it is lost) and back
+    for dx in (15, 15, -15, -15):
+        assert t.update(empty, shift_flow(dx)) == 0
+    assert [t.update(square(50), shift_flow(0)) for _ in range(3)] == [0, 0, 0]

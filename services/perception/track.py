@@ -9,7 +9,9 @@ in front of a tower it had no reason to dodge, crept sideways until time ran out
 Rule: the previous accepted mask, carried to the current frame with the optical flow, must
 overlap the new mask (IoU >= `keep_iou`); a new id needs `switch_frames` consecutive masks
 that do not match the track but match each other, so one flickering frame never starts a new
-track in the middle of an avoidance. Near-empty masks keep the current id and change nothing.
+track in the middle of an avoidance. Near-empty masks keep the current id; the flow still
+carries the reference on through them, and the mask as last seen also still matches, so a
+facade that comes back where it was (the vehicle yawed away and back) keeps its id too.
 """
 from __future__ import annotations
 
@@ -43,7 +45,9 @@ class MaskTracker:
     def reset(self) -> None:
         self.track: int | None = None
         self._next = 0
-        self._ref: np.ndarray | None = None  # the track's last accepted mask
+        self._ref: np.ndarray | None = None  # the track's last accepted mask, carried by the flow since
+        self._seen: np.ndarray | None = None  # the same mask where it was seen
+        self._gap = 0  # near-empty frames since then
         self._candidate: np.ndarray | None = None  # the last mask that did not match it
         self._misses = 0
         self._grid: tuple[np.ndarray, np.ndarray] | None = None
@@ -61,11 +65,14 @@ class MaskTracker:
         if self._candidate is not None:
             self._candidate = warp(self._candidate, flow, self._grid)
         if m.mean() < self.min_area:
+            self._gap += self._ref is not None
             return self.track
         if self._ref is None:
             return self._start(m)
-        if iou(self._ref, m) >= self.keep_iou:
-            self._ref, self._candidate, self._misses = m, None, 0
+        back = self._gap > 0 and iou(self._seen, m) >= self.keep_iou  # after a gap: where it was last seen
+        if back or iou(self._ref, m) >= self.keep_iou:
+            self._ref = self._seen = m
+            self._candidate, self._misses, self._gap = None, 0, 0
             return self.track
         if self._candidate is not None and iou(self._candidate, m) >= self.keep_iou:
             self._misses += 1
@@ -78,5 +85,6 @@ class MaskTracker:
 
     def _start(self, m: np.ndarray) -> int:
         self.track, self._next = self._next, self._next + 1
-        self._ref, self._candidate, self._misses = m, None, 0
+        self._ref = self._seen = m
+        self._candidate, self._misses, self._gap = None, 0, 0
         return self.track

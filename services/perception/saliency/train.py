@@ -107,20 +107,26 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
               "coords": model.coords}
     opt = torch.optim.Adam(model.parameters(), lr=lr, betas=BETAS, weight_decay=0.0)
     state = {"epoch": 0, "history": [], "best_iou": None, "best_epoch": 0, "best_model": None,
-             "avg_model": None, "avg_epochs": []}
+             "avg_model": None, "avg_epochs": [], "average_from": average_from}
     if resume and last_path(out_path).is_file():
         ck = torch.load(last_path(out_path), map_location="cpu", weights_only=False)
         for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images", "init", "coords"):  # else not the same run
-            if ck["config"].get(key) != config[key]:
+            if ck["config"].get(key, False if key == "coords" else None) != config[key]:  # coords came later
                 raise ValueError(f"resume: {key} is {config[key]!r}, the checkpoint was trained with "
                                  f"{ck['config'].get(key)!r}")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
-        state = {k: ck.get(k, state[k]) for k in state}  # runs saved before averaging existed have none
-        if average_from is not None and state["epoch"] >= average_from and not state["avg_epochs"]:
-            # averaging switched on at a resume: the saved epoch is the first averaged one,
-            # exact when that is average_from itself
-            state.update(avg_model=copy.deepcopy(model.state_dict()), avg_epochs=[state["epoch"]])
+        saved_from = ck.get("average_from")  # runs saved before averaging existed have none
+        state = {k: ck.get(k, state[k]) for k in state}
+        if saved_from is not None and saved_from != average_from:
+            raise ValueError(f"resume: average_from is {average_from!r}, the run averages from epoch {saved_from}")
+        if saved_from is None and average_from is not None:  # switched on at this resume
+            if state["epoch"] > average_from:
+                raise ValueError(f"resume: averaging from epoch {average_from} needs its weights; the run is "
+                                 f"at epoch {state['epoch']}")
+            if state["epoch"] == average_from:  # the saved weights are the first averaged ones
+                state.update(avg_model=copy.deepcopy(model.state_dict()), avg_epochs=[state["epoch"]])
+            state["average_from"] = average_from
     train_idx, val_idx = split(n_images, val_fraction, seed)
     train_set = SaliencyFolder(data_dirs, input_size, augment=True, seed=seed, indices=train_idx)
     val_set = SaliencyFolder(data_dirs, input_size, augment=False, indices=val_idx)
@@ -160,14 +166,16 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
                                     "model_config": model.config, **state})
     bar.close()
     weights = state["best_model"] if state["best_model"] is not None else model.state_dict()
-    averaged = bool(state["avg_epochs"]) and state["history"][-1].get("avg_val_iou") is not None and (
-        state["best_iou"] is None or state["history"][-1]["avg_val_iou"] >= state["best_iou"])
+    avg_iou = state["history"][-1].get("avg_val_iou") if state["history"] else None
+    averaged = bool(state["avg_epochs"]) and (  # without a validation set the average is the better bet
+        (avg_iou is None and state["best_iou"] is None)
+        or (avg_iou is not None and state["best_iou"] is not None and avg_iou >= state["best_iou"]))
     if averaged:
         weights = state["avg_model"]
     final = {"model": weights, "averaged_epochs": list(state["avg_epochs"]) if averaged else None,
              "model_config": model.config, "config": config, "epoch": state["epoch"],
              "best_epoch": state["best_epoch"], "best_val_iou": state["best_iou"], "history": state["history"],
-             "average_val_iou": state["history"][-1].get("avg_val_iou") if state["history"] else None,
+             "average_val_iou": avg_iou,
              "parameters": count_parameters(model)}
     _save(out_path, final)
     return final
