@@ -116,7 +116,8 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
                                  f"{ck['config'].get(key)!r}")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
-        saved_from = ck.get("average_from")  # runs saved before averaging existed have none
+        # runs saved before averaging existed have neither key; the first averaged epoch is where it began
+        saved_from = ck.get("average_from", (ck.get("avg_epochs") or [None])[0])
         state = {k: ck.get(k, state[k]) for k in state}
         if saved_from is not None and saved_from != average_from:
             raise ValueError(f"resume: average_from is {average_from!r}, the run averages from epoch {saved_from}")
