@@ -52,6 +52,9 @@ def add_parser(subparsers) -> None:
     s.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     s.add_argument("--rounds", type=int, default=10, help="configurations alternate, so load changes hit all alike")
     s.add_argument("--frames", type=int, default=20, help="frames per configuration and round")
+    s.add_argument("--models", nargs="+", default=None, metavar="CHECKPOINT",
+                   help="time these checkpoints instead, as the perception backend runs them (320x240 frame, "
+                   "resize included, 1 thread), alternating, with each one's ratio to the first")
 
 
 def _speed(args) -> int:
@@ -60,6 +63,9 @@ def _speed(args) -> int:
     import statistics
 
     import torch
+
+    if args.models:
+        return _speed_of_checkpoints(args)
 
     from services.perception.saliency.model import BASNetLite, count_parameters, inference_ms
     torch.manual_seed(0)
@@ -72,6 +78,32 @@ def _speed(args) -> int:
             t += inference_ms(models[m], tuple(args.size), n, args.frames, warmup=3)
     for (m, n), t in times.items():
         print(f"  {m} threads {n}: p50 {statistics.median(t):.2f} ms, p95 {statistics.quantiles(t, n=20)[-1]:.2f} ms")
+    return 0
+
+
+def _speed_of_checkpoints(args) -> int:
+    import os
+    import statistics
+    import time
+
+    import numpy as np
+
+    from services.perception.saliency.backend import SaliencyMask
+    maskers = {m: SaliencyMask(m, threads=1) for m in args.models}
+    rgb = (np.random.default_rng(0).random((240, 320, 3)) * 255).astype(np.uint8)
+    times: dict = {m: [] for m in maskers}
+    for _ in range(args.rounds):
+        for m, masker in maskers.items():
+            for i in range(args.frames + 3):
+                t = time.perf_counter()
+                masker.probability(rgb)
+                if i >= 3:
+                    times[m].append((time.perf_counter() - t) * 1e3)
+    first = statistics.median(times[args.models[0]])
+    print(f"1 thread, load average {os.getloadavg()[0]:.2f}")
+    for m, t in times.items():
+        p50 = statistics.median(t)
+        print(f"  {m}: p50 {p50:.2f} ms, p95 {statistics.quantiles(t, n=20)[-1]:.2f} ms, x{p50 / first:.2f}")
     return 0
 
 

@@ -386,6 +386,10 @@ def test_cli_dataset_and_eval(trained, tmp_path, capsys):
                  str(trained[0]), "--out", str(tmp_path / "e")]) == 0
     res = json.loads((tmp_path / "e" / "saliency.json").read_text())
     assert res["frames"] == 4 and res["threads"] == 1 and '"iou_mean"' in capsys.readouterr().out
+    assert main(["saliency", "speed", "--models", str(trained[0]), str(trained[0]), "--rounds", "1",
+                 "--frames", "3"]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "p50" in ln]
+    assert len(lines) == 2 and lines[0].endswith("x1.00") and str(trained[0]) in lines[1]
 
 
 def test_perception_refuses_a_missing_or_corrupt_checkpoint_without_a_traceback(tmp_path):
