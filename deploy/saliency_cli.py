@@ -89,19 +89,19 @@ def _speed_of_checkpoints(args) -> int:
     import numpy as np
 
     from services.perception.saliency.backend import SaliencyMask
-    maskers = {m: SaliencyMask(m, threads=1) for m in args.models}
+    maskers = [(m, SaliencyMask(m, threads=1)) for m in args.models]  # a list: the same file twice is allowed
     rgb = (np.random.default_rng(0).random((240, 320, 3)) * 255).astype(np.uint8)
-    times: dict = {m: [] for m in maskers}
+    times: list[list[float]] = [[] for _ in maskers]
     for _ in range(args.rounds):
-        for m, masker in maskers.items():
+        for (_, masker), t in zip(maskers, times):
             for i in range(args.frames + 3):
-                t = time.perf_counter()
+                start = time.perf_counter()
                 masker.probability(rgb)
                 if i >= 3:
-                    times[m].append((time.perf_counter() - t) * 1e3)
-    first = statistics.median(times[args.models[0]])
+                    t.append((time.perf_counter() - start) * 1e3)
+    first = statistics.median(times[0])
     print(f"1 thread, load average {os.getloadavg()[0]:.2f}")
-    for m, t in times.items():
+    for (m, _), t in zip(maskers, times):
         p50 = statistics.median(t)
         print(f"  {m}: p50 {p50:.2f} ms, p95 {statistics.quantiles(t, n=20)[-1]:.2f} ms, x{p50 / first:.2f}")
     return 0
