@@ -74,7 +74,8 @@ def train(data_dir: str | Path | list, out_path: str | Path, epochs: int, batch:
     """Train up to `epochs` epochs in total; with resume, continue from `<out>.last.pt` if there is one
     (its epochs count). `init` starts from another checkpoint's weights (fine-tuning, e.g. on real
     footage) with a fresh optimiser; its network settings replace `width`, and `coords` adds the
-    coordinate channels to it if it lacks them. `data_dir` may be a list of folders. Returns the final checkpoint (also saved to out_path)."""
+    coordinate channels to it if it lacks them. `data_dir` may be a list of folders. Returns the
+    final checkpoint (also saved to out_path)."""
     check_threads(threads)
     old_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
@@ -110,8 +111,9 @@ def _train(data_dirs: list[Path], out_path: Path, epochs: int, batch: int, lr: f
              "avg_model": None, "avg_epochs": [], "average_from": average_from}
     if resume and last_path(out_path).is_file():
         ck = torch.load(last_path(out_path), map_location="cpu", weights_only=False)
-        for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images", "init", "coords"):  # else not the same run
-            if ck["config"].get(key, False if key == "coords" else None) != config[key]:  # coords came later
+        # else not the same run; runs saved before coords existed had none
+        for key in ("input_size", "width", "seed", "batch", "val_fraction", "n_images", "init", "coords"):
+            if ck["config"].get(key, False if key == "coords" else None) != config[key]:
                 raise ValueError(f"resume: {key} is {config[key]!r}, the checkpoint was trained with "
                                  f"{ck['config'].get(key)!r}")
         model.load_state_dict(ck["model"])
