@@ -47,7 +47,7 @@ class MaskTracker:
         self._next = 0
         self._ref: np.ndarray | None = None  # the track's last accepted mask, carried by the flow since
         self._seen: np.ndarray | None = None  # the same mask where it was seen
-        self._gap = 0  # near-empty frames since then
+        self._gap = False  # a near-empty frame came since then
         self._candidate: np.ndarray | None = None  # the last mask that did not match it
         self._misses = 0
         self._grid: tuple[np.ndarray, np.ndarray] | None = None
@@ -65,14 +65,14 @@ class MaskTracker:
         if self._candidate is not None:
             self._candidate = warp(self._candidate, flow, self._grid)
         if m.mean() < self.min_area:
-            self._gap += self._ref is not None
+            self._gap = self._ref is not None
             return self.track
         if self._ref is None:
             return self._start(m)
-        back = self._gap > 0 and iou(self._seen, m) >= self.keep_iou  # after a gap: where it was last seen
+        back = self._gap and iou(self._seen, m) >= self.keep_iou  # after a gap: where it was last seen
         if back or iou(self._ref, m) >= self.keep_iou:
             self._ref = self._seen = m
-            self._candidate, self._misses, self._gap = None, 0, 0
+            self._candidate, self._misses, self._gap = None, 0, False
             return self.track
         if self._candidate is not None and iou(self._candidate, m) >= self.keep_iou:
             self._misses += 1
@@ -86,5 +86,5 @@ class MaskTracker:
     def _start(self, m: np.ndarray) -> int:
         self.track, self._next = self._next, self._next + 1
         self._ref = self._seen = m
-        self._candidate, self._misses, self._gap = None, 0, 0
+        self._candidate, self._misses, self._gap = None, 0, False
         return self.track

@@ -121,6 +121,7 @@ class BASNetLite(nn.Module):
         self.config = {"width": width, "refine_width": refine_width, "refine_levels": refine_levels,
                        "blocks": tuple(blocks), "coords": bool(coords)}
         self.coords = bool(coords)
+        self._coord_grids: dict = {}  # (h, w, dtype) -> (1, 2, h, w) column and row channels
         ch = [width * m for m in (1, 2, 4, 8, 8)]
         self.register_buffer("mean", torch.tensor(RGB_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
@@ -170,9 +171,12 @@ class BASNetLite(nn.Module):
         if not self.coords:
             return x
         n, _, h, w = x.shape
-        col = torch.linspace(-1 + 1 / w, 1 - 1 / w, w, dtype=x.dtype).view(1, 1, 1, w).expand(n, 1, h, w)
-        row = torch.linspace(-1 + 1 / h, 1 - 1 / h, h, dtype=x.dtype).view(1, 1, h, 1).expand(n, 1, h, w)
-        return torch.cat([x, col, row], 1)
+        key = (h, w, x.dtype)
+        if key not in self._coord_grids:  # built once per input size, not per frame
+            col = torch.linspace(-1 + 1 / w, 1 - 1 / w, w, dtype=x.dtype).view(1, 1, w).expand(1, h, w)
+            row = torch.linspace(-1 + 1 / h, 1 - 1 / h, h, dtype=x.dtype).view(1, h, 1).expand(1, h, w)
+            self._coord_grids[key] = torch.cat([col, row])[None]
+        return torch.cat([x, self._coord_grids[key].expand(n, -1, -1, -1)], 1)
 
     def with_coords(self) -> "BASNetLite":
         """A copy that also sees the coordinate channels and computes exactly what this one does
