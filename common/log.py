@@ -14,6 +14,9 @@ def setup(service: str) -> logging.Logger:
     return logging.getLogger(service)
 
 
+TRACE_KEEP = 20000  # 16 min of frames at 20 Hz
+
+
 class Counters:
     """Named event counters plus a log line per reason at most every `period_s`."""
 
@@ -24,6 +27,22 @@ class Counters:
         self._last_log: dict[str, float] = {}
         self.timings: dict[str, list[float]] = collections.defaultdict(list)
         self._lock = threading.Lock()  # the stats queryable reads from a Zenoh thread
+        self._trace: dict[str, collections.deque] = {}
+
+    def trace(self, stage: str, seq: int, t_ns: int | None = None) -> None:
+        """When frame `seq` passed `stage` (wall-clock ns): `skyservo latency` joins these per frame
+        across processes. Bounded: the last TRACE_KEEP events per stage."""
+        t = time.time_ns() if t_ns is None else int(t_ns)
+        with self._lock:
+            q = self._trace.get(stage)
+            if q is None:
+                q = self._trace[stage] = collections.deque(maxlen=TRACE_KEEP)
+            q.append((int(seq), t))
+
+    def trace_dump(self) -> dict:
+        """{stage: [[seq, t_ns], ...]} for the stats query's `trace` parameter."""
+        with self._lock:
+            return {k: [list(e) for e in v] for k, v in self._trace.items()}
 
     def time_ms(self, stage: str, ms: float) -> None:
         """Keep per-stage durations (bounded) so a run can report its medians."""

@@ -208,6 +208,7 @@ class Stats:
     service: str = ""
     counters: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
+    trace: dict = field(default_factory=dict)  # {stage: [[seq, wall ns], ...]}, only when asked for
 
 
 @dataclass

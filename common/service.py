@@ -52,7 +52,8 @@ class Service:
 
     def _answer_stats(self, query) -> None:
         msg = Stats(header=Header(self.cfg["vehicle"], 0, self.clock.now_ns(), self.name), service=self.name,
-                    counters=self.counters.as_dict(), timings=self.counters.timing_summary())
+                    counters=self.counters.as_dict(), timings=self.counters.timing_summary(),
+                    trace=self.counters.trace_dump() if "trace" in str(query.parameters) else {})
         # reply on our own key: replies to a wildcard query are consolidated per key
         query.reply(keys.stats(self.cfg["vehicle"], self.name), encode(msg))
 

@@ -224,17 +224,20 @@ class Stack:
             time.sleep(0.01)
         raise TimeoutError(f"no result within {on_done_timeout_s:.0f} s")
 
-    def stats(self, timeout_s: float = 2.0) -> dict:
-        """Counters and stage timings of every running service, by service name."""
+    def stats(self, timeout_s: float = 2.0, trace: bool = False) -> dict:
+        """Counters and stage timings of every running service, by service name; with trace, also
+        each service's per-frame events ({stage: [[seq, wall ns], ...]}, see Counters.trace)."""
         out = {}
-        for reply in self.session.get(f"{keys.ROOT}/{self.cfg['vehicle']}/*/stats", timeout=timeout_s,
-                                      target=zenoh.QueryTarget.ALL):
+        sel = f"{keys.ROOT}/{self.cfg['vehicle']}/*/stats" + ("?trace" if trace else "")
+        for reply in self.session.get(sel, timeout=timeout_s, target=zenoh.QueryTarget.ALL):
             if reply.ok is not None:
                 try:
                     st = decode(reply.ok.payload.to_bytes(), Stats)
                 except DecodeError:
                     continue
                 out[st.service] = {"counters": st.counters, "timings": st.timings}
+                if trace:
+                    out[st.service]["trace"] = st.trace
         return out
 
     def _event(self, event: str, payload: dict) -> None:
