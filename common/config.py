@@ -34,10 +34,17 @@ DEFAULTS: dict = {
                    # 50 % more CPU for 20 % less latency (measured: 11.4 vs 7.5 ms CPU per frame)
                    "threads": 1,
                    # mask_backend learned: the network shipped in models/ (see models/README.md)
-                   "model_path": "models/boc_saliency.pt", "saliency_threads": 1},
+                   "model_path": "models/boc_saliency.pt", "saliency_threads": 1,
+                   # runtime of the network: onnx (ONNX Runtime on models/*.onnx, no torch needed on
+                   # the vehicle) or torch (the checkpoint itself)
+                   "inference": "onnx"},
     # control.policy is open: its keys are the fields of services.control.policy.PolicyConfig
-    "control": {"policy": {}},
-    "vehicle_io": {"backend": "sim", "watchdog_s": 0.3, "max_vx": 3.0, "max_vy": 2.0, "max_vz": 1.0,
+    # blind_distance_m: the forward speed is capped so that speed x measured latency (camera frame
+    # -> command) stays below it (services/control/governor.py); in lockstep the latency is 0
+    "control": {"policy": {}, "blind_distance_m": 0.3},
+    # max_command_age_s: a command answering a camera frame older than this is refused (the
+    # watchdog then hovers); the time base is the timing mode's clock
+    "vehicle_io": {"backend": "sim", "watchdog_s": 0.3, "max_command_age_s": 0.5, "max_vx": 3.0, "max_vy": 2.0, "max_vz": 1.0,
                    "max_yaw_rate": 1.0,
                    # safety limits that need the vehicle's position (MAVLink backend): no descent below
                    # min_alt_m above the take-off point, no flight beyond geofence_m from home

@@ -2,9 +2,13 @@
 
 Lockstep (default): publish frame k, wait for the setpoint answering k (from vehicle_io),
 then advance physics by one frame period. No answer in time: hover for that step and count a
-miss; an old command is never replayed. Real time: physics follows the wall clock and the
-newest setpoint flies, until it is older than `SETPOINT_LOSS_S` (then hover, as an autopilot's
-offboard-loss failsafe would).
+miss; an old command is never replayed. Real time: physics follows the wall clock, whatever the
+load: the world does not slow down when the CPU is busy. A setpoint is flown from the moment it
+arrives (physics is brought up to that instant first, as an autopilot applies it at once), the
+newest wins, and one older than `SETPOINT_LOSS_S` hovers (an autopilot's offboard-loss
+failsafe). A frame that cannot be rendered on time is skipped, not queued (counted
+`camera_late`). A frame is stamped when it is taken, before it is rendered: the render is the
+camera's read-out, and its time is part of the latency the pipeline sees.
 MAVLink (`sim.mavlink` = a URL): the vehicle behaves like a PX4 autopilot on that link
 (sim_bridge.autopilot) and flies the setpoints it takes there, in real time whatever
 `timing.mode` says; hold = hover. GPS and attitude then go out as MAVLink telemetry only (on Zenoh
@@ -29,7 +33,7 @@ from sim_bridge.scene import load_scene
 from sim_bridge.vehicle import Vehicle
 from sim_bridge.world import World
 
-PHYSICS_DT_S = 0.05  # two physics steps per 10 Hz frame: a 0.3 m sphere cannot skip a wall at 5 m/s
+PHYSICS_DT_S = 0.05  # longest physics step (two per 10 Hz frame): a 0.3 m sphere cannot skip a wall at 5 m/s
 SETPOINT_LOSS_S = 0.5
 HOVER = (0.0, 0.0, 0.0, 0.0)
 
@@ -113,7 +117,7 @@ class Sim:
         self.started = self.finished = False
         self.seq, self.t, self.misses, self.status = 0, 0.0, 0, "running"
         self._latest: VelocityCommand | None = None
-        self._latest_wall = self._wall_start = 0.0
+        self._latest_wall = self._wall_start = self._frame_due = 0.0
         if self.autopilot is not None:  # a new scene: the autopilot boots afresh at its origin and spawn point
             o = self.scene.origin
             self.autopilot.reboot((o.lat, o.lon, o.alt), self.vehicle.position, self.vehicle.yaw_enu)
@@ -130,10 +134,11 @@ class Sim:
 
     def publish_frame(self) -> None:
         v, vid, k = self.vehicle, self.svc.bus.vehicle, self.seq
+        stamp = self._stamp_ns()  # when the picture is taken; the render is its read-out
+        self.svc.counters.trace("camera", k, stamp if not self.svc.clock.lockstep else None)
         t0 = time.perf_counter()
         rgb, depth, labels = self.camera.render(self.world, v.position, v.yaw_enu)
         self.svc.counters.time_ms("render", (time.perf_counter() - t0) * 1e3)
-        stamp = self._stamp_ns()
         hdr = Header(vid, k, stamp, "camera")
         body = Header(vid, k, stamp, "base_link")
         p = self.pubs
@@ -168,17 +173,46 @@ class Sim:
             for cmd in self.setpoints.drain():
                 if cmd.answers_seq == self.seq:
                     self.svc.counters.time_ms("pipeline", (time.perf_counter() - self._frame_wall) * 1e3)
+                    if not cmd.failsafe:
+                        self.svc.counters.trace("applied", cmd.answers_seq)
                     return cmd
                 self.svc.counters.inc("setpoint_other_frame")
             self.svc.bus.wait_until(deadline)
         return None
 
-    def _realtime_setpoint(self) -> VelocityCommand | None:
-        for cmd in self.setpoints.drain():
-            self._latest, self._latest_wall = cmd, time.monotonic()
-        if self._latest is None or time.monotonic() - self._latest_wall > SETPOINT_LOSS_S:
-            return None
-        return self._latest
+    def _realtime_until(self, due: float) -> None:
+        """Real time, between frames: fly each setpoint from the moment it arrives until the next
+        frame is due (time.monotonic()), physics following the wall clock throughout."""
+        while self.svc.running and self.status == "running":
+            cmds = self.setpoints.drain()
+            if cmds:
+                self._advance_to(time.monotonic())  # the old setpoint flew until now
+                self._latest, self._latest_wall = cmds[-1], time.monotonic()
+                self.svc.counters.inc("setpoints_superseded", len(cmds) - 1)
+                if not self._latest.failsafe:
+                    self.svc.counters.trace("applied", self._latest.answers_seq)
+            now = time.monotonic()
+            if now >= due:
+                break
+            self.svc.bus.wait(min(due - now, SETPOINT_LOSS_S / 5))
+        self._advance_to(time.monotonic())
+
+    def _realtime_command(self, now: float):
+        if self._latest is None or now - self._latest_wall > SETPOINT_LOSS_S:
+            if self._latest is not None:
+                self.svc.counters.inc("setpoint_loss_steps")
+            return HOVER
+        c = self._latest
+        return c.vx, c.vy, c.vz, c.yaw_rate
+
+    def _advance_to(self, wall: float) -> None:
+        """Physics up to wall-clock time `wall` in steps of at most PHYSICS_DT_S."""
+        while self.status == "running":
+            left = wall - self._wall_start - self.t
+            if left <= 1e-4:
+                return
+            h = min(PHYSICS_DT_S, left)
+            self._physics_step(self._realtime_command(self._wall_start + self.t + h), h)
 
     def advance(self, cmd: VelocityCommand | None) -> None:
         if cmd is None:
@@ -190,13 +224,17 @@ class Sim:
 
     def fly(self, u) -> None:
         """One frame period of physics holding the FRD command u = (vx, vy, vz, yaw_rate)."""
-        for _ in range(int(round(self.frame_dt / PHYSICS_DT_S))):
-            self.vehicle.step(u, PHYSICS_DT_S)
-            self.t += PHYSICS_DT_S
-            self.episode.record(self.t, self.vehicle.position, self.vehicle.yaw_enu)
-            self.status = self.episode.check(self.vehicle.position)
+        n = max(1, math.ceil(self.frame_dt / PHYSICS_DT_S - 1e-9))  # 30 Hz is not a multiple of 0.05 s
+        for _ in range(n):
+            self._physics_step(u, self.frame_dt / n)
             if self.status != "running":
                 return
+
+    def _physics_step(self, u, h: float) -> None:
+        self.vehicle.step(u, h)
+        self.t += h
+        self.episode.record(self.t, self.vehicle.position, self.vehicle.yaw_enu)
+        self.status = self.episode.check(self.vehicle.position)
 
     def step(self) -> bool:
         if self.finished:
@@ -215,12 +253,21 @@ class Sim:
         elif self.svc.clock.lockstep:
             self.advance(self._await_setpoint())
         else:
-            self._sleep_to_wall_clock()
-            self.advance(self._realtime_setpoint())
+            self._realtime_until(self._next_frame_due())
         self.seq += 1
         if self.status != "running":
             self.finish()
         return True
+
+    def _next_frame_due(self) -> float:
+        """The next camera instant on the frame grid; grid points already past are skipped."""
+        now = time.monotonic()
+        due = self._wall_start + (math.floor((now - self._wall_start) / self.frame_dt) + 1) * self.frame_dt
+        late = int((now - self._frame_due) / self.frame_dt) if self._frame_due else 0
+        if late > 0:
+            self.svc.counters.inc("camera_late", late)
+        self._frame_due = due
+        return due
 
     def _sleep_to_wall_clock(self) -> None:
         time.sleep(max(0.0, self._wall_start + self.t + self.frame_dt - time.monotonic()))

@@ -15,10 +15,14 @@ from common.camera import Intrinsics
 from common.geometry import geodetic_to_enu, ned_to_enu
 from common.messages import Attitude, CameraInfo, DepthImage, FlowField, GpsFix, Goal, Header, Mask, VelocityCommand
 from common.service import Service
+from services.control.governor import SpeedGovernor
 from services.control.policy import Observation, Policy, PolicyConfig
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
 PENDING_KEEP = 16
+# The policy works in pixels per POLICY_DT_S whatever the camera rate: flow is rescaled to it and
+# L(Z) v is scaled by it, so Λ, μ and the CEM's tuning mean the same at 10, 20 and 30 Hz.
+POLICY_DT_S = 0.1
 
 
 class Control:
@@ -26,7 +30,8 @@ class Control:
         self.svc = svc
         bus = svc.bus
         self.stale_s = float(svc.cfg["timing"]["stale_s"])
-        self.dt = float(svc.cfg["timing"]["frame_period_s"])
+        self.dt = POLICY_DT_S
+        self.blind_distance_m = float(svc.cfg["control"]["blind_distance_m"])
         self.sensor_wait_s = float(svc.cfg["sim"]["lockstep_timeout_s"])
         self.policy_cfg = PolicyConfig(**svc.cfg["control"]["policy"])
         self.masks = bus.queue("mask", Mask, 16)
@@ -53,6 +58,7 @@ class Control:
         self.last_cmd = None
         self._last_failsafe = 0.0
         self.yaw_rates: collections.deque = collections.deque(maxlen=64)  # (stamp_ns, measured yaw rate)
+        self.governor = SpeedGovernor(self.blind_distance_m)
 
     def reset(self, payload: dict) -> None:
         """New episode; payload["policy"] overrides policy settings (the bench switches methods so)."""
@@ -98,6 +104,7 @@ class Control:
                 store[m.header.seq] = m
             for k in sorted(store)[:-PENDING_KEEP]:  # a mask whose flow never comes is forgotten
                 del store[k]
+                self.svc.counters.inc(f"unpaired.{name}")
 
     def _enu(self, lat, lon, alt) -> np.ndarray:
         return geodetic_to_enu(lat, lon, alt, self.origin[0], self.origin[1], 0.0)
@@ -131,6 +138,8 @@ class Control:
             if self.svc.clock.lockstep:
                 self._await_sensors(seq)
             mask, flow = self.pending["mask"][seq], self.pending["flow"][seq]
+            if len(ready) > 1:  # newest wins: a frame whose answer would already be late is dropped
+                self.svc.counters.inc("dropped.frames", len(ready) - 1)
             for store in self.pending.values():
                 for k in [k for k in store if k <= seq]:
                     del store[k]
@@ -180,8 +189,22 @@ class Control:
         self.svc.counters.time_ms(f"policy.{d.mode}", (time.perf_counter() - t0) * 1e3)
         if d.mode == "avoid":
             self.svc.counters.time_ms("cem", float(d.diagnostics["cem_ms"]))
-        self.last_cmd = np.asarray(d.command, float)
-        self._send(self.last_cmd, d.mode, False, seq, stamp)
+        cmd = np.asarray(d.command, float)
+        cmd[0] = self._governed(cmd[0], stamp)
+        self.last_cmd = cmd
+        self._send(cmd, d.mode, False, seq, stamp)
+        self.svc.counters.trace("command", seq)
+
+    def _governed(self, vx: float, stamp_ns: int) -> float:
+        """Forward speed within control.blind_distance_m / latency (latency on the time base: 0 in
+        lockstep, where the world waits for us)."""
+        latency = self.svc.clock.age_s(stamp_ns)
+        self.governor.observe(latency, time.monotonic())
+        limited = self.governor.limit(float(vx))
+        self.svc.counters.time_ms("latency_at_command", latency * 1e3)
+        if limited < vx:
+            self.svc.counters.inc("speed_governed")
+        return limited
 
     def _stereo_for(self, seq: int) -> np.ndarray | None:
         """The stereo frame of this camera frame, if fresh (only depth_reactive reads it)."""

@@ -19,6 +19,7 @@ class VehicleIO:
         self.svc = svc
         c = svc.cfg["vehicle_io"]
         self.limits = Limits.from_config(c)
+        self.max_age_s = float(c["max_command_age_s"])
         self.fence = Fence.from_config(c)
         self.commands = svc.bus.queue("command", VelocityCommand, 64)
         self.requests = svc.bus.queue("vehicle_request", VehicleRequest, 8)
@@ -52,12 +53,22 @@ class VehicleIO:
         self._hovered_frame = -1
 
     def _accept(self, cmd: VelocityCommand) -> bool:
+        """A hover is always safe to fly. A real command must answer a frame no older than the last
+        real command flown (a failsafe hover does not count: it must never make the next valid
+        command invalid) and be younger than max_command_age_s on the time base."""
         if self.frame_seq >= 0 and cmd.answers_seq > self.frame_seq + FUTURE_SEQ_SLACK:
             self.svc.counters.reject("future_command", f"answers frame {cmd.answers_seq}, camera is at "
                                      f"{self.frame_seq}")
             return False
+        if cmd.failsafe:
+            return True
         if cmd.answers_seq >= 0 and cmd.answers_seq < self.last_seq:
             self.svc.counters.reject("stale_command", f"answers frame {cmd.answers_seq} after {self.last_seq}")
+            return False
+        age = self.svc.clock.age_s(cmd.header.stamp_ns)
+        if age > self.max_age_s:
+            self.svc.counters.reject("old_command", f"frame {cmd.answers_seq} is {age:.3f} s old "
+                                     f"(vehicle_io.max_command_age_s {self.max_age_s})")
             return False
         return True
 
@@ -87,13 +98,16 @@ class VehicleIO:
         for req in self.requests.drain():
             self.svc.log.info("request: %s", req.action)
             self.backend.request(req.action)
-        for cmd in self.commands.drain():
+        valid = [cmd for cmd in self.commands.drain() if self._accept(cmd)]
+        if valid:
             did = True
-            if not self._accept(cmd):
-                continue
+            self.svc.counters.inc("superseded", len(valid) - 1)  # newest wins: a backlog is never flown
+            cmd = valid[-1]
             self.backend.send(self._limited(cmd))
             self.svc.counters.inc("forwarded")
-            self.last_seq = max(self.last_seq, cmd.answers_seq)
+            if not cmd.failsafe:
+                self.last_seq = max(self.last_seq, cmd.answers_seq)
+                self.svc.counters.trace("setpoint", cmd.answers_seq)
             self.mode = cmd.mode
             if cmd.failsafe:
                 self.svc.counters.inc("upstream_failsafe")
