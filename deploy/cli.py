@@ -1,4 +1,4 @@
-"""`skyservo`: demo, stack, sim, router, goto, bench, scenes, saliency — the one entry point."""
+"""`skyservo`: demo, stack, sim, router, goto, bench, latency, scenes, saliency — the one entry point."""
 from __future__ import annotations
 
 import argparse
@@ -116,6 +116,11 @@ def _bench(args, cfg) -> int:
     return 0
 
 
+def _latency(args, cfg) -> int:
+    from deploy.latency import run
+    return run(args, cfg)
+
+
 def _goto(args, cfg) -> int:
     import zenoh
     from common.bus import client_config
@@ -194,6 +199,16 @@ def main(argv=None) -> int:
     b.add_argument("--report-only", action="store_true", help="rebuild results.json, report.md and plots from the "
                    "runs already in --out (e.g. after an interrupted bench), flying nothing")
     b.add_argument("--report-wall-s", type=float, default=0.0, help="with --report-only: the wall time to report")
+    lat = sub.add_parser("latency", help="fly one scene in real time and time every frame camera -> flow -> mask -> "
+                         "command -> setpoint -> applied; latency.json, latency.png")
+    lat.add_argument("--scene", required=True)
+    lat.add_argument("--rate", type=float, default=20.0, help="camera rate [Hz] (timing.frame_period_s = 1/HZ)")
+    lat.add_argument("--duration", type=float, default=None,
+                     help="stop after this many seconds of flight (default: when the episode ends)")
+    lat.add_argument("--perception", default="learned", choices=["learned", "oracle"])
+    lat.add_argument("--load", type=int, default=0, help="competing CPU-bound busy processes during the flight")
+    lat.add_argument("--out", default="out/latency")
+    lat.add_argument("--compare", metavar="A.json", help="an earlier latency.json to print this run against")
     e = [sub.add_parser(a, help=h) for a, h in (("engage", "ask vehicle_io to take control of the autopilot "
                                                  "(PX4: OFFBOARD + arm; ArduPilot: GUIDED + arm + take-off)"),
                                                 ("release", "ask vehicle_io to stop commanding (autopilot holds)"))]
@@ -203,7 +218,7 @@ def main(argv=None) -> int:
         p.add_argument("--vehicle", default="sim", choices=["sim", "mavlink"],
                        help="sim: setpoints to the sim over Zenoh; mavlink: vehicle_io flies the sim's PX4 "
                        "endpoint over MAVLink (real time)")
-    for p in (d, s, m, g, b, *e):
+    for p in (d, s, m, g, b, lat, *e):
         config.add_arguments(p)  # sim: --router = an existing router (else it starts its own)
     from deploy.saliency_cli import add_parser as add_saliency_parser
     from deploy.scenes_cli import add_parser as add_scenes_parser
@@ -221,8 +236,8 @@ def main(argv=None) -> int:
         router_main(["--listen", args.listen])
         return 0
     cfg = config.from_args(args)
-    return {"demo": _demo, "stack": _stack, "sim": _sim, "goto": _goto, "bench": _bench, "engage": _request,
-            "release": _request}[args.cmd](args, cfg)
+    return {"demo": _demo, "stack": _stack, "sim": _sim, "goto": _goto, "bench": _bench, "latency": _latency,
+            "engage": _request, "release": _request}[args.cmd](args, cfg)
 
 
 if __name__ == "__main__":
