@@ -27,6 +27,7 @@ from common.camera import Intrinsics
 from common.config import DEFAULTS
 from services.perception.boc import building_of_concern
 from services.perception.masks import OracleMask
+from services.perception.saliency.preprocess import to_input
 from sim_bridge import scenegen
 from sim_bridge.camera import LIGHT, Camera
 from sim_bridge.node import scene_info
@@ -320,12 +321,6 @@ def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator, max_ang
 
 
 # ------------------------------------------------------------------ reader
-
-def to_input(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """uint8/float RGB frame -> float32 RGB 0..255 at the model input size (w, h)."""
-    interp = cv2.INTER_AREA if rgb.shape[1] > size[0] else cv2.INTER_LINEAR  # area: no aliasing when shrinking
-    return cv2.resize(rgb, size, interpolation=interp).astype(np.float32)
-
 
 class SaliencyFolder(torch.utils.data.Dataset):
     """images/<stem>.png|jpg with masks/<stem>.png -> (3, h, w) RGB in [0, 1], (1, h, w) mask in [0, 1].
