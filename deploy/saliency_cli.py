@@ -1,4 +1,4 @@
-"""`skyservo saliency dataset|train|eval|speed`: the learned Building-of-Concern mask, end to end.
+"""`skyservo saliency dataset|train|eval|export|speed`: the learned Building-of-Concern mask, end to end.
 
 The work itself lives in services/perception/saliency/; this is only its command line.
 """
@@ -45,6 +45,10 @@ def add_parser(subparsers) -> None:
     e.add_argument("--out", required=True)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--threads", type=int, default=1)
+    x = sub.add_parser("export", help="ONNX graph of a checkpoint for the torch-free runtime (perception.inference: "
+                       "onnx)")
+    x.add_argument("--model", default=DEFAULT_MODEL)
+    x.add_argument("--out", default=None, help="default: the checkpoint's path with .onnx")
     s = sub.add_parser("speed", help="parameter count and CPU latency of the network per thread count")
     s.add_argument("--width", type=int, default=8)
     s.add_argument("--coords", action="store_true", help="with the two coordinate channels")
@@ -55,6 +59,9 @@ def add_parser(subparsers) -> None:
     s.add_argument("--models", nargs="+", default=None, metavar="CHECKPOINT",
                    help="time these checkpoints instead, as the perception backend runs them (320x240 frame, "
                    "resize included, 1 thread), alternating, with each one's ratio to the first")
+    s.add_argument("--runtimes", nargs="+", choices=("torch", "onnx"), default=None,
+                   help="time each checkpoint under these runtimes (the .onnx beside it for onnx); "
+                   f"without --models: {DEFAULT_MODEL}")
 
 
 def _speed(args) -> int:
@@ -62,10 +69,9 @@ def _speed(args) -> int:
     import os
     import statistics
 
-    import torch
-
-    if args.models:
+    if args.models or args.runtimes:  # before torch: the onnx runtime is timed where torch is not installed
         return _speed_of_checkpoints(args)
+    import torch
 
     from services.perception.saliency.model import BASNetLite, count_parameters, inference_ms
     torch.manual_seed(0)
@@ -88,8 +94,10 @@ def _speed_of_checkpoints(args) -> int:
 
     import numpy as np
 
-    from services.perception.saliency.backend import SaliencyMask
-    maskers = [(m, SaliencyMask(m, threads=1)) for m in args.models]  # a list: the same file twice is allowed
+    from services.perception.saliency.backend import load_backend
+    models, runtimes = args.models or [DEFAULT_MODEL], args.runtimes or ["torch"]
+    # a list: the same file twice is allowed
+    maskers = [(f"{m} ({r})", load_backend(m, r, threads=1)) for m in models for r in runtimes]
     rgb = (np.random.default_rng(0).random((240, 320, 3)) * 255).astype(np.uint8)
     times: list[list[float]] = [[] for _ in maskers]
     for _ in range(args.rounds):
@@ -127,6 +135,12 @@ def run(args) -> int:
         from services.perception.saliency.evaluate import evaluate
         res = evaluate(scene_files(args.scenes), args.frames, args.model, args.out, args.seed, args.threads)
         print(json.dumps(res, indent=1))
+    elif cmd == "export":
+        from services.perception.saliency.export import export
+        res = export(args.model, args.out)
+        meta = res["metadata"]
+        print(f"wrote {res['out']} ({res['bytes'] / 1e6:.2f} MB, input {meta['input_size']}, coords {meta['coords']}, "
+              f"opset {meta['opset']}); max |onnx - torch| {res['max_abs_diff']:.1e} on a random frame")
     elif cmd == "speed":
         return _speed(args)
     else:
