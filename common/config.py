@@ -30,6 +30,8 @@ DEFAULTS: dict = {
                    "corridor_range_m": 80.0,
                    # buildings nearer than this join the BoC's mask while it is engaged (0 = BoC only)
                    "flank_m": 8.0, "flow_preset": "medium",
+                   # DIS on an image this much smaller, the field upsampled to the camera's size
+                   "flow_scale": 1.0,
                    # OpenCV threads: the services share the cores, and a second DIS thread costs
                    # 50 % more CPU for 20 % less latency (measured: 11.4 vs 7.5 ms CPU per frame)
                    "threads": 1,

@@ -1,6 +1,14 @@
-"""Perception shell: camera frame in -> optical flow and Building-of-Concern mask out."""
+"""Perception shell: camera frame in -> optical flow and Building-of-Concern mask out.
+
+Flow and mask are computed at the same time, the mask on a worker thread (OpenCV and the
+network runtime both release the GIL), and each is published as soon as it is ready: control
+needs both, so the frame's latency is the slower of the two, not their sum. Frames that arrive
+while one is being worked on are not queued: the newest waits in a one-sample inbox, and the
+ones it replaced are counted (`dropped.image`).
+"""
 from __future__ import annotations
 
+import concurrent.futures
 import time
 from pathlib import Path
 
@@ -15,6 +23,7 @@ from services.perception.track import MaskTracker
 
 TRUTH_KEEP = 32
 MASK_BACKENDS = ("oracle", "learned")
+INFERENCE = ("onnx", "torch")
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -52,14 +61,17 @@ class Perception:
         self.mask_pub = bus.stream("mask")
         self.flow_pub = bus.stream("flow")
         cv2.setNumThreads(int(pc["threads"]))
-        self.flow = FlowEstimator(pc["flow_preset"])
+        self.flow = FlowEstimator(pc["flow_preset"], float(pc["flow_scale"]))
         if pc["mask_backend"] not in MASK_BACKENDS:
             raise ValueError(f"unknown mask backend {pc['mask_backend']!r} (available: {', '.join(MASK_BACKENDS)})")
         self.learned = None
         if pc["mask_backend"] == "learned":
-            from services.perception.saliency.backend import SaliencyMask  # torch only when it is used
-            self.learned = SaliencyMask(model_path(pc["model_path"]), threads=int(pc["saliency_threads"]))
-            svc.log.info("learned mask from %s (input %s)", pc["model_path"], self.learned.size)
+            if pc["inference"] not in INFERENCE:
+                raise ValueError(f"unknown perception.inference {pc['inference']!r} (available: {', '.join(INFERENCE)})")
+            from services.perception.saliency.backend import load_backend  # the runtime only when it is used
+            self.learned = load_backend(model_path(pc["model_path"]), pc["inference"], int(pc["saliency_threads"]))
+            svc.log.info("learned mask from %s on %s (input %s)", pc["model_path"], pc["inference"], self.learned.size)
+        self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mask")
         self._new_episode()
         # lockstep: the sim waits for us anyway, so a slow machine must not turn into missing masks
         self.truth_wait_s = svc.cfg["sim"]["lockstep_timeout_s"] if svc.clock.lockstep else 0.1
@@ -119,7 +131,16 @@ class Perception:
                                      f"{self.shape} (config camera.width/height)")
             return True
         self.svc.clock.observe(img.header.stamp_ns)
-        rgb = img.data
+        rgb, seq = img.data, img.header.seq
+        truth = (None, None, None)
+        if self.masker.needs_truth:
+            odo, lab = self._truth_for(seq)
+            if odo is None:
+                self.svc.counters.reject("truth_missing", f"no odometry/labels for frame {seq}")
+                truth = None  # no mask: control sees it go stale and hovers
+            else:
+                truth = (odo.position_enu, odo.yaw_enu_rad, lab.data)
+        mask_job = None if truth is None else self._worker.submit(self._timed_mask, rgb, truth)
         t0 = time.perf_counter()
         flow = self.flow(rgb)
         prev = self._prev
@@ -128,25 +149,26 @@ class Perception:
             flow, prev_seq, dt = np.zeros(rgb.shape[:2] + (2,), np.float32), -1, 0.0
         else:
             prev_seq, dt = prev.header.seq, (img.header.stamp_ns - prev.header.stamp_ns) * 1e-9
-        t1 = time.perf_counter()
-        hdr = Header(self.svc.bus.vehicle, img.header.seq, img.header.stamp_ns, "camera")
+        self.svc.counters.time_ms("flow", (time.perf_counter() - t0) * 1e3)
+        hdr = Header(self.svc.bus.vehicle, seq, img.header.stamp_ns, "camera")
         self.flow_pub.send(FlowField(header=hdr, data=half(flow), prev_seq=prev_seq, dt_s=dt))
-        if self.masker.needs_truth:
-            odo, lab = self._truth_for(img.header.seq)
-            if odo is None:
-                self.svc.counters.reject("truth_missing", f"no odometry/labels for frame {img.header.seq}")
-                return True  # no mask: control sees it go stale and hovers
-            truth = (odo.position_enu, odo.yaw_enu_rad, lab.data)
-        else:
-            truth = (None, None, None)
-        t2 = time.perf_counter()
-        mask, dist, track = self.masker(rgb, *truth)
+        self.svc.counters.trace("flow", seq)
+        if mask_job is None:
+            return True
+        mask, dist, track = mask_job.result()
         if track is None and self.tracker is not None:  # the network names no building: overlap does
             track = self.tracker.update(mask, flow if prev_seq >= 0 else None)
-        t3 = time.perf_counter()
         self.mask_pub.send(Mask(header=hdr, data=mask, source=self.masker.source, boc_distance_m=dist,
                                 track_id=track))
+        self.svc.counters.trace("mask", seq)
         self.svc.counters.inc("frames")
-        self.svc.counters.time_ms("flow", (t1 - t0) * 1e3)
-        self.svc.counters.time_ms("mask", (t3 - t2) * 1e3)
         return True
+
+    def _timed_mask(self, rgb, truth):
+        t0 = time.perf_counter()
+        out = self.masker(rgb, *truth)
+        self.svc.counters.time_ms("mask", (time.perf_counter() - t0) * 1e3)
+        return out
+
+    def close(self) -> None:
+        self._worker.shutdown(wait=True)
