@@ -49,57 +49,118 @@ def yaw_flow(intr: Intrinsics, dt: float, yaw_rate: float, grid=None) -> np.ndar
     return out
 
 
+def grid_axes(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x of each column (w,), y of each row (h, 1)) of a pinhole grid; ValueError for any other grid."""
+    xr, yc = x[0], y[:, :1]
+    if not (np.array_equal(x, np.broadcast_to(xr, x.shape)) and np.array_equal(y, np.broadcast_to(yc, y.shape))):
+        raise ValueError("grid is not separable: x must vary along rows only and y along columns only")
+    return xr, yc
+
+
 class InteractionQuadratic:
     """quadratic_terms(interaction_matrix(intr, inv_depth, dt), F*, w) without building L.
 
-    L has two structural zeros and a depth-free yaw column, so every entry of
-    A = sum w L^T L and b = sum w L^T F* is a weighted pixel sum of (1/Z)^k times a fixed
-    function of (x, y), k = 0, 1, 2. Precomputing those functions turns the per-frame
-    work into a handful of dot products (~0.5 ms at 320x240 instead of ~3 ms for building
-    the 2.4 MB L and multiplying it). Same result as the generic path (tested).
+    L has two structural zeros and a depth-free yaw column, so every entry of A = sum w L^T L
+    is a weighted pixel sum of (1/Z)^k times a polynomial in x and y, k = 0, 1, 2. On a pinhole
+    grid x depends on the column and y on the row alone, so those sums are row moments
+    (weights @ [1, x, x^2, ...], one small matrix product) summed against powers of y. With
+    the radial flow R given, F* = R M needs no forming either: b and c are the mask against
+    products of R and the grid, built once. Same result as the generic path (tested).
+
+    Holds scratch buffers: one instance per caller, not shared between threads.
     """
 
-    def __init__(self, intr: Intrinsics, dt: float, grid=None):
+    def __init__(self, intr: Intrinsics, dt: float, grid=None, R=None):
         x, y = grid if grid is not None else intr.normalized_grid()
+        xr, yc = grid_axes(x, y)
         ku, kv = intr.fx * dt, intr.fy * dt
         self.ku, self.kv = ku, kv
         self.shape = x.shape
+        x64, y64 = xr.astype(np.float64), yc[:, 0].astype(np.float64)
+        # float32 row moments (w terms each) keep the product fast; summing them over rows in float64
+        # leaves A ~10x nearer exact than one float32 dot over all pixels did
+        self.xpow = np.ascontiguousarray(np.stack([x64**k for k in range(4)] + [(1 + x64 * x64) ** 2], 1), np.float32)
+        self.ypow = np.stack([y64**k for k in range(3)])  # (3, h)
         f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32).reshape(-1)  # noqa: E731
         self.x, self.y = f32(x), f32(y)
         self.ru, self.rv = f32(-ku * (1.0 + x * x)), f32(-kv * x * y)  # yaw column
-        # columns multiplying sum w/Z^2, sum w/Z, sum w
-        self.g2 = np.stack([f32(ku * ku * x * x + kv * kv * y * y), self.x, self.y, np.ones_like(self.x)], axis=1)
-        self.g1 = np.stack([f32(ku * x) * self.ru + f32(kv * y) * self.rv, self.ru, self.rv], axis=1)
-        self.g0 = self.ru * self.ru + self.rv * self.rv
-        self.g0_sum = float(self.g0.sum(dtype=np.float64))
+        self.g0_sum = self._yaw_sq(np.ones(self.shape, np.float32))
+        self._buf = np.empty((2,) + self.shape, np.float32)
+        self.R = None
+        if R is not None:
+            if R.shape != self.shape + (2,):
+                raise ValueError(f"radial flow {R.shape} does not match camera {self.shape}")
+            Ru, Rv = (np.asarray(R[..., k], dtype=np.float64) for k in (0, 1))
+            x2, y2 = np.broadcast_arrays(x64[None, :], y64[:, None])
+            self.R = (f32(Ru), f32(Rv), f32(ku * x2 * Ru + kv * y2 * Rv),  # b: with w M / Z
+                      f32(-ku * (1 + x2 * x2) * Ru - kv * x2 * y2 * Rv),  # b: yaw, with w M
+                      f32(Ru * Ru + Rv * Rv))  # c: with w M^2
+
+    def _row_sums(self, a: np.ndarray) -> np.ndarray:
+        """(5, h) float64 row sums of a times 1, x, x^2, x^3, (1 + x^2)^2."""
+        return (a.reshape(self.shape) @ self.xpow).T.astype(np.float64)
+
+    def _yaw_sq(self, w: np.ndarray) -> float:
+        """sum w |yaw column|^2 = sum w (ku^2 (1 + x^2)^2 + kv^2 x^2 y^2)."""
+        r = self._row_sums(w)
+        return float(self.ku * self.ku * r[4].sum() + self.kv * self.kv * (r[2] @ self.ypow[2]))
+
+    def _A(self, P: np.ndarray, Q: np.ndarray, s0: float) -> np.ndarray:
+        """A from P = w/Z^2, Q = w/Z (h, w) and s0 = sum w |yaw column|^2."""
+        ku2, kv2 = self.ku * self.ku, self.kv * self.kv
+        p, q = self._row_sums(P), self._row_sums(Q)
+        _, y1, y2 = self.ypow
+        a00 = ku2 * p[2].sum() + kv2 * (p[0] @ y2)  # sum w a^2 (ku^2 x^2 + kv^2 y^2)
+        p3 = p[0].sum()
+        A = np.empty((4, 4))
+        A[0, 0] = a00
+        A[0, 1] = A[1, 0] = -ku2 * p[1].sum()
+        A[0, 2] = A[2, 0] = -kv2 * (p[0] @ y1)
+        A[0, 3] = A[3, 0] = -ku2 * (q[1].sum() + q[3].sum()) - kv2 * (q[1] @ y2)
+        A[1, 1], A[2, 2] = ku2 * p3, kv2 * p3
+        A[1, 2] = A[2, 1] = 0.0
+        A[1, 3] = A[3, 1] = ku2 * (q[0].sum() + q[2].sum())
+        A[2, 3] = A[3, 2] = kv2 * (q[1] @ y1)
+        A[3, 3] = s0
+        return A
+
+    def _weighted(self, inv_depth, weights):
+        """(w or None, Q = w a, P = w a^2, s0 = sum w |yaw column|^2); P, and Q if weighted, are scratch."""
+        a = np.broadcast_to(np.asarray(inv_depth, dtype=np.float32), self.shape)
+        P, Q = self._buf
+        if weights is None:
+            w, Q, s0 = None, a, self.g0_sum
+        else:
+            w = np.asarray(weights, dtype=np.float32).reshape(self.shape)
+            Q, s0 = np.multiply(w, a, out=Q), self._yaw_sq(w)
+        return w, Q, np.multiply(Q, a, out=P), s0
 
     def terms(self, inv_depth, F_star, weights=None) -> tuple[np.ndarray, np.ndarray, float]:
         """F_star: (h, w, 2) array or a (fu, fv) pair of (h, w) arrays; weights as in quadratic_terms."""
         ku, kv = self.ku, self.kv
-        a = np.broadcast_to(np.asarray(inv_depth, dtype=np.float32), self.shape).reshape(-1)
         if isinstance(F_star, tuple):
             fu, fv = (np.asarray(f, dtype=np.float32).reshape(-1) for f in F_star)
         else:
             fu, fv = (np.ascontiguousarray(F_star[..., k], dtype=np.float32).reshape(-1) for k in (0, 1))
-        if weights is None:
-            wa, qu, qv, s0 = a, fu, fv, self.g0_sum
-        else:
-            w = np.asarray(weights, dtype=np.float32).reshape(-1)
-            wa, qu, qv = w * a, w * fu, w * fv
-            s0 = float(w @ self.g0)
-        s2 = (wa * a) @ self.g2  # [sum w a^2 (ku^2 x^2 + kv^2 y^2), .. x, .. y, sum w a^2]
-        s1 = wa @ self.g1
-        A = np.empty((4, 4))
-        A[0, 0] = s2[0]
-        A[0, 1] = A[1, 0] = -ku * ku * s2[1]
-        A[0, 2] = A[2, 0] = -kv * kv * s2[2]
-        A[0, 3] = A[3, 0] = s1[0]
-        A[1, 1], A[2, 2] = ku * ku * s2[3], kv * kv * s2[3]
-        A[1, 2] = A[2, 1] = 0.0
-        A[1, 3] = A[3, 1] = -ku * s1[1]
-        A[2, 3] = A[3, 2] = -kv * s1[2]
-        A[3, 3] = s0
-        pu, pv = wa * fu, wa * fv
+        w, Q, P, s0 = self._weighted(inv_depth, weights)
+        A = self._A(P, Q, s0)
+        qu, qv = (fu, fv) if w is None else (w.reshape(-1) * fu, w.reshape(-1) * fv)
+        pu, pv = Q.reshape(-1) * fu, Q.reshape(-1) * fv
         b = np.array([ku * float(pu @ self.x) + kv * float(pv @ self.y), -ku * float(pu.sum()),
                       -kv * float(pv.sum()), float(qu @ self.ru) + float(qv @ self.rv)])
         return A, b, float(qu @ fu) + float(qv @ fv)
+
+    def radial_terms(self, inv_depth, mask, weights=None) -> tuple[np.ndarray, np.ndarray, float]:
+        """terms(inv_depth, R * mask[..., None], weights) for the R given at construction."""
+        if self.R is None:
+            raise ValueError("radial_terms needs the radial flow R at construction")
+        Ru, Rv, Rx, Ryaw, R2 = self.R
+        m = np.asarray(mask, dtype=np.float32).reshape(self.shape)
+        w, Q, P, s0 = self._weighted(inv_depth, weights)
+        A = self._A(P, Q, s0)
+        wm = m if w is None else w * m
+        qm = np.multiply(Q, m, out=self._buf[1]).reshape(-1)  # the scratch is free once A is built
+        wm2 = np.multiply(wm, m, out=P).reshape(-1)
+        b = np.array([float(qm @ Rx), -self.ku * float(qm @ Ru), -self.kv * float(qm @ Rv),
+                      float(wm.reshape(-1) @ Ryaw)])
+        return A, b, float(wm2 @ R2)
