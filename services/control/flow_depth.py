@@ -27,10 +27,59 @@ from __future__ import annotations
 import numpy as np
 
 from common.camera import Intrinsics
+from services.control.interaction import grid_axes
 
 INV_DEPTH_RANGE = (1.0 / 200.0, 1.0 / 2.0)  # m^-1
 INV_DEPTH_PRIOR = 1.0 / 30.0  # m^-1, used where flow cannot tell depth
 MIN_PERP_SPEED = 0.2  # m/s: least |(x vx - vy, y vx - vz)|, the velocity that moves a pixel
+
+
+class FlowDepth:
+    """metric_inverse_depth for one camera: the pixel grid's share built once, scratch reused.
+
+    On a pinhole grid |g|^2 = (x vx - vy)^2 + (y vx - vz)^2 is a column term plus a row term,
+    and the yaw flow's u part depends on the column alone, so neither needs a full-image pass
+    to build. Holds scratch buffers: one instance per caller, not shared between threads.
+    """
+
+    def __init__(self, intr: Intrinsics, dt: float, grid=None):
+        x, y = grid if grid is not None else intr.normalized_grid()
+        try:
+            self.xr, self.yc = grid_axes(x, y)
+        except ValueError:  # any other grid: the same arithmetic on full planes
+            self.xr, self.yc = x, y
+        self.shape = x.shape
+        self.yaw_u = 1.0 + self.xr * self.xr  # yaw flow / -yaw in normalised units: (1 + x^2, x y)
+        self.yaw_v = x * y
+        self.su, self.sv = np.float32(1.0 / (intr.fx * dt)), np.float32(1.0 / (intr.fy * dt))
+        self._ru, self._rv, self._g2 = (np.empty(self.shape, np.float32) for _ in range(3))
+        self._bad = np.empty(self.shape, bool)
+
+    def metric(self, flow_px, velocity_body, yaw_rate: float, min_perp_speed: float = MIN_PERP_SPEED,
+               out: np.ndarray | None = None) -> np.ndarray:
+        """metric_inverse_depth into out (a new array if None)."""
+        vx, vy, vz = (np.float32(c) for c in np.asarray(velocity_body, dtype=np.float64)[:3])
+        flow = np.asarray(flow_px, dtype=np.float32)
+        ru, rv, g2, bad = self._ru, self._rv, self._g2, self._bad
+        # Normalised units (flow / (f dt)): derotating is then one add per component and
+        # fx != fy needs no special case.
+        r = np.float32(yaw_rate)
+        np.multiply(flow[..., 0], self.su, out=ru)
+        ru += r * self.yaw_u
+        np.multiply(flow[..., 1], self.sv, out=rv)
+        rv += np.multiply(self.yaw_v, r, out=g2)
+        ru *= ru
+        rv *= rv
+        ru += rv
+        gx, gy = self.xr * vx - vy, self.yc * vx - vz
+        np.add(gx * gx, gy * gy, out=g2)
+        thr = np.float32(min_perp_speed**2)
+        np.less(g2, thr, out=bad)
+        np.maximum(g2, thr, out=g2)  # no division by ~0 on the pixels about to be NaN anyway
+        out = np.divide(ru, g2, out=out)
+        np.sqrt(out, out=out)
+        np.copyto(out, np.float32(np.nan), where=bad)
+        return out
 
 
 def metric_inverse_depth(flow_px, intr: Intrinsics, dt: float, velocity_body, yaw_rate: float,
@@ -40,21 +89,16 @@ def metric_inverse_depth(flow_px, intr: Intrinsics, dt: float, velocity_body, ya
     NaN where |(x vx - vy, y vx - vz)| < min_perp_speed (m/s): the translation is then too
     small at that pixel for the flow to carry depth (FOE, hover), or the flow is NaN.
     """
-    x, y = grid if grid is not None else intr.normalized_grid()
-    vx, vy, vz = (float(c) for c in np.asarray(velocity_body, dtype=np.float64)[:3])
-    flow = np.asarray(flow_px, dtype=np.float32)
-    # Work in normalised units (flow / (f dt)), where the yaw flow is -yaw (1 + x^2, x y):
-    # derotating is then one add per component and fx != fy needs no special case.
-    r = np.float32(yaw_rate)
-    ru = flow[..., 0] * np.float32(1.0 / (intr.fx * dt)) + r * (1.0 + x * x)
-    rv = flow[..., 1] * np.float32(1.0 / (intr.fy * dt)) + r * (x * y)
-    gx = x * np.float32(vx) - np.float32(vy)
-    gy = y * np.float32(vx) - np.float32(vz)
-    g2 = gx * gx + gy * gy
-    ok = g2 >= np.float32(min_perp_speed**2)
-    out = np.full(x.shape, np.nan, dtype=np.float32)
-    np.divide(ru * ru + rv * rv, g2, out=out, where=ok)
-    return np.sqrt(out, out=out)
+    return FlowDepth(intr, dt, grid).metric(flow_px, velocity_body, yaw_rate, min_perp_speed)
+
+
+def with_prior(inv, prior=INV_DEPTH_PRIOR, inv_range=INV_DEPTH_RANGE, out=None) -> np.ndarray:
+    """inv with its non-finite pixels set to prior (float or (h, w)), clipped to inv_range."""
+    lo, hi = inv_range
+    bad = ~np.isfinite(inv)
+    out = np.clip(inv, lo, hi, out=out)  # NaN stays NaN until the prior replaces it
+    np.copyto(out, np.clip(np.asarray(prior, dtype=np.float32), lo, hi), where=bad)
+    return out
 
 
 def inverse_depth_from_flow(flow_px, intr: Intrinsics, dt: float, speed: float, yaw_rate: float,
@@ -73,10 +117,25 @@ def inverse_depth_from_flow(flow_px, intr: Intrinsics, dt: float, speed: float, 
         n = np.linalg.norm(v)
         v = v * (speed / n) if n > 1e-9 else np.array([speed, 0.0, 0.0])
     inv = metric_inverse_depth(flow_px, intr, dt, v, yaw_rate, min_perp_speed, grid)
-    bad = ~np.isfinite(inv)
-    if bad.any():
-        inv[bad] = np.broadcast_to(np.asarray(prior, dtype=np.float32), inv.shape)[bad]
-    return np.clip(inv, inv_range[0], inv_range[1], out=inv)
+    return with_prior(inv, prior, inv_range, out=inv)
+
+
+def masked_distance(inv, mask, quantile: float = 0.75, min_pixels: int = 50) -> float | None:
+    """distance_from_flow on an already computed metric_inverse_depth."""
+    vals = inv[np.asarray(mask) >= 0.5]
+    n = int(np.count_nonzero(np.isfinite(vals)))
+    if n < min_pixels:
+        return None
+    # np.quantile's linear rule on the finite values; a partition leaves NaN and inf at the end
+    pos = quantile * (n - 1)
+    lo = int(pos)
+    hi = min(lo + 1, n - 1)
+    vals.partition(hi)  # one kth: numpy's partition at two is ~10x slower
+    b = vals[hi]
+    a = vals[:hi].max() if hi > lo else b
+    t = vals.dtype.type(pos - lo)  # in the values' precision, as np.quantile
+    q = float(b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t)
+    return 1.0 / min(max(q, INV_DEPTH_RANGE[0]), INV_DEPTH_RANGE[1])
 
 
 def distance_from_flow(flow_px, mask, intr: Intrinsics, dt: float, velocity_body, yaw_rate: float,
@@ -88,8 +147,4 @@ def distance_from_flow(flow_px, mask, intr: Intrinsics, dt: float, velocity_body
     fewer than min_pixels masked pixels have informative flow (FOE, hover, empty mask).
     """
     inv = metric_inverse_depth(flow_px, intr, dt, velocity_body, yaw_rate, grid=grid)
-    vals = inv[(np.asarray(mask) >= 0.5) & np.isfinite(inv)]
-    if vals.size < min_pixels:
-        return None
-    q = float(np.quantile(vals, quantile))
-    return 1.0 / min(max(q, INV_DEPTH_RANGE[0]), INV_DEPTH_RANGE[1])
+    return masked_distance(inv, mask, quantile, min_pixels)
