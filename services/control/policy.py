@@ -31,7 +31,7 @@ from common.camera import Intrinsics
 from common.geometry import enu_to_body_frd, wrap_pi
 from services.control.baselines import FlowBalancer, depth_reactive
 from services.control.cem import CEM, CEMConfig
-from services.control.flow_depth import INV_DEPTH_PRIOR, distance_from_flow, inverse_depth_from_flow
+from services.control.flow_depth import INV_DEPTH_PRIOR, FlowDepth, masked_distance, with_prior
 from services.control.interaction import InteractionQuadratic
 from services.control.radial import radial_flow
 
@@ -143,9 +143,11 @@ class Policy:
         # Per-frame invariants.
         self.R = radial_flow(intr.h, intr.w, cfg.lam)
         self.grid = intr.normalized_grid()
-        self.Ru = np.ascontiguousarray(self.R[..., 0])
-        self.Rv = np.ascontiguousarray(self.R[..., 1])
-        self.quad = InteractionQuadratic(intr, self.dt, grid=self.grid)
+        self.quad = InteractionQuadratic(intr, self.dt, grid=self.grid, R=self.R)
+        self.depth = FlowDepth(intr, self.dt, grid=self.grid)
+        self._inv_buf, self._inv_z_buf = np.empty((2, intr.h, intr.w), np.float32)
+        self._prior_buf = np.empty((intr.h, intr.w), np.float32)
+        self._frame_inv: np.ndarray | None = None
         self.balancer = FlowBalancer(intr, self.dt, self.R, grid=self.grid)  # precomputed halves
         ph = max(1, round(cfg.centre_patch * intr.h))
         pw = max(1, round(cfg.centre_patch * intr.w))
@@ -219,7 +221,14 @@ class Policy:
         v = self._velocity_body(obs)
         if float(np.linalg.norm(v)) < 0.3:  # hovering: flow carries no depth
             return None
-        return distance_from_flow(obs.flow, obs.mask, self.intr, self.dt, v, self._yaw_rate_seen(obs), grid=self.grid)
+        return masked_distance(self._flow_inverse_depth(obs), obs.mask)
+
+    def _flow_inverse_depth(self, obs: Observation) -> np.ndarray:
+        """This frame's metric inverse depth (NaN where flow cannot tell): computed once, read twice."""
+        if self._frame_inv is None:
+            self._frame_inv = self.depth.metric(obs.flow, self._velocity_body(obs), self._yaw_rate_seen(obs),
+                                                out=self._inv_buf)
+        return self._frame_inv
 
     def _vz_hold(self, obs: Observation) -> float:
         err_up = float(obs.goal_enu[2] - obs.position_enu[2])
@@ -272,21 +281,22 @@ class Policy:
     def _fsvs_command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
         c = self.cfg
         mask = obs.mask.astype(np.float32, copy=False)
-        F = (self.Ru * mask, self.Rv * mask)  # F* = R * M, as two contiguous planes
         v_body = self._velocity_body(obs)
         speed = float(np.linalg.norm(v_body))
         yaw_seen = self._yaw_rate_seen(obs)
         prior = c.inv_depth_prior
         if obs.boc_distance_m is not None and obs.boc_distance_m > 0:
             # what we know about the building beats a generic prior on its own pixels
-            prior = np.where(mask >= 0.5, np.float32(1.0 / obs.boc_distance_m), np.float32(prior))
+            prior = self._prior_buf
+            prior.fill(c.inv_depth_prior)
+            np.copyto(prior, np.float32(1.0 / obs.boc_distance_m), where=mask >= 0.5)
         if obs.flow is not None:
-            inv_z = inverse_depth_from_flow(obs.flow, self.intr, self.dt, speed, yaw_seen,
-                                            velocity_body=v_body, prior=prior, grid=self.grid)
+            # the velocity's own norm is the speed, so this is the inverse depth the distance used
+            inv_z = with_prior(self._flow_inverse_depth(obs), prior, out=self._inv_z_buf)
         else:
             inv_z = np.broadcast_to(np.asarray(prior, dtype=np.float32), mask.shape)
-        # == quadratic_terms(interaction_matrix(...), F*, w) without materialising L
-        A, b, c0 = self.quad.terms(inv_z, F, self._loss_weights(mask))
+        # == quadratic_terms(interaction_matrix(...), R * M, w) without materialising L or R * M
+        A, b, c0 = self.quad.radial_terms(inv_z, mask, self._loss_weights(mask))
         t0 = time.perf_counter()
         v, loss = self.cem.solve(A, b, c0)
         diag["cem_ms"] = 1e3 * (time.perf_counter() - t0)
@@ -327,6 +337,7 @@ class Policy:
         return Decision(np.array([vx, 0.0, self._vz_hold(obs), yaw]), "avoid", diag)
 
     def step(self, obs: Observation) -> Decision:
+        self._frame_inv = None
         area, centre_cov = self._mask_stats(obs.mask)
         diag = {"method": self.cfg.method, "mask_area": area, "centre_cov": centre_cov, "loss": None, "cem_ms": 0.0}
         try:
