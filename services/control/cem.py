@@ -58,6 +58,7 @@ class CEM:
         half = 0.5 * (self.upper - self.lower)
         self.init_std = np.asarray(c.init_std, dtype=np.float64) if c.init_std is not None else 0.5 * half
         self.rng = np.random.default_rng(c.seed)
+        self.jitter = np.eye(4) * c.min_std**2
         self.last: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -67,12 +68,13 @@ class CEM:
     def loss(self, V: np.ndarray, A, b, c=0.0) -> np.ndarray:
         """Loss of each row of V (n, 4) for T L v against F*."""
         T = float(self.cfg.horizon)
-        return (T * T) * np.einsum("ni,ij,nj->n", V, A, V) - (2.0 * T) * (V @ b) + c
+        # one matmul, then a row-wise dot: 5x faster than the three-operand einsum
+        return (T * T) * np.einsum("ni,ni->n", V @ A, V) - (2.0 * T) * (V @ b) + c
 
     def _refit(self, d: np.ndarray) -> np.ndarray:
         # Full covariance: vy and yaw move the mask almost the same way, so the loss valley
         # is diagonal in (vy, yaw) and an axis-aligned Gaussian crawls along it.
-        cov = d.T @ d / len(d) + np.eye(4) * self.cfg.min_std**2
+        cov = d.T @ d / len(d) + self.jitter
         return np.linalg.cholesky(cov)
 
     def solve(self, A, b, c: float = 0.0) -> tuple[np.ndarray, float]:
@@ -87,7 +89,7 @@ class CEM:
         best_l = float(self.loss(mean[None], A, b, c)[0])
         for _ in range(cfg.iterations):
             V = mean + self.rng.standard_normal((cfg.n_samples, 4)) @ chol.T
-            np.clip(V, self.lower, self.upper, out=V)
+            np.minimum(np.maximum(V, self.lower, out=V), self.upper, out=V)  # np.clip, minus its overhead
             V[0] = mean  # keep the incumbent in the pool: the result never gets worse
             losses = self.loss(V, A, b, c)
             elite = V[np.argpartition(losses, cfg.top_k - 1)[: cfg.top_k]]
