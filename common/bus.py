@@ -66,7 +66,7 @@ class Inbox:
     def __call__(self, sample) -> None:
         if len(self._q) == self._q.maxlen:
             self._counters.inc(f"dropped.{self._topic}")
-        self._q.append(sample)
+        self._q.append((sample, (time.monotonic(), time.time_ns())))  # arrival, for whoever must act on it
         self._wake.set()
 
     def try_recv(self):
@@ -83,11 +83,17 @@ class Subscription:
         self._sub, self._inbox, self.cls, self.counters, self.topic = sub, inbox, cls, counters, topic
 
     def poll(self):
-        """Newest valid message, or None when nothing (valid) is waiting."""
+        """Oldest waiting valid message, or None when nothing (valid) is waiting."""
+        got = self.poll_timed()
+        return None if got is None else got[0]
+
+    def poll_timed(self):
+        """(message, (arrival time.monotonic(), arrival time.time_ns())), or None."""
         while True:
-            sample = self._inbox.try_recv()
-            if sample is None:
+            item = self._inbox.try_recv()
+            if item is None:
                 return None
+            sample, arrived = item
             try:
                 msg = decode(sample.payload.to_bytes(), self.cls)
             except DecodeError as e:
@@ -98,12 +104,15 @@ class Subscription:
             if att is not None:
                 raw = att.to_bytes()
                 if len(raw) == 8:
-                    self.counters.time_ms(f"transport.{self.topic}", (time.time_ns() - struct.unpack("<q", raw)[0]) * 1e-6)
-            return msg
+                    self.counters.time_ms(f"transport.{self.topic}", (arrived[1] - struct.unpack("<q", raw)[0]) * 1e-6)
+            return msg, arrived
 
     def drain(self) -> list:
+        return [m for m, _ in self.drain_timed()]
+
+    def drain_timed(self) -> list:
         out = []
-        while (m := self.poll()) is not None:
+        while (m := self.poll_timed()) is not None:
             out.append(m)
         return out
 

@@ -7,8 +7,11 @@ load: the world does not slow down when the CPU is busy. A setpoint is flown fro
 arrives (physics is brought up to that instant first, as an autopilot applies it at once), the
 newest wins, and one older than `SETPOINT_LOSS_S` hovers (an autopilot's offboard-loss
 failsafe). A frame that cannot be rendered on time is skipped, not queued (counted
-`camera_late`). A frame is stamped when it is taken, before it is rendered: the render is the
-camera's read-out, and its time is part of the latency the pipeline sees.
+`camera_late`). A frame is stamped when it is delivered, after its render, as a camera driver
+stamps a finished frame: on a vehicle the exposure and read-out happen off the companion's CPU,
+here the render stands in for them (reported as `render`). A setpoint that arrives while a
+frame renders is flown from its arrival time, not from the end of the render: physics is
+integrated piecewise from the arrival stamps, as an autopilot would have applied it.
 MAVLink (`sim.mavlink` = a URL): the vehicle behaves like a PX4 autopilot on that link
 (sim_bridge.autopilot) and flies the setpoints it takes there, in real time whatever
 `timing.mode` says; hold = hover. GPS and attitude then go out as MAVLink telemetry only (on Zenoh
@@ -134,11 +137,11 @@ class Sim:
 
     def publish_frame(self) -> None:
         v, vid, k = self.vehicle, self.svc.bus.vehicle, self.seq
-        stamp = self._stamp_ns()  # when the picture is taken; the render is its read-out
-        self.svc.counters.trace("camera", k, stamp if not self.svc.clock.lockstep else None)
         t0 = time.perf_counter()
         rgb, depth, labels = self.camera.render(self.world, v.position, v.yaw_enu)
         self.svc.counters.time_ms("render", (time.perf_counter() - t0) * 1e3)
+        stamp = self._stamp_ns()
+        self.svc.counters.trace("camera", k, stamp if not self.svc.clock.lockstep else None)
         hdr = Header(vid, k, stamp, "camera")
         body = Header(vid, k, stamp, "base_link")
         p = self.pubs
@@ -184,13 +187,11 @@ class Sim:
         """Real time, between frames: fly each setpoint from the moment it arrives until the next
         frame is due (time.monotonic()), physics following the wall clock throughout."""
         while self.svc.running and self.status == "running":
-            cmds = self.setpoints.drain()
-            if cmds:
-                self._advance_to(time.monotonic())  # the old setpoint flew until now
-                self._latest, self._latest_wall = cmds[-1], time.monotonic()
-                self.svc.counters.inc("setpoints_superseded", len(cmds) - 1)
-                if not self._latest.failsafe:
-                    self.svc.counters.trace("applied", self._latest.answers_seq)
+            for cmd, (mono, wall_ns) in self.setpoints.drain_timed():
+                self._advance_to(mono)  # the old setpoint flew until this one arrived
+                self._latest, self._latest_wall = cmd, mono
+                if not cmd.failsafe:
+                    self.svc.counters.trace("applied", cmd.answers_seq, wall_ns)
             now = time.monotonic()
             if now >= due:
                 break
