@@ -20,6 +20,7 @@ from services.perception.boc import boc_mask, box_distance, building_of_concern
 from services.perception.saliency.backend import SaliencyMask
 from services.perception.saliency.dataset import SaliencyFolder, augment, make_dataset, random_look, relight, rotate
 from services.perception.saliency.evaluate import evaluate
+from services.perception.saliency.export import export
 from services.perception.saliency.loss import hybrid_loss, ssim, total_loss
 from services.perception.saliency.model import BASNetLite, count_parameters
 from services.perception.saliency.train import last_path, load_model, train
@@ -51,6 +52,7 @@ def data_dir(tmp_path_factory):
 def trained(data_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("saliency_model") / "model.pt"
     final = train(data_dir, out, epochs=2, batch=4, seed=0, input_size=INPUT, threads=1, progress=False)
+    export(out)  # the perception service runs the ONNX export beside it by default
     return out, final
 
 
@@ -407,7 +409,8 @@ def test_perception_refuses_a_missing_or_corrupt_checkpoint_without_a_traceback(
         time.sleep(1.5)
         for path, says in ((tmp_path / "missing.pt", "no such checkpoint"), (corrupt, "not a usable saliency checkpoint")):
             run = subprocess.run([sys.executable, "-m", "services.perception", "--router", ep,
-                                  "--set", "perception.mask_backend=learned", "--set", f"perception.model_path={path}"],
+                                  "--set", "perception.mask_backend=learned", "--set", f"perception.model_path={path}",
+                                  "--set", "perception.inference=torch"],
                                  cwd=root, capture_output=True, text=True, timeout=120)
             assert run.returncode != 0
             assert says in run.stderr and str(path) in run.stderr
