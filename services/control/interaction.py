@@ -67,6 +67,10 @@ class InteractionQuadratic:
     the radial flow R given, F* = R M needs no forming either: b and c are the mask against
     products of R and the grid, built once. Same result as the generic path (tested).
 
+    b is summed in float64: its terms cancel (R is odd about the centre), and a float32 dot left
+    it ~2e-7 off, enough to reorder CEM samples that differ only along the nearly flat vz and
+    vy-yaw directions and so to move a command by ~1e-3. A's float32 row moments (w terms each,
+    then float64 over rows) are ~1e-8 off, which has not been seen to matter.
     Holds scratch buffers: one instance per caller, not shared between threads.
     """
 
@@ -76,28 +80,27 @@ class InteractionQuadratic:
         ku, kv = intr.fx * dt, intr.fy * dt
         self.ku, self.kv = ku, kv
         self.shape = x.shape
-        x64, y64 = xr.astype(np.float64), yc[:, 0].astype(np.float64)
-        # float32 row moments (w terms each) keep the product fast; summing them over rows in float64
-        # leaves A ~10x nearer exact than one float32 dot over all pixels did
-        self.xpow = np.ascontiguousarray(np.stack([x64**k for k in range(4)] + [(1 + x64 * x64) ** 2], 1), np.float32)
-        self.ypow = np.stack([y64**k for k in range(3)])  # (3, h)
-        f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32).reshape(-1)  # noqa: E731
-        self.x, self.y = f32(x), f32(y)
-        self.ru, self.rv = f32(-ku * (1.0 + x * x)), f32(-kv * x * y)  # yaw column
-        self.g0_sum = self._yaw_sq(np.ones(self.shape, np.float32))
+        xr, yc = xr.astype(np.float64), yc[:, 0].astype(np.float64)
+        self.xpow = np.stack([xr**k for k in range(4)] + [(1 + xr * xr) ** 2], 1).astype(np.float32)  # (w, 5)
+        self.ypow = np.stack([yc**k for k in range(3)])  # (3, h)
+        x, y = (a.reshape(-1) for a in np.broadcast_arrays(xr[None, :], yc[:, None]))
+        self.x, self.y = x, y
+        self.ru, self.rv = -ku * (1.0 + x * x), -kv * x * y  # yaw column
+        self.g0_sum = float(self.ru @ self.ru + self.rv @ self.rv)
         self._buf = np.empty((2,) + self.shape, np.float32)
+        self._buf64 = np.empty((2, x.size))
         self.R = None
         if R is not None:
             if R.shape != self.shape + (2,):
                 raise ValueError(f"radial flow {R.shape} does not match camera {self.shape}")
-            Ru, Rv = (np.asarray(R[..., k], dtype=np.float64) for k in (0, 1))
-            x2, y2 = np.broadcast_arrays(x64[None, :], y64[:, None])
-            self.R = (f32(Ru), f32(Rv), f32(ku * x2 * Ru + kv * y2 * Rv),  # b: with w M / Z
-                      f32(-ku * (1 + x2 * x2) * Ru - kv * x2 * y2 * Rv),  # b: yaw, with w M
-                      f32(Ru * Ru + Rv * Rv))  # c: with w M^2
+            Ru, Rv = (np.asarray(R[..., k], dtype=np.float64).reshape(-1) for k in (0, 1))
+            self.R_depth = (ku * x * Ru + kv * y * Rv, -ku * Ru, -kv * Rv)  # b[:3] = these @ (w M / Z)
+            self.R_yaw = Ru * self.ru + Rv * self.rv  # b[3] = this @ (w M)
+            self.R_sq = (Ru * Ru + Rv * Rv).astype(np.float32)  # c = this @ (w M^2): no cancellation
+            self.R = R
 
     def _row_sums(self, a: np.ndarray) -> np.ndarray:
-        """(5, h) float64 row sums of a times 1, x, x^2, x^3, (1 + x^2)^2."""
+        """(5, h) row sums of a times 1, x, x^2, x^3, (1 + x^2)^2."""
         return (a.reshape(self.shape) @ self.xpow).T.astype(np.float64)
 
     def _yaw_sq(self, w: np.ndarray) -> float:
@@ -110,10 +113,9 @@ class InteractionQuadratic:
         ku2, kv2 = self.ku * self.ku, self.kv * self.kv
         p, q = self._row_sums(P), self._row_sums(Q)
         _, y1, y2 = self.ypow
-        a00 = ku2 * p[2].sum() + kv2 * (p[0] @ y2)  # sum w a^2 (ku^2 x^2 + kv^2 y^2)
         p3 = p[0].sum()
         A = np.empty((4, 4))
-        A[0, 0] = a00
+        A[0, 0] = ku2 * p[2].sum() + kv2 * (p[0] @ y2)  # sum w a^2 (ku^2 x^2 + kv^2 y^2)
         A[0, 1] = A[1, 0] = -ku2 * p[1].sum()
         A[0, 2] = A[2, 0] = -kv2 * (p[0] @ y1)
         A[0, 3] = A[3, 0] = -ku2 * (q[1].sum() + q[3].sum()) - kv2 * (q[1] @ y2)
@@ -139,28 +141,32 @@ class InteractionQuadratic:
         """F_star: (h, w, 2) array or a (fu, fv) pair of (h, w) arrays; weights as in quadratic_terms."""
         ku, kv = self.ku, self.kv
         if isinstance(F_star, tuple):
-            fu, fv = (np.asarray(f, dtype=np.float32).reshape(-1) for f in F_star)
+            fu, fv = (np.asarray(f, dtype=np.float64).reshape(-1) for f in F_star)
         else:
-            fu, fv = (np.ascontiguousarray(F_star[..., k], dtype=np.float32).reshape(-1) for k in (0, 1))
+            fu, fv = (np.asarray(F_star[..., k], dtype=np.float64).reshape(-1) for k in (0, 1))
         w, Q, P, s0 = self._weighted(inv_depth, weights)
         A = self._A(P, Q, s0)
         qu, qv = (fu, fv) if w is None else (w.reshape(-1) * fu, w.reshape(-1) * fv)
         pu, pv = Q.reshape(-1) * fu, Q.reshape(-1) * fv
-        b = np.array([ku * float(pu @ self.x) + kv * float(pv @ self.y), -ku * float(pu.sum()),
-                      -kv * float(pv.sum()), float(qu @ self.ru) + float(qv @ self.rv)])
-        return A, b, float(qu @ fu) + float(qv @ fv)
+        b = np.array([ku * (pu @ self.x) + kv * (pv @ self.y), -ku * pu.sum(), -kv * pv.sum(),
+                      qu @ self.ru + qv @ self.rv])
+        return A, b, float(qu @ fu + qv @ fv)
 
     def radial_terms(self, inv_depth, mask, weights=None) -> tuple[np.ndarray, np.ndarray, float]:
         """terms(inv_depth, R * mask[..., None], weights) for the R given at construction."""
         if self.R is None:
             raise ValueError("radial_terms needs the radial flow R at construction")
-        Ru, Rv, Rx, Ryaw, R2 = self.R
         m = np.asarray(mask, dtype=np.float32).reshape(self.shape)
         w, Q, P, s0 = self._weighted(inv_depth, weights)
         A = self._A(P, Q, s0)
-        wm = m if w is None else w * m
-        qm = np.multiply(Q, m, out=self._buf[1]).reshape(-1)  # the scratch is free once A is built
-        wm2 = np.multiply(wm, m, out=P).reshape(-1)
-        b = np.array([float(qm @ Rx), -self.ku * float(qm @ Ru), -self.kv * float(qm @ Rv),
-                      float(wm.reshape(-1) @ Ryaw)])
-        return A, b, float(wm2 @ R2)
+        # products in float32 (their rounding is per pixel and averages out), sums in float64;
+        # separate dots: numpy's (3, N) @ (N,) is slower than three
+        qm, wm = (a.reshape(self.shape) for a in self._buf64)
+        np.multiply(Q, m, out=qm)
+        np.copyto(wm, m if w is None else np.multiply(w, m, out=P))  # P is free once A is built
+        qm, wm = qm.reshape(-1), wm.reshape(-1)
+        b = np.array([r @ qm for r in self.R_depth] + [self.R_yaw @ wm])
+        wm2 = np.multiply(m, m, out=P)
+        if w is not None:
+            wm2 *= w
+        return A, b, float(wm2.reshape(-1) @ self.R_sq)
