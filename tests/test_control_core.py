@@ -391,3 +391,128 @@ def test_policy_lets_a_distant_unmeasured_tower_go_and_probes_when_it_cannot_tel
                                                                                        np.float32),
                        **{k: v for k, v in still.items() if k != "boc_distance_m"}))
     assert known.command[0] < cfg.probe_speed  # with a distance, mu damping as in the paper
+
+
+# ---------------------------------------------------------------- per-frame fast paths vs straightforward references
+def ref_metric_inverse_depth(flow, intr, dt, v, yaw_rate, min_perp_speed=0.2, grid=None):
+    """The flow_depth.py docstring's formula on full pixel planes, one expression per step."""
+    x, y = grid if grid is not None else intr.normalized_grid()
+    f = np.asarray(flow, np.float32)
+    r, (vx, vy, vz) = np.float32(yaw_rate), (np.float32(c) for c in v[:3])
+    ru = f[..., 0] * np.float32(1 / (intr.fx * dt)) + r * (1 + x * x)
+    rv = f[..., 1] * np.float32(1 / (intr.fy * dt)) + r * (x * y)
+    g2 = (x * vx - vy) ** 2 + (y * vx - vz) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(g2 >= np.float32(min_perp_speed**2), np.sqrt((ru * ru + rv * rv) / g2), np.nan)
+
+
+def ref_masked_distance(inv, mask, quantile=0.75, min_pixels=50):
+    vals = inv[(mask >= 0.5) & np.isfinite(inv)]
+    if vals.size < min_pixels:
+        return None
+    return 1 / float(np.clip(np.quantile(vals, quantile), *INV_DEPTH_RANGE))
+
+
+def ref_radial_terms(intr, R, inv, mask, weights):
+    """quadratic_terms of the full L(Z) and F* = R M, summed in float64. Not float32: CEM ranks
+    samples along the nearly flat vz and vy-yaw directions on loss differences so small that the
+    rounding of float32 sums over all pixels (~1e-7 of A and b) moved commands by up to 8e-3."""
+    L = interaction_matrix(intr, inv, DT).astype(np.float64)
+    F = R.astype(np.float64) * np.asarray(mask, np.float64)[..., None]
+    w = np.ones(mask.shape) if weights is None else np.asarray(weights, np.float64)
+    A = np.einsum("hw,hwki,hwkj->ij", w, L, L)
+    return A, np.einsum("hw,hwki,hwk->i", w, L, F), float((w[..., None] * F * F).sum())
+
+
+def random_frame(rng, intr):
+    x, y = intr.normalized_grid()
+    cx, cy, sx, sy = rng.uniform(-0.5, 0.5), rng.uniform(-0.4, 0.4), rng.uniform(0.3, 0.9), rng.uniform(0.3, 0.9)
+    r = np.hypot((x - cx) / sx, (y - cy) / sy)  # a soft elliptic blob anywhere in the view
+    mask = (0.5 + 0.5 * np.tanh((1 - r) / rng.uniform(0.02, 0.2))).astype(np.float32)
+    inv = np.where(mask > 0.5, 1 / rng.uniform(6, 40), 1 / rng.uniform(40, 150)).astype(np.float32)
+    v = np.array([rng.uniform(0, 2), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3)]) * (rng.uniform() > 0.15)
+    yaw_rate = rng.uniform(-0.4, 0.4)
+    flow = interaction_matrix(intr, inv, DT) @ np.array([*v, yaw_rate])
+    flow = (flow + rng.normal(0, rng.uniform(0, 0.5), flow.shape)).astype(np.float32)
+    flow[:3, :5] = np.nan  # failed matches
+    return mask, flow, v, yaw_rate
+
+
+@pytest.mark.parametrize("intr", [INTR, Intrinsics.from_hfov(161, 121, 70.0)], ids=["320x240", "161x121"])
+def test_flow_depth_and_distance_fast_paths_equal_references(intr):
+    from services.control.flow_depth import FlowDepth, masked_distance
+    rng = np.random.default_rng(11)
+    fd = FlowDepth(intr, DT)
+    bent = tuple(g + 1e-3 * np.eye(*g.shape, dtype=np.float32) for g in intr.normalized_grid())
+    full = FlowDepth(intr, DT, grid=bent)
+    assert full.xr.shape == (intr.h, intr.w)  # not a pinhole grid: the full-plane fallback
+    for _ in range(6):
+        mask, flow, v, yaw_rate = random_frame(rng, intr)
+        ref = ref_metric_inverse_depth(flow, intr, DT, v, yaw_rate)
+        np.testing.assert_array_equal(fd.metric(flow, v, yaw_rate), ref)
+        np.testing.assert_array_equal(metric_inverse_depth(flow, intr, DT, v, yaw_rate), ref)
+        for m, n_min in ((mask, 50), (mask, 10**6), (mask[::-1], 50), (np.ones_like(mask), 50)):
+            assert masked_distance(ref.copy(), m, min_pixels=n_min) == ref_masked_distance(ref, m, min_pixels=n_min)
+    np.testing.assert_array_equal(full.metric(flow, v, yaw_rate),
+                                  ref_metric_inverse_depth(flow, intr, DT, v, yaw_rate, grid=bent))
+    with pytest.raises(ValueError):  # its row-moment sums need a pinhole grid
+        InteractionQuadratic(intr, DT, grid=bent)
+
+
+@pytest.mark.parametrize("loss_over", ["all", "mask", "balanced"])
+def test_radial_terms_equal_the_full_quadratic_form(loss_over):
+    rng = np.random.default_rng(12)
+    p = Policy(INTR, DT, PolicyConfig(loss_over=loss_over))
+    for _ in range(3):
+        mask = random_frame(rng, INTR)[0]
+        inv = rng.uniform(*INV_DEPTH_RANGE, mask.shape).astype(np.float32)
+        w = p._loss_weights(mask)
+        (A, b, c), (A0, b0, c0) = p.quad.radial_terms(inv, mask, w), ref_radial_terms(INTR, p.R, inv, mask, w)
+        np.testing.assert_allclose(A, A0, rtol=0, atol=1e-6 * np.abs(A0).max())
+        np.testing.assert_allclose(b, b0, rtol=0, atol=1e-6 * np.abs(b0).max())
+        assert c == pytest.approx(c0, rel=1e-6)
+
+
+class _RefDepth:
+    def __init__(self, intr):
+        self.intr = intr
+
+    def metric(self, flow, v, yaw_rate, out=None):
+        return ref_metric_inverse_depth(flow, self.intr, DT, v, yaw_rate)
+
+
+class _RefQuad:
+    def __init__(self, intr, R):
+        self.intr, self.R = intr, R
+
+    def radial_terms(self, inv, mask, weights):
+        return ref_radial_terms(self.intr, self.R, np.broadcast_to(inv, mask.shape), mask, weights)
+
+
+@pytest.mark.parametrize("intr", [INTR, SMALL], ids=["320x240", "160x120"])
+def test_policy_commands_equal_a_straightforward_reference(intr, monkeypatch):
+    """Policy.step on varied frames against the same policy with its per-frame kernels (flow depth,
+    BoC distance, quadratic terms) swapped for the plain formulas above: modes, distances and
+    commands must agree, across warm-started sequences and every loss."""
+    import services.control.policy as policy_mod
+    rng, seen = np.random.default_rng(13), []
+    for cfg in (PolicyConfig(), PolicyConfig(loss_over="mask"), PolicyConfig(loss_over="balanced", lam=10.0)):
+        fast, ref = Policy(intr, DT, cfg), Policy(intr, DT, cfg)
+        ref.depth, ref.quad = _RefDepth(intr), _RefQuad(intr, ref.R)
+        for k in range(8):
+            mask, flow, v, yaw_rate = random_frame(rng, intr)
+            yaw = rng.uniform(-3, 3)
+            o = obs(mask, flow=None if k == 3 else flow, yaw_enu=yaw, track_id=None,
+                    boc_distance_m=rng.uniform(6, 40) if k % 3 == 2 else None,
+                    velocity_enu=body_frd_to_enu(*v, yaw) if k != 5 else None, last_command=np.array([*v, yaw_rate]),
+                    flow_yaw_rate=yaw_rate if k % 2 else None, goal_enu=np.array([150.0, 20.0, 30.0]))
+            d = fast.step(o)
+            # the policy module's own name, so only the reference step sees the np.quantile version
+            monkeypatch.setattr(policy_mod, "masked_distance", ref_masked_distance)
+            d0 = ref.step(o)
+            monkeypatch.undo()
+            assert d.mode == d0.mode
+            assert d.diagnostics.get("boc_distance_flow") == d0.diagnostics.get("boc_distance_flow")
+            np.testing.assert_allclose(d.command, d0.command, rtol=0, atol=1e-4)
+            seen.append((d.mode, d.diagnostics.get("boc_distance_flow") is not None))
+    assert seen.count(("avoid", True)) >= 10 and ("avoid", False) in seen  # both distance cases were flown
