@@ -73,13 +73,10 @@ class FlowDepth:
         ru += rv
         gx, gy = self.xr * vx - vy, self.yc * vx - vz
         np.add(gx * gx, gy * gy, out=g2)
-        thr = np.float32(min_perp_speed**2)
-        np.less(g2, thr, out=bad)
-        np.maximum(g2, thr, out=g2)  # no division by ~0 on the pixels about to be NaN anyway
+        np.less(g2, np.float32(min_perp_speed**2), out=bad)
+        np.copyto(g2, np.float32(np.nan), where=bad)  # the NaN flows through: no division by ~0
         out = np.divide(ru, g2, out=out)
-        np.sqrt(out, out=out)
-        np.copyto(out, np.float32(np.nan), where=bad)
-        return out
+        return np.sqrt(out, out=out)
 
 
 def metric_inverse_depth(flow_px, intr: Intrinsics, dt: float, velocity_body, yaw_rate: float,
