@@ -32,6 +32,8 @@ DEFAULTS: dict = {
                    "flank_m": 8.0, "flow_preset": "medium",
                    # DIS on an image this much smaller, the field upsampled to the camera's size
                    "flow_scale": 1.0,
+                   # the flow field goes out averaged over k x k blocks (k^2 times smaller)
+                   "flow_decimate": 1,
                    # OpenCV threads: the services share the cores, and a second DIS thread costs
                    # 50 % more CPU for 20 % less latency (measured: 11.4 vs 7.5 ms CPU per frame)
                    "threads": 1,
@@ -39,7 +41,9 @@ DEFAULTS: dict = {
                    "model_path": "models/boc_saliency.pt", "saliency_threads": 1,
                    # runtime of the network: onnx (ONNX Runtime on models/*.onnx, no torch needed on
                    # the vehicle) or torch (the checkpoint itself)
-                   "inference": "onnx"},
+                   "inference": "onnx",
+                   # flow and mask at the same time on two threads (false: one after the other)
+                   "concurrent": True},
     # control.policy is open: its keys are the fields of services.control.policy.PolicyConfig
     # blind_distance_m: the forward speed is capped so that speed x measured latency (camera frame
     # -> command) stays below it (services/control/governor.py); in lockstep the latency is 0

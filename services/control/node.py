@@ -25,6 +25,13 @@ PENDING_KEEP = 16
 POLICY_DT_S = 0.1
 
 
+def flow_factor(flow_hw, camera_hw) -> int | None:
+    """k when the flow field is the camera image decimated k times (k = 1: full size), else None."""
+    (fh, fw), (h, w) = flow_hw, camera_hw
+    k = h // fh if fh else 0
+    return k if k >= 1 and (fh * k, fw * k) == (h, w) else None
+
+
 class Control:
     def __init__(self, svc: Service):
         self.svc = svc
@@ -171,7 +178,7 @@ class Control:
                                      "or stale")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
             return
-        if flow.data.shape[:2] != mask.data.shape or mask.data.shape != (self.intr.h, self.intr.w):
+        if flow_factor(flow.data.shape[:2], mask.data.shape) is None or mask.data.shape != (self.intr.h, self.intr.w):
             self.svc.counters.reject("shape", f"mask {mask.data.shape} flow {flow.data.shape} camera "
                                      f"{(self.intr.h, self.intr.w)}")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
@@ -225,7 +232,11 @@ class Control:
         start = end - int(flow.dt_s * 1e9)
         rates = [r for t, r in self.yaw_rates if start <= t <= end]
         scale = self.dt / flow.dt_s
-        return flow.data.astype(np.float32) * np.float32(scale), (float(np.mean(rates)) if rates else None)
+        data = flow.data.astype(np.float32) * np.float32(scale)
+        k = flow_factor(data.shape[:2], (self.intr.h, self.intr.w))
+        if k > 1:  # perception.flow_decimate: a coarse field in camera pixels, one value per k x k block
+            data = np.repeat(np.repeat(data, k, axis=0), k, axis=1)
+        return data, (float(np.mean(rates)) if rates else None)
 
     def _failsafe_if_stale(self) -> bool:
         clock = self.svc.clock

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from common.messages import DecodeError, FlowField, Header, Image, LabelImage, Mask, Odometry, SceneInfo, decode, half
-from common.service import Service
+from common.service import Service, StartupError
 from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
 from services.perception.track import MaskTracker
@@ -67,16 +67,21 @@ class Perception:
         self.learned = None
         if pc["mask_backend"] == "learned":
             if pc["inference"] not in INFERENCE:
-                raise ValueError(f"unknown perception.inference {pc['inference']!r} (available: {', '.join(INFERENCE)})")
+                raise StartupError(f"unknown perception.inference {pc['inference']!r} (available: {', '.join(INFERENCE)})")
             from services.perception.saliency.backend import load_backend  # the runtime only when it is used
             self.learned = load_backend(model_path(pc["model_path"]), pc["inference"], int(pc["saliency_threads"]))
             svc.log.info("learned mask from %s on %s (input %s)", pc["model_path"], pc["inference"], self.learned.size)
-        self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mask")
+        # perception.concurrent false: mask after flow on one thread (the measured alternative)
+        self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mask") if pc["concurrent"] else None
         self._new_episode()
         # lockstep: the sim waits for us anyway, so a slow machine must not turn into missing masks
         self.truth_wait_s = svc.cfg["sim"]["lockstep_timeout_s"] if svc.clock.lockstep else 0.1
         cam = svc.cfg["camera"]
         self.shape = (int(cam["height"]), int(cam["width"]))
+        self.flow_decimate = int(pc["flow_decimate"])
+        if self.flow_decimate < 1 or self.shape[0] % self.flow_decimate or self.shape[1] % self.flow_decimate:
+            raise StartupError(f"perception.flow_decimate must be a whole divisor of the camera size {self.shape}, "
+                             f"got {pc['flow_decimate']!r}")
 
     def _new_episode(self) -> None:
         pc = self.svc.cfg["perception"]
@@ -140,7 +145,9 @@ class Perception:
                 truth = None  # no mask: control sees it go stale and hovers
             else:
                 truth = (odo.position_enu, odo.yaw_enu_rad, lab.data)
-        mask_job = None if truth is None else self._worker.submit(self._timed_mask, rgb, truth)
+        mask_job = None
+        if truth is not None and self._worker is not None:
+            mask_job = self._worker.submit(self._timed_mask, rgb, truth)
         t0 = time.perf_counter()
         flow = self.flow(rgb)
         prev = self._prev
@@ -151,11 +158,11 @@ class Perception:
             prev_seq, dt = prev.header.seq, (img.header.stamp_ns - prev.header.stamp_ns) * 1e-9
         self.svc.counters.time_ms("flow", (time.perf_counter() - t0) * 1e3)
         hdr = Header(self.svc.bus.vehicle, seq, img.header.stamp_ns, "camera")
-        self.flow_pub.send(FlowField(header=hdr, data=half(flow), prev_seq=prev_seq, dt_s=dt))
+        self.flow_pub.send(FlowField(header=hdr, data=half(self._decimated(flow)), prev_seq=prev_seq, dt_s=dt))
         self.svc.counters.trace("flow", seq)
-        if mask_job is None:
+        if truth is None:
             return True
-        mask, dist, track = mask_job.result()
+        mask, dist, track = mask_job.result() if mask_job is not None else self._timed_mask(rgb, truth)
         if track is None and self.tracker is not None:  # the network names no building: overlap does
             track = self.tracker.update(mask, flow if prev_seq >= 0 else None)
         self.mask_pub.send(Mask(header=hdr, data=mask, source=self.masker.source, boc_distance_m=dist,
@@ -164,6 +171,15 @@ class Perception:
         self.svc.counters.inc("frames")
         return True
 
+    def _decimated(self, flow: np.ndarray) -> np.ndarray:
+        """perception.flow_decimate k: the field averaged over k x k blocks (camera pixels per frame),
+        k^2 times smaller on the wire; control repeats each value over its block."""
+        k = self.flow_decimate
+        if k == 1:
+            return flow
+        h, w = flow.shape[:2]
+        return cv2.resize(flow, (w // k, h // k), interpolation=cv2.INTER_AREA)
+
     def _timed_mask(self, rgb, truth):
         t0 = time.perf_counter()
         out = self.masker(rgb, *truth)
@@ -171,4 +187,5 @@ class Perception:
         return out
 
     def close(self) -> None:
-        self._worker.shutdown(wait=True)
+        if self._worker is not None:
+            self._worker.shutdown(wait=True)
