@@ -12,24 +12,17 @@ import time
 import numpy as np
 
 from common.camera import Intrinsics
-from common.geometry import geodetic_to_enu, ned_to_enu
 from common.messages import Attitude, CameraInfo, DepthImage, FlowField, GpsFix, Goal, Header, Mask, VelocityCommand
 from common.service import Service
 from services.control.governor import SpeedGovernor
-from services.control.policy import Observation, Policy, PolicyConfig
+from services.control.inputs import flow_factor, flow_per_period, observation
+from services.control.policy import Policy, PolicyConfig
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
 PENDING_KEEP = 16
 # The policy works in pixels per POLICY_DT_S whatever the camera rate: flow is rescaled to it and
 # L(Z) v is scaled by it, so Λ, μ and the CEM's tuning mean the same at 10, 20 and 30 Hz.
 POLICY_DT_S = 0.1
-
-
-def flow_factor(flow_hw, camera_hw) -> int | None:
-    """k when the flow field is the camera image decimated k times (k = 1: full size), else None."""
-    (fh, fw), (h, w) = flow_hw, camera_hw
-    k = h // fh if fh else 0
-    return k if k >= 1 and (fh * k, fw * k) == (h, w) else None
 
 
 class Control:
@@ -113,9 +106,6 @@ class Control:
                 del store[k]
                 self.svc.counters.inc(f"unpaired.{name}")
 
-    def _enu(self, lat, lon, alt) -> np.ndarray:
-        return geodetic_to_enu(lat, lon, alt, self.origin[0], self.origin[1], 0.0)
-
     def _stale(self, now_ns: int) -> str | None:
         # inputs never seen count from the first frame, not from 0: frame 0's clock tick can beat its
         # GPS to us, and calling that stale would hover frame 0 on a busy machine only
@@ -183,14 +173,9 @@ class Control:
                                      f"{(self.intr.h, self.intr.w)}")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
             return
-        g = self.gps
-        flow_px, flow_yaw = self._flow_per_frame(flow)
-        goal_enu = None if self.goal is None else self._enu(self.goal.lat_deg, self.goal.lon_deg, self.goal.alt_amsl)
-        obs = Observation(mask=mask.probabilities(), flow=flow_px, flow_yaw_rate=flow_yaw, depth_m=self._stereo_for(seq),
-                          boc_distance_m=mask.boc_distance_m, track_id=mask.track_id,
-                          position_enu=self._enu(g.lat_deg, g.lon_deg, g.alt_amsl), yaw_enu=self.att.yaw_enu_rad,
-                          velocity_enu=ned_to_enu(g.vel_ned), goal_enu=goal_enu,
-                          goal_radius=self.goal.radius_m if self.goal else 3.0, last_command=self.last_cmd)
+        flow_px, flow_yaw = flow_per_period(flow, self.yaw_rates, self.dt, (self.intr.h, self.intr.w))
+        obs = observation(mask, flow_px, flow_yaw, self.gps, self.att, self.goal, self.origin, self.last_cmd,
+                          self._stereo_for(seq))
         t0 = time.perf_counter()
         d = self.policy.step(obs)
         self.svc.counters.time_ms(f"policy.{d.mode}", (time.perf_counter() - t0) * 1e3)
@@ -219,24 +204,6 @@ class Control:
         if sd is None or self.svc.clock.age_s(sd.header.stamp_ns) > self.stale_s:
             return None
         return sd.data.astype(np.float32)
-
-    def _flow_per_frame(self, flow: FlowField) -> tuple[np.ndarray | None, float | None]:
-        """Flow rescaled to one frame period, and the measured mean yaw rate over its interval.
-
-        In real time perception may skip frames, so a flow can span several periods; the first
-        frame has no flow at all (prev_seq < 0) and must not read as "nothing moves".
-        """
-        if flow.prev_seq < 0 or flow.dt_s <= 0:
-            return None, None
-        end = flow.header.stamp_ns
-        start = end - int(flow.dt_s * 1e9)
-        rates = [r for t, r in self.yaw_rates if start <= t <= end]
-        scale = self.dt / flow.dt_s
-        data = flow.data.astype(np.float32) * np.float32(scale)
-        k = flow_factor(data.shape[:2], (self.intr.h, self.intr.w))
-        if k > 1:  # perception.flow_decimate: a coarse field in camera pixels, one value per k x k block
-            data = np.repeat(np.repeat(data, k, axis=0), k, axis=1)
-        return data, (float(np.mean(rates)) if rates else None)
 
     def _failsafe_if_stale(self) -> bool:
         clock = self.svc.clock

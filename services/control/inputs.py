@@ -1,0 +1,52 @@
+"""Control's inputs as the policy sees them: messages -> Observation, no transport.
+
+Shared by the control service and the offline tools that replay what it saw, so both build
+exactly the same Observation.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from common.geometry import geodetic_to_enu, ned_to_enu
+from common.messages import Attitude, FlowField, GpsFix, Goal, Mask
+from services.control.policy import Observation
+
+
+def flow_factor(flow_hw, camera_hw) -> int | None:
+    """k when the flow field is the camera image decimated k times (k = 1: full size), else None."""
+    (fh, fw), (h, w) = flow_hw, camera_hw
+    k = h // fh if fh else 0
+    return k if k >= 1 and (fh * k, fw * k) == (h, w) else None
+
+
+def flow_per_period(flow: FlowField, yaw_rates, dt: float, camera_hw) -> tuple[np.ndarray | None, float | None]:
+    """Flow rescaled to `dt` at the camera's size, and the measured mean yaw rate over its interval.
+
+    A flow can span several camera periods (perception skipped frames) or a fraction of dt (a fast
+    camera); the first frame has no flow at all (prev_seq < 0) and must not read as "nothing
+    moves". yaw_rates: (stamp_ns, yaw rate FRD) pairs. A decimated field (perception.flow_decimate)
+    is repeated over its blocks.
+    """
+    if flow.prev_seq < 0 or flow.dt_s <= 0:
+        return None, None
+    end = flow.header.stamp_ns
+    start = end - int(flow.dt_s * 1e9)
+    rates = [r for t, r in yaw_rates if start <= t <= end]
+    data = flow.data.astype(np.float32) * np.float32(dt / flow.dt_s)
+    k = flow_factor(data.shape[:2], camera_hw)
+    if k is not None and k > 1:
+        data = np.repeat(np.repeat(data, k, axis=0), k, axis=1)
+    return data, (float(np.mean(rates)) if rates else None)
+
+
+def observation(mask: Mask, flow_px, flow_yaw, gps: GpsFix, att: Attitude, goal: Goal | None, origin,
+                last_command, depth_m=None) -> Observation:
+    """origin: (lat, lon) of the local ENU frame, z = metres AMSL."""
+    def enu(lat, lon, alt):
+        return geodetic_to_enu(lat, lon, alt, origin[0], origin[1], 0.0)
+    return Observation(mask=mask.probabilities(), flow=flow_px, flow_yaw_rate=flow_yaw, depth_m=depth_m,
+                       boc_distance_m=mask.boc_distance_m, track_id=mask.track_id,
+                       position_enu=enu(gps.lat_deg, gps.lon_deg, gps.alt_amsl), yaw_enu=att.yaw_enu_rad,
+                       velocity_enu=ned_to_enu(gps.vel_ned),
+                       goal_enu=None if goal is None else enu(goal.lat_deg, goal.lon_deg, goal.alt_amsl),
+                       goal_radius=goal.radius_m if goal else 3.0, last_command=last_command)
