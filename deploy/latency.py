@@ -21,6 +21,9 @@ CHAIN = ("camera", "flow", "mask", "command", "setpoint", "applied")
 INCREMENTS = ("perception", "control", "vehicle_io", "sim_apply")
 STAGES = CHAIN[1:] + INCREMENTS
 SPEED_DT_S = 0.1
+FRAME_DROPS = {"sim_bridge": ("camera_late",), "perception": ("dropped.image",),
+               "control": ("dropped.frames", "unpaired.mask", "unpaired.flow"), "vehicle_io": ("superseded",),
+               "router": ()}
 
 
 def first_events(stats: dict) -> dict[str, dict[int, int]]:
@@ -98,8 +101,9 @@ def analyze(stats: dict) -> dict:
     lat = latencies_ms(fr)
     drops = dropped(fr)
     counters = {f"{svc}.{k}": v for svc, d in sorted(stats.items()) for k, v in d.get("counters", {}).items()
-                if k.startswith("dropped.")}
-    drops["counters"] = sum(counters.values())  # what the services dropped themselves (full inboxes, stale frames)
+                if k.startswith("dropped.") or k in FRAME_DROPS.get(svc, ())}
+    # frames the services let go themselves; a sensor inbox keeping only its newest fix is by design
+    drops["counters"] = sum(v for k, v in counters.items() if k.split(".", 1)[1] in FRAME_DROPS.get(k.split(".")[0], ()))
     return {"end_to_end": summary(lat["end_to_end"]), "stages": {s: summary(lat[s]) for s in STAGES},
             "dropped": drops, "dropped_counters": counters,
             "trace_events": {s: len(ev.get(s, {})) for s in CHAIN},
