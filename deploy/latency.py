@@ -138,6 +138,20 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(rest[11]) + int(rest[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
 
 
+def children(pid: int) -> list[int]:
+    """Live child processes of pid (the sim's render process is one)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, ValueError, IndexError):
+                continue
+    return sorted(out)
+
+
 def peak_rss_mb(pid: int) -> float | None:
     try:
         with open(f"/proc/{pid}/status") as f:
@@ -218,7 +232,9 @@ def run(args, cfg) -> int:
         with Stack(cfg, args.scene, out) as stack:
             hogs = start_load(args.load, limit + 120.0)
             rep["load_pids"] = [p.pid for p in hogs]
-            procs = {**{n: p.pid for n, p in stack.procs.items()}, **{f"hog{i}": p.pid for i, p in enumerate(hogs)}}
+            procs = {n: p.pid for n, p in stack.procs.items()}
+            procs.update({f"{n}.child{i}": c for n, pid in list(procs.items()) for i, c in enumerate(children(pid))})
+            procs.update({f"hog{i}": p.pid for i, p in enumerate(hogs)})
             gps = GpsSpeeds(stack.session, cfg["vehicle"])
             with SimProgress(stack.session, cfg["vehicle"], limit, "realtime") as bar:
                 def observe():
@@ -237,6 +253,7 @@ def run(args, cfg) -> int:
             cpu1 = {n: cpu_seconds(pid) for n, pid in procs.items()}
             rss = {n: peak_rss_mb(pid) for n, pid in procs.items() if not n.startswith("hog")}
             stats = stack.stats(5.0, trace=True)
+            result["services"] = {n: {k: v for k, v in st.items() if k != "trace"} for n, st in stats.items()}
     finally:
         stop_load(hogs)
     cores = {n: None if cpu0[n] is None or cpu1[n] is None else round((cpu1[n] - cpu0[n]) / wall, 3) for n in procs}

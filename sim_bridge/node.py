@@ -32,6 +32,7 @@ from common.messages import (Attitude, CameraInfo, DepthImage, GpsFix, Header, I
 from common.service import Service, StartupError
 from sim_bridge.camera import Camera, stereo_depth
 from sim_bridge.episode import Episode
+from sim_bridge.render_process import RenderProcess
 from sim_bridge.scene import load_scene
 from sim_bridge.vehicle import Vehicle
 from sim_bridge.world import World
@@ -70,8 +71,9 @@ class Sim:
         self.gps_noise_m = float(sc["gps_noise_m"])
         cam = cfg["camera"]
         self.intr = Intrinsics.from_hfov(cam["width"], cam["height"], cam["hfov_deg"])
-        self.camera = Camera(self.intr)
+        self.camera = self._in_process_camera = Camera(self.intr)
         self.world = self.autopilot = None
+        self._mavlink = bool(sc["mavlink"])
         self._load(scene_path, out_dir)
         bus = svc.bus
         self.truth = publishes_truth(cfg)
@@ -114,6 +116,7 @@ class Sim:
         if self.world is not None:
             self.world.close()
         self.world = World(self.scene, seed=sc["seed"])
+        self._camera_for(self.scene, sc["seed"])
         self.vehicle = Vehicle(np.array(self.scene.start.position, float), self.scene.start.yaw_rad, tau=sc["tau_s"])
         self.episode = Episode(self.scene, self.world)
         self._scene_info = encode(scene_info(self.scene, self.svc.bus.vehicle))
@@ -124,6 +127,19 @@ class Sim:
         if self.autopilot is not None:  # a new scene: the autopilot boots afresh at its origin and spawn point
             o = self.scene.origin
             self.autopilot.reboot((o.lat, o.lon, o.alt), self.vehicle.position, self.vehicle.yaw_enu)
+
+    def _camera_for(self, scene, seed: int) -> None:
+        """Real time renders in a process of its own (sim_bridge/render_process.py); lockstep keeps the
+        camera here, where nothing waits on it and replays stay bit-exact."""
+        if self.camera is not self._in_process_camera:
+            self.camera.close()
+        self.camera = self._in_process_camera
+        if not self.svc.clock.lockstep or self._mavlink:
+            self.camera = RenderProcess(scene, seed, self.intr)
+
+    def close(self) -> None:
+        if self.camera is not self._in_process_camera:
+            self.camera.close()
 
     def reset(self, payload: dict) -> None:
         """Launcher reset: a new scene (and output folder) in this process."""
@@ -145,6 +161,7 @@ class Sim:
         hdr = Header(vid, k, stamp, "camera")
         body = Header(vid, k, stamp, "base_link")
         p = self.pubs
+        p["image"].send(Image(header=hdr, data=rgb))  # first: perception's work starts the frame's latency
         if self.truth:
             p["odometry"].send(Odometry(header=Header(vid, k, stamp, "enu"), position_enu=v.position.copy(),
                                         velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
@@ -161,7 +178,6 @@ class Sim:
         i = self.intr
         p["camera_info"].send(CameraInfo(header=hdr, width=i.w, height=i.h, fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy))
         p["clock"].send(Header(vid, k, stamp, "sim"))
-        p["image"].send(Image(header=hdr, data=rgb))
         self._frame_wall = time.perf_counter()
 
     def _stereo(self, depth: np.ndarray) -> np.ndarray:

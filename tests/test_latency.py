@@ -110,7 +110,9 @@ def test_real_short_run_under_load_through_the_cli(tmp_path, capsys):
                                   "vehicle_io", "sim_apply"}
     assert set(rep["end_to_end"]) == {"p50_ms", "p95_ms", "p99_ms", "max_ms", "n"}
     procs = {"router", "sim_bridge", "perception", "control", "vehicle_io"}
-    assert set(rep["cpu_cores"]) == procs | {"total"} and set(rep["rss_mb"]) == procs
+    own = lambda d: {k for k in d if ".child" not in k}  # noqa: E731  (the sim's render process is a child)
+    assert own(rep["cpu_cores"]) == procs | {"total"} and own(rep["rss_mb"]) == procs
+    assert any(k.startswith("sim_bridge.child") and v > 0.05 for k, v in rep["cpu_cores"].items())
     assert all(v > 0 for v in rep["rss_mb"].values())
     assert rep["rate_hz"] == 20.0 and rep["load"] == 1 and "--load 1" in rep["command"]
     assert rep["partial"] and 7.5 < rep["flight_wall_s"] < 12  # the empty scene takes ~20 s: --duration cut it
