@@ -194,7 +194,9 @@ def main(argv=None) -> int:
                    help="mask backend: the oracle BoC rule on sim truth, or the trained network (perception.model_path)")
     b.add_argument("--speed", type=float, default=2.0, help="cruise speed [m/s]")
     b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--jobs", type=int, default=1, help="stacks flying in parallel")
+    # measured on 2 cores, 6 scenes, lockstep, learned: 2 jobs 222 s, 3 jobs 206 s, 4 jobs 207 s (flights wait on each
+    # other within a stack, so a third stack fills the idle CPU; a fourth adds nothing)
+    b.add_argument("--jobs", type=int, default=3, help="stacks flying in parallel (default: %(default)s)")
     b.add_argument("--out", default="out/bench")
     b.add_argument("--report-only", action="store_true", help="rebuild results.json, report.md and plots from the "
                    "runs already in --out (e.g. after an interrupted bench), flying nothing")
