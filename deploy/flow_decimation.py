@@ -22,13 +22,12 @@ from common import config, keys
 from common.camera import Intrinsics
 from common.messages import Attitude, CameraInfo, DecodeError, FlowField, GpsFix, Goal, Mask, decode
 from deploy.launcher import Stack
-from services.control.inputs import flow_per_period, observation
+from services.control.inputs import POLICY_DT_S, flow_per_period, observation
 from services.control.policy import Policy, PolicyConfig
 from sim_bridge.scene import load_scene
 
 TOPICS = {"mask": Mask, "flow": FlowField, "gps": GpsFix, "attitude": Attitude, "camera_info": CameraInfo,
           "goal": Goal}
-POLICY_DT_S = 0.1  # as services.control.node
 
 
 def record(cfg: dict, scene_path: Path, out: Path) -> dict:
@@ -75,12 +74,13 @@ def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
         def obs_for(flow):
             fp, fy = flow_per_period(flow, yaw_rates, POLICY_DT_S, hw)
             return observation(got["mask"][seq], fp, fy, got["gps"][seq], att, goal, origin, last)
-        for k in ks:  # each from the state the full-field policy is in
-            alt = copy.deepcopy(policy).step(obs_for(decimate(got["flow"][seq], k)))
-            ref = copy.deepcopy(policy).step(obs_for(got["flow"][seq]))
+        # each decimated field from the state the full-field policy is in (a copy: seeded CEM included)
+        alts = {k: copy.deepcopy(policy).step(obs_for(decimate(got["flow"][seq], k))) for k in ks}
+        ref = policy.step(obs_for(got["flow"][seq]))
+        for k, alt in alts.items():
             diffs[k].append(np.abs(alt.command - ref.command) / limits)
             modes[k] += alt.mode != ref.mode
-        last = np.asarray(policy.step(obs_for(got["flow"][seq])).command, float)
+        last = np.asarray(ref.command, float)
     out = {}
     for k in ks:
         d = np.max(np.asarray(diffs[k]), axis=1)  # worst axis, as a fraction of that axis's limit

@@ -11,6 +11,10 @@ from common.geometry import geodetic_to_enu, ned_to_enu
 from common.messages import Attitude, FlowField, GpsFix, Goal, Mask
 from services.control.policy import Observation
 
+# The policy works in pixels per POLICY_DT_S whatever the camera rate: flow is rescaled to it and
+# L(Z) v is scaled by it, so Λ, μ and the CEM's tuning mean the same at 10, 20 and 30 Hz.
+POLICY_DT_S = 0.1
+
 
 def flow_factor(flow_hw, camera_hw) -> int | None:
     """k when the flow field is the camera image decimated k times (k = 1: full size), else None."""

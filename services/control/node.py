@@ -15,14 +15,11 @@ from common.camera import Intrinsics
 from common.messages import Attitude, CameraInfo, DepthImage, FlowField, GpsFix, Goal, Header, Mask, VelocityCommand
 from common.service import Service
 from services.control.governor import SpeedGovernor
-from services.control.inputs import flow_factor, flow_per_period, observation
+from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, observation
 from services.control.policy import Policy, PolicyConfig
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
 PENDING_KEEP = 16
-# The policy works in pixels per POLICY_DT_S whatever the camera rate: flow is rescaled to it and
-# L(Z) v is scaled by it, so Λ, μ and the CEM's tuning mean the same at 10, 20 and 30 Hz.
-POLICY_DT_S = 0.1
 
 
 class Control:
