@@ -41,6 +41,21 @@ def client_config(cfg: dict) -> zenoh.Config:
     return c
 
 
+class RouterUnreachable(ConnectionError):
+    """No Zenoh router answered at the configured endpoint within connect_timeout_ms."""
+
+
+def open_session(cfg: dict) -> zenoh.Session:
+    """A client session, or RouterUnreachable with one line saying where it looked and for how long."""
+    try:
+        return zenoh.open(client_config(cfg))
+    except zenoh.ZError as e:
+        zc = cfg["zenoh"]
+        raise RouterUnreachable(f"no Zenoh router at {zc['router']} (waited {int(zc['connect_timeout_ms'])} ms; "
+                                f"start one with `skyservo router --listen {zc['router']}`, or pass --router): "
+                                f"{str(e).split(' at ')[0]}") from None
+
+
 class Publisher:
     """Puts encoded messages; the attachment carries the wall-clock send time, so every subscriber can
     report transport latency (decode included) whatever time base the message stamps use."""
@@ -125,7 +140,7 @@ class Bus:
         self.service = service
         self.counters = counters
         self.lockstep = cfg["timing"]["mode"] == "lockstep"
-        self.session = zenoh.open(client_config(cfg))
+        self.session = open_session(cfg)
         self.wake = threading.Event()
         self._token = None
 

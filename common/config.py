@@ -14,7 +14,9 @@ import yaml
 
 DEFAULTS: dict = {
     "vehicle": "uav1",
-    "zenoh": {"router": "tcp/127.0.0.1:7447", "config_file": None, "connect_timeout_ms": 10000},
+    # connect_timeout_ms: how long opening a session waits for the router; a process that cannot reach
+    # it exits with one line, and its supervisor (stack, compose, systemd) starts it again
+    "zenoh": {"router": "tcp/127.0.0.1:7447", "config_file": None, "connect_timeout_ms": 2000},
     "timing": {"mode": "lockstep", "frame_period_s": 0.1, "stale_s": 0.3},
     "camera": {"width": 320, "height": 240, "hfov_deg": 90.0},
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,

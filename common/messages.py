@@ -193,6 +193,19 @@ class Goal:
     radius_m: float = 3.0
 
 
+def goal_problem(g: Goal) -> str | None:
+    """Why a goal cannot be flown to, or None. Checked by control (a goal from the wire) and goto."""
+    if not -90.0 <= g.lat_deg <= 90.0:
+        return f"latitude {g.lat_deg} is outside -90..90"
+    if not -180.0 <= g.lon_deg <= 180.0:
+        return f"longitude {g.lon_deg} is outside -180..180"
+    if not -500.0 <= g.alt_amsl <= 10000.0:
+        return f"altitude {g.alt_amsl} m AMSL is outside -500..10000"
+    if not 0.0 < g.radius_m <= 1000.0:
+        return f"radius {g.radius_m} m must be in (0, 1000]"
+    return None
+
+
 @dataclass
 class SceneInfo:
     """Simulator ground truth for the oracle: one row per building, [cx, cy, sx, sy, height, yaw_enu_rad]."""

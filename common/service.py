@@ -4,10 +4,11 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import sys
 import time
 
 from common import config, keys
-from common.bus import Bus
+from common.bus import Bus, RouterUnreachable
 from common.clock import Clock
 from common.log import Counters, setup
 from common.messages import Header, SimEvent, Stats, encode
@@ -102,16 +103,33 @@ class Service:
             self.bus.close()
 
 
+def _fail(name: str, what: str, code: int = 1):
+    """One line on stderr and a non-zero exit: what a person or a supervisor needs, no traceback."""
+    print(f"{name}: {what}", file=sys.stderr, flush=True)
+    raise SystemExit(code)
+
+
 def main(name: str, module: str, description: str, make_node, argv=None, extra=None) -> None:
-    """Entry point of every service: parse options, open the bus, build the node, spin its step()."""
-    cfg, args = parse(module, description, argv, extra, section={"sim_bridge": "sim"}.get(name, name))
-    svc = Service(name, cfg)
+    """Entry point of every service: parse options, open the bus, build the node, spin its step().
+
+    Any failure before the loop runs exits within the router's connect timeout: a process that
+    half-started (a session open, a worker thread running) and then hung would look alive to a
+    supervisor and never be restarted."""
+    try:
+        cfg, args = parse(module, description, argv, extra, section={"sim_bridge": "sim"}.get(name, name))
+    except config.ConfigError as e:
+        _fail(name, f"bad config: {e}", 2)
+    try:
+        svc = Service(name, cfg)
+    except RouterUnreachable as e:
+        _fail(name, str(e))
     try:
         node = make_node(svc, args)
-    except StartupError as e:
-        svc.log.error("cannot start: %s", e)
+    except Exception as e:  # noqa: BLE001  (any start-up failure: a bad setting, file, scene or a bug)
+        what = str(e) if isinstance(e, StartupError) else f"{type(e).__name__}: {e}"
+        svc.log.error("cannot start: %s", what)
         svc.bus.close()
-        raise SystemExit(f"{name}: {e}") from None
+        _fail(name, f"cannot start: {what}")
     try:
         svc.spin(node.step, reset=getattr(node, "reset", None))
     finally:

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from common.camera import Intrinsics
-from common.messages import Attitude, CameraInfo, DepthImage, FlowField, GpsFix, Goal, Header, Mask, VelocityCommand
+from common.messages import Attitude, CameraInfo, DepthImage, FlowField, GpsFix, Goal, Header, Mask, VelocityCommand, goal_problem
 from common.service import Service
 from services.control.governor import SpeedGovernor
 from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, observation
@@ -66,6 +66,18 @@ class Control:
             sub.drain()
         self._new_episode()
 
+    def _take_goal(self, gl: Goal) -> None:
+        """Counted either way: `skyservo goto` and the launcher read goal.accepted to know control has it."""
+        bad = goal_problem(gl)
+        if bad:
+            self.svc.counters.reject("goal", bad)
+            return
+        if self.goal is None or (gl.lat_deg, gl.lon_deg, gl.alt_amsl) != (self.goal.lat_deg, self.goal.lon_deg,
+                                                                        self.goal.alt_amsl):
+            self.svc.log.info("goal %.7f %.7f %.1f m AMSL r=%.1f", gl.lat_deg, gl.lon_deg, gl.alt_amsl, gl.radius_m)
+        self.goal = gl
+        self.svc.counters.inc("goal.accepted")
+
     def _poll_inputs(self) -> None:
         clock = self.svc.clock
         t = self.clock_sub.poll()
@@ -85,11 +97,7 @@ class Control:
             self.att = a
             self.yaw_rates.append((a.header.stamp_ns, a.yaw_rate_frd))
         if (gl := self.goal_sub.poll()) is not None:
-            if self.goal is None or (gl.lat_deg, gl.lon_deg, gl.alt_amsl) != (self.goal.lat_deg, self.goal.lon_deg,
-                                                                            self.goal.alt_amsl):
-                self.svc.log.info("goal %.7f %.7f %.1f m AMSL r=%.1f", gl.lat_deg, gl.lon_deg, gl.alt_amsl,
-                                  gl.radius_m)
-            self.goal = gl
+            self._take_goal(gl)
         if (ci := self.info_sub.poll()) is not None:
             self.info = ci
             intr = Intrinsics(ci.width, ci.height, ci.fx, ci.fy, ci.cx, ci.cy)
