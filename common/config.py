@@ -3,12 +3,16 @@
 Environment: SKYSERVO_CONFIG (YAML path), SKYSERVO_VEHICLE, SKYSERVO_ROUTER (Zenoh endpoint),
 SKYSERVO_TIMING (lockstep | realtime), ZENOH_CONFIG (a Zenoh JSON5 file used instead of the
 built-in client settings), and any leaf as SKYSERVO__<section>__<key>=<yaml value>.
+YAML is read as YAML 1.2 (Yaml12Loader: `1e-3` is a number, `yes` a string). Every error is a
+ConfigError whose message starts with the file, variable or --set at fault.
 """
 from __future__ import annotations
 
 import argparse
 import copy
+import math
 import os
+import re
 
 import yaml
 
@@ -73,58 +77,197 @@ ENV_SHORTCUTS = {
 
 
 class ConfigError(ValueError):
-    pass
+    """A config file, environment variable or --set the processes cannot run with; the message names it."""
 
 
-def _merge(base: dict, over: dict, where: str = "") -> None:
+# ---------------------------------------------------------------- YAML 1.2 scalars
+
+_CORE = ("tag:yaml.org,2002:bool", "tag:yaml.org,2002:int", "tag:yaml.org,2002:float",
+         "tag:yaml.org,2002:timestamp", "tag:yaml.org,2002:value")
+
+
+class Yaml12Loader(yaml.SafeLoader):
+    """yaml.SafeLoader with the YAML 1.2 core schema's plain scalars instead of YAML 1.1's.
+
+    PyYAML resolves YAML 1.1, where `1e1` and `1E-3` are strings and `yes`, `on`, `010` (octal),
+    `1:20` (sexagesimal) and `2001-12-14` (a date) are not what most people mean. Here, as in
+    YAML 1.2 (and JSON): a number is `[-+]?(.digits|digits[.digits])([eE][-+]?digits)?`, `.inf`,
+    `.nan`, `0o17` or `0x1F`; a boolean is true or false; everything else is a string. Config
+    files, --set values and scene files all read through this one class.
+    """
+
+    yaml_implicit_resolvers = {ch: [(tag, rx) for tag, rx in rs if tag not in _CORE]
+                               for ch, rs in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+
+    def _int12(self, node):
+        v = self.construct_scalar(node)
+        try:
+            if v[:2] in ("0o", "0x"):
+                return int(v[2:], 8 if v[1] == "o" else 16)
+            return int(v, 10)
+        except ValueError:
+            raise yaml.constructor.ConstructorError(None, None, f"not an integer: {v!r}", node.start_mark) from None
+
+    def _float12(self, node):
+        v = self.construct_scalar(node)
+        low = v.lower()
+        if low.lstrip("+-") == ".inf":
+            return -math.inf if low.startswith("-") else math.inf
+        if low == ".nan":
+            return math.nan
+        try:
+            return float(v)
+        except ValueError:
+            raise yaml.constructor.ConstructorError(None, None, f"not a number: {v!r}", node.start_mark) from None
+
+
+Yaml12Loader.add_implicit_resolver("tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
+                                   list("tTfF"))
+Yaml12Loader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$"),
+                                   list("-+0123456789"))  # before float: `10` is an int
+Yaml12Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
+               r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"),
+    list("-+0123456789."))
+Yaml12Loader.add_constructor("tag:yaml.org,2002:int", Yaml12Loader._int12)
+Yaml12Loader.add_constructor("tag:yaml.org,2002:float", Yaml12Loader._float12)
+
+
+def yaml_load(text: str):
+    """Parse YAML text with the YAML 1.2 core schema (Yaml12Loader); raises yaml.YAMLError."""
+    return yaml.load(text, Loader=Yaml12Loader)  # noqa: S506  (a SafeLoader subclass)
+
+
+def yaml_problem(e: yaml.YAMLError) -> str:
+    """A YAML error on one line: 'line L, column C: problem'."""
+    mark = getattr(e, "problem_mark", None)
+    problem = getattr(e, "problem", None) or str(e)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return " ".join(f"{where}{problem}".split())
+
+
+# ---------------------------------------------------------------- layering
+
+# settings with a fixed set of values, checked wherever the value comes from
+CHOICES = {"timing.mode": ("lockstep", "realtime")}
+
+
+def _check_leaf(path: str, default, value, source: str):
+    """The value for a leaf, or ConfigError naming the source and the setting. Numbers and booleans
+    must keep their type (a typo such as `watchdog_s: 0,5` is a string); strings and open
+    settings (default None) are checked by the service that reads them."""
+    def bad(expected: str):
+        return ConfigError(f"{source}: {path} expects {expected}, got {value!r}")
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise bad("true or false")
+    elif isinstance(default, (int, float)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad("an integer" if isinstance(default, int) else "a number")
+        if not math.isfinite(value):
+            raise bad("a finite number")
+        if isinstance(default, int) and not float(value).is_integer():
+            raise bad("an integer")
+        value = int(value) if isinstance(default, int) else value
+    if path in CHOICES and value not in CHOICES[path]:
+        raise bad(" or ".join(CHOICES[path]))
+    return value
+
+
+def _merge(base: dict, over: dict, source: str, where: str = "") -> None:
     for k, v in over.items():
         path = f"{where}{k}"
         if k not in base:
-            raise ConfigError(f"unknown config key {path!r}")
+            known = ", ".join(sorted(base)) or "none"
+            raise ConfigError(f"{source}: unknown config key {path!r} (known {'in ' + where[:-1] if where else 'sections'}"
+                              f": {known})")
         if isinstance(base[k], dict):
             if not isinstance(v, dict):
-                raise ConfigError(f"config key {path!r} must be a mapping")
+                raise ConfigError(f"{source}: config key {path!r} must be a mapping, got {v!r}")
             if base[k] == {} or k == "policy":  # open mapping: its owner validates the keys
                 base[k].update(v)
             else:
-                _merge(base[k], v, path + ".")
+                _merge(base[k], v, source, path + ".")
+        elif isinstance(v, dict):
+            raise ConfigError(f"{source}: config key {path!r} is a single setting, not a section")
         else:
-            base[k] = v
+            base[k] = _check_leaf(path, DEFAULTS_LEAF.get(path, base[k]), v, source)
 
 
-def _set_path(cfg: dict, path: tuple[str, ...], value) -> None:
+def _set_path(cfg: dict, path: tuple[str, ...], value, source: str) -> None:
     node = {}
     leaf = node
     for p in path[:-1]:
         leaf[p] = {}
         leaf = leaf[p]
     leaf[path[-1]] = value
-    _merge(cfg, node)
+    _merge(cfg, node, source)
+
+
+def _leaves(d: dict, where: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and v and k != "policy":
+            out.update(_leaves(v, f"{where}{k}."))
+        else:
+            out[f"{where}{k}"] = v
+    return out
+
+
+DEFAULTS_LEAF = _leaves(DEFAULTS)  # dotted path -> built-in default, for the type of each setting
+
+
+def _value(raw: str, path: tuple[str, ...], source: str):
+    """A value given as text (--set, environment): YAML 1.2, except that a string setting given a
+    number keeps the text as it is (`--set vehicle=007` is the id '007', not the number 7)."""
+    try:
+        value = yaml_load(raw)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{source}: not a YAML value ({yaml_problem(e)})") from None
+    if isinstance(DEFAULTS_LEAF.get(".".join(path)), str) and isinstance(value, (int, float)) \
+            and not isinstance(value, bool):
+        return raw
+    return value
 
 
 def load(path: str | None = None, overrides: list[str] | None = None, env=None) -> dict:
+    """Defaults <- file <- environment <- overrides; ConfigError names the file, variable or --set at fault."""
     env = os.environ if env is None else env
     cfg = copy.deepcopy(DEFAULTS)
-    path = path or env.get("SKYSERVO_CONFIG")
+    if not path and env.get("SKYSERVO_CONFIG"):
+        path, source = env["SKYSERVO_CONFIG"], f"config file {env['SKYSERVO_CONFIG']} (SKYSERVO_CONFIG)"
+    else:
+        source = f"config file {path}"
     if path:
-        with open(path) as f:
-            data = yaml.safe_load(f) or {}
+        try:
+            with open(path, encoding="utf-8") as f:
+                data = yaml_load(f) or {}
+        except OSError as e:
+            raise ConfigError(f"{source}: cannot read it ({e.strerror or e})") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{source}: not a UTF-8 text file") from None
+        except yaml.YAMLError as e:
+            raise ConfigError(f"{source}: not valid YAML ({yaml_problem(e)})") from None
         if not isinstance(data, dict):
-            raise ConfigError(f"{path}: top level must be a mapping")
-        _merge(cfg, data)
+            raise ConfigError(f"{source}: top level must be a mapping of sections, got {type(data).__name__}")
+        _merge(cfg, data, source)
     for name, dest in ENV_SHORTCUTS.items():
         if env.get(name):
-            _set_path(cfg, dest, env[name])
+            _set_path(cfg, dest, env[name], f"environment {name}={env[name]}")
     for name, value in env.items():
         if name.startswith("SKYSERVO__"):
-            _set_path(cfg, tuple(p.lower() for p in name[len("SKYSERVO__"):].split("__")), yaml.safe_load(value))
+            dest = tuple(p.lower() for p in name[len("SKYSERVO__"):].split("__"))
+            where = f"environment {name}={value}"
+            _set_path(cfg, dest, _value(value, dest, where), where)
     for item in overrides or []:
         if "=" not in item:
-            raise ConfigError(f"--set expects section.key=value, got {item!r}")
+            raise ConfigError(f"--set {item}: expected SECTION.KEY=VALUE, e.g. --set vehicle_io.watchdog_s=0.5")
         k, v = item.split("=", 1)
-        _set_path(cfg, tuple(k.split(".")), yaml.safe_load(v))
-    if cfg["timing"]["mode"] not in ("lockstep", "realtime"):
-        raise ConfigError(f"timing.mode must be lockstep or realtime, got {cfg['timing']['mode']!r}")
+        dest = tuple(k.split("."))
+        if not all(dest):
+            raise ConfigError(f"--set {item}: {k!r} is not a setting name (SECTION.KEY)")
+        _set_path(cfg, dest, _value(v, dest, f"--set {item}"), f"--set {item}")
     return cfg
 
 
