@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pybullet as p
+from sim_bridge.pybullet_quiet import p
 
 from common.camera import Intrinsics
 

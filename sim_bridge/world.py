@@ -24,7 +24,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pybullet as p
+from sim_bridge.pybullet_quiet import p
 
 from .scene import TEXTURES, Scene
 
