@@ -9,6 +9,7 @@ Wire into the main CLI with:
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -23,14 +24,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               "--min-width m wide from start to goal?).")
     sub = p.add_subparsers(dest="scenes_cmd", required=True)
     g = sub.add_parser("generate", help="write N random scenes (each checked solvable) to DIR")
-    g.add_argument("--n", type=int, required=True, help="number of scenes")
-    g.add_argument("--seed", type=int, default=0, help="the same seed gives the same scenes")
-    g.add_argument("--out", required=True, help="output folder (created); files gen_<seed>_<k>.yaml")
-    g.add_argument("--kind", choices=("mixed", "campus", "urban"), default="mixed")
+    g.add_argument("--n", type=int, required=True, help="number of scenes (required)")
+    g.add_argument("--seed", type=int, default=0, help="the same seed gives the same scenes (default: %(default)s)")
+    g.add_argument("--out", required=True, help="output folder (created; required); files gen_<seed>_<k>.yaml")
+    g.add_argument("--kind", choices=("mixed", "campus", "urban"), default="mixed",
+                   help="campus: 1-4 tall buildings; urban: 6-15 blocks of 20-80 m; mixed: either, by scene "
+                   "(default: %(default)s)")
     c = sub.add_parser("check", help="check scene files (or folders of them) are solvable; exit 1 if any is not")
     c.add_argument("paths", nargs="+", metavar="PATH", help="scene file (.yaml/.yml/.json) or folder of them")
-    c.add_argument("--min-width", type=float, default=10.0, help="corridor width in m (default 10)")
-    c.add_argument("--cell", type=float, default=1.0, help="grid cell in m (default 1)")
+    c.add_argument("--min-width", type=float, default=10.0, help="corridor width in m (default: %(default)s)")
+    c.add_argument("--cell", type=float, default=1.0, help="grid cell in m (default: %(default)s)")
     return p
 
 
@@ -63,6 +66,10 @@ def _generate(args) -> int:
 
 def _check(args) -> int:
     from sim_bridge.solvable import check_path
+    for name, v in (("--min-width", args.min_width), ("--cell", args.cell)):
+        if not (math.isfinite(v) and v > 0):
+            print(f"scenes check: {name} must be a positive number of metres, got {v:g}", file=sys.stderr)
+            return 2
     files = scene_files(args.paths)
     if not files:
         print("scenes check: no scene files found", file=sys.stderr)

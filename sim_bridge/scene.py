@@ -1,6 +1,6 @@
 """Scene files: box high-rises, a start pose and a GPS goal, in local ENU metres.
 
-Format (YAML via yaml.safe_load for .yaml/.yml, so JSON syntax loads too; .json via json):
+Format (YAML 1.2 for .yaml/.yml, so JSON syntax loads too and `1e1` is a number; .json via json):
 
     name: str                       required
     description: str                optional; say where the free path is
@@ -14,6 +14,10 @@ Format (YAML via yaml.safe_load for .yaml/.yml, so JSON syntax loads too; .json 
 x east, y north, z up; yaw in degrees counter-clockwise from +x. A building stands on the
 ground (z = 0 .. height), sx along its own x axis (before yaw). Vectors are stored as
 tuples of floats so that the dataclasses stay frozen and hashable: use np.asarray.
+
+Magnitudes are bounded (MAX_COORD_M, MAX_GOAL_DISTANCE_M, MAX_TIME_LIMIT_S, MAX_BUILDINGS): the
+loader refuses an absurd scene with the field named instead of letting the sim or the
+solvability check try to allocate for it.
 """
 from __future__ import annotations
 
@@ -26,16 +30,34 @@ from typing import Any
 import numpy as np
 import yaml
 
+from common.config import yaml_load, yaml_problem
 from common.geometry import box_signed_distance
+from common.messages import Goal as GoalMessage, goal_problem
 
 # Procedural facade styles the world knows how to draw (see world.py).
 TEXTURES = ("office", "glass", "brick", "concrete")
 # Start must be this far from every building and above the ground (vehicle radius + margin).
 START_CLEARANCE_M = 0.5
+# Magnitude limits. A scene is a few city blocks flown in minutes; far beyond that a value is a typo
+# (1e12 for 1e2), and the solvability grid and the world would be sized for it (a goal 1e12 m away
+# once asked for a 7 TiB grid). Generous: the public scenes span ~200 m and fly in ~3 min.
+MAX_COORD_M = 10_000.0          # |x|, |y|, |z| of every position and building centre, every building size
+MAX_GOAL_DISTANCE_M = 10_000.0  # start -> goal, straight line
+MAX_TIME_LIMIT_S = 86_400.0     # one day of simulated flight
+MAX_BUILDINGS = 10_000          # the world builds one body per building
+MAX_YAW_DEG = 3600.0            # ten turns either way: any heading, and still an exact angle in float
+# The local ENU frame is a flat tangent plane (common.geometry): a metre east is 1/cos(lat) as many
+# degrees, so near a pole a goal a few metres away lands degrees of longitude off.
+MAX_ABS_LAT_DEG = 85.0
 
 
 class SceneError(ValueError):
-    """A scene file is missing, unparsable or invalid; the message names the file or field."""
+    """A scene file is missing, unparsable or invalid. str(e) is 'SOURCE: DETAIL' (the file, then the
+    field and what was expected); e.source and e.detail hold the two parts (source may be None)."""
+
+    def __init__(self, detail: str, source: str | None = None):
+        self.detail, self.source = detail, source
+        super().__init__(f"{source}: {detail}" if source else detail)
 
 
 @dataclass(frozen=True)
@@ -113,16 +135,18 @@ class Scene:
 
 # ---------------------------------------------------------------- validation helpers
 
-def _number(v: Any, where: str) -> float:
+def _number(v: Any, where: str, limit: float | None = None) -> float:
     # bool is an int subclass: "yaw_deg: true" is a typo, not 1.
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise SceneError(f"{where}: expected a number, got {v!r}")
     if not math.isfinite(v):
         raise SceneError(f"{where}: expected a finite number, got {v!r}")
+    if limit is not None and abs(v) > limit:
+        raise SceneError(f"{where}: expected a number within +-{limit:g}, got {v!r}")
     return float(v)
 
 
-def _vector(v: Any, n: int, where: str, positive: bool = False) -> tuple[float, ...]:
+def _vector(v: Any, n: int, where: str, positive: bool = False, limit: float = MAX_COORD_M) -> tuple[float, ...]:
     what = f"{n} positive numbers" if positive else f"{n} finite numbers"
     ok = isinstance(v, (list, tuple)) and len(v) == n
     ok = ok and all(not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) for x in v)
@@ -130,6 +154,8 @@ def _vector(v: Any, n: int, where: str, positive: bool = False) -> tuple[float, 
         ok = all(x > 0 for x in v)
     if not ok:
         raise SceneError(f"{where}: expected {what}, got {v!r}")
+    if any(abs(x) > limit for x in v):
+        raise SceneError(f"{where}: expected every value within +-{limit:g} m, got {v!r}")
     return tuple(float(x) for x in v)
 
 
@@ -166,7 +192,7 @@ def _building(d: Any, where: str) -> Building:
     return Building(
         center=_vector(d["center"], 2, f"{where}.center"),
         size=_vector(d["size"], 3, f"{where}.size", positive=True),
-        yaw_deg=_number(d.get("yaw_deg", 0.0), f"{where}.yaw_deg"),
+        yaw_deg=_number(d.get("yaw_deg", 0.0), f"{where}.yaw_deg", MAX_YAW_DEG),
         color=color,
         texture=texture,
     )
@@ -180,7 +206,7 @@ def scene_from_dict(d: Any, source: str = "<dict>") -> Scene:
     try:
         return _scene_from_dict(d)
     except SceneError as e:
-        raise SceneError(f"{source}: {e}") from None
+        raise SceneError(e.detail, source) from None
 
 
 def _scene_from_dict(d: Any) -> Scene:
@@ -204,29 +230,41 @@ def _scene_from_dict(d: Any) -> Scene:
         lon=_number(o.get("lon", dflt.lon), "origin.lon"),
         alt=_number(o.get("alt", dflt.alt), "origin.alt"),
     )
-    if not -90.0 <= origin.lat <= 90.0:
-        raise SceneError(f"origin.lat: expected -90..90, got {origin.lat}")
+    if not -MAX_ABS_LAT_DEG <= origin.lat <= MAX_ABS_LAT_DEG:
+        raise SceneError(f"origin.lat: expected -{MAX_ABS_LAT_DEG:g}..{MAX_ABS_LAT_DEG:g}, got {origin.lat}")
     if not -180.0 <= origin.lon <= 180.0:
         raise SceneError(f"origin.lon: expected -180..180, got {origin.lon}")
 
     s = _mapping(d["start"], "start", {"position", "yaw_deg"}, {"position"})
-    start = Start(_vector(s["position"], 3, "start.position"), _number(s.get("yaw_deg", 0.0), "start.yaw_deg"))
+    start = Start(_vector(s["position"], 3, "start.position"), _number(s.get("yaw_deg", 0.0), "start.yaw_deg",
+                                                                        MAX_YAW_DEG))
     g = _mapping(d["goal"], "goal", {"position", "radius"}, {"position"})
     goal = Goal(_vector(g["position"], 3, "goal.position"), _number(g.get("radius", 3.0), "goal.radius"))
     if goal.radius <= 0:
         raise SceneError(f"goal.radius: expected a positive number, got {goal.radius}")
     if goal.position[2] < 0:
         raise SceneError(f"goal.position: z must be >= 0 (above the ground), got {goal.position[2]}")
+    dist = math.dist(start.position, goal.position)
+    if dist > MAX_GOAL_DISTANCE_M:
+        raise SceneError(f"goal.position: {dist:.0f} m from start.position; at most {MAX_GOAL_DISTANCE_M:g} m")
+    # what control will be sent: its own check, so a scene never carries a goal control refuses
+    bad = goal_problem(GoalMessage(lat_deg=origin.lat, lon_deg=origin.lon, alt_amsl=origin.alt + goal.position[2],
+                                   radius_m=goal.radius))
+    if bad:
+        raise SceneError(f"goal: control would refuse it: {bad} (origin.alt + goal.position z, goal.radius)")
 
     time_limit = _number(d.get("time_limit_s", 150.0), "time_limit_s")
-    if time_limit <= 0:
-        raise SceneError(f"time_limit_s: expected a positive number, got {time_limit}")
+    if not 0 < time_limit <= MAX_TIME_LIMIT_S:
+        raise SceneError(f"time_limit_s: expected a positive number up to {MAX_TIME_LIMIT_S:g} s (a day), "
+                         f"got {time_limit:g}")
 
     raw = d.get("buildings", [])
     if raw is None:
         raw = []
     if not isinstance(raw, list):
         raise SceneError(f"buildings: expected a list, got {raw!r}")
+    if len(raw) > MAX_BUILDINGS:
+        raise SceneError(f"buildings: at most {MAX_BUILDINGS}, got {len(raw)}")
     buildings = tuple(_building(b, f"buildings[{i}]") for i, b in enumerate(raw))
 
     if start.position[2] < START_CLEARANCE_M:
@@ -246,18 +284,20 @@ def load_scene(path: str | Path) -> Scene:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
-        raise SceneError(f"{path}: cannot read scene file ({e.strerror or e})") from None
+        raise SceneError(f"cannot read scene file ({e.strerror or e})", str(path)) from None
     except UnicodeDecodeError:
-        raise SceneError(f"{path}: not a UTF-8 text file") from None
+        raise SceneError("not a UTF-8 text file", str(path)) from None
     try:
         if path.suffix.lower() == ".json":
             d = json.loads(text)
         elif path.suffix.lower() in (".yaml", ".yml"):
-            d = yaml.safe_load(text)
+            d = yaml_load(text)
         else:
-            raise SceneError(f"{path}: unknown scene file type {path.suffix!r} (use .yaml, .yml or .json)")
-    except (json.JSONDecodeError, yaml.YAMLError) as e:
-        raise SceneError(f"{path}: cannot parse scene file: {e}") from None
+            raise SceneError(f"unknown scene file type {path.suffix!r} (use .yaml, .yml or .json)", str(path))
+    except json.JSONDecodeError as e:
+        raise SceneError(f"cannot parse scene file: {e}", str(path)) from None
+    except yaml.YAMLError as e:
+        raise SceneError(f"cannot parse scene file: {yaml_problem(e)}", str(path)) from None
     return scene_from_dict(d, source=str(path))
 
 

@@ -24,6 +24,9 @@ import numpy as np
 from sim_bridge.scene import Scene, SceneError, load_scene
 
 MARGIN_M = 60.0  # free space around the scene's bounding box the planner may use
+# The wavefront keeps ~130 bytes per cell (distances, and per line family cell indices, offsets and
+# segment ids): 4e6 cells (2 km x 2 km at 1 m) is ~0.5 GB. A larger scene needs a coarser --cell.
+MAX_GRID_CELLS = 4_000_000
 _SQRT2 = math.sqrt(2.0)
 
 
@@ -47,16 +50,20 @@ def _footprint_distance(b, xs: np.ndarray, ys: np.ndarray, z: float) -> np.ndarr
     return out + inside
 
 
-def occupancy(scene: Scene, min_width_m: float = 10.0, cell_m: float = 1.0):
-    """(blocked bool (ny, nx), x0, y0, z_flight): cell (i, j) centre is (x0 + j*cell, y0 + i*cell)."""
+def _grid(scene: Scene, cell_m: float) -> tuple[np.ndarray, int, int]:
+    """(lower corner x, y; nx; ny) of the planner's grid over the scene."""
     pts = [scene.start.position[:2], scene.goal.position[:2]]
     for b in scene.buildings:
         pts.extend(b.corners_xy())
     pts = np.asarray(pts, dtype=np.float64)
     lo = pts.min(axis=0) - MARGIN_M
     hi = pts.max(axis=0) + MARGIN_M
-    nx = int(math.ceil((hi[0] - lo[0]) / cell_m)) + 1
-    ny = int(math.ceil((hi[1] - lo[1]) / cell_m)) + 1
+    return lo, int(math.ceil((hi[0] - lo[0]) / cell_m)) + 1, int(math.ceil((hi[1] - lo[1]) / cell_m)) + 1
+
+
+def occupancy(scene: Scene, min_width_m: float = 10.0, cell_m: float = 1.0):
+    """(blocked bool (ny, nx), x0, y0, z_flight): cell (i, j) centre is (x0 + j*cell, y0 + i*cell)."""
+    lo, nx, ny = _grid(scene, cell_m)
     xs = lo[0] + cell_m * np.arange(nx)
     ys = lo[1] + cell_m * np.arange(ny)
     z = min(scene.start.position[2], scene.goal.position[2])
@@ -230,6 +237,11 @@ def check_scene(scene: Scene, min_width_m: float = 10.0, cell_m: float = 1.0) ->
     """ok iff a corridor at least min_width_m wide joins start and goal (within its radius) at flight altitude."""
     if min_width_m <= 0 or cell_m <= 0:
         raise ValueError("min_width_m and cell_m must be positive")
+    _, nx, ny = _grid(scene, cell_m)
+    if nx * ny > MAX_GRID_CELLS:
+        return CheckResult(False, f"the planner's grid would be {nx} x {ny} cells of {cell_m:g} m, more than "
+                                  f"{MAX_GRID_CELLS:.0e}; check with a larger --cell (at least "
+                                  f"{math.ceil(10 * cell_m * math.sqrt(nx * ny / MAX_GRID_CELLS)) / 10:g} m)")
     r = min_width_m / 2.0
     sx, sy, sz = scene.start.position
     gx, gy, gz = scene.goal.position
@@ -273,11 +285,12 @@ def check_scene(scene: Scene, min_width_m: float = 10.0, cell_m: float = 1.0) ->
 
 
 def check_path(path: str | Path, min_width_m: float = 10.0, cell_m: float = 1.0) -> CheckResult:
-    """Load a scene file and check it; a file that does not load is not ok, with the loader's message."""
+    """Load a scene file and check it; a file that does not load is not ok, with the loader's message
+    (without the file name, which the caller has)."""
     try:
         scene = load_scene(path)
     except SceneError as e:
-        return CheckResult(False, str(e))
+        return CheckResult(False, e.detail)  # the field and what was expected; the caller names the file
     return check_scene(scene, min_width_m, cell_m)
 
 
