@@ -10,10 +10,12 @@ from __future__ import annotations
 import copy
 import json
 import queue
+import signal
 import statistics
+import sys
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from pathlib import Path
 
 from tqdm import tqdm
@@ -39,11 +41,73 @@ def run_config(base: dict, method: str, perception: str, speed: float, seed: int
     return cfg
 
 
-def fly_one(stack: Stack, scene_path: Path, keep_frames: bool) -> tuple[dict, list]:
-    """One episode on a stack that has been reset to this scene."""
+class Abandoned(Exception):
+    """The bench was told to stop (SIGINT / SIGTERM): the run under way is given up, not judged."""
+
+
+class _Guarded:
+    """A stack's Zenoh session that refuses new queries once the bench stops, so a stack waiting for
+    liveliness tokens or for its services' resets gives up within a second instead of its timeout."""
+
+    def __init__(self, session, stop: threading.Event):
+        self._session, self._stop = session, stop
+
+    def _check(self) -> None:
+        if self._stop.is_set():
+            raise Abandoned("bench stopping")
+
+    def get(self, *a, **kw):
+        self._check()
+        return self._session.get(*a, **kw)
+
+    def liveliness(self):
+        self._check()
+        return self._session.liveliness()
+
+    def __getattr__(self, name):
+        return getattr(self._session, name)
+
+
+class BenchStack(Stack):
+    """A Stack that starts no new process and no new query once `stop` is set; stop() still stops all."""
+
+    def __init__(self, *a, stop: threading.Event, **kw):
+        self._stop_event = stop
+        self._guarded = None
+        super().__init__(*a, **kw)
+
+    @property
+    def session(self):
+        return self._guarded
+
+    @session.setter
+    def session(self, s) -> None:
+        self._guarded = None if s is None else _Guarded(s, self._stop_event)
+
+    def _spawn(self, *a, **kw):
+        if self._stop_event.is_set():  # neither a first start nor a supervisor's restart
+            raise Abandoned("bench stopping")
+        return super()._spawn(*a, **kw)
+
+    def kill_all(self) -> None:
+        """SIGKILL every child now (a second signal: do not wait for anyone); stop() then reaps them."""
+        for p in list(self.procs.values()):
+            if p.poll() is None:
+                p.kill()
+
+
+def fly_one(stack: Stack, scene_path: Path, keep_frames: bool, stop: threading.Event | None = None) -> tuple[dict, list]:
+    """One episode on a stack that has been reset to this scene; raises Abandoned once `stop` is set."""
     rec = FrameRecorder(stack.session, stack.cfg["vehicle"], every=5) if keep_frames else None
+
+    def observer() -> None:
+        if stop is not None and stop.is_set():
+            raise Abandoned("bench stopping")
+        if rec:
+            rec.poll()
+
     try:
-        result = stack.fly(load_scene(scene_path), on_done_timeout_s=1800, observer=rec.poll if rec else None)
+        result = stack.fly(load_scene(scene_path), on_done_timeout_s=1800, observer=observer)
     finally:
         if rec:
             rec.poll()
@@ -72,12 +136,23 @@ def suite_of(scene_name: str) -> str:
     return prefix if prefix in SUITES else "other"
 
 
-def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict) -> str:
-    scenes = sorted({r["scene"] for r in runs})
+def interrupted_md(intr: dict) -> list[str]:
+    """The report's note on a bench stopped by a signal: what is missing and why."""
+    def names(rs):
+        return ", ".join(f"{r['scene']}/{r['method']}" for r in rs) or "none"
+    missing = len(intr["abandoned"]) + len(intr["not_started"])
+    return [f"**Interrupted by {intr['signal']}**: {intr['finished']} of {intr['planned']} runs finished, "
+            f"{missing} missing (abandoned in flight, not judged: {names(intr['abandoned'])}; "
+            f"not started: {names(intr['not_started'])}). The tables below hold the finished runs only.", ""]
+
+
+def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict, interrupted: dict | None = None) -> str:
+    scenes = sorted({r["scene"] for r in runs} | ({r["scene"] for r in interrupted["abandoned"] + interrupted["not_started"]}
+                                                  if interrupted else set()))
     suites = sorted({suite_of(s) for s in scenes})
     by = {(r["scene"], r["method"]): r for r in runs}
     vehicle = f"vehicle `{cfg.get('vehicle', 'sim')}` ({cfg.get('timing', 'lockstep')}), "
-    lines = ["# Benchmark", "", f"Perception `{cfg['perception']}`, {vehicle}cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
+    lines = ["# Benchmark", "", *(interrupted_md(interrupted) if interrupted else []), f"Perception `{cfg['perception']}`, {vehicle}cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
              f"{len(scenes)} scenes x {len(methods)} methods, wall {cfg['wall_time_s']:.0f} s with {cfg['jobs']} jobs "
              f"(flights alone would take {cfg['flight_wall_time_sum_s']:.0f} s one after another: "
              f"x{cfg['parallel_speedup']}).",
@@ -96,7 +171,9 @@ def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict) ->
         cells = []
         for m in methods:
             r = by.get((s, m))
-            if r is None:
+            if r is None and interrupted and any((a["scene"], a["method"]) == (s, m) for a in interrupted["abandoned"]):
+                cells.append("abandoned")
+            elif r is None:
                 cells.append("not run")
             elif not r["success"]:
                 cells.append("x (collision)" if r["collided"] else "x")
@@ -137,16 +214,18 @@ def plot_scene(scene, trajs: dict, runs: dict, frames: list, path: Path) -> None
 
 
 def write_outputs(out: Path, scenes: list[Path], methods: list[str], runs: list[dict], frames: dict,
-                  cfg: dict) -> dict:
-    """results.json, report.md and plots/ from the runs; returns the summary."""
+                  cfg: dict, interrupted: dict | None = None) -> dict:
+    """results.json, report.md and plots/ from the runs; returns the summary. `interrupted` (a bench
+    stopped by a signal) adds its own key to results.json and a note on top of report.md."""
     names = {p: load_scene(p).name for p in scenes}
     runs.sort(key=lambda r: (r["scene"], methods.index(r["method"])))
     summary = summarise(runs, methods)
     serial = sum(r["wall_time_s"] or 0.0 for r in runs)  # flight wall time as if run one after another
     wall = cfg.get("wall_time_s")
     cfg.update(flight_wall_time_sum_s=round(serial, 1), parallel_speedup=round(serial / wall, 2) if wall else None)
-    (out / "results.json").write_text(json.dumps({"runs": runs, "summary": summary, "config": cfg}, indent=2))
-    (out / "report.md").write_text(report_md(runs, methods, summary, cfg))
+    doc = {"runs": runs, "summary": summary, "config": cfg} | ({"interrupted": interrupted} if interrupted else {})
+    (out / "results.json").write_text(json.dumps(doc, indent=2))
+    (out / "report.md").write_text(report_md(runs, methods, summary, cfg, interrupted))
     (out / "plots").mkdir(exist_ok=True)
     for p in scenes:
         n = names[p]
@@ -169,51 +248,115 @@ def report_from_disk(out: Path, scenes: list[Path], methods: list[str], cfg: dic
     return write_outputs(out, scenes, methods, runs, {}, cfg)
 
 
+SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
 def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception: str, speed: float, seed: int,
               jobs: int, out: Path, vehicle: str = "sim") -> dict:
+    """Fly every (scene, method) pair on `jobs` stacks.
+
+    SIGINT / SIGTERM (when called from the main thread): the workers abandon the flight under way
+    (marked abandoned, not a failure), start nothing new and stop their stacks; results.json,
+    report.md and plots/ are written for the runs that finished, marked interrupted, and the bench
+    raises SystemExit(130 / 143). A second signal SIGKILLs every child at once."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "plots").mkdir(exist_ok=True)
     names = {p: load_scene(p).name for p in scenes}
     if len(set(names.values())) != len(names):
         raise ValueError("scene names must be unique across the suite")
     tasks = [(p, m) for p in scenes for m in methods]
-    runs, frames, lock = [], {}, threading.Lock()
-    t0 = time.monotonic()
-    bar = tqdm(total=len(tasks), unit="run", desc="bench")
+    runs, frames, abandoned, lock = [], {}, [], threading.Lock()
+    stop, stacks, signals = threading.Event(), [], []
 
-    todo: queue.Queue = queue.Queue()
-    for t in tasks:
-        todo.put(t)
+    def on_signal(signum, _frame) -> None:
+        signals.append(signum)
+        if len(signals) == 1:
+            stop.set()
+            print(f"\nbench: {signal.Signals(signum).name}, stopping (abandoning flights under way; again to kill "
+                  f"at once)", file=sys.stderr, flush=True)
+        else:
+            print("bench: killing every child now", file=sys.stderr, flush=True)
+            for st in list(stacks):
+                st.kill_all()
 
-    def worker(j: int) -> None:
-        """One stack per job, started once; every run is a reset of it (scene, output folder, method)."""
-        first_method = tasks[0][1]
-        stack = Stack(with_vehicle(run_config(base_cfg, first_method, perception, speed, seed, j), vehicle), scenes[0],
-                      out / "_stacks" / f"job{j}").start()
-        try:
-            while True:
-                try:
-                    p, m = todo.get_nowait()
-                except queue.Empty:
-                    return
-                stack.reset(p, out / m / names[p], policy={"method": m, "cruise_speed": speed})
-                result, pairs = fly_one(stack, p, keep_frames=(m == "fsvs"))
-                with lock:
-                    runs.append({k: result.get(k) for k in RUN_KEYS} | {"scene": names[p], "method": m})
-                    if pairs:
-                        frames[names[p]] = pairs
-                    bar.update(1)
-                    bar.set_postfix_str(f"success {sum(r['success'] for r in runs)}/{len(runs)}")
-        finally:
-            stack.stop()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in SIGNAL_EXIT:
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        t0 = time.monotonic()
+        bar = tqdm(total=len(tasks), unit="run", desc="bench")
 
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        for f in [pool.submit(worker, j) for j in range(min(jobs, len(tasks)))]:
-            f.result()
-    bar.close()
-    wall = time.monotonic() - t0
-    cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods, "vehicle": vehicle,
-           "timing": "realtime" if vehicle == "mavlink" else base_cfg["timing"]["mode"],
-           "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1)}
-    summary = write_outputs(out, scenes, methods, runs, frames, cfg)
+        todo: queue.Queue = queue.Queue()
+        for t in tasks:
+            todo.put(t)
+
+        def worker(j: int) -> None:
+            """One stack per job, started once; every run is a reset of it (scene, output folder, method)."""
+            if stop.is_set():
+                return
+            first_method = tasks[0][1]
+            stack = BenchStack(with_vehicle(run_config(base_cfg, first_method, perception, speed, seed, j), vehicle),
+                               scenes[0], out / "_stacks" / f"job{j}", stop=stop)
+            stacks.append(stack)
+            try:
+                stack.start()
+            except Exception:
+                if stop.is_set():
+                    return  # start() has stopped whatever it had started
+                raise
+            try:
+                while not stop.is_set():
+                    try:
+                        p, m = todo.get_nowait()
+                    except queue.Empty:
+                        return
+                    try:
+                        stack.reset(p, out / m / names[p], policy={"method": m, "cruise_speed": speed})
+                        result, pairs = fly_one(stack, p, keep_frames=(m == "fsvs"), stop=stop)
+                    except Exception:
+                        if not stop.is_set():
+                            raise
+                        with lock:  # Abandoned, or a child that died of the same Ctrl-C before we noticed
+                            abandoned.append({"scene": names[p], "method": m})
+                        return
+                    with lock:
+                        runs.append({k: result.get(k) for k in RUN_KEYS} | {"scene": names[p], "method": m})
+                        if pairs:
+                            frames[names[p]] = pairs
+                        bar.update(1)
+                        bar.set_postfix_str(f"success {sum(r['success'] for r in runs)}/{len(runs)}")
+            finally:
+                stack.stop()
+
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(worker, j) for j in range(min(jobs, len(tasks)))]
+            while True:  # a short wait, not f.result(): the signal handler runs between waits
+                done, pending = wait(futures, timeout=0.5, return_when=FIRST_EXCEPTION)
+                if not pending or any(f.exception() for f in done):
+                    break
+            for f in futures:
+                if f.done():
+                    f.result()  # a worker's error (not a stop): raised once the others have finished
+        bar.close()
+        wall = time.monotonic() - t0
+        cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods,
+               "vehicle": vehicle, "timing": "realtime" if vehicle == "mavlink" else base_cfg["timing"]["mode"],
+               "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1)}
+        intr = None
+        if signals:
+            seen = {(r["scene"], r["method"]) for r in runs} | {(a["scene"], a["method"]) for a in abandoned}
+            intr = {"signal": signal.Signals(signals[0]).name, "planned": len(tasks), "finished": len(runs),
+                    "abandoned": abandoned, "not_started": [{"scene": names[p], "method": m} for p, m in tasks
+                                                            if (names[p], m) not in seen]}
+        summary = write_outputs(out, scenes, methods, runs, frames, cfg, intr)
+    finally:
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+    if signals:  # a signal during the last writes still ends the process with its code
+        name = signal.Signals(signals[0]).name
+        print(f"bench interrupted by {name}: {len(runs)}/{len(tasks)} runs finished, {len(abandoned)} abandoned, "
+              f"{len(intr['not_started']) if intr else 0} not started; report in {out / 'report.md'}",
+              file=sys.stderr, flush=True)
+        raise SystemExit(SIGNAL_EXIT[signals[0]])
     return {"summary": summary, "wall_time_s": wall, "parallel_speedup": cfg["parallel_speedup"]}
