@@ -14,36 +14,155 @@ from common.messages import DecodeError, Header, Image, Mask, VelocityCommand, d
 from services.control.radial import desired_flow, radial_flow
 
 
-class FrameRecorder:
-    """Listens to frames, masks and commands: every `every`-th frame/mask pair for the filmstrip,
-    every command (mode, velocity) for commands.csv."""
+class GifStream:
+    """An animated GIF written frame by frame, each frame with its own palette: only the frame being
+    encoded is ever in memory (imageio's GIF writer keeps every frame until it closes)."""
 
-    def __init__(self, session: zenoh.Session, vehicle: str, every: int = 3, max_frames: int = 400):
-        self.every, self.max_frames = every, max_frames
+    def __init__(self, path: Path, fps: float = 5.0, loop: int = 0):
+        self.path = Path(path)
+        self.n = 0
+        self._f = open(self.path, "wb")
+        self._size: tuple[int, int] | None = None
+        self._duration_ms = max(10, int(round(1000.0 / fps)))
+        self._loop = loop
+
+    def append(self, rgb: np.ndarray) -> None:
+        from PIL import GifImagePlugin, Image
+        if self._f is None:
+            raise ValueError(f"{self.path} is closed")
+        im = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), "RGB")
+        if self._size is None:
+            self._size = im.size
+            w, h = im.size
+            # logical screen (no global colour table, 8-bit colour resolution), then loop forever
+            self._f.write(b"GIF89a" + w.to_bytes(2, "little") + h.to_bytes(2, "little") + b"\x70\x00\x00")
+            self._f.write(b"!\xff\x0bNETSCAPE2.0\x03\x01" + self._loop.to_bytes(2, "little") + b"\x00")
+        elif im.size != self._size:
+            im = im.resize(self._size)
+        q = im.quantize(256, method=Image.Quantize.FASTOCTREE)
+        for chunk in GifImagePlugin.getdata(q, duration=self._duration_ms, disposal=1, include_color_table=True):
+            self._f.write(chunk)
+        self.n += 1
+
+    def close(self) -> None:
+        if self._f is None:
+            return
+        if self.n == 0:
+            self.append(np.zeros((240, 640, 3), np.uint8))
+        self._f.write(b";")
+        self._f.close()
+        self._f = None
+
+
+class FrameRecorder:
+    """Listens to frames, masks and commands during a flight, in memory that does not grow with it.
+
+    Filmstrip: every `every`-th frame beside its mask. With `gif_path`, each pair is drawn and appended
+    to that GIF as it arrives. A long flight thins out so that no flight writes more than `max_frames`
+    frames (~40-80 kB each) and the whole flight is in the GIF: the first max_frames/2 candidates
+    are all kept, then every 2nd of the next max_frames/4, every 4th of the next max_frames/8, ...
+    (at 10 Hz and every=3 each halving covers another minute of flight).
+    `pairs`: at most `keep_pairs` (seq, rgb, mask) pairs in memory, evenly thinned over the flight (the
+    stride doubles each time the list fills): a filmstrip's few frames for the bench. Default 32
+    without gif_path, none with it. Masks are kept as float16.
+    Commands: each one is appended to `commands_path` as it arrives (to a temporary file without it,
+    which write_commands() copies). close() finishes both files; call it after the last poll()."""
+
+    IMAGE_BACKLOG = 8  # frames waiting for their mask; masks come a few frames late at most
+
+    def __init__(self, session: zenoh.Session, vehicle: str, every: int = 3, max_frames: int = 400,
+                 gif_path: Path | None = None, commands_path: Path | None = None, lam: float = 10.0,
+                 fps: float = 5.0, keep_pairs: int | None = None):
+        self.every, self.max_frames, self.lam = every, max_frames, lam
+        self.keep_pairs = (32 if gif_path is None else 0) if keep_pairs is None else keep_pairs
         self._img = session.declare_subscriber(keys.key(vehicle, "image"), zenoh.handlers.FifoChannel(64))
         self._mask = session.declare_subscriber(keys.key(vehicle, "mask"), zenoh.handlers.FifoChannel(64))
         self._cmd = session.declare_subscriber(keys.key(vehicle, "command"), zenoh.handlers.FifoChannel(256))
+        self._subs_open = True
         self.images: dict[int, np.ndarray] = {}
         self.pairs: list[tuple[int, np.ndarray, np.ndarray]] = []
-        self.commands: list[tuple] = []
+        self.n_pairs = 0  # frame/mask pairs seen (every `every`-th frame)
+        self.n_commands = 0
+        self._pair_stride = 1
+        self.gif = GifStream(gif_path, fps) if gif_path is not None else None
+        self._gif_level, self._gif_k = 0, 0
+        self._gif_quota = max(1, max_frames // 2)
+        import tempfile
+        self.commands_path = Path(commands_path) if commands_path is not None else None
+        self._cmd_file = open(self.commands_path, "w") if self.commands_path is not None else \
+            tempfile.TemporaryFile("w+")
+        self._cmd_file.write(COMMANDS_HEADER)
 
     def close(self) -> None:
-        for sub in (self._img, self._mask, self._cmd):
-            sub.undeclare()
+        """Stop listening, finish the GIF and commands.csv; safe to call twice."""
+        if self._subs_open:
+            self._subs_open = False
+            for sub in (self._img, self._mask, self._cmd):
+                try:
+                    sub.undeclare()
+                except Exception:  # the session may be closed already: its subscribers went with it
+                    pass
+        self.images.clear()
+        if self.gif is not None:
+            self.gif.close()
+        if self.commands_path is not None and not self._cmd_file.closed:
+            self._cmd_file.close()
 
     def write_commands(self, path: Path) -> None:
+        """commands.csv at `path`: the streamed file itself when it is `path`, else a copy of it."""
+        if self.commands_path is not None and Path(path).resolve() == self.commands_path.resolve():
+            if not self._cmd_file.closed:
+                self._cmd_file.flush()
+            return
+        if self._cmd_file.closed:
+            import shutil
+            shutil.copyfile(self.commands_path, path)
+            return
+        self._cmd_file.flush()
+        self._cmd_file.seek(0)
         with open(path, "w") as f:
-            f.write("seq,mode,failsafe,vx,vy,vz,yaw_rate\n")
-            for row in self.commands:
-                f.write("%d,%s,%d,%.4f,%.4f,%.4f,%.4f\n" % row)
+            import shutil
+            shutil.copyfileobj(self._cmd_file, f)
+        self._cmd_file.seek(0, 2)
+
+    def _gif_take(self) -> bool:
+        if self.gif is None or self.gif.n >= self.max_frames:
+            return False
+        take = self._gif_k % (1 << self._gif_level) == 0
+        self._gif_k += 1
+        if take:
+            self._gif_quota -= 1
+            if self._gif_quota <= 0:
+                self._gif_level += 1
+                self._gif_k = 0
+                self._gif_quota = max(1, self.max_frames >> (self._gif_level + 1))
+        return take
+
+    def _add_pair(self, seq: int, img: np.ndarray, mask: np.ndarray) -> None:
+        k = self.n_pairs
+        self.n_pairs += 1
+        if self._gif_take():
+            self.gif.append(filmstrip_frame(img, mask, seq, self.lam))
+        if self.keep_pairs > 0 and k % self._pair_stride == 0:
+            self.pairs.append((seq, img, mask.astype(np.float16)))
+            if len(self.pairs) >= self.keep_pairs and self.keep_pairs > 1:
+                self.pairs = self.pairs[::2]
+                self._pair_stride *= 2
 
     def poll(self) -> None:
+        if not self._subs_open:
+            return
+        rows = []
         while (s := self._cmd.handler.try_recv()) is not None:
             try:
                 c = decode(s.payload.to_bytes(), VelocityCommand)
             except DecodeError:
                 continue
-            self.commands.append((c.answers_seq, c.mode, c.failsafe, c.vx, c.vy, c.vz, c.yaw_rate))
+            rows.append(COMMANDS_ROW % (c.answers_seq, c.mode, c.failsafe, c.vx, c.vy, c.vz, c.yaw_rate))
+        if rows and not self._cmd_file.closed:
+            self._cmd_file.write("".join(rows))
+            self._cmd_file.flush()
+            self.n_commands += len(rows)
         while (s := self._img.handler.try_recv()) is not None:
             try:
                 m = decode(s.payload.to_bytes(), Image)
@@ -51,16 +170,22 @@ class FrameRecorder:
                 continue
             if m.header.seq % self.every == 0:
                 self.images[m.header.seq] = m.data
+                while len(self.images) > self.IMAGE_BACKLOG:  # the oldest frame's mask never came
+                    del self.images[next(iter(self.images))]
         while (s := self._mask.handler.try_recv()) is not None:
             try:
                 m = decode(s.payload.to_bytes(), Mask)
             except DecodeError:
                 continue
             img = self.images.pop(m.header.seq, None)
-            if img is not None and len(self.pairs) < self.max_frames:
-                self.pairs.append((m.header.seq, img, m.probabilities()))
-        for k in [k for k in self.images if k < (self.pairs[-1][0] if self.pairs else -1)]:
-            del self.images[k]
+            if img is not None:
+                self._add_pair(m.header.seq, img, m.probabilities())
+                for k in [k for k in self.images if k < m.header.seq]:  # older frames: their mask was skipped
+                    del self.images[k]
+
+
+COMMANDS_HEADER = "seq,mode,failsafe,vx,vy,vz,yaw_rate\n"
+COMMANDS_ROW = "%d,%s,%d,%.4f,%.4f,%.4f,%.4f\n"
 
 
 class SimProgress:
@@ -115,11 +240,13 @@ def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, lam: float = 10
 
 
 def write_gif(pairs, path: Path, lam: float = 10.0, fps: float = 5.0) -> None:
-    import imageio.v2 as imageio
-    frames = [filmstrip_frame(rgb, m, seq, lam) for seq, rgb, m in pairs]
-    if not frames:
-        frames = [np.zeros((240, 640, 3), np.uint8)]
-    imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    """frames.gif from (seq, rgb, mask) pairs, one frame at a time (see GifStream)."""
+    gif = GifStream(path, fps)
+    try:
+        for seq, rgb, m in pairs:
+            gif.append(filmstrip_frame(rgb, m, seq, lam))
+    finally:
+        gif.close()
 
 
 def read_trajectory(traj_csv: Path) -> np.ndarray:
