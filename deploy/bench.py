@@ -268,16 +268,21 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
     runs, frames, abandoned, lock = [], {}, [], threading.Lock()
     stop, stacks, signals = threading.Event(), [], []
 
+    def say(msg: str) -> None:
+        try:
+            print(msg, file=sys.stderr, flush=True)
+        except RuntimeError:  # reentrant: the signal came in the middle of another write to stderr
+            pass
+
     def on_signal(signum, _frame) -> None:
         signals.append(signum)
         if len(signals) == 1:
             stop.set()
-            print(f"\nbench: {signal.Signals(signum).name}, stopping (abandoning flights under way; again to kill "
-                  f"at once)", file=sys.stderr, flush=True)
+            say(f"\nbench: {signal.Signals(signum).name}, stopping (abandoning flights under way; again to kill at once)")
         else:
-            print("bench: killing every child now", file=sys.stderr, flush=True)
             for st in list(stacks):
                 st.kill_all()
+            say("bench: killed every child")
 
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -291,6 +296,11 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
         for t in tasks:
             todo.put(t)
 
+        def stopping() -> bool:
+            """After a failure: is the bench stopping? A Ctrl-C reaches the children too (one process group),
+            so a child may die of it a moment before our handler has run: give the signal a second to land."""
+            return stop.wait(1.0)
+
         def worker(j: int) -> None:
             """One stack per job, started once; every run is a reset of it (scene, output folder, method)."""
             if stop.is_set():
@@ -302,7 +312,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
             try:
                 stack.start()
             except Exception:
-                if stop.is_set():
+                if stopping():
                     return  # start() has stopped whatever it had started
                 raise
             try:
@@ -313,9 +323,14 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
                         return
                     try:
                         stack.reset(p, out / m / names[p], policy={"method": m, "cruise_speed": speed})
+                    except Exception:
+                        if stopping():
+                            return  # stopped before this run flew: it counts as not started
+                        raise
+                    try:
                         result, pairs = fly_one(stack, p, keep_frames=(m == "fsvs"), stop=stop)
                     except Exception:
-                        if not stop.is_set():
+                        if not stopping():
                             raise
                         with lock:  # Abandoned, or a child that died of the same Ctrl-C before we noticed
                             abandoned.append({"scene": names[p], "method": m})
