@@ -271,14 +271,20 @@ def load(path: str | None = None, overrides: list[str] | None = None, env=None) 
     return cfg
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options every process shares."""
-    parser.add_argument("--config", help="YAML config file (default: $SKYSERVO_CONFIG or built-in defaults)")
-    parser.add_argument("--vehicle-id", dest="vehicle_id", help="vehicle id in key expressions (env SKYSERVO_VEHICLE)")
-    parser.add_argument("--router", help="Zenoh router endpoint, e.g. tcp/127.0.0.1:7447 (env SKYSERVO_ROUTER)")
-    parser.add_argument("--timing", choices=["lockstep", "realtime"], help="time base (env SKYSERVO_TIMING)")
+def add_arguments(parser: argparse.ArgumentParser, router: bool | str = True) -> None:
+    """The options every process shares. router: False leaves --router out (a command that starts its
+    own router on a free port), a string is its help text."""
+    parser.add_argument("--config", metavar="FILE",
+                        help="YAML config file (default: $SKYSERVO_CONFIG, else the built-in defaults)")
+    parser.add_argument("--vehicle-id", dest="vehicle_id", metavar="ID",
+                        help=f"vehicle id in key expressions (default: $SKYSERVO_VEHICLE, else {DEFAULTS['vehicle']})")
+    if router:
+        parser.add_argument("--router", metavar="ENDPOINT", help=router if isinstance(router, str) else
+                            f"Zenoh router endpoint (default: $SKYSERVO_ROUTER, else {DEFAULTS['zenoh']['router']})")
+    parser.add_argument("--timing", choices=["lockstep", "realtime"],
+                        help=f"time base (default: $SKYSERVO_TIMING, else {DEFAULTS['timing']['mode']})")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="override one config value, e.g. --set vehicle_io.watchdog_s=0.5 or "
+                        help="override one config value (repeatable), e.g. --set vehicle_io.watchdog_s=0.5 or "
                         "--set control.policy.cruise_speed=1.5")
 
 
@@ -286,7 +292,7 @@ def from_args(args: argparse.Namespace) -> dict:
     sets = list(args.set)
     if args.vehicle_id:
         sets.append(f"vehicle={args.vehicle_id}")
-    if args.router:
+    if getattr(args, "router", None):
         sets.append(f"zenoh.router={args.router}")
     if args.timing:
         sets.append(f"timing.mode={args.timing}")

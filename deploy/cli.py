@@ -1,16 +1,104 @@
-"""`skyservo`: demo, stack, sim, router, goto, bench, latency, scenes, saliency — the one entry point."""
+"""`skyservo`: demo, stack, sim, router, goto, bench, latency, scenes, saliency — the one entry point.
+
+Errors a person can fix print one line on stderr, `skyservo CMD: what is wrong`, naming the file,
+option or setting: exit 2 for usage errors (an option, a config file or value, a scene file), 1 for
+a failure at run time (no router, a stack that did not come up, a goal control did not take).
+Any other exception is a bug and keeps its traceback.
+"""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
 import signal
 import sys
 import time
 from pathlib import Path
 
 from common import config
+from common.bus import RouterUnreachable
+from sim_bridge.scene import SceneError
 
 DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "default.yaml"
+
+
+class UsageError(Exception):
+    """A bad option value: one line on stderr, exit 2."""
+
+
+class StartupFailed(Exception):
+    """Something the command needs did not come up (the stack, a router): one line on stderr, exit 1."""
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default (or says it is required)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.help is argparse.SUPPRESS or "%(default)" in text or not action.option_strings:
+            return text
+        if action.required:
+            return f"{text} (required)"
+        if action.default is None or action.default is False or action.default == [] \
+                or action.default is argparse.SUPPRESS:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class Parser(argparse.ArgumentParser):
+    """The parser of `skyservo` and all its subcommands: the help formatter above, and a usage error
+    on one line (argparse prints the whole usage block first)."""
+
+    def __init__(self, *a, **kw):
+        kw.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*a, **kw)
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def finite(text: str) -> float:
+    """argparse type: a finite float (float() accepts 'nan' and 'inf')."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return v
+
+
+def positive(text: str) -> float:
+    """argparse type: a finite float > 0."""
+    v = finite(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
+    return v
+
+
+@contextlib.contextmanager
+def _running(stack):
+    """A started Stack, stopped on exit; a stack that does not come up is a StartupFailed, one line.
+    (Stack.start stops whatever it started before it raises.)"""
+    try:
+        stack.start()
+    except (RuntimeError, TimeoutError, OSError) as e:
+        raise StartupFailed(f"the stack did not come up: {e}") from None
+    try:
+        yield stack
+    finally:
+        stack.stop()
 
 
 def _demo(args, cfg) -> int:
@@ -19,10 +107,9 @@ def _demo(args, cfg) -> int:
     from deploy.report import FrameRecorder, SimProgress, plot_trajectory, summary_line, write_gif
     from sim_bridge.scene import load_scene
     scene = load_scene(args.scene)  # fail before starting anything on a bad file
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _out_dir(args.out)
     t0 = time.monotonic()
-    with Stack(cfg, args.scene, out) as stack:
+    with _running(Stack(cfg, args.scene, out)) as stack:
         rec = FrameRecorder(stack.session, cfg["vehicle"])
         with SimProgress(stack.session, cfg["vehicle"], scene.time_limit_s, cfg["timing"]["mode"]) as bar:
             def observe():
@@ -42,13 +129,15 @@ def _demo(args, cfg) -> int:
 
 def _stack(args, cfg) -> int:
     from deploy.launcher import Stack, with_vehicle
+    from sim_bridge.scene import load_scene
     cfg = with_vehicle(cfg, args.vehicle)
-    stack = Stack(cfg, args.scene, Path(args.out), port=args.port)
-    with stack:
+    scene = load_scene(args.scene)  # fail before starting anything on a bad file
+    if args.port is not None and not 0 < args.port < 65536:
+        raise UsageError(f"--port {args.port}: expected 1..65535")
+    with _running(Stack(cfg, args.scene, _out_dir(args.out), port=args.port)) as stack:
         print(f"stack up on {stack.endpoint} (vehicle {cfg['vehicle']}); Ctrl-C stops it", flush=True)
         if args.fly:
-            from sim_bridge.scene import load_scene
-            print(json.dumps(stack.fly(load_scene(args.scene), on_done_timeout_s=3600)))
+            print(json.dumps(stack.fly(scene, on_done_timeout_s=3600)))
             return 0
         try:
             while all(p.poll() is None for p in stack.procs.values()):
@@ -63,8 +152,7 @@ def _sim(args, cfg) -> int:
     import copy
     from sim_bridge.scene import load_scene
     load_scene(args.scene)  # fail before starting anything on a bad file
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _out_dir(args.out)
     link = f"PX4 autopilot (system {cfg['sim']['mavlink_system_id']}) on MAVLink {args.mavlink}"
     if args.router:  # a router runs already: this process becomes the sim
         from sim_bridge.__main__ import run
@@ -80,7 +168,8 @@ def _sim(args, cfg) -> int:
     cfg = copy.deepcopy(cfg)
     cfg["sim"]["mavlink"] = args.mavlink
     cfg["timing"]["mode"] = "realtime"
-    with Stack(cfg, args.scene, out, services=("sim_bridge",), extra_args={"sim_bridge": ["--autostart"]}) as stack:
+    with _running(Stack(cfg, args.scene, out, services=("sim_bridge",),
+                        extra_args={"sim_bridge": ["--autostart"]})) as stack:
         print(f"sim up on Zenoh router {stack.endpoint} (vehicle {cfg['vehicle']}), {link}; logs in "
               f"{out / 'logs'}; Ctrl-C stops it", flush=True)
         try:
@@ -94,20 +183,32 @@ def _sim(args, cfg) -> int:
 
 def _bench(args, cfg) -> int:
     from deploy.bench import METHODS, run_bench, scene_files
+    from sim_bridge.scene import load_scene
     methods = [m for m in args.methods.split(",") if m]
     unknown = sorted(set(methods) - set(METHODS))
-    if unknown:
-        raise SystemExit(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
+    if unknown or not methods:
+        raise UsageError(f"--methods {args.methods}: unknown {', '.join(unknown) or 'none given'}; known: "
+                         f"{', '.join(METHODS)}")
+    files = scene_files(args.scenes)
+    if not files:
+        raise UsageError(f"--scenes {' '.join(args.scenes)}: no scene files (.yaml, .yml, .json) there")
+    names: dict = {}
+    for f in files:  # every file loads, names unique: before any stack starts
+        names.setdefault(load_scene(f).name, []).append(str(f))
+    twice = {n: fs for n, fs in names.items() if len(fs) > 1}
+    if twice:
+        n, fs = next(iter(twice.items()))
+        raise UsageError(f"--scenes: scene names must be unique across the suite; {n!r} is the name in {', '.join(fs)}")
     if args.report_only:
         from deploy.bench import report_from_disk
-        summary = report_from_disk(Path(args.out), scene_files(args.scenes), methods,
+        summary = report_from_disk(Path(args.out), files, methods,
                                    {"perception": args.perception, "speed": args.speed, "seed": args.seed,
                                     "jobs": args.jobs, "methods": methods, "scenes": args.scenes,
                                     "wall_time_s": args.report_wall_s})
         res = {"summary": summary, "wall_time_s": args.report_wall_s, "parallel_speedup": None}
     else:
-        res = run_bench(cfg, scene_files(args.scenes), methods, args.perception, args.speed, args.seed, args.jobs,
-                        Path(args.out), vehicle=args.vehicle)
+        res = run_bench(cfg, files, methods, args.perception, args.speed, args.seed, args.jobs,
+                        _out_dir(args.out), vehicle=args.vehicle)
     for m, v in res["summary"].items():
         print(f"{m}: {v['success']}/{v['total']} success, median min dist {v['median_min_dist_m']} m, "
               f"median length {v['median_traj_length_m']} m")
@@ -118,115 +219,192 @@ def _bench(args, cfg) -> int:
 
 def _latency(args, cfg) -> int:
     from deploy.latency import run
+    if args.compare:
+        try:
+            json.loads(Path(args.compare).read_text())
+        except OSError as e:
+            raise UsageError(f"--compare {args.compare}: cannot read it ({e.strerror or e})") from None
+        except ValueError as e:
+            raise UsageError(f"--compare {args.compare}: not a latency.json ({e})") from None
+    if args.load < 0:
+        raise UsageError(f"--load {args.load}: expected 0 or more busy processes")
     return run(args, cfg)
 
 
+def _control_counters(session, vehicle: str, timeout_s: float) -> dict | None:
+    """Control's counters from its stats queryable, or None when no control answered."""
+    from common import keys
+    from common.messages import DecodeError, Stats, decode
+    for reply in session.get(keys.stats(vehicle, "control"), timeout=max(timeout_s, 0.05)):
+        if reply.ok is not None:
+            try:
+                return decode(reply.ok.payload.to_bytes(), Stats).counters
+            except DecodeError:
+                continue
+    return None
+
+
 def _goto(args, cfg) -> int:
+    """Publish a goal and wait until control has taken it: its goal.accepted counter goes up (or
+    its rejected.goal does, or nothing answers within --timeout)."""
     import zenoh
-    from common.bus import client_config
+
+    from common.bus import open_session
     from common.keys import key
-    from common.messages import Goal, Header, encode
-    goal = Goal(header=Header(cfg["vehicle"], 0, time.time_ns(), "wgs84"), lat_deg=args.lat, lon_deg=args.lon,
+    from common.messages import Goal, Header, encode, goal_problem
+    vehicle, router = cfg["vehicle"], cfg["zenoh"]["router"]
+    goal = Goal(header=Header(vehicle, 0, time.time_ns(), "wgs84"), lat_deg=args.lat, lon_deg=args.lon,
                 alt_amsl=args.alt, radius_m=args.radius)
-    with zenoh.open(client_config(cfg)) as s:
-        s.put(key(cfg["vehicle"], "goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
-        time.sleep(0.2)
-    print(f"goal sent: {args.lat} {args.lon} {args.alt} m AMSL, radius {args.radius} m")
-    return 0
+    bad = goal_problem(goal)
+    if bad:
+        option = {"latitude": "--lat", "longitude": "--lon", "altitude": "--alt", "radius": "--radius"}
+        raise UsageError(f"{option.get(bad.split()[0], '--lat/--lon/--alt/--radius')}: {bad}")
+    what = f"{args.lat} {args.lon} {args.alt} m AMSL, radius {args.radius} m"
+    with open_session(cfg) as s:
+        deadline = time.monotonic() + args.timeout
+        before = _control_counters(s, vehicle, min(1.0, args.timeout))
+        while before is None and time.monotonic() < deadline:  # control may be starting: ask again
+            time.sleep(0.1)
+            before = _control_counters(s, vehicle, min(1.0, deadline - time.monotonic()))
+        if before is None:
+            print(f"skyservo goto: no control answered on {router} for vehicle {vehicle} within {args.timeout:g} s; "
+                  f"goal not sent", file=sys.stderr)
+            return 1
+        accepted, rejected = before.get("goal.accepted", 0), before.get("rejected.goal", 0)
+        now = before
+        sent = -math.inf
+        while time.monotonic() < deadline:
+            if time.monotonic() - sent >= 1.0:  # again now and then: a goal is latest-value, taking it twice is harmless
+                s.put(key(vehicle, "goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
+                sent = time.monotonic()
+            time.sleep(0.05)
+            now = _control_counters(s, vehicle, min(0.5, max(deadline - time.monotonic(), 0.05))) or now
+            if now.get("goal.accepted", 0) > accepted:
+                print(f"goal accepted by control (vehicle {vehicle} on {router}): {what}")
+                return 0
+            if now.get("rejected.goal", 0) > rejected:
+                print(f"skyservo goto: control did not accept the goal (rejected.goal: {now['rejected.goal']}; "
+                      f"see control's log): {what}", file=sys.stderr)
+                return 1
+    print(f"skyservo goto: control did not accept the goal within {args.timeout:g} s (goal.accepted stayed "
+          f"{now.get('goal.accepted', 0)}, rejected.goal {now.get('rejected.goal', 0)}): {what}", file=sys.stderr)
+    return 1
 
 
 def _request(args, cfg) -> int:
     """engage / release: what an operator sends vehicle_io on a real vehicle; waits for its answer."""
-    import zenoh
-    from common.bus import client_config
+    from common.bus import open_session
     from deploy.launcher import request_vehicle
-    with zenoh.open(client_config(cfg)) as s:
+    with open_session(cfg) as s:
         try:
             st = request_vehicle(s, cfg["vehicle"], args.cmd, args.timeout)
         except RuntimeError as e:
-            print(f"{args.cmd}: {e}", file=sys.stderr)
+            print(f"skyservo {args.cmd}: {e} (vehicle {cfg['vehicle']} on {cfg['zenoh']['router']})", file=sys.stderr)
             return 1
     done = st.engaged if args.cmd == "engage" else (not st.engaged or st.link == "sim")  # the sim needs no engage
     if not done or st.error:
-        print(f"{args.cmd} failed: {st.error or 'the autopilot did not follow'}", file=sys.stderr)
+        print(f"skyservo {args.cmd}: failed: {st.error or 'the autopilot did not follow'}", file=sys.stderr)
         return 1
     print(f"{args.cmd}: {st.autopilot_mode or 'sim'}, {'armed' if st.armed else 'disarmed'}, link {st.link}")
     return 0
+
+
+def _out_dir(path: str) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {path}: cannot create it ({e.strerror or e})") from None
+    return out
 
 
 def _terminate(*_):
     raise SystemExit(143)  # unwinds through the Stack context manager, which stops every child
 
 
-def main(argv=None) -> int:
-    signal.signal(signal.SIGTERM, _terminate)
-    ap = argparse.ArgumentParser(prog="skyservo", description="Monocular obstacle avoidance among high-rises "
-                                 "(flow-synthesis visual servoing) over Zenoh.")
-    sub = ap.add_subparsers(dest="cmd", required=True)
+def build_parser() -> argparse.ArgumentParser:
+    ap = Parser(prog="skyservo", description="Monocular obstacle avoidance among high-rises (flow-synthesis visual "
+                "servoing) over Zenoh.", epilog="Errors print one line on stderr: exit 2 for a bad option, config "
+                "or scene file, 1 for a failure at run time.")
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    scene_help = "scene file (.yaml, .yml or .json)"
     d = sub.add_parser("demo", help="start the stack, fly one scene, write results, stop everything")
-    d.add_argument("--scene", default=str(DEFAULT_SCENE))
-    d.add_argument("--out", default="out/demo")
-    d.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit for the flight [s]")
+    d.add_argument("--scene", default=str(DEFAULT_SCENE), help=scene_help)
+    d.add_argument("--out", default="out/demo", help="output folder (created)")
+    d.add_argument("--timeout", type=positive, default=900.0, help="wall-clock limit for the flight [s]")
     s = sub.add_parser("stack", help="start router and services and keep them running")
-    s.add_argument("--scene", default=str(DEFAULT_SCENE))
-    s.add_argument("--out", default="out/stack")
-    s.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
-    s.add_argument("--fly", action="store_true", help="publish the scene goal, fly once, exit")
+    s.add_argument("--scene", default=str(DEFAULT_SCENE), help=scene_help + " the sim loads")
+    s.add_argument("--out", default="out/stack", help="output folder (created): logs/, config.yaml, the flight")
+    s.add_argument("--port", type=int, default=None, help="router port on 127.0.0.1 (default: a free one)")
+    s.add_argument("--fly", action="store_true", help="publish the scene goal, fly once, print the result, exit")
     m = sub.add_parser("sim", help="run only the simulator, in real time, as a PX4 vehicle on a MAVLink link "
                        "(camera on Zenoh); starts its own router unless --router is given")
-    m.add_argument("--scene", default=str(DEFAULT_SCENE))
+    m.add_argument("--scene", default=str(DEFAULT_SCENE), help=scene_help)
     m.add_argument("--mavlink", default="udpout:127.0.0.1:14540", metavar="URL",
                    help="the link: udpout:HOST:PORT (send to a peer listening there, e.g. MAVSDK's udpin://), "
-                   "udpin:HOST:PORT, tcp:, tcpin: or a serial device (default: %(default)s)")
-    m.add_argument("--out", default="out/sim")
+                   "udpin:HOST:PORT, tcp:, tcpin: or a serial device")
+    m.add_argument("--out", default="out/sim", help="output folder (created): logs/, the flight")
     r = sub.add_parser("router", help="run only the Zenoh router")
-    r.add_argument("--listen", default="tcp/127.0.0.1:7447")
-    g = sub.add_parser("goto", help="publish a GPS goal by hand")
-    g.add_argument("--lat", type=float, required=True)
-    g.add_argument("--lon", type=float, required=True)
-    g.add_argument("--alt", type=float, required=True, help="metres above mean sea level")
-    g.add_argument("--radius", type=float, default=3.0)
+    r.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
+                   help="endpoint to listen on, PROTOCOL/ADDRESS")
+    g = sub.add_parser("goto", help="send control a GPS goal by hand and wait until control accepts it",
+                       description="Publish a WGS84 goal on mission/goal and wait until control counts it as "
+                       "accepted (its stats' goal.accepted). Exit 0 accepted, 1 refused or nobody answered, "
+                       "2 a bad value.")
+    g.add_argument("--lat", type=finite, required=True, help="latitude [deg], -90..90")
+    g.add_argument("--lon", type=finite, required=True, help="longitude [deg], -180..180")
+    g.add_argument("--alt", type=finite, required=True, help="altitude [m above mean sea level], -500..10000")
+    g.add_argument("--radius", type=finite, default=3.0, help="reached within this distance [m], (0, 1000]")
+    g.add_argument("--timeout", type=positive, default=5.0,
+                   help="how long to wait for control to answer and accept [s]")
     b = sub.add_parser("bench", help="fly every scene with every method; results.json, report.md, plots/")
     b.add_argument("--scenes", nargs="+", required=True, help="scene files or folders of them")
     b.add_argument("--methods", default="fsvs,flow_balance,radial_flow_balance",
                    help="comma-separated: fsvs, flow_balance, radial_flow_balance, depth_reactive")
     b.add_argument("--perception", default="oracle", choices=["oracle", "learned"],
                    help="mask backend: the oracle BoC rule on sim truth, or the trained network (perception.model_path)")
-    b.add_argument("--speed", type=float, default=2.0, help="cruise speed [m/s]")
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--speed", type=positive, default=2.0, help="cruise speed [m/s]")
+    b.add_argument("--seed", type=int, default=0, help="seed of every flight (sensor noise, the CEM)")
     # measured on 2 cores, 6 scenes, lockstep, learned: 2 jobs 222 s, 3 jobs 206 s, 4 jobs 207 s (flights wait on each
     # other within a stack, so a third stack fills the idle CPU; a fourth adds nothing)
-    b.add_argument("--jobs", type=int, default=3, help="stacks flying in parallel (default: %(default)s)")
-    b.add_argument("--out", default="out/bench")
+    b.add_argument("--jobs", type=positive_int, default=3, help="stacks flying in parallel")
+    b.add_argument("--out", default="out/bench", help="output folder (created)")
     b.add_argument("--report-only", action="store_true", help="rebuild results.json, report.md and plots from the "
                    "runs already in --out (e.g. after an interrupted bench), flying nothing")
-    b.add_argument("--report-wall-s", type=float, default=0.0, help="with --report-only: the wall time to report")
+    b.add_argument("--report-wall-s", type=finite, default=0.0, help="with --report-only: the wall time to report [s]")
     lat = sub.add_parser("latency", help="fly one scene in real time and time every frame camera -> flow -> mask -> "
                          "command -> setpoint -> applied; latency.json, latency.png")
-    lat.add_argument("--scene", required=True)
-    lat.add_argument("--rate", type=float, default=20.0, help="camera rate [Hz] (timing.frame_period_s = 1/HZ)")
-    lat.add_argument("--duration", type=float, default=None,
+    lat.add_argument("--scene", required=True, help=scene_help)
+    lat.add_argument("--rate", type=positive, default=20.0, help="camera rate [Hz] (timing.frame_period_s = 1/HZ)")
+    lat.add_argument("--duration", type=positive, default=None,
                      help="stop after this many seconds of flight (default: when the episode ends)")
-    lat.add_argument("--perception", default="learned", choices=["learned", "oracle"])
+    lat.add_argument("--perception", default="learned", choices=["learned", "oracle"],
+                     help="mask backend: the trained network, or the oracle BoC rule on sim truth")
     lat.add_argument("--load", type=int, default=0, help="competing CPU-bound busy processes during the flight")
-    lat.add_argument("--out", default="out/latency")
+    lat.add_argument("--out", default="out/latency", help="output folder (created)")
     lat.add_argument("--compare", metavar="A.json", help="an earlier latency.json to print this run against")
     e = [sub.add_parser(a, help=h) for a, h in (("engage", "ask vehicle_io to take control of the autopilot "
                                                  "(PX4: OFFBOARD + arm; ArduPilot: GUIDED + arm + take-off)"),
                                                 ("release", "ask vehicle_io to stop commanding (autopilot holds)"))]
     for p in e:
-        p.add_argument("--timeout", type=float, default=30.0)
+        p.add_argument("--timeout", type=positive, default=30.0, help="how long to wait for vehicle_io's answer [s]")
     for p in (d, s, b):
         p.add_argument("--vehicle", default="sim", choices=["sim", "mavlink"],
                        help="sim: setpoints to the sim over Zenoh; mavlink: vehicle_io flies the sim's PX4 "
                        "endpoint over MAVLink (real time)")
-    for p in (d, s, m, g, b, lat, *e):
-        config.add_arguments(p)  # sim: --router = an existing router (else it starts its own)
+    for p in (d, s, b, lat):
+        config.add_arguments(p, router=False)  # these start their own router on a free port
+    config.add_arguments(m, router="an existing Zenoh router to join, e.g. tcp/127.0.0.1:7447 (default: start one)")
+    for p in (g, *e):
+        config.add_arguments(p)
     from deploy.saliency_cli import add_parser as add_saliency_parser
     from deploy.scenes_cli import add_parser as add_scenes_parser
     add_scenes_parser(sub)
     add_saliency_parser(sub)
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _run(args) -> int:
     if args.cmd == "scenes":
         from deploy.scenes_cli import run as scenes_run
         return scenes_run(args)
@@ -235,11 +413,30 @@ def main(argv=None) -> int:
         return saliency_run(args)
     if args.cmd == "router":
         from deploy.router import main as router_main
-        router_main(["--listen", args.listen])
-        return 0
+        return router_main(["--listen", args.listen])
     cfg = config.from_args(args)
     return {"demo": _demo, "stack": _stack, "sim": _sim, "goto": _goto, "bench": _bench, "latency": _latency,
             "engage": _request, "release": _request}[args.cmd](args, cfg)
+
+
+def _fail(cmd: str, what, code: int) -> int:
+    print(f"skyservo {cmd}: {' '.join(str(what).split())}", file=sys.stderr, flush=True)
+    return code
+
+
+def main(argv=None) -> int:
+    signal.signal(signal.SIGTERM, _terminate)
+    args = build_parser().parse_args(argv)
+    try:
+        return _run(args)
+    except config.ConfigError as e:
+        return _fail(args.cmd, f"bad config: {e}", 2)
+    except (SceneError, UsageError) as e:
+        return _fail(args.cmd, e, 2)
+    except (RouterUnreachable, StartupFailed) as e:
+        return _fail(args.cmd, e, 1)
+    except KeyboardInterrupt:
+        return _fail(args.cmd, "interrupted", 130)
 
 
 if __name__ == "__main__":

@@ -3,30 +3,52 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
+import sys
 import threading
 
 import zenoh
 
 from common.bus import router_config
 
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+ENDPOINT = re.compile(r"^[a-z][a-z0-9+-]*/\S+$")  # Zenoh's <protocol>/<address>[?metadata][#config]
 
-def main(argv=None):
+
+def zenoh_reason(e: Exception) -> str:
+    """A Zenoh error on one line, without the Rust source locations it carries."""
+    text = re.sub(r" at /\S+?\.rs:\d+\.?", "", str(e))
+    text = re.sub(r"^\w+Err\(Message \{ msg: \"(.*?)\".*$", r"\1", text, flags=re.S)
+    text = re.sub(r": \[(.*)\]", r": \1", text)  # "listener bound to X: [X: reason]"
+    return " ".join(text.split()).strip(" .")
+
+
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="skyservo router", description="Run a Zenoh router (mode router, "
                                  "multicast scouting off) that every skyservo service connects to.")
-    ap.add_argument("--listen", default="tcp/127.0.0.1:7447", help="endpoint to listen on")
+    ap.add_argument("--listen", default=DEFAULT_LISTEN, metavar="ENDPOINT",
+                    help="endpoint to listen on, PROTOCOL/ADDRESS (default: %(default)s)")
     args = ap.parse_args(argv)
+    if not ENDPOINT.match(args.listen):
+        print(f"router: --listen {args.listen}: expected PROTOCOL/ADDRESS, e.g. {DEFAULT_LISTEN}", file=sys.stderr)
+        return 2
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    session = zenoh.open(router_config(args.listen))
+    try:
+        session = zenoh.open(router_config(args.listen))
+    except zenoh.ZError as e:
+        print(f"router: cannot listen on {args.listen}: {zenoh_reason(e)}", file=sys.stderr)
+        return 1
     print(f"router {session.info.zid()} listening on {args.listen}", flush=True)
     parent = os.getppid()
     while not stop.wait(1.0):
         if os.getppid() != parent:  # the launcher is gone: nobody will stop us
             break
     session.close()
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -5,6 +5,7 @@ The work itself lives in services/perception/saliency/; this is only its command
 from __future__ import annotations
 
 import json
+import sys
 
 DEFAULT_MODEL = "models/boc_saliency.pt"
 
@@ -15,18 +16,18 @@ def add_parser(subparsers) -> None:
                               "dataset, train it, evaluate it on fresh frames of any scene files, time it.")
     sub = p.add_subparsers(dest="saliency_cmd", required=True)
     d = sub.add_parser("dataset", help="render N labelled frames (DUTS layout: images/, masks/) to DIR")
-    d.add_argument("--n", type=int, required=True)
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--out", required=True)
+    d.add_argument("--n", type=int, required=True, help="number of frames")
+    d.add_argument("--seed", type=int, default=0, help="the same seed renders the same frames")
+    d.add_argument("--out", required=True, help="output folder (created; its images/ must be empty)")
     d.add_argument("--scenes", nargs="*", default=None, help="scene files flown besides the generated ones")
     d.add_argument("--per-scene", type=int, default=10, help="frames per scene (fewer: more scenes, slower)")
     t = sub.add_parser("train", help="train on a DUTS-layout folder (ours or real images with masks)")
     t.add_argument("--data", required=True, nargs="+", help="one or more DUTS-layout folders, read as one set")
     t.add_argument("--out", default=DEFAULT_MODEL, help="checkpoint written at the end (best validation IoU)")
-    t.add_argument("--epochs", type=int, default=30)
-    t.add_argument("--batch", type=int, default=8)
-    t.add_argument("--lr", type=float, default=1e-3)
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--epochs", type=int, default=30, help="passes over the training set")
+    t.add_argument("--batch", type=int, default=8, help="frames per optimiser step")
+    t.add_argument("--lr", type=float, default=1e-3, help="learning rate (Adam)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the split, the initial weights, the shuffling and the augmentations")
     t.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
     t.add_argument("--init", default=None, help="start from this checkpoint's weights (fine-tune, e.g. on real "
                    "footage); a fresh optimiser, the checkpoint's network size")
@@ -36,24 +37,25 @@ def add_parser(subparsers) -> None:
     t.add_argument("--average-from", type=int, default=None, metavar="EPOCH",
                    help="also average the weights of every epoch from this one on (SWA) and keep the average "
                    "if it validates better than the best epoch; may be switched on at a --resume")
-    t.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"), help="network input")
-    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"),
+                   help="network input [px]")
+    t.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     e = sub.add_parser("eval", help="IoU, F-beta, MAE, empty-frame accuracy and speed on fresh frames")
     e.add_argument("--scenes", nargs="+", required=True, help="scene files or folders of them")
     e.add_argument("--frames", type=int, default=200, help="total, split over the scenes")
-    e.add_argument("--model", default=DEFAULT_MODEL)
-    e.add_argument("--out", required=True)
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--threads", type=int, default=1)
+    e.add_argument("--model", default=DEFAULT_MODEL, help="checkpoint to evaluate")
+    e.add_argument("--out", required=True, help="output folder (created): saliency.json, examples.png")
+    e.add_argument("--seed", type=int, default=0, help="the same seed renders the same frames")
+    e.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     x = sub.add_parser("export", help="ONNX graph of a checkpoint for the torch-free runtime (perception.inference: "
                        "onnx)")
-    x.add_argument("--model", default=DEFAULT_MODEL)
+    x.add_argument("--model", default=DEFAULT_MODEL, help="checkpoint to export")
     x.add_argument("--out", default=None, help="default: the checkpoint's path with .onnx")
     s = sub.add_parser("speed", help="parameter count and CPU latency of the network per thread count")
-    s.add_argument("--width", type=int, default=8)
+    s.add_argument("--width", type=int, default=8, help="channels of the first encoder stage")
     s.add_argument("--coords", action="store_true", help="with the two coordinate channels")
-    s.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"))
-    s.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    s.add_argument("--size", type=int, nargs=2, default=(160, 120), metavar=("W", "H"), help="network input [px]")
+    s.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch CPU thread counts to time")
     s.add_argument("--rounds", type=int, default=10, help="configurations alternate, so load changes hit all alike")
     s.add_argument("--frames", type=int, default=20, help="frames per configuration and round")
     s.add_argument("--models", nargs="+", default=None, metavar="CHECKPOINT",
@@ -116,6 +118,17 @@ def _speed_of_checkpoints(args) -> int:
 
 
 def run(args) -> int:
+    """Run a parsed `saliency` command. A missing or unusable checkpoint, model or data folder is one
+    line on stderr and exit 2 (the loaders' messages name the file); anything else keeps its traceback."""
+    from common.service import StartupError  # CheckpointError, OnnxModelError
+    try:
+        return _run(args)
+    except (StartupError, FileNotFoundError, FileExistsError) as e:
+        print(f"skyservo saliency {args.saliency_cmd}: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+
+
+def _run(args) -> int:
     import services.perception.saliency  # noqa: F401  (sets OpenMP's passive wait before torch loads)
     cmd = args.saliency_cmd
     if cmd == "dataset":

@@ -54,7 +54,12 @@ def _generate(args) -> int:
 
     from sim_bridge.scenegen import generate_one, write
     if args.n < 0:
-        print("scenes generate: --n must be >= 0", file=sys.stderr)
+        print(f"skyservo scenes generate: --n must be >= 0, got {args.n}", file=sys.stderr)
+        return 2
+    try:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        print(f"skyservo scenes generate: --out {args.out}: cannot create it ({e.strerror or e})", file=sys.stderr)
         return 2
     scenes = []
     for k in tqdm(range(args.n), desc="scenes", unit="scene"):
@@ -68,12 +73,12 @@ def _check(args) -> int:
     from sim_bridge.solvable import check_path
     for name, v in (("--min-width", args.min_width), ("--cell", args.cell)):
         if not (math.isfinite(v) and v > 0):
-            print(f"scenes check: {name} must be a positive number of metres, got {v:g}", file=sys.stderr)
+            print(f"skyservo scenes check: {name} must be a positive number of metres, got {v:g}", file=sys.stderr)
             return 2
     files = scene_files(args.paths)
     if not files:
-        print("scenes check: no scene files found", file=sys.stderr)
-        return 1
+        print(f"skyservo scenes check: no scene files (.yaml, .yml, .json) in {' '.join(args.paths)}", file=sys.stderr)
+        return 2
     bad = 0
     for f in files:
         r = check_path(f, min_width_m=args.min_width, cell_m=args.cell)
