@@ -230,6 +230,8 @@ def write_outputs(out: Path, scenes: list[Path], methods: list[str], runs: list[
     for p in scenes:
         n = names[p]
         here = {r["method"]: r for r in runs if r["scene"] == n}
+        if interrupted and not here:
+            continue  # a stopping bench draws only what it flew
         trajs = {m: read_trajectory(out / m / n / "trajectory.csv") for m in methods if m in here}
         plot_scene(load_scene(p), trajs, here, frames.get(n, []), out / "plots" / f"{n}.png")
     return summary
