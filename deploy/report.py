@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import csv
-import math
+import shutil
+import tempfile
 from pathlib import Path
 
 import cv2
@@ -60,8 +61,8 @@ class FrameRecorder:
     Filmstrip: every `every`-th frame beside its mask. With `gif_path`, each pair is drawn and appended
     to that GIF as it arrives. A long flight thins out so that no flight writes more than `max_frames`
     frames (~40-80 kB each) and the whole flight is in the GIF: the first max_frames/2 candidates
-    are all kept, then every 2nd of the next max_frames/4, every 4th of the next max_frames/8, ...
-    (at 10 Hz and every=3 each halving covers another minute of flight).
+    are all kept, then max_frames/4 of every 2nd, max_frames/8 of every 4th, ... (at 10 Hz and
+    every=3 each level covers another minute of flight).
     `pairs`: at most `keep_pairs` (seq, rgb, mask) pairs in memory, evenly thinned over the flight (the
     stride doubles each time the list fills): a filmstrip's few frames for the bench. Default 32
     without gif_path, none with it. Masks are kept as float16.
@@ -87,7 +88,6 @@ class FrameRecorder:
         self.gif = GifStream(gif_path, fps) if gif_path is not None else None
         self._gif_level, self._gif_k = 0, 0
         self._gif_quota = max(1, max_frames // 2)
-        import tempfile
         self.commands_path = Path(commands_path) if commands_path is not None else None
         self._cmd_file = open(self.commands_path, "w") if self.commands_path is not None else \
             tempfile.TemporaryFile("w+")
@@ -115,20 +115,19 @@ class FrameRecorder:
                 self._cmd_file.flush()
             return
         if self._cmd_file.closed:
-            import shutil
             shutil.copyfile(self.commands_path, path)
             return
         self._cmd_file.flush()
         self._cmd_file.seek(0)
         with open(path, "w") as f:
-            import shutil
             shutil.copyfileobj(self._cmd_file, f)
         self._cmd_file.seek(0, 2)
 
     def _gif_take(self) -> bool:
         if self.gif is None or self.gif.n >= self.max_frames:
             return False
-        take = self._gif_k % (1 << self._gif_level) == 0
+        stride = 1 << self._gif_level
+        take = self._gif_k % stride == stride - 1  # the stride's last: even spacing across a change of level
         self._gif_k += 1
         if take:
             self._gif_quota -= 1

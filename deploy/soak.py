@@ -11,8 +11,9 @@ render process, which is a new process after every reset, is one name: sim_bridg
 
 Writes soak.json (samples, flights, summary) and soak.png (RSS per process over time; relative to
 the 1-minute value with the +-10 % band) and prints per process the RSS at 1 min, at the end, the
-max, the change and the largest deviation after 1 min in %, PASS when every sample after the first
-minute is within --tolerance of the 1-minute value.
+max, the change at the end and the largest growth after 1 min in %; PASS when no sample after the
+first minute is more than --tolerance above the 1-minute value (the median of the samples in the
+30 s from 1 min on).
 """
 from __future__ import annotations
 
@@ -25,6 +26,8 @@ import sys
 import threading
 import time
 from pathlib import Path
+
+import numpy as np
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
@@ -59,13 +62,14 @@ def child_pids(pid: int) -> list[int]:
     return sorted(out)
 
 
-def descendants(pid: int) -> list[int]:
-    """Children, grandchildren, ... of pid, parents before their children."""
-    out, todo = [], child_pids(pid)
+def descendants(pid: int, skip: frozenset[int] = frozenset()) -> list[int]:
+    """Children, grandchildren, ... of pid, parents before their children; a pid in `skip` is left
+    out together with everything under it."""
+    out, todo = [], [c for c in child_pids(pid) if c not in skip]
     while todo:
         c = todo.pop(0)
         out.append(c)
-        todo.extend(child_pids(c))
+        todo.extend(g for g in child_pids(c) if g not in skip)
     return out
 
 
@@ -93,12 +97,10 @@ SPAWN_NAMES = {"sim_bridge": "render"}  # what a service's multiprocessing child
 def process_tree(roots: dict[str, int]) -> dict[str, int]:
     """{name: pid} of the roots and of all their descendants, named <root>.<role>[.<n>]."""
     out = dict(roots)
-    root_pids = set(roots.values())
+    root_pids = frozenset(roots.values())
     for name, pid in roots.items():
         seen: dict[str, int] = {}
-        for c in descendants(pid):
-            if c in root_pids:
-                continue
+        for c in descendants(pid, skip=root_pids):  # the launcher's children are roots of their own
             r = role(c)
             if r == "spawn":
                 r = SPAWN_NAMES.get(name, "child")
@@ -151,38 +153,44 @@ class RssSampler(threading.Thread):
 # --- analysis ---------------------------------------------------------------------------------------
 
 def summarize(samples: list[tuple[float, dict[str, float]]], ref_s: float = 60.0, tolerance: float = 0.10) -> dict:
-    """Per process: RSS at the first sample at or after ref_s, at the end, the max; the end's change and
-    the largest deviation of any later sample, relative to the reference; PASS within tolerance."""
+    """Per process: the reference RSS (median of the samples in [ref_s, ref_s + min(30 s, ref_s / 2)]),
+    the RSS at the end, the max, the end's change and the largest growth of any sample after ref_s,
+    relative to the reference; PASS when that growth is within tolerance. A drop is reported (min %)
+    but is no failure: a process replaced on every reset (the sim's render process) starts small."""
     names = sorted({n for _, row in samples for n in row}, key=lambda n: (n != "launcher", n))
+    window = min(30.0, ref_s / 2.0)
     rows = {}
     for n in names:
         series = [(t, row[n]) for t, row in samples if n in row]
         after = [(t, v) for t, v in series if t >= ref_s]
         if not after:
             rows[n] = {"ref_mb": None, "end_mb": series[-1][1], "max_mb": max(v for _, v in series),
-                       "change_pct": None, "max_dev_pct": None, "pass": None}
+                       "change_pct": None, "max_growth_pct": None, "min_pct": None, "pass": None}
             continue
-        ref = after[0][1]
-        dev = max(abs(v - ref) for _, v in after) / ref if ref > 0 else 0.0
-        rows[n] = {"ref_mb": ref, "end_mb": series[-1][1], "max_mb": max(v for _, v in series),
-                   "max_after_ref_mb": max(v for _, v in after),
-                   "change_pct": round(100.0 * (series[-1][1] - ref) / ref, 1) if ref > 0 else 0.0,
-                   "max_dev_pct": round(100.0 * dev, 1), "pass": dev <= tolerance, "samples": len(series)}
+        ref = float(np.median([v for t, v in after if t <= after[0][0] + window]))
+        pct = lambda v: round(100.0 * (v - ref) / ref, 1) if ref > 0 else 0.0  # noqa: E731
+        top, low = max(v for _, v in after), min(v for _, v in after)
+        rows[n] = {"ref_mb": round(ref, 1), "end_mb": series[-1][1], "max_mb": max(v for _, v in series),
+                   "max_after_ref_mb": top, "change_pct": pct(series[-1][1]), "max_growth_pct": pct(top),
+                   "min_pct": pct(low), "pass": top <= ref * (1.0 + tolerance), "samples": len(series)}
     judged = [r["pass"] for r in rows.values() if r["pass"] is not None]
-    return {"ref_s": ref_s, "tolerance_pct": round(100 * tolerance, 1), "processes": rows,
+    return {"ref_s": ref_s, "ref_window_s": window, "tolerance_pct": round(100 * tolerance, 1), "processes": rows,
             "pass": bool(judged) and all(judged)}
 
 
-def table(summary: dict) -> str:
+def table(summary: dict, pids: dict | None = None) -> str:
     ref = summary["ref_s"]
-    head = (f"{'process':<28}{'@' + format(ref, 'g') + ' s MB':>11}{'end MB':>9}{'max MB':>9}"
-            f"{'end %':>8}{'max dev %':>11}  verdict (+-{summary['tolerance_pct']:g} %)")
+    head = (f"{'process':<24}{'@' + format(ref, 'g') + ' s MB':>10}{'end MB':>9}{'max MB':>9}"
+            f"{'end %':>8}{'max %':>8}{'min %':>8}  verdict (max within +{summary['tolerance_pct']:g} %)")
     lines = [head, "-" * len(head)]
     fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
     for n, r in summary["processes"].items():
         verdict = "n/a" if r["pass"] is None else ("PASS" if r["pass"] else "FAIL")
-        lines.append(f"{n:<28}{fmt(r['ref_mb'], '11.1f')}{fmt(r['end_mb'], '9.1f')}{fmt(r['max_mb'], '9.1f')}"
-                     f"{fmt(r['change_pct'], '+8.1f')}{fmt(r['max_dev_pct'], '11.1f')}  {verdict}")
+        n_pids = len((pids or {}).get(n, []))
+        note = f"  ({n_pids} processes in turn)" if n_pids > 1 else ""
+        lines.append(f"{n:<24}{fmt(r['ref_mb'], '10.1f')}{fmt(r['end_mb'], '9.1f')}{fmt(r['max_mb'], '9.1f')}"
+                     f"{fmt(r['change_pct'], '+8.1f')}{fmt(r['max_growth_pct'], '+8.1f')}{fmt(r['min_pct'], '+8.1f')}"
+                     f"  {verdict}{note}")
     lines.append(f"overall: {'PASS' if summary['pass'] else 'FAIL'}")
     return "\n".join(lines)
 
@@ -315,7 +323,7 @@ def run(args) -> int:
     plot(rep, out / "soak.png")
     print(f"{len(rep['flights'])} flights of {scene.name} ({ok} reached the goal) in {rep['wall_s']:.0f} s; "
           f"RSS every {args.interval:g} s; {out / 'soak.json'}, {out / 'soak.png'}")
-    print(table(rep["summary"]))
+    print(table(rep["summary"], rep["pids"]))
     return 0 if rep["summary"]["pass"] else 1
 
 
@@ -335,7 +343,8 @@ def main(argv=None) -> int:
     ap.add_argument("--interval", type=float, default=5.0, help="seconds between RSS samples (default: %(default)s)")
     ap.add_argument("--ref-s", type=float, default=60.0, help="the reference sample's time (default: %(default)s; "
                     "a third of --duration when that is shorter than twice this)")
-    ap.add_argument("--tolerance", type=float, default=10.0, help="allowed deviation from the reference [%%]")
+    ap.add_argument("--tolerance", type=float, default=10.0,
+                    help="allowed growth over the reference [%%] (default: %(default)s)")
     ap.add_argument("--perception", choices=["learned", "oracle"], default=None,
                     help="mask backend (default: the config's, learned)")
     ap.add_argument("--out", default="out/soak")
