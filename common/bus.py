@@ -69,19 +69,33 @@ class Publisher:
 
 
 class Inbox:
-    """Zenoh callback handler: keeps the newest `size` samples and wakes the service loop, which
-    then sleeps on one event instead of polling every subscription (that polling cost each idle
-    service 6 % of a core). A full inbox drops its oldest sample, counted, and never blocks
+    """Zenoh callback handler: decodes each sample on arrival and keeps the newest `size` valid
+    messages, then wakes the service loop, which sleeps on one event instead of polling every
+    subscription (that polling cost each idle service 6 % of a core). Decoding here, before a
+    sample takes a place, means garbage is counted and dropped and can never push a valid message
+    out of a one-message inbox. A full inbox drops its oldest message, counted, and never blocks
     Zenoh's receive thread."""
 
-    def __init__(self, size: int, wake: threading.Event, counters: Counters, topic: str):
+    def __init__(self, size: int, wake: threading.Event, counters: Counters, topic: str, cls: type):
         self._q: collections.deque = collections.deque(maxlen=size)
-        self._wake, self._counters, self._topic = wake, counters, topic
+        self._wake, self._counters, self._topic, self._cls = wake, counters, topic, cls
 
     def __call__(self, sample) -> None:
+        arrived = (time.monotonic(), time.time_ns())  # for whoever must act on it
+        try:
+            msg = decode(sample.payload.to_bytes(), self._cls)
+        except DecodeError as e:
+            self._counters.reject(self._topic, str(e))
+            return
+        self._counters.inc(f"received.{self._topic}")
+        att = sample.attachment
+        if att is not None:
+            raw = att.to_bytes()
+            if len(raw) == 8:
+                self._counters.time_ms(f"transport.{self._topic}", (arrived[1] - struct.unpack("<q", raw)[0]) * 1e-6)
         if len(self._q) == self._q.maxlen:
             self._counters.inc(f"dropped.{self._topic}")
-        self._q.append((sample, (time.monotonic(), time.time_ns())))  # arrival, for whoever must act on it
+        self._q.append((msg, arrived))
         self._wake.set()
 
     def try_recv(self):
@@ -92,35 +106,19 @@ class Inbox:
 
 
 class Subscription:
-    """Typed subscription; every payload that fails to decode is counted and logged, never raised."""
+    """Typed subscription over an Inbox: only valid messages ever wait in it."""
 
     def __init__(self, sub: zenoh.Subscriber, inbox: Inbox, cls: type, counters: Counters, topic: str):
         self._sub, self._inbox, self.cls, self.counters, self.topic = sub, inbox, cls, counters, topic
 
     def poll(self):
-        """Oldest waiting valid message, or None when nothing (valid) is waiting."""
-        got = self.poll_timed()
+        """Oldest waiting message, or None."""
+        got = self._inbox.try_recv()
         return None if got is None else got[0]
 
     def poll_timed(self):
         """(message, (arrival time.monotonic(), arrival time.time_ns())), or None."""
-        while True:
-            item = self._inbox.try_recv()
-            if item is None:
-                return None
-            sample, arrived = item
-            try:
-                msg = decode(sample.payload.to_bytes(), self.cls)
-            except DecodeError as e:
-                self.counters.reject(self.topic, str(e))
-                continue
-            self.counters.inc(f"received.{self.topic}")
-            att = sample.attachment
-            if att is not None:
-                raw = att.to_bytes()
-                if len(raw) == 8:
-                    self.counters.time_ms(f"transport.{self.topic}", (arrived[1] - struct.unpack("<q", raw)[0]) * 1e-6)
-            return msg, arrived
+        return self._inbox.try_recv()
 
     def drain(self) -> list:
         return [m for m, _ in self.drain_timed()]
@@ -167,7 +165,7 @@ class Bus:
         return self._subscribe(topic, cls, size)
 
     def _subscribe(self, topic: str, cls: type, size: int) -> Subscription:
-        inbox = Inbox(size, self.wake, self.counters, topic)
+        inbox = Inbox(size, self.wake, self.counters, topic, cls)
         return Subscription(self.session.declare_subscriber(self.key(topic), inbox), inbox, cls, self.counters,
                             topic)
 

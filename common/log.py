@@ -63,6 +63,10 @@ class Counters:
         with self._lock:
             self.counts[name] += n
 
+    def set(self, name: str, value: int) -> None:
+        with self._lock:
+            self.counts[name] = int(value)
+
     def reject(self, reason: str, detail: str) -> None:
         self.inc(f"rejected.{reason}")
         now = time.monotonic()

@@ -11,7 +11,7 @@ from common import config, keys
 from common.bus import Bus, RouterUnreachable
 from common.clock import Clock
 from common.log import Counters, setup
-from common.messages import Header, SimEvent, Stats, encode
+from common.messages import DecodeError, Header, SimEvent, Stats, decode, encode
 
 
 class StartupError(Exception):
@@ -65,19 +65,45 @@ class Service:
     def _handle_events(self, reset) -> None:
         """A launcher 'reset' starts a new episode without restarting the process (bench reuse)."""
         for ev in self._events.drain():
-            if ev.event != "reset" or reset is None or self.name not in ev.result.get("targets", [self.name]):
+            if ev.event == "reset":
+                self._apply_reset(reset, ev.result)
+
+    def _apply_reset(self, reset, payload: dict) -> None:
+        if reset is None or self.name not in payload.get("targets", [self.name]):
+            return
+        try:
+            self.clock.reset()
+            reset(payload)
+            self.counters.inc("resets")
+            # the launcher waits for this episode number, not a count: a restarted process that
+            # recovered the episode from the latch has counted one reset, not all of them
+            self.counters.set("episode", int(payload.get("episode", 0)))
+            self.log.info("reset for %s", payload.get("scene", "?"))
+        except Exception as e:  # a bad reset must not kill the service: count it, stay up
+            self.counters.reject("reset", f"{type(e).__name__}: {e}")
+
+    def _recover_episode(self, reset) -> None:
+        """A restarted process asks the launcher's latch for the episode it joins (method, scene):
+        whatever it would otherwise have heard only once, before it existed."""
+        if reset is None:
+            return
+        sel = f"{self.bus.key('launcher_event')}?service={self.name}"
+        for reply in self.bus.session.get(sel, timeout=1.0):
+            if reply.ok is None:
                 continue
             try:
-                self.clock.reset()
-                reset(ev.result)
-                self.counters.inc("resets")
-                self.log.info("reset for %s", ev.result.get("scene", "?"))
-            except Exception as e:  # a bad reset must not kill the service: count it, stay up
-                self.counters.reject("reset", f"{type(e).__name__}: {e}")
+                ev = decode(reply.ok.payload.to_bytes(), SimEvent)
+            except DecodeError as e:
+                self.counters.reject("launcher_latch", str(e))
+                continue
+            if ev.event == "reset" and int(ev.result.get("episode", 0)) > 0:
+                self.log.info("joining episode %s from the launcher's latch", ev.result.get("episode"))
+                self._apply_reset(reset, ev.result)
 
     def spin(self, step, idle_s: float = 0.02, status_every_s: float = 10.0, reset=None) -> None:
         """Call step() until stopped. When it had nothing to do, sleep until a sample arrives, or at
         most idle_s: time-driven checks (watchdog, stale inputs) run at least that often."""
+        self._recover_episode(reset)
         self.bus.announce()
         self.log.info("up (vehicle %s, router %s, %s)", self.cfg["vehicle"], self.cfg["zenoh"]["router"],
                       self.cfg["timing"]["mode"])

@@ -1,29 +1,40 @@
 """The one launcher: router + every service as its own process, started with subprocess.
 
-Never fork after zenoh.open: the launcher opens its own session only after its children run.
+Children start with subprocess (fork + exec in C, no Python in between), so the supervisor may
+restart one while the launcher's Zenoh session runs; never fork Python code after zenoh.open.
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import yaml
 import zenoh
 
-from common.bus import client_config, wait_for_tokens
+from common.bus import open_session, wait_for_tokens
 from common.geometry import enu_to_geodetic
 from common.messages import (DecodeError, Goal, Header, SimEvent, Stats, VehicleRequest, VehicleStatus, decode,
                              encode)
 from common import keys
+from deploy.supervisor import RestartPolicy, Supervisor
 
 SERVICES = ("sim_bridge", "perception", "control", "vehicle_io")
+# restarted when they die; the simulator is the world: when it dies the episode is over
+RESTARTABLE = ("router", "perception", "control", "vehicle_io")
 MODULES = {"sim_bridge": "sim_bridge", "perception": "services.perception", "control": "services.control",
            "vehicle_io": "services.vehicle_io"}
+
+
+def _describe(ev: dict) -> str:
+    extra = ", ".join(f"{k} {v}" for k, v in ev.items() if k not in ("t_s", "event", "service"))
+    return f"t={ev['t_s']:.1f} s {ev['service']} {ev['event'].replace('_', ' ')}" + (f" ({extra})" if extra else "")
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -80,11 +91,20 @@ def _await_status(sub, pred, timeout_s: float, what: str) -> VehicleStatus:
     raise RuntimeError(f"vehicle_io: not {what} within {timeout_s:.0f} s")
 
 
+class GaveUp(RuntimeError):
+    """The supervisor stopped restarting a service: the flight cannot go on."""
+
+
 class Stack:
-    """Router and services for one vehicle. Use as a context manager: every child is stopped on exit."""
+    """Router and services for one vehicle, supervised (`restart`: a RestartPolicy, or None to let
+    a death stand). Use as a context manager: every child is stopped on exit.
+
+    The stack latches what a service hears only once, so a restarted one can ask for it: the goal
+    (a queryable on the goal key) and the episode's reset (a queryable on the launcher event key)."""
 
     def __init__(self, cfg: dict, scene: str, out_dir: str | Path, port: int | None = None,
-                 services=SERVICES, extra_args: dict | None = None):
+                 services=SERVICES, extra_args: dict | None = None, restart: RestartPolicy | None = RestartPolicy(),
+                 echo: bool = False):
         self.cfg = cfg
         self.scene = scene
         self.out = Path(out_dir)
@@ -98,6 +118,16 @@ class Stack:
         self._done = None
         self._resets = 0
         self._logs = []
+        self._argv: dict[str, list[str]] = {}
+        self.restart_policy = restart
+        self.supervisor: Supervisor | None = None
+        self.events: list[dict] = []
+        self._echo = echo
+        self._t0 = time.monotonic()
+        self._latched_goal: bytes | None = None
+        self._latched_reset: dict | None = None
+        self._queryables = []
+        self._engaged = False
 
     def _env(self) -> dict:
         """Children read the launcher's resolved config, so a --set given here reaches every process."""
@@ -111,22 +141,33 @@ class Stack:
         env.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # a spinning OpenMP wait steals the other services' core
         return env
 
-    def _spawn(self, name: str, argv: list[str]) -> None:
-        log = open(self.out / "logs" / f"{name}.log", "w")
+    def _spawn(self, name: str, argv: list[str], append: bool = False) -> int:
+        """Start one child; returns where its output starts in its log (a restart appends to it)."""
+        path = self.out / "logs" / f"{name}.log"
+        log = open(path, "a" if append else "w")
+        if append:
+            log.write(f"--- restarted by the supervisor at t={time.monotonic() - self._t0:.2f} s ---\n")
+            log.flush()
+        start = log.tell()
         self._logs.append(log)
+        self._argv[name] = argv
         self.procs[name] = subprocess.Popen(argv, env=self._env(), stdout=log, stderr=subprocess.STDOUT,
                                             cwd=Path(__file__).resolve().parents[1])
+        return start
 
     def _start_router(self, fixed_port: bool, attempts: int = 3) -> None:
         """Start the router and wait for its own 'listening' line: a port that merely accepts could be
         another run's router, and a free port can be taken between picking and binding it."""
         for _ in range(attempts):
-            self._spawn("router", [sys.executable, "-m", "deploy.router", "--listen", self.endpoint])
+            start = self._spawn("router", [sys.executable, "-m", "deploy.router", "--listen", self.endpoint],
+                                append="router" in self._argv)
             log = self.out / "logs" / "router.log"
             deadline = time.monotonic() + 20.0
             while time.monotonic() < deadline and self.procs["router"].poll() is None:
-                if "listening on" in log.read_text(errors="replace"):
-                    return
+                with open(log, "rb") as f:
+                    f.seek(start)
+                    if b"listening on" in f.read():
+                        return
                 time.sleep(0.05)
             self.procs.pop("router").kill()
             if fixed_port:
@@ -153,13 +194,84 @@ class Stack:
             argv += self.extra_args.get(name, [])
             self._spawn(name, argv)
         cfg = dict(self.cfg, zenoh=dict(self.cfg["zenoh"], router=self.endpoint))
-        self.session = zenoh.open(client_config(cfg))
-        missing = wait_for_tokens(self.session, self.cfg["vehicle"], list(self.services), token_timeout_s)
-        dead = [n for n, p in self.procs.items() if p.poll() is not None]
+        self.session = open_session(cfg)
+        self._queryables = [self.session.declare_queryable(self.key("goal"), self._answer_goal),
+                            self.session.declare_queryable(self.key("launcher_event"), self._answer_reset)]
+        missing = self._await_up(token_timeout_s)
+        dead = {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
         if missing or dead:
-            raise RuntimeError(f"stack did not come up: missing tokens {sorted(missing)}, exited {dead}; "
-                               f"see {self.out / 'logs'}")
+            why = "; ".join(f"{n} exited ({c}): {self.last_log_line(n)}" for n, c in dead.items())
+            raise RuntimeError(f"stack did not come up: {why or 'missing tokens ' + str(sorted(missing))}; "
+                               f"logs in {self.out / 'logs'}")
+        if self.restart_policy is not None:
+            names = [n for n in RESTARTABLE if n in self.procs]
+            self.supervisor = Supervisor(self.procs, names, self._respawn, self.restart_policy, self._on_event)
+            self.supervisor.start()
         return self
+
+    def _await_up(self, timeout_s: float) -> set[str]:
+        """Liveliness tokens of every service, but stop waiting as soon as one has exited: a service
+        that cannot start says so on its last log line within a second or two."""
+        deadline = time.monotonic() + timeout_s
+        missing = set(self.services)
+        while missing and time.monotonic() < deadline:
+            missing = wait_for_tokens(self.session, self.cfg["vehicle"], sorted(missing), 0.5)
+            if any(p.poll() is not None for p in self.procs.values()):
+                break
+        return missing
+
+    def last_log_line(self, name: str) -> str:
+        lines = [ln for ln in (self.out / "logs" / f"{name}.log").read_text(errors="replace").splitlines() if ln]
+        return lines[-1] if lines else "(no output)"
+
+    # --- supervision -----------------------------------------------------------------------------------
+
+    def _respawn(self, name: str) -> None:
+        if name == "router":
+            self._start_router(fixed_port=True, attempts=1)
+        else:
+            self._spawn(name, self._argv[name], append=True)
+
+    def _on_event(self, ev: dict) -> None:
+        ev = {"t_s": round(time.monotonic() - self._t0, 3), **ev}
+        self.events.append(ev)
+        with open(self.out / "logs" / "supervisor.log", "a") as f:
+            f.write(json.dumps(ev) + "\n")
+        if self._echo:
+            print(f"supervisor: {_describe(ev)}", file=sys.stderr, flush=True)
+        if ev["event"] == "restarted" and ev["service"] == "vehicle_io" and self._engaged:
+            # the operator engaged it before; vehicle_io itself never re-engages after a restart
+            threading.Thread(target=self._reengage, daemon=True).start()
+
+    def _reengage(self) -> None:
+        try:
+            self.engage()
+            self._on_event({"event": "reengaged", "service": "vehicle_io"})
+        except RuntimeError as e:
+            self._on_event({"event": "reengage_failed", "service": "vehicle_io", "error": str(e)})
+
+    def supervision(self) -> dict:
+        """For result.json: restarts per service, whether the supervisor gave up, every event."""
+        base = self.supervisor.summary() if self.supervisor else {"restarts": {}, "gave_up": None}
+        return {**base, "events": list(self.events)}
+
+    def check(self) -> None:
+        """Raise GaveUp once the supervisor has stopped restarting a service."""
+        if self.supervisor is not None and self.supervisor.gave_up:
+            raise GaveUp(self.supervisor.gave_up)
+
+    # --- the latch: what a restarted service asks for -----------------------------------------------------
+
+    def _answer_goal(self, query) -> None:
+        if self._latched_goal is not None:
+            query.reply(self.key("goal"), self._latched_goal)
+
+    def _answer_reset(self, query) -> None:
+        params = dict(p.split("=", 1) for p in str(query.parameters).split(";") if "=" in p)
+        latch = self._latched_reset
+        if latch is not None and params.get("service") in latch["targets"]:
+            query.reply(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]), event="reset",
+                                                                    result=latch)))
 
     def key(self, topic: str) -> str:
         return keys.key(self.cfg["vehicle"], topic)
@@ -169,7 +281,8 @@ class Stack:
         lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
         goal = Goal(header=Header(self.cfg["vehicle"], 0, 0, "wgs84"), lat_deg=lat, lon_deg=lon, alt_amsl=alt,
                     radius_m=scene.goal.radius)
-        self.session.put(self.key("goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
+        self._latched_goal = encode(goal)
+        self.session.put(self.key("goal"), self._latched_goal, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def begin(self, scene, goal_timeout_s: float = 10.0) -> None:
         """Publish the goal, wait until control has taken it, then start the episode.
@@ -178,7 +291,7 @@ class Stack:
         second episode start before control has its goal, and its first frames would hover."""
         if self._done is None:
             self._done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
-        goals = lambda: self.stats(0.5).get("control", {}).get("counters", {}).get("received.goal", 0)  # noqa: E731
+        goals = lambda: self.stats(0.5).get("control", {}).get("counters", {}).get("goal.accepted", 0)  # noqa: E731
         before = goals() if "control" in self.services else 0
         deadline = time.monotonic() + goal_timeout_s
         while True:
@@ -199,11 +312,14 @@ class Stack:
                              ready=lambda st: st.link == "ok" and not st.armed)
         if not st.engaged:
             raise RuntimeError(f"vehicle_io could not engage: {st.error}")
+        self._engaged = True
 
     def fly(self, scene, on_done_timeout_s: float, observer=None) -> dict:
         """begin(), then wait for the sim's result; observer() is called between polls."""
         self.begin(scene)
-        return self.wait_done(on_done_timeout_s, observer)
+        result = self.wait_done(on_done_timeout_s, observer)
+        result["supervisor"] = self.supervision()
+        return result
 
     def wait_done(self, on_done_timeout_s: float, observer=None) -> dict:
         done = self._done
@@ -218,7 +334,9 @@ class Stack:
                 if ev.event == "done":
                     return ev.result
             if self.procs["sim_bridge"].poll() is not None:
-                raise RuntimeError(f"sim_bridge exited ({self.procs['sim_bridge'].returncode}) before finishing")
+                raise RuntimeError(f"sim_bridge exited ({self.procs['sim_bridge'].returncode}) before finishing: "
+                                   f"{self.last_log_line('sim_bridge')}")
+            self.check()
             if observer is not None:
                 observer()
             time.sleep(0.01)
@@ -248,7 +366,7 @@ class Stack:
         deadline = time.monotonic() + timeout_s
         while True:
             stats = self.stats(0.5)
-            late = [s for s in services if stats.get(s, {}).get("counters", {}).get("resets", 0) < n]
+            late = [s for s in services if stats.get(s, {}).get("counters", {}).get("episode", 0) < n]
             if not late:
                 return
             if time.monotonic() > deadline:
@@ -261,10 +379,12 @@ class Stack:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         n = self._resets + 1
-        self._event("reset", {"scene": str(scene), "out": str(out), "targets": ["sim_bridge"]})
+        self._latched_goal = None  # the last episode's goal: a control asking now must wait for the new one
+        self._event("reset", {"scene": str(scene), "out": str(out), "targets": ["sim_bridge"], "episode": n})
         self._await_resets(["sim_bridge"], n, timeout_s)
         others = [s for s in self.services if s != "sim_bridge"]
-        self._event("reset", {"policy": policy or {}, "targets": others})
+        self._latched_reset = {"policy": policy or {}, "targets": others, "episode": n}
+        self._event("reset", self._latched_reset)
         self._await_resets(others, n, timeout_s)
         self._resets = n
         self.scene = scene
@@ -274,8 +394,13 @@ class Stack:
         self.procs[name].wait()
 
     def stop(self) -> None:
+        if self.supervisor is not None:
+            self.supervisor.stop()  # first: nothing may be restarted while the stack stops
         if self.session is not None:
             self._done = None
+            for q in self._queryables:
+                q.undeclare()
+            self._queryables = []
             self.session.close()
             self.session = None
         order = [n for n in self.procs if n != "router"] + (["router"] if "router" in self.procs else [])

@@ -133,7 +133,7 @@ def _kill_and_expect_hover(stack, victim: str, tap: Tap, odo: Tap, who: str, is_
 def test_realtime_dead_control_makes_vehicle_io_hover(tmp_path):
     scene_path = SCENES / "head_on.yaml"
     cfg = stack_config("realtime")
-    with Stack(cfg, scene_path, tmp_path) as stack:
+    with Stack(cfg, scene_path, tmp_path, restart=None) as stack:  # the hover alone: no supervisor
         odo = Tap(stack.session, cfg["vehicle"], "odometry", Odometry)
         setpoints = Tap(stack.session, cfg["vehicle"], "setpoint", VelocityCommand)
         status = Tap(stack.session, cfg["vehicle"], "vehicle_status", VehicleStatus)
@@ -156,7 +156,7 @@ def test_realtime_dead_control_makes_vehicle_io_hover(tmp_path):
 def test_realtime_dead_perception_makes_control_hover(tmp_path):
     scene_path = SCENES / "head_on.yaml"
     cfg = stack_config("realtime")
-    with Stack(cfg, scene_path, tmp_path) as stack:
+    with Stack(cfg, scene_path, tmp_path, restart=None) as stack:  # the hover alone: no supervisor
         odo = Tap(stack.session, cfg["vehicle"], "odometry", Odometry)
         commands = Tap(stack.session, cfg["vehicle"], "command", VelocityCommand)
         masks = Tap(stack.session, cfg["vehicle"], "mask", Mask)
@@ -174,7 +174,7 @@ def test_lockstep_dead_control_makes_sim_hover(tmp_path):
     scene_path = SCENES / "head_on.yaml"
     cfg = stack_config("lockstep")
     cfg["sim"]["lockstep_timeout_s"] = 0.5
-    with Stack(cfg, scene_path, tmp_path) as stack:
+    with Stack(cfg, scene_path, tmp_path, restart=None) as stack:  # the hover alone: no supervisor
         odo = Tap(stack.session, cfg["vehicle"], "odometry", Odometry)
         stack.begin(load_scene(scene_path))
         _flying(odo)

@@ -12,13 +12,16 @@ import time
 import numpy as np
 
 from common.camera import Intrinsics
-from common.messages import Attitude, CameraInfo, DepthImage, FlowField, GpsFix, Goal, Header, Mask, VelocityCommand, goal_problem
+from common.messages import (Attitude, CameraInfo, DecodeError, DepthImage, FlowField, GpsFix, Goal, Header, Mask,
+                             VelocityCommand, decode, goal_problem)
 from common.service import Service
 from services.control.governor import SpeedGovernor
 from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, observation
 from services.control.policy import Policy, PolicyConfig
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
+GOAL_ASK_PERIOD_S = 1.0  # while without a goal: ask its holder this often
+GOAL_ASK_TIMEOUT_S = 0.3  # a holder answers at once; no holder: the router says so at once
 PENDING_KEEP = 16
 
 
@@ -42,8 +45,21 @@ class Control:
         self.pub = bus.command("command")
         self._new_episode()
 
+    def _ask_goal(self) -> None:
+        """The goal is latched by whoever set it (a queryable on the goal key): a control that
+        starts after it was published, or restarts mid-flight, asks instead of waiting forever."""
+        self._next_goal_ask = time.monotonic() + GOAL_ASK_PERIOD_S
+        for reply in self.svc.bus.session.get(self.svc.bus.key("goal"), timeout=GOAL_ASK_TIMEOUT_S):
+            if reply.ok is None:
+                continue
+            try:
+                self._take_goal(decode(reply.ok.payload.to_bytes(), Goal))
+            except DecodeError as e:
+                self.svc.counters.reject("goal", str(e))
+
     def _new_episode(self) -> None:
         self.gps = self.att = self.goal = self.stereo = self.info = None
+        self._next_goal_ask = 0.0
         self.origin = None  # (lat, lon): local ENU frame anchored at the first fix, z = metres AMSL
         self.policy: Policy | None = None
         self.intr: Intrinsics | None = None
@@ -98,6 +114,8 @@ class Control:
             self.yaw_rates.append((a.header.stamp_ns, a.yaw_rate_frd))
         if (gl := self.goal_sub.poll()) is not None:
             self._take_goal(gl)
+        elif self.goal is None and time.monotonic() >= self._next_goal_ask:
+            self._ask_goal()
         if (ci := self.info_sub.poll()) is not None:
             self.info = ci
             intr = Intrinsics(ci.width, ci.height, ci.fx, ci.fy, ci.cx, ci.cy)
