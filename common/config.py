@@ -179,9 +179,8 @@ def _merge(base: dict, over: dict, source: str, where: str = "") -> None:
     for k, v in over.items():
         path = f"{where}{k}"
         if k not in base:
-            known = ", ".join(sorted(base)) or "none"
-            raise ConfigError(f"{source}: unknown config key {path!r} (known {'in ' + where[:-1] if where else 'sections'}"
-                              f": {known})")
+            scope = f"in {where[:-1]}" if where else "sections"
+            raise ConfigError(f"{source}: unknown config key {path!r} (known {scope}: {', '.join(sorted(base))})")
         if isinstance(base[k], dict):
             if not isinstance(v, dict):
                 raise ConfigError(f"{source}: config key {path!r} must be a mapping, got {v!r}")

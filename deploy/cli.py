@@ -274,7 +274,7 @@ def _goto(args, cfg) -> int:
         now = before
         sent = -math.inf
         while time.monotonic() < deadline:
-            if time.monotonic() - sent >= 1.0:  # again now and then: a goal is latest-value, taking it twice is harmless
+            if time.monotonic() - sent >= 1.0:  # again now and then: latest-value, taking it twice is harmless
                 s.put(key(vehicle, "goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
                 sent = time.monotonic()
             time.sleep(0.05)
