@@ -94,7 +94,7 @@ def _running(stack):
     try:
         stack.start()
     except (RuntimeError, TimeoutError, OSError) as e:
-        raise StartupFailed(f"the stack did not come up: {e}") from None
+        raise StartupFailed(str(e)) from None  # "router did not come up on ...", "stack did not come up: ..."
     try:
         yield stack
     finally:

@@ -232,15 +232,20 @@ def test_goto_acknowledged_by_control_and_nobody_answering(tmp_path):
 
 # ---------------------------------------------------------------- start-up failures of other commands
 
-def test_router_and_stack_on_a_taken_port_fail_in_one_line(tmp_path):
+def test_start_up_failures_are_one_line_exit_1(tmp_path):
+    """A router on a taken port, a stack whose router cannot bind, a demo whose perception cannot
+    start (no such model): one line that says which part and why, exit 1, every child stopped."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
         ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
         runs = cli_all({"router": (["router", "--listen", ep], {}),
-                        "stack": (["stack", "--port", ep.rsplit(":", 1)[1], "--out", str(tmp_path / "st")], {})})
+                        "stack": (["stack", "--port", ep.rsplit(":", 1)[1], "--out", str(tmp_path / "st")], {}),
+                        "demo": (["demo", "--out", str(tmp_path / "d"), "--set",
+                                  f"perception.model_path={tmp_path / 'nope.pt'}"], {})})
     one_line(*runs["router"], 1, ep, "Address already in use")
     one_line(*runs["stack"], 1, "did not come up", ep)
+    one_line(*runs["demo"], 1, "stack did not come up", "perception", "nope")
 
 
 # ---------------------------------------------------------------- help text and defaults
