@@ -153,7 +153,6 @@ def main(name: str, module: str, description: str, make_node, argv=None, extra=N
         node = make_node(svc, args)
     except Exception as e:  # noqa: BLE001  (any start-up failure: a bad setting, file, scene or a bug)
         what = str(e) if isinstance(e, StartupError) else f"{type(e).__name__}: {e}"
-        svc.log.error("cannot start: %s", what)
         svc.bus.close()
         _fail(name, f"cannot start: {what}")
     try:

@@ -102,20 +102,26 @@ def _running(stack):
 
 
 def _demo(args, cfg) -> int:
-    from deploy.launcher import Stack, with_vehicle
+    from deploy.launcher import GaveUp, Stack, with_vehicle
     cfg = with_vehicle(cfg, args.vehicle)
     from deploy.report import FrameRecorder, SimProgress, plot_trajectory, summary_line, write_gif
     from sim_bridge.scene import load_scene
     scene = load_scene(args.scene)  # fail before starting anything on a bad file
     out = _out_dir(args.out)
     t0 = time.monotonic()
-    with _running(Stack(cfg, args.scene, out)) as stack:
+    with _running(Stack(cfg, args.scene, out, echo=True)) as stack:
         rec = FrameRecorder(stack.session, cfg["vehicle"])
         with SimProgress(stack.session, cfg["vehicle"], scene.time_limit_s, cfg["timing"]["mode"]) as bar:
             def observe():
                 rec.poll()
                 bar.poll()
-            result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=observe)
+            try:
+                result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=observe)
+            except GaveUp as e:  # a service in a crash loop: the vehicle hovers, the stack stops cleanly
+                result = {"scene": scene.name, "success": False, "gave_up": str(e), "supervisor": stack.supervision()}
+                (out / "result.json").write_text(json.dumps(result, indent=2))
+                print(f"skyservo demo: {e}; stopped (logs in {out / 'logs'})", file=sys.stderr)
+                return 1
         rec.poll()
         result["services"] = stack.stats()
     write_gif(rec.pairs, out / "frames.gif", lam=float(cfg["control"]["policy"].get("lam", 10.0)))
@@ -128,23 +134,29 @@ def _demo(args, cfg) -> int:
 
 
 def _stack(args, cfg) -> int:
-    from deploy.launcher import Stack, with_vehicle
+    from deploy.launcher import GaveUp, Stack, with_vehicle
     from sim_bridge.scene import load_scene
     cfg = with_vehicle(cfg, args.vehicle)
     scene = load_scene(args.scene)  # fail before starting anything on a bad file
     if args.port is not None and not 0 < args.port < 65536:
         raise UsageError(f"--port {args.port}: expected 1..65535")
-    with _running(Stack(cfg, args.scene, _out_dir(args.out), port=args.port)) as stack:
+    with _running(Stack(cfg, args.scene, _out_dir(args.out), port=args.port, echo=True)) as stack:
         print(f"stack up on {stack.endpoint} (vehicle {cfg['vehicle']}); Ctrl-C stops it", flush=True)
         if args.fly:
             print(json.dumps(stack.fly(scene, on_done_timeout_s=3600)))
             return 0
         try:
-            while all(p.poll() is None for p in stack.procs.values()):
+            # the supervisor restarts dead services; the stack ends when it gives up or the sim dies
+            while stack.procs["sim_bridge"].poll() is None:
+                stack.check()
                 time.sleep(0.5)
         except KeyboardInterrupt:
-            pass
-    return 0
+            return 0
+        except GaveUp as e:
+            print(f"skyservo stack: {e}; stopping", file=sys.stderr)
+            return 1
+    print(f"skyservo stack: sim_bridge exited: {stack.last_log_line('sim_bridge')}", file=sys.stderr)
+    return 1
 
 
 def _sim(args, cfg) -> int:

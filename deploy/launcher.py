@@ -186,6 +186,8 @@ class Stack:
     def _start(self, token_timeout_s: float) -> "Stack":
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
         self._start_router(self._fixed_port)
+        # the endpoint really used: the port may have changed since the config was written
+        self.cfg = dict(self.cfg, zenoh=dict(self.cfg["zenoh"], router=self.endpoint))
         (self.out / "config.yaml").write_text(yaml.safe_dump(self.cfg, sort_keys=False))
         for name in self.services:
             argv = [sys.executable, "-m", MODULES[name]]
@@ -193,8 +195,7 @@ class Stack:
                 argv += ["--scene", str(self.scene), "--out", str(self.out)]
             argv += self.extra_args.get(name, [])
             self._spawn(name, argv)
-        cfg = dict(self.cfg, zenoh=dict(self.cfg["zenoh"], router=self.endpoint))
-        self.session = open_session(cfg)
+        self.session = open_session(self.cfg)
         self._queryables = [self.session.declare_queryable(self.key("goal"), self._answer_goal),
                             self.session.declare_queryable(self.key("launcher_event"), self._answer_reset)]
         missing = self._await_up(token_timeout_s)

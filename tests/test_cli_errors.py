@@ -284,9 +284,6 @@ def test_every_option_has_help_and_shows_its_default():
     assert "(default: tcp/127.0.0.1:7447)" in r.stdout
 
 
-@pytest.mark.xfail(reason="deploy/launcher.py Stack writes config.yaml from the cfg it was given, whose "
-                   "zenoh.router is not the endpoint it started; its children get the right one from "
-                   "SKYSERVO_ROUTER", strict=False)
 def test_stack_config_yaml_loads_back_and_records_the_router(tmp_path):
     """The out folder's config.yaml is what every child reads: it loads back through the stricter
     loader (types, YAML 1.2) and names the router the stack really used."""

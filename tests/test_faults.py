@@ -174,3 +174,53 @@ def test_a_garbage_burst_does_not_evict_the_last_valid_sample(tmp_path):
     assert got is not None, "the command was not flown"
     assert counters.get("rejected.clock", 0) == 200
     assert counters.get("received.clock", 0) == 1
+
+
+def _children(pid: int) -> list[int]:
+    """Children of every thread: the supervisor's restarts are children of its thread."""
+    import glob
+    out = []
+    for path in glob.glob(f"/proc/{pid}/task/*/children"):
+        with open(path) as f:
+            out += [int(c) for c in f.read().split()]
+    return out
+
+
+def _cmdline(pid: int) -> str:
+    with open(f"/proc/{pid}/cmdline", "rb") as f:
+        return f.read().replace(b"\0", b" ").decode()
+
+
+def test_skyservo_stack_restarts_a_killed_service_and_says_so(tmp_path):
+    """`skyservo stack` used to answer a dead perception by stopping everything, silently."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.Popen([sys.executable, "-m", "deploy.cli", "stack", "--scene", str(SCENES / "empty.yaml"),
+                          "--out", str(tmp_path), "--set", "perception.mask_backend=oracle"], cwd=root,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        assert "stack up" in p.stdout.readline()
+        victim = next(c for c in _children(p.pid) if "services.perception" in _cmdline(c))
+        os.kill(victim, signal.SIGKILL)
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            log = (tmp_path / "logs" / "supervisor.log")
+            if log.exists() and '"restarted"' in log.read_text():
+                break
+            time.sleep(0.2)
+        time.sleep(1.0)
+        assert p.poll() is None, "the stack stopped instead of restarting perception"
+        fresh = [c for c in _children(p.pid) if "services.perception" in _cmdline(c)]
+        assert fresh and fresh[0] != victim
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=20)
+        err = p.stderr.read()
+        assert "perception restarted" in err and "Traceback" not in err, err
+    finally:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
