@@ -104,7 +104,7 @@ class Stack:
 
     def __init__(self, cfg: dict, scene: str, out_dir: str | Path, port: int | None = None,
                  services=SERVICES, extra_args: dict | None = None, restart: RestartPolicy | None = RestartPolicy(),
-                 echo: bool = False):
+                 echo: bool = False, reengage: bool = True):
         self.cfg = cfg
         self.scene = scene
         self.out = Path(out_dir)
@@ -128,6 +128,7 @@ class Stack:
         self._latched_reset: dict | None = None
         self._queryables = []
         self._engaged = False
+        self._reengage_after_restart = reengage
 
     def _env(self) -> dict:
         """Children read the launcher's resolved config, so a --set given here reaches every process."""
@@ -240,13 +241,15 @@ class Stack:
             f.write(json.dumps(ev) + "\n")
         if self._echo:
             print(f"supervisor: {_describe(ev)}", file=sys.stderr, flush=True)
-        if ev["event"] == "restarted" and ev["service"] == "vehicle_io" and self._engaged:
-            # the operator engaged it before; vehicle_io itself never re-engages after a restart
+        if ev["event"] == "restarted" and ev["service"] == "vehicle_io" and self._engaged \
+                and self._reengage_after_restart:
+            # this stack is the operator and engaged it before; vehicle_io itself never re-engages
+            # after a restart (reengage=False: it waits for `skyservo engage`)
             threading.Thread(target=self._reengage, daemon=True).start()
 
     def _reengage(self) -> None:
         try:
-            self.engage()
+            self.engage(ready=lambda st: st.link == "ok")  # in flight: the autopilot is armed, holding
             self._on_event({"event": "reengaged", "service": "vehicle_io"})
         except RuntimeError as e:
             self._on_event({"event": "reengage_failed", "service": "vehicle_io", "error": str(e)})
@@ -305,12 +308,11 @@ class Stack:
             self.engage()
         self._event("start", {})
 
-    def engage(self, timeout_s: float = 30.0) -> None:
+    def engage(self, timeout_s: float = 30.0, ready=lambda st: st.link == "ok" and not st.armed) -> None:
         """Ask vehicle_io to take control of the autopilot, once it reports the autopilot disarmed
         (after a reset the sim's autopilot reboots; engaging before its reboot shows would be
         undone by the next heartbeat)."""
-        st = request_vehicle(self.session, self.cfg["vehicle"], "engage", timeout_s,
-                             ready=lambda st: st.link == "ok" and not st.armed)
+        st = request_vehicle(self.session, self.cfg["vehicle"], "engage", timeout_s, ready=ready)
         if not st.engaged:
             raise RuntimeError(f"vehicle_io could not engage: {st.error}")
         self._engaged = True

@@ -224,3 +224,27 @@ def test_skyservo_stack_restarts_a_killed_service_and_says_so(tmp_path):
             os.killpg(p.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def test_a_restarted_mavlink_vehicle_io_waits_for_an_engage(tmp_path):
+    """The safety rule survives a restart: vehicle_io comes back disengaged and commands nothing (the
+    autopilot holds after its offboard loss) until the operator engages again; then the flight goes on."""
+    from common.messages import VehicleStatus
+    from deploy.launcher import with_vehicle
+    from tests.conftest import Tap
+    scene_path = SCENES / "head_on.yaml"
+    cfg = with_vehicle(stack_config("realtime"), "mavlink")
+    with Stack(cfg, scene_path, tmp_path, reengage=False) as stack:
+        status = Tap(stack.session, cfg["vehicle"], "vehicle_status", VehicleStatus)
+        stack.begin(load_scene(scene_path))
+        time.sleep(4.0)
+        stack.kill("vehicle_io")
+        back = status.wait(lambda m: m.link == "ok" and m.counters.get("link_up", 0) >= 1, 60.0)
+        assert back is not None, "vehicle_io did not come back"
+        time.sleep(3.0)
+        st = status.wait(lambda m: True, 5.0)[1]
+        assert not st.engaged and st.autopilot_mode == "HOLD", st
+        assert st.counters.get("engaged", 0) == 0 and st.counters.get("setpoints_sent", 0) == 0
+        stack.engage(ready=lambda m: m.link == "ok")
+        result = stack.wait_done(300.0)
+    assert result["success"] and not result["collided"], result
