@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import gc
 import shutil
 import tempfile
 from pathlib import Path
@@ -13,6 +14,32 @@ import zenoh
 from common import keys
 from common.messages import DecodeError, Header, Image, Mask, VelocityCommand, decode
 from services.control.radial import desired_flow, radial_flow
+
+
+_MALLOC_BOUNDED = False
+
+
+def bound_malloc() -> bool:
+    """Make this process give big blocks back to the OS (glibc only; once per process; True if set).
+
+    A camera frame is 230 kB, a filmstrip frame 460 kB: above glibc's 128 kB mmap threshold, so
+    each would be mmap()ed and unmapped when freed. But glibc raises the threshold to the largest
+    block freed so far (up to 32 MB), after which every frame is carved out of the heap, between
+    longer-lived small objects, and the heap keeps growing by fragmentation: the launcher gained
+    ~2 MB a minute looping flights that way (149 -> 166 MB in 10 min). Setting the threshold by
+    hand turns that adjustment off; a trim threshold of the same size returns a freed heap top."""
+    global _MALLOC_BOUNDED
+    if _MALLOC_BOUNDED:
+        return True
+    try:
+        import ctypes
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3
+        ok = libc.mallopt(m_mmap_threshold, 128 * 1024) == 1 and libc.mallopt(m_trim_threshold, 128 * 1024) == 1
+    except (OSError, AttributeError):
+        return False
+    _MALLOC_BOUNDED = ok
+    return ok
 
 
 class GifStream:
@@ -74,6 +101,7 @@ class FrameRecorder:
     def __init__(self, session: zenoh.Session, vehicle: str, every: int = 3, max_frames: int = 400,
                  gif_path: Path | None = None, commands_path: Path | None = None, lam: float = 10.0,
                  fps: float = 5.0, keep_pairs: int | None = None):
+        bound_malloc()  # frames come and go at 10 Hz: see bound_malloc
         self.every, self.max_frames, self.lam = every, max_frames, lam
         self.keep_pairs = (32 if gif_path is None else 0) if keep_pairs is None else keep_pairs
         self._img = session.declare_subscriber(keys.key(vehicle, "image"), zenoh.handlers.FifoChannel(64))
@@ -105,6 +133,7 @@ class FrameRecorder:
         self.images.clear()
         if self.gif is not None:
             self.gif.close()
+        gc.collect()  # the flight's cyclic garbage (PIL makes a class per GIF frame), before the next flight
         if self.commands_path is not None and not self._cmd_file.closed:
             self._cmd_file.close()
 
@@ -291,6 +320,7 @@ def plot_trajectory(scene, traj_csv: Path, result: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+    gc.collect()  # a figure is a web of cycles: free it now, not at some later full collection
 
 
 def summary_line(scene_name: str, r: dict) -> str:

@@ -25,6 +25,7 @@ import shlex
 import sys
 import threading
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -123,6 +124,8 @@ class RssSampler(threading.Thread):
 
     def sample(self) -> dict[str, float]:
         row = {}
+        if tracemalloc.is_tracing():
+            row["launcher.python_heap"] = round(tracemalloc.get_traced_memory()[0] / 2**20, 1)
         for name, pid in process_tree(self.roots()).items():
             v = rss_mb(pid)
             if v is None:
@@ -180,7 +183,7 @@ def summarize(samples: list[tuple[float, dict[str, float]]], ref_s: float = 60.0
 
 def table(summary: dict, pids: dict | None = None) -> str:
     ref = summary["ref_s"]
-    head = (f"{'process':<24}{'@' + format(ref, 'g') + ' s MB':>10}{'end MB':>9}{'max MB':>9}"
+    head = (f"{'process':<28}{'@' + format(ref, 'g') + ' s MB':>10}{'end MB':>9}{'max MB':>9}"
             f"{'end %':>8}{'max %':>8}{'min %':>8}  verdict (max within +{summary['tolerance_pct']:g} %)")
     lines = [head, "-" * len(head)]
     fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
@@ -188,7 +191,7 @@ def table(summary: dict, pids: dict | None = None) -> str:
         verdict = "n/a" if r["pass"] is None else ("PASS" if r["pass"] else "FAIL")
         n_pids = len((pids or {}).get(n, []))
         note = f"  ({n_pids} processes in turn)" if n_pids > 1 else ""
-        lines.append(f"{n:<24}{fmt(r['ref_mb'], '10.1f')}{fmt(r['end_mb'], '9.1f')}{fmt(r['max_mb'], '9.1f')}"
+        lines.append(f"{n:<28}{fmt(r['ref_mb'], '10.1f')}{fmt(r['end_mb'], '9.1f')}{fmt(r['max_mb'], '9.1f')}"
                      f"{fmt(r['change_pct'], '+8.1f')}{fmt(r['max_growth_pct'], '+8.1f')}{fmt(r['min_pct'], '+8.1f')}"
                      f"  {verdict}{note}")
     lines.append(f"overall: {'PASS' if summary['pass'] else 'FAIL'}")
@@ -201,13 +204,14 @@ def plot(rep: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
     samples, summ = rep["samples"], rep["summary"]
     ref_s, tol = summ["ref_s"], summ["tolerance_pct"]
-    fig, (ax, ar) = plt.subplots(2, 1, figsize=(11, 8), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
+    fig, (ax, ar) = plt.subplots(2, 1, figsize=(12, 8), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for n, r in summ["processes"].items():
         pts = [(t / 60.0, row[n]) for t, row in samples if n in row]
         if not pts:
             continue
         ts, vs = zip(*pts)
-        line, = ax.plot(ts, vs, lw=1.4, label=f"{n} ({vs[-1]:.0f} MB)")
+        verdict = "" if r["pass"] is None else (" PASS" if r["pass"] else " FAIL")
+        line, = ax.plot(ts, vs, lw=1.4, label=f"{n}: {r['ref_mb'] or 0:.0f} -> {vs[-1]:.0f} MB{verdict}")
         if r["ref_mb"]:
             ar.plot(ts, [100.0 * (v - r["ref_mb"]) / r["ref_mb"] for v in vs], lw=1.2, color=line.get_color())
     for f in rep["flights"]:
@@ -218,16 +222,15 @@ def plot(rep: dict, path: Path) -> None:
         a.grid(True, alpha=0.3)
     ar.axhspan(-tol, tol, color="g", alpha=0.08)
     ar.axhline(tol, color="g", ls="--", lw=0.8)
-    ar.axhline(-tol, color="g", ls="--", lw=0.8)
-    ar.set_ylim(min(-2 * tol, ar.get_ylim()[0]), max(2 * tol, ar.get_ylim()[1]))
+    ar.set_ylim(-3 * tol, 3 * tol)
+    ax.set_ylim(0, None)
     ax.set_ylabel("RSS [MB]")
-    ax.set_yscale("log")
-    ar.set_ylabel(f"change vs t={ref_s:g} s [%]")
-    ar.set_xlabel("wall time [min] (grey: a flight starts)")
-    ax.legend(loc="upper left", fontsize=7, ncol=2)
+    ar.set_ylabel(f"change vs t={ref_s:g} s [%] (clipped)")
+    ar.set_xlabel("wall time [min] (grey: a flight starts; dotted: the reference)")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ok = "PASS" if summ["pass"] else "FAIL"
-    ax.set_title(f"soak: {len(rep['flights'])} real-time flights of {rep['scene']} in {rep['wall_s'] / 60:.1f} min, "
-                 f"every process within +-{tol:g} % of its 1-min RSS: {ok}", fontsize=10)
+    ax.set_title(f"soak: {len(rep['flights'])} real-time flights of {rep['scene']} in {rep['wall_s'] / 60:.1f} min; "
+                 f"no process more than {tol:g} % above its 1-min RSS: {ok}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -280,11 +283,19 @@ def run(args) -> int:
     rep = {"command": command_line(args), "scene": scene.name, "duration_s": args.duration,
            "interval_s": args.interval, "timing": "realtime", "perception": cfg["perception"]["mask_backend"],
            "load_average_start": [round(v, 2) for v in os.getloadavg()], "cpus": os.cpu_count(), "flights": []}
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401  the demo imports it after its first flight: count it from the start
+    from deploy.report import bound_malloc
+    rep["malloc_bounded"] = bound_malloc()
     t_start = time.monotonic()
     with Stack(cfg, str(scene_path), flight_dir) as stack:
         sampler = RssSampler(lambda: {"launcher": os.getpid(), **{n: p.pid for n, p in stack.procs.items()}},
                              args.interval)
         sampler.t0 = t_start
+        if args.tracemalloc:
+            tracemalloc.start(args.tracemalloc)
+        snap_ref = []
         sampler.start()
         bar = tqdm(total=round(args.duration), unit="s", desc="soak", mininterval=1.0,
                    bar_format="{desc} {n:.0f}/{total} s |{bar}| {elapsed} {postfix}")
@@ -308,6 +319,8 @@ def run(args) -> int:
                                                                 "sim_time_s", "missed_setpoints", "gif_frames",
                                                                 "commands")}})
                 observe()
+                if args.tracemalloc and not snap_ref and time.monotonic() - t_start >= ref_s:
+                    snap_ref.append(tracemalloc.take_snapshot())
         finally:
             sampler.sample()
             sampler.stop()
@@ -317,6 +330,12 @@ def run(args) -> int:
     rep["pids"] = sampler.pids
     rep["samples"] = sampler.samples
     rep["summary"] = summarize(sampler.samples, ref_s, args.tolerance / 100.0)
+    if args.tracemalloc and snap_ref:
+        rep["tracemalloc_growth"] = tracemalloc_growth(snap_ref[0], tracemalloc.take_snapshot())
+        tracemalloc.stop()
+        print("launcher's Python allocations that grew most after the first flight past the reference:")
+        for g in rep["tracemalloc_growth"][:10]:
+            print(f"  {g['kb']:+9.1f} kB {g['count']:+7d}  {g['where']}")
     ok = sum(1 for f in rep["flights"] if f["success"])
     rep["flights_ok"] = ok
     (out / "soak.json").write_text(json.dumps(rep, indent=1) + "\n")
@@ -325,6 +344,17 @@ def run(args) -> int:
           f"RSS every {args.interval:g} s; {out / 'soak.json'}, {out / 'soak.png'}")
     print(table(rep["summary"], rep["pids"]))
     return 0 if rep["summary"]["pass"] else 1
+
+
+def tracemalloc_growth(before, after, n: int = 25) -> list[dict]:
+    """The launcher's Python allocation sites that grew most between two snapshots."""
+    stats = after.compare_to(before, "traceback")
+    out = []
+    for st in stats[:n]:
+        frames = [f"{f.filename.split('site-packages/')[-1]}:{f.lineno}" for f in st.traceback]
+        out.append({"kb": round(st.size_diff / 1024, 1), "count": st.count_diff,
+                    "where": " <- ".join(frames[::-1][:4])})
+    return out
 
 
 def command_line(args) -> str:
@@ -347,6 +377,8 @@ def main(argv=None) -> int:
                     help="allowed growth over the reference [%%] (default: %(default)s)")
     ap.add_argument("--perception", choices=["learned", "oracle"], default=None,
                     help="mask backend (default: the config's, learned)")
+    ap.add_argument("--tracemalloc", type=int, default=0, metavar="FRAMES",
+                    help="trace the launcher's Python allocations (FRAMES deep) and print the sites that grew")
     ap.add_argument("--out", default="out/soak")
     ap.add_argument("--config", default=None)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
