@@ -272,7 +272,10 @@ def _goto(args, cfg) -> int:
         option = {"latitude": "--lat", "longitude": "--lon", "altitude": "--alt", "radius": "--radius"}
         raise UsageError(f"{option.get(bad.split()[0], '--lat/--lon/--alt/--radius')}: {bad}")
     what = f"{args.lat} {args.lon} {args.alt} m AMSL, radius {args.radius} m"
+    payload = encode(goal)
     with open_session(cfg) as s:
+        # the latch: a control that (re)starts while we run asks for the goal instead of missing it
+        latch = s.declare_queryable(key(vehicle, "goal"), lambda q: q.reply(key(vehicle, "goal"), payload))
         deadline = time.monotonic() + args.timeout
         before = _control_counters(s, vehicle, min(1.0, args.timeout))
         while before is None and time.monotonic() < deadline:  # control may be starting: ask again
@@ -287,12 +290,21 @@ def _goto(args, cfg) -> int:
         sent = -math.inf
         while time.monotonic() < deadline:
             if time.monotonic() - sent >= 1.0:  # again now and then: latest-value, taking it twice is harmless
-                s.put(key(vehicle, "goal"), encode(goal), congestion_control=zenoh.CongestionControl.BLOCK)
+                s.put(key(vehicle, "goal"), payload, congestion_control=zenoh.CongestionControl.BLOCK)
                 sent = time.monotonic()
             time.sleep(0.05)
             now = _control_counters(s, vehicle, min(0.5, max(deadline - time.monotonic(), 0.05))) or now
             if now.get("goal.accepted", 0) > accepted:
-                print(f"goal accepted by control (vehicle {vehicle} on {router}): {what}")
+                print(f"goal accepted by control (vehicle {vehicle} on {router}): {what}", flush=True)
+                if args.hold:
+                    print("holding the goal for a control that restarts; Ctrl-C ends", flush=True)
+                    try:
+                        while True:
+                            time.sleep(0.5)
+                    except KeyboardInterrupt:
+                        pass
+                    finally:
+                        latch.undeclare()
                 return 0
             if now.get("rejected.goal", 0) > rejected:
                 print(f"skyservo goto: control did not accept the goal (rejected.goal: {now['rejected.goal']}; "
@@ -369,6 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--radius", type=finite, default=3.0, help="reached within this distance [m], (0, 1000]")
     g.add_argument("--timeout", type=positive, default=5.0,
                    help="how long to wait for control to answer and accept [s]")
+    g.add_argument("--hold", action="store_true", help="after acceptance, keep answering the goal's queryable "
+                   "until Ctrl-C, so a control that restarts resumes the mission")
     b = sub.add_parser("bench", help="fly every scene with every method; results.json, report.md, plots/")
     b.add_argument("--scenes", nargs="+", required=True, help="scene files or folders of them")
     b.add_argument("--methods", default="fsvs,flow_balance,radial_flow_balance",

@@ -230,6 +230,32 @@ def test_goto_acknowledged_by_control_and_nobody_answering(tmp_path):
         assert r.stdout == ""
 
 
+def test_goto_hold_gives_a_restarted_control_its_goal(tmp_path):
+    import signal
+    cfg = stack_config("lockstep")
+    goal = ["--lat", "47.3771", "--lon", "8.5420", "--alt", "418"]
+    with Stack(cfg, SCENES / "default.yaml", tmp_path / "c", services=("control",)) as stack:
+        p = subprocess.Popen([sys.executable, "-m", "deploy.cli", "goto", *goal, "--hold", "--router",
+                              stack.endpoint, "--vehicle-id", cfg["vehicle"]], cwd=ROOT, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+        try:
+            assert "goal accepted by control" in p.stdout.readline()
+            assert "holding" in p.stdout.readline()
+            stack.kill("control")  # the supervisor starts a fresh control, which has heard no goal
+            deadline = time.monotonic() + 30.0
+            while time.monotonic() < deadline:
+                if stack.supervision()["restarts"].get("control") and \
+                        stack.stats(0.5).get("control", {}).get("counters", {}).get("goal.accepted", 0) >= 1:
+                    break
+                time.sleep(0.2)
+            else:
+                raise AssertionError(f"the restarted control has no goal: {stack.stats()}")
+            p.send_signal(signal.SIGINT)
+            assert p.wait(timeout=10) == 0
+        finally:
+            p.kill()
+
+
 # ---------------------------------------------------------------- start-up failures of other commands
 
 def test_start_up_failures_are_one_line_exit_1(tmp_path):
