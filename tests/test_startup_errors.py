@@ -65,3 +65,22 @@ def test_a_stack_with_a_bad_scene_fails_fast_and_says_why(tmp_path):
         Stack(stack_config("lockstep"), bad, tmp_path / "out").start()
     assert time.monotonic() - t0 < 30.0  # was: 67 s and 'missing tokens'
     assert "origin" in str(e.value) or "required" in str(e.value)
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("module", ["services.control", "services.vehicle_io", "services.perception"])
+def test_a_running_service_stops_on_a_signal(module, sig, router):
+    import signal
+    p = subprocess.Popen([sys.executable, "-m", module, "--router", router], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        err = ""
+        while " up (" not in err and time.monotonic() < deadline:
+            err += p.stderr.readline()
+        assert " up (" in err, err
+        t0 = time.monotonic()
+        p.send_signal(getattr(signal, sig))
+        assert p.wait(timeout=10) == 0
+        assert time.monotonic() - t0 < 5.0
+    finally:
+        p.kill()
