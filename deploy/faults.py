@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import zenoh
+from tqdm import tqdm
 
 from common import config
 from common.messages import DecodeError, VelocityCommand, decode
@@ -108,11 +109,13 @@ def plot(runs: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(8, 0.6 + 0.6 * len(runs)))
+    span = max([r["resume_after_kill_s"] or r["hover_after_kill_s"] for r in runs] + [0.1])
+    ax.set_xlim(0, span * 1.6)
     for i, r in enumerate(runs):
         ax.barh(i, r["hover_after_kill_s"], color="tab:green", alpha=0.4)
         if r["resume_after_kill_s"] is not None:
             ax.barh(i, r["hover_s"], left=r["hover_after_kill_s"], color="tab:red")
-            ax.text(r["resume_after_kill_s"] + 0.2, i, f"resumed {r['resume_after_kill_s']:.1f} s, "
+            ax.text(r["resume_after_kill_s"] + 0.02 * span, i, f"resumed {r['resume_after_kill_s']:.1f} s, "
                     f"{'goal' if r['success'] else 'FAILED'}", va="center", fontsize=8)
     ax.set_yticks(range(len(runs)), [r["victim"] for r in runs])
     ax.set_xlabel("seconds after SIGKILL (green: still flying, red: hovering)")
@@ -136,7 +139,7 @@ def main(argv=None) -> int:
     cfg["perception"]["mask_backend"] = args.perception
     out = Path(args.out)
     runs = []
-    for victim in [v for v in args.kill.split(",") if v]:
+    for victim in tqdm([v for v in args.kill.split(",") if v], desc="faults", unit="flight"):
         if victim not in VICTIMS:
             raise SystemExit(f"--kill: unknown service {victim!r} (known: {', '.join(VICTIMS)})")
         run = fly_with_fault(cfg, Path(args.scene), victim, args.kill_at, out / victim)
