@@ -35,16 +35,26 @@ SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
 # --- /proc ------------------------------------------------------------------------------------------
 
-def rss_mb(pid: int) -> float | None:
-    """Resident set size of pid in MB (VmRSS), None once it is gone."""
+def rss_parts(pid: int) -> dict[str, float] | None:
+    """VmRSS, RssAnon, RssFile, RssShmem of pid in MB, None once it is gone. RssShmem is the pages of
+    shared memory this process has touched: Zenoh's SHM pools (16 MB each) of every publisher it
+    receives from, mapped into every receiver and counted in each one's RSS."""
+    out = {}
     try:
         with open(f"/proc/{pid}/status") as f:
             for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
+                if line.startswith(("VmRSS:", "RssAnon:", "RssFile:", "RssShmem:")):
+                    k, v = line.split(":", 1)
+                    out[k] = int(v.split()[0]) / 1024.0
     except (OSError, ValueError):
-        pass
-    return None
+        return None
+    return out if "VmRSS" in out else None
+
+
+def rss_mb(pid: int) -> float | None:
+    """Resident set size of pid in MB (VmRSS), None once it is gone."""
+    parts = rss_parts(pid)
+    return None if parts is None else parts["VmRSS"]
 
 
 def child_pids(pid: int) -> list[int]:
@@ -118,24 +128,27 @@ class RssSampler(threading.Thread):
         self.roots, self.interval_s = roots, interval_s
         self.t0 = time.monotonic()
         self.samples: list[tuple[float, dict[str, float]]] = []
+        self.shmem: list[dict[str, float]] = []  # RssShmem per process, one dict per sample
         self.pids: dict[str, list[int]] = {}
         self._halt = threading.Event()
         self._lock = threading.Lock()
 
     def sample(self) -> dict[str, float]:
-        row = {}
+        row, shm = {}, {}
         if tracemalloc.is_tracing():
             row["launcher.python_heap"] = round(tracemalloc.get_traced_memory()[0] / 2**20, 1)
         for name, pid in process_tree(self.roots()).items():
-            v = rss_mb(pid)
-            if v is None:
+            parts = rss_parts(pid)
+            if parts is None:
                 continue
-            row[name] = round(v, 1)
+            row[name] = round(parts["VmRSS"], 1)
+            shm[name] = round(parts.get("RssShmem", 0.0), 1)
             seen = self.pids.setdefault(name, [])
             if pid not in seen:
                 seen.append(pid)
         with self._lock:
             self.samples.append((round(time.monotonic() - self.t0, 2), row))
+            self.shmem.append(shm)
         return row
 
     def run(self) -> None:
@@ -155,7 +168,8 @@ class RssSampler(threading.Thread):
 
 # --- analysis ---------------------------------------------------------------------------------------
 
-def summarize(samples: list[tuple[float, dict[str, float]]], ref_s: float = 60.0, tolerance: float = 0.10) -> dict:
+def summarize(samples: list[tuple[float, dict[str, float]]], ref_s: float = 60.0, tolerance: float = 0.10,
+              shmem: list[dict[str, float]] | None = None) -> dict:
     """Per process: the reference RSS (median of the samples in [ref_s, ref_s + min(30 s, ref_s / 2)]),
     the RSS at the end, the max, the end's change and the largest growth of any sample after ref_s,
     relative to the reference; PASS when that growth is within tolerance. A drop is reported (min %)
@@ -176,6 +190,10 @@ def summarize(samples: list[tuple[float, dict[str, float]]], ref_s: float = 60.0
         rows[n] = {"ref_mb": round(ref, 1), "end_mb": series[-1][1], "max_mb": max(v for _, v in series),
                    "max_after_ref_mb": top, "change_pct": pct(series[-1][1]), "max_growth_pct": pct(top),
                    "min_pct": pct(low), "pass": top <= ref * (1.0 + tolerance), "samples": len(series)}
+        if shmem:
+            i_ref = next(i for i, (t, row) in enumerate(samples) if t >= ref_s and n in row)
+            i_end = max(i for i, (t, row) in enumerate(samples) if n in row)
+            rows[n].update(shmem_ref_mb=shmem[i_ref].get(n), shmem_end_mb=shmem[i_end].get(n))
     judged = [r["pass"] for r in rows.values() if r["pass"] is not None]
     return {"ref_s": ref_s, "ref_window_s": window, "tolerance_pct": round(100 * tolerance, 1), "processes": rows,
             "pass": bool(judged) and all(judged)}
@@ -184,16 +202,20 @@ def summarize(samples: list[tuple[float, dict[str, float]]], ref_s: float = 60.0
 def table(summary: dict, pids: dict | None = None) -> str:
     ref = summary["ref_s"]
     head = (f"{'process':<28}{'@' + format(ref, 'g') + ' s MB':>10}{'end MB':>9}{'max MB':>9}"
-            f"{'end %':>8}{'max %':>8}{'min %':>8}  verdict (max within +{summary['tolerance_pct']:g} %)")
+            f"{'end %':>8}{'max %':>8}{'min %':>8}{'shm MB':>12}  verdict (max within +{summary['tolerance_pct']:g} %)")
     lines = [head, "-" * len(head)]
     fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
+
+    def shm(r):  # the Zenoh shared memory in that RSS, at the reference -> at the end
+        a, b = r.get("shmem_ref_mb"), r.get("shmem_end_mb")
+        return "-" if a is None or b is None else f"{a:.0f}->{b:.0f}"
     for n, r in summary["processes"].items():
         verdict = "n/a" if r["pass"] is None else ("PASS" if r["pass"] else "FAIL")
         n_pids = len((pids or {}).get(n, []))
         note = f"  ({n_pids} processes in turn)" if n_pids > 1 else ""
         lines.append(f"{n:<28}{fmt(r['ref_mb'], '10.1f')}{fmt(r['end_mb'], '9.1f')}{fmt(r['max_mb'], '9.1f')}"
                      f"{fmt(r['change_pct'], '+8.1f')}{fmt(r['max_growth_pct'], '+8.1f')}{fmt(r['min_pct'], '+8.1f')}"
-                     f"  {verdict}{note}")
+                     f"{shm(r):>12}  {verdict}{note}")
     lines.append(f"overall: {'PASS' if summary['pass'] else 'FAIL'}")
     return "\n".join(lines)
 
@@ -329,7 +351,8 @@ def run(args) -> int:
     rep["load_average_end"] = [round(v, 2) for v in os.getloadavg()]
     rep["pids"] = sampler.pids
     rep["samples"] = sampler.samples
-    rep["summary"] = summarize(sampler.samples, ref_s, args.tolerance / 100.0)
+    rep["rss_shmem_mb"] = sampler.shmem
+    rep["summary"] = summarize(sampler.samples, ref_s, args.tolerance / 100.0, sampler.shmem)
     if args.tracemalloc and snap_ref:
         rep["tracemalloc_growth"] = tracemalloc_growth(snap_ref[0], tracemalloc.take_snapshot())
         tracemalloc.stop()
