@@ -452,6 +452,8 @@ def _fail(cmd: str, what, code: int) -> int:
 
 def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, _terminate)
+    # a shell starts background jobs with SIGINT ignored, and Python keeps it so: Ctrl-C must stop us anyway
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     args = build_parser().parse_args(argv)
     try:
         return _run(args)
