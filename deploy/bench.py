@@ -98,7 +98,7 @@ class BenchStack(Stack):
 
 def fly_one(stack: Stack, scene_path: Path, keep_frames: bool, stop: threading.Event | None = None) -> tuple[dict, list]:
     """One episode on a stack that has been reset to this scene; raises Abandoned once `stop` is set."""
-    rec = FrameRecorder(stack.session, stack.cfg["vehicle"], every=5) if keep_frames else None
+    rec = FrameRecorder(stack.session, stack.cfg["vehicle"], every=5, keep_pairs=5) if keep_frames else None
 
     def observer() -> None:
         if stop is not None and stop.is_set():

@@ -104,28 +104,32 @@ def _running(stack):
 def _demo(args, cfg) -> int:
     from deploy.launcher import GaveUp, Stack, with_vehicle
     cfg = with_vehicle(cfg, args.vehicle)
-    from deploy.report import FrameRecorder, SimProgress, plot_trajectory, summary_line, write_gif
+    from deploy.report import FrameRecorder, SimProgress, plot_trajectory, summary_line
     from sim_bridge.scene import load_scene
     scene = load_scene(args.scene)  # fail before starting anything on a bad file
     out = _out_dir(args.out)
     t0 = time.monotonic()
     with _running(Stack(cfg, args.scene, out, echo=True)) as stack:
-        rec = FrameRecorder(stack.session, cfg["vehicle"])
-        with SimProgress(stack.session, cfg["vehicle"], scene.time_limit_s, cfg["timing"]["mode"]) as bar:
-            def observe():
-                rec.poll()
-                bar.poll()
-            try:
-                result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=observe)
-            except GaveUp as e:  # a service in a crash loop: the vehicle hovers, the stack stops cleanly
-                result = {"scene": scene.name, "success": False, "gave_up": str(e), "supervisor": stack.supervision()}
-                (out / "result.json").write_text(json.dumps(result, indent=2))
-                print(f"skyservo demo: {e}; stopped (logs in {out / 'logs'})", file=sys.stderr)
-                return 1
-        rec.poll()
+        # frames.gif and commands.csv stream to disk as the flight goes: memory stays bounded
+        rec = FrameRecorder(stack.session, cfg["vehicle"], gif_path=out / "frames.gif",
+                            commands_path=out / "commands.csv", lam=float(cfg["control"]["policy"].get("lam", 10.0)))
+        try:
+            with SimProgress(stack.session, cfg["vehicle"], scene.time_limit_s, cfg["timing"]["mode"]) as bar:
+                def observe():
+                    rec.poll()
+                    bar.poll()
+                try:
+                    result = stack.fly(scene, on_done_timeout_s=args.timeout, observer=observe)
+                except GaveUp as e:  # a service in a crash loop: the vehicle hovers, the stack stops cleanly
+                    result = {"scene": scene.name, "success": False, "gave_up": str(e),
+                              "supervisor": stack.supervision()}
+                    (out / "result.json").write_text(json.dumps(result, indent=2))
+                    print(f"skyservo demo: {e}; stopped (logs in {out / 'logs'})", file=sys.stderr)
+                    return 1
+            rec.poll()
+        finally:
+            rec.close()
         result["services"] = stack.stats()
-    write_gif(rec.pairs, out / "frames.gif", lam=float(cfg["control"]["policy"].get("lam", 10.0)))
-    rec.write_commands(out / "commands.csv")
     plot_trajectory(scene, out / "trajectory.csv", result, out / "trajectory.png")
     result["demo_wall_time_s"] = round(time.monotonic() - t0, 2)
     (out / "result.json").write_text(json.dumps(result, indent=2))

@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
+from sim_bridge.pybullet_quiet import p
 import pytest
 import yaml
 
