@@ -1,0 +1,149 @@
+#!/usr/bin/env bash
+# Install skyservo on an edge companion computer (Debian / Ubuntu / JetPack / Raspberry Pi OS,
+# systemd, Python 3.11): a `skyservo` system user, a venv in PREFIX (/opt/skyservo) holding the
+# package with only the edge extras, the config in /etc/skyservo (kept if present), the systemd
+# units, and skyservo.target enabled. Safe to run again: it skips what is already there and
+# upgrades the package in place.
+#
+#   sudo deploy/edge/install.sh                # from a checkout of the repository
+#   deploy/edge/install.sh --dry-run           # print every step, change nothing (no root needed)
+#
+# Options:
+#   --prefix DIR      venv and shared files (default /opt/skyservo; the units are rewritten to it)
+#   --etc DIR         config folder (default /etc/skyservo)
+#   --unit-dir DIR    where the units go (default /etc/systemd/system)
+#   --src DIR         the skyservo source to install (default: this checkout)
+#   --python EXE      the Python 3.11 to make the venv with (default python3.11, else python3)
+#   --extras LIST     pip extras (default perception: OpenCV + ONNX Runtime; the base holds common,
+#                     control and vehicle_io). Jetson with JetPack's GStreamer OpenCV: see the README.
+#   --system-site-packages   make the venv see the system's packages (JetPack's python3-opencv)
+#   --no-start        enable the target but do not start it now
+#   --dry-run         print the steps instead of running them
+set -euo pipefail
+
+PREFIX=/opt/skyservo
+ETC=/etc/skyservo
+UNIT_DIR=/etc/systemd/system
+SRC="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+PYTHON=""
+EXTRAS=perception
+VENV_ARGS=()
+START=1
+DRY=0
+USER_NAME=skyservo
+
+usage() { sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'; }
+
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --prefix) PREFIX="${2:?--prefix needs a folder}"; shift 2 ;;
+    --etc) ETC="${2:?--etc needs a folder}"; shift 2 ;;
+    --unit-dir) UNIT_DIR="${2:?--unit-dir needs a folder}"; shift 2 ;;
+    --src) SRC="${2:?--src needs a folder}"; shift 2 ;;
+    --python) PYTHON="${2:?--python needs an executable}"; shift 2 ;;
+    --extras) EXTRAS="${2?--extras needs a list}"; shift 2 ;;
+    --system-site-packages) VENV_ARGS+=(--system-site-packages); shift ;;
+    --no-start) START=0; shift ;;
+    --dry-run) DRY=1; shift ;;
+    -h|--help) usage; exit 0 ;;
+    *) echo "install.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
+  esac
+done
+
+EDGE="$SRC/deploy/edge"
+SHARE="$PREFIX/share/skyservo"
+UNITS=(skyservo-router.service skyservo-camera.service skyservo-perception.service
+       skyservo-control.service skyservo-vehicle-io.service skyservo.target)
+
+# run CMD...: print it, and run it unless --dry-run
+run() {
+  printf '+'; printf ' %q' "$@"; printf '\n'
+  if [[ $DRY -eq 0 ]]; then "$@"; fi
+}
+note() { echo "install.sh: $*"; }
+
+[[ -f "$EDGE/skyservo.yaml" && -f "$SRC/pyproject.toml" ]] || {
+  echo "install.sh: --src $SRC is not a skyservo checkout (no pyproject.toml, deploy/edge/skyservo.yaml)" >&2; exit 2; }
+if [[ $DRY -eq 0 && $EUID -ne 0 ]]; then
+  echo "install.sh: run it as root (sudo), or with --dry-run to see the steps" >&2; exit 1
+fi
+if [[ -z "$PYTHON" ]]; then
+  PYTHON="$(command -v python3.11 || command -v python3 || true)"
+fi
+[[ -n "$PYTHON" ]] || { echo "install.sh: no python3.11 or python3 found (--python EXE)" >&2; exit 2; }
+PYVER="$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
+[[ "$PYVER" == 3.11 ]] || note "WARNING: $PYTHON is Python $PYVER; skyservo wants 3.11"
+
+note "source $SRC -> venv $PREFIX (extras: ${EXTRAS:-none}), config $ETC, units $UNIT_DIR$([[ $DRY -eq 1 ]] && echo ', DRY RUN')"
+
+# 1. the system user (no login, no home of its own); serial and camera groups where they exist
+if id -u "$USER_NAME" >/dev/null 2>&1; then
+  note "user $USER_NAME exists"
+else
+  run useradd --system --user-group --no-create-home --home-dir /var/lib/skyservo --shell /usr/sbin/nologin "$USER_NAME"
+fi
+for g in dialout video; do
+  if getent group "$g" >/dev/null 2>&1; then run usermod -aG "$g" "$USER_NAME"; fi
+done
+
+# 2. the venv, and the package with only the edge extras.
+# NOTE: the extras (perception, sim, tools, test) come with the pyproject split of issue 12; until
+# then pip warns that the extra does not exist and installs the full dependency list.
+if [[ -x "$PREFIX/bin/python" ]]; then
+  note "venv $PREFIX exists"
+else
+  run "$PYTHON" -m venv "${VENV_ARGS[@]}" "$PREFIX"
+fi
+run "$PREFIX/bin/python" -m pip install --quiet --upgrade pip
+CONSTRAINTS=()
+if [[ -f "$SRC/constraints.txt" ]]; then CONSTRAINTS=(-c "$SRC/constraints.txt"); fi
+SPEC="$SRC"
+if [[ -n "$EXTRAS" ]]; then SPEC="$SRC[$EXTRAS]"; fi
+run "$PREFIX/bin/python" -m pip install --quiet "${CONSTRAINTS[@]}" "$SPEC"
+
+# 3. shared files: the exported network, the example calibration, the README
+run install -d -m 0755 "$SHARE/models" "$SHARE/calibration"
+for f in "$SRC"/models/*.onnx; do
+  if [[ -e "$f" ]]; then run install -m 0644 "$f" "$SHARE/models/"; fi
+done
+run install -m 0644 "$SRC/deploy/calibration/sim_320x240.yaml" "$SHARE/calibration/"
+run install -m 0644 "$SRC/README.md" "$SHARE/README.md"
+
+# 4. config: copied only when absent (yours is never overwritten); readable by the service user only
+run install -d -m 0750 -o root -g "$USER_NAME" "$ETC"
+for f in skyservo.yaml skyservo.env; do
+  if [[ -e "$ETC/$f" ]]; then
+    note "$ETC/$f exists: kept (the shipped one is $EDGE/$f)"
+  else
+    run install -m 0640 -o root -g "$USER_NAME" "$EDGE/$f" "$ETC/$f"
+    if [[ "$PREFIX" != /opt/skyservo || "$ETC" != /etc/skyservo ]]; then
+      run sed -i -e "s|/opt/skyservo|$PREFIX|g" -e "s|/etc/skyservo|$ETC|g" "$ETC/$f"
+    fi
+  fi
+done
+if [[ -e "$ETC/camera.yaml" ]]; then
+  note "$ETC/camera.yaml exists: kept"
+else
+  run install -m 0640 -o root -g "$USER_NAME" "$SRC/deploy/calibration/sim_320x240.yaml" "$ETC/camera.yaml"
+  note "WARNING: $ETC/camera.yaml is the SIMULATOR's camera: replace it with your camera's calibration before flying"
+fi
+# credentials (later): $ETC/zenoh-client.json5 and $ETC/keys/, root:skyservo 0640; see skyservo.env
+
+# 5. units (ours: always replaced), rewritten to PREFIX and ETC when those are not the defaults
+run install -d -m 0755 "$UNIT_DIR"
+for u in "${UNITS[@]}"; do
+  run install -m 0644 "$EDGE/$u" "$UNIT_DIR/$u"
+  if [[ "$PREFIX" != /opt/skyservo || "$ETC" != /etc/skyservo ]]; then
+    run sed -i -e "s|/opt/skyservo|$PREFIX|g" -e "s|/etc/skyservo|$ETC|g" "$UNIT_DIR/$u"
+  fi
+done
+
+# 6. systemd
+if [[ $DRY -eq 1 ]] || command -v systemctl >/dev/null 2>&1; then
+  run systemctl daemon-reload
+  run systemctl enable skyservo.target "${UNITS[@]:0:5}"
+  if [[ $START -eq 1 ]]; then run systemctl restart skyservo.target; fi
+else
+  note "no systemctl here: units installed, not enabled"
+fi
+note "done. Logs: journalctl -u 'skyservo-*' -f; status: systemctl status skyservo.target 'skyservo-*'"
