@@ -18,14 +18,24 @@ import re
 import shlex
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+import zenoh
+
+from common import config, keys
+from common.bus import open_session, wait_for_tokens
+from common.geometry import enu_to_geodetic
+from common.messages import DecodeError, SimEvent, Stats, VehicleStatus, decode
+from deploy.launcher import free_port
+from sim_bridge.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 EDGE = ROOT / "deploy" / "edge"
@@ -104,13 +114,13 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
-def rss_mb(pid: int) -> tuple[float, float]:
-    """(VmRSS, RssShmem) [MB]: Zenoh's shared-memory pools count in every receiver's RSS."""
+def rss_mb(pid: int) -> tuple[float, float, int]:
+    """(VmRSS, RssShmem [MB], threads): Zenoh's shared-memory pools count in every receiver's RSS."""
     kb = {}
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith(("VmRSS:", "RssShmem:")):
+        if line.startswith(("VmRSS:", "RssShmem:", "Threads:")):
             kb[line.split(":")[0]] = int(line.split()[1])
-    return kb.get("VmRSS", 0) / 1024, kb.get("RssShmem", 0) / 1024
+    return kb.get("VmRSS", 0) / 1024, kb.get("RssShmem", 0) / 1024, kb.get("Threads", 0)
 
 
 # ------------------------------------------------------------------ the static checks
@@ -138,7 +148,6 @@ def test_units_restart_on_failure_as_skyservo_under_the_target_with_one_config()
             assert var in env_file, f"{fname}: ExecStart uses ${var}, which skyservo.env does not set"
     assert env_file["SKYSERVO_TIMING"] == "realtime"
     assert "#ZENOH_CONFIG=/etc/skyservo/zenoh-client.json5" in (EDGE / "skyservo.env").read_text()
-    from common import config
     cfg = config.load(str(EDGE / "skyservo.yaml"), env={})  # every key known, every type right
     assert cfg["timing"]["mode"] == "realtime" and cfg["vehicle_io"]["backend"] == "mavlink"
     assert cfg["perception"]["mask_backend"] == "learned" and cfg["perception"]["inference"] == "onnx"
@@ -167,7 +176,9 @@ def test_install_script_parses_and_its_dry_run_prints_every_step_and_changes_not
     out = r.stdout
     assert "useradd --system" in out or "user skyservo exists" in out
     assert f"{sys.executable} -m venv {prefix}" in out or f"venv {prefix} exists" in out
-    assert re.search(r"pip install .*" + re.escape(str(ROOT)) + r"\\?\[perception\\?\]", out), out
+    pip = re.search(r"pip install .*" + re.escape(str(ROOT)) + r"\\?\[([a-z,\\]+?)\\?\]", out)
+    extras = pip.group(1).replace("\\", "").split(",") if pip else []  # printf %q writes \[perception\,camera\]
+    assert "perception" in extras and "sim" not in extras and "tools" not in extras, out
     for fname in [*UNITS.values(), "skyservo.target"]:
         assert f"{units}/{fname}" in out
     assert f"{etc}/skyservo.yaml" in out and f"{etc}/skyservo.env" in out
@@ -288,18 +299,6 @@ def _wait_for(pred, timeout_s: float, what: str, edge: Edge, step: float = 0.1):
 
 
 def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
-    import uuid
-
-    import zenoh
-
-    from common import config, keys
-    from common.bus import open_session, wait_for_tokens
-    from common.geometry import enu_to_geodetic
-    from common.messages import DecodeError, SimEvent, VehicleStatus, decode
-    from deploy.launcher import free_port
-    from sim_bridge.scene import load_scene
-    import socket
-
     t_start = time.monotonic()
     vehicle = "e" + uuid.uuid4().hex[:8]
     edge = Edge(tmp_path, free_port(), free_port(socket.SOCK_DGRAM), vehicle)
@@ -357,7 +356,7 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
 
         # the flight: sample every edge process once a second until the sim says done
         pids = {n: p.pid for n, p in edge.procs.items() if n in UNITS}
-        pids["sim (not edge)"] = helpers["sim"].pid
+        pids["sim (not edge)"] = helpers["sim"].pid  # without its render process
         base = {n: (time.monotonic(), cpu_s(pid)) for n, pid in pids.items()}
         samples = {n: [] for n in pids}
         result = None
@@ -384,7 +383,6 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
         stats = {}
         for reply in session.get(f"{keys.ROOT}/{vehicle}/*/stats", timeout=2.0, target=zenoh.QueryTarget.ALL):
             if reply.ok is not None:
-                from common.messages import Stats
                 st = decode(reply.ok.payload.to_bytes(), Stats)
                 stats[st.service] = st.counters
         cam_sub.undeclare()
@@ -398,18 +396,22 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
     print(f"\nedge set from deploy/edge/*.service: head_on {'goal' if result['success'] else result.get('status')}"
           f", min dist {result['min_dist_m']:.1f} m, {result['sim_time_s']:.1f} s sim; flight {flight_s:.0f} s, "
           f"test {time.monotonic() - t_start:.0f} s wall; camera unit published {frames['camera']} frames")
-    print(f"{'process':<16} {'CPU % of a core':>16} {'RSS MB (max)':>13} {'of it shm MB':>13}")
+    print(f"{'process':<16} {'CPU % of a core':>16} {'RSS MB (max)':>13} {'of it shm MB':>13} {'threads':>8}")
     for n, rows in samples.items():
         if not rows:
             continue
         t0, c0 = base[n]
         t1, c1 = rows[-1][0], rows[-1][1]
         print(f"{n:<16} {100 * (c1 - c0) / (t1 - t0):>16.1f} {max(r[2] for r in rows):>13.1f} "
-              f"{max(r[3] for r in rows):>13.1f}")
+              f"{max(r[3] for r in rows):>13.1f} {max(r[4] for r in rows):>8d}")
+    print("exit codes after SIGTERM: " + ", ".join(f"{n} {p.returncode}" for n, p in edge.procs.items()))
     assert result["success"] and not result["collided"], result
     assert result["min_dist_m"] > 1.0, result
     vio, ctl, per = stats["vehicle_io"], stats["control"], stats["perception"]
     assert vio.get("engaged", 0) == 1 and vio.get("setpoints_sent", 0) > 10 * result["sim_time_s"] * 0.5
     assert ctl.get("received.gps", 0) > 0 and ctl.get("mode.avoid", 0) > 0  # GPS from vehicle_io's MAVLink
-    assert per.get("published.mask", per.get("masks", 1)) > 0
+    assert per.get("frames", 0) > 5 * result["sim_time_s"], per  # 10 Hz camera, at least half of it
+    assert f"learned mask from {ROOT / 'models' / 'boc_saliency.onnx'} on onnx" in edge.log("perception", 400)
+    for n in UNITS:  # systemctl stop sends SIGTERM: a clean stop, not a failure to restart
+        assert edge.procs[n].returncode in (0, -signal.SIGTERM), f"{n}: {edge.procs[n].returncode}\n{edge.log(n)}"
     assert frames["camera"] > 50, "the camera unit published (almost) no frames"

@@ -14,7 +14,7 @@
 #   --unit-dir DIR    where the units go (default /etc/systemd/system)
 #   --src DIR         the skyservo source to install (default: this checkout)
 #   --python EXE      the Python 3.11 to make the venv with (default python3.11, else python3)
-#   --extras LIST     pip extras (default perception: OpenCV + ONNX Runtime; the base holds common,
+#   --extras LIST     pip extras (default perception,camera: OpenCV + ONNX Runtime; the base holds common,
 #                     control and vehicle_io). Jetson with JetPack's GStreamer OpenCV: see the README.
 #   --system-site-packages   make the venv see the system's packages (JetPack's python3-opencv)
 #   --no-start        enable the target but do not start it now
@@ -26,7 +26,7 @@ ETC=/etc/skyservo
 UNIT_DIR=/etc/systemd/system
 SRC="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 PYTHON=""
-EXTRAS=perception
+EXTRAS=perception,camera
 VENV_ARGS=()
 START=1
 DRY=0
@@ -86,9 +86,10 @@ for g in dialout video; do
   if getent group "$g" >/dev/null 2>&1; then run usermod -aG "$g" "$USER_NAME"; fi
 done
 
-# 2. the venv, and the package with only the edge extras.
-# NOTE: the extras (perception, sim, tools, test) come with the pyproject split of issue 12; until
-# then pip warns that the extra does not exist and installs the full dependency list.
+# 2. the venv, and the package with only the edge extras: perception (OpenCV + ONNX Runtime) and
+# camera (OpenCV's capture) on top of the base (common, control, vehicle_io: no torch, no pybullet).
+# NOTE: these extras come with the pyproject split of issue 12; with a pyproject that has none yet,
+# pip warns that the extra does not exist and installs the full dependency list.
 if [[ -x "$PREFIX/bin/python" ]]; then
   note "venv $PREFIX exists"
 else
