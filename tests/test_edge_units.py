@@ -230,6 +230,7 @@ class Edge:
         (tmp / "skyservo.env").write_text(self.map(env))
         self.cfg_path = tmp / "skyservo.yaml"
         self.procs: dict[str, subprocess.Popen] = {}
+        self.nice: dict[str, int | None] = {}
         self._logs = []
 
     def map(self, text: str) -> str:
@@ -260,8 +261,15 @@ class Edge:
         env.update(extra_env or {})
         log = open(self.tmp / "logs" / f"{name}.log", "w")
         self._logs.append(log)
-        self.procs[name] = subprocess.Popen(argv, env=env, cwd=cwd, stdout=log, stderr=subprocess.STDOUT)
-        return self.procs[name]
+        p = self.procs[name] = subprocess.Popen(argv, env=env, cwd=cwd, stdout=log, stderr=subprocess.STDOUT)
+        nice = values(parse_unit(EDGE / UNITS[name]), "Service", "Nice")
+        if nice:  # as systemd does (as root); set before the interpreter starts its threads, which inherit it
+            try:
+                os.setpriority(os.PRIO_PROCESS, p.pid, int(nice[-1]))
+                self.nice[name] = int(nice[-1])
+            except PermissionError:
+                self.nice[name] = None  # not root: the unit's Nice= is not applied here
+        return p
 
     def log(self, name: str, lines: int = 15) -> str:
         text = (self.tmp / "logs" / f"{name}.log").read_text(errors="replace").splitlines()
@@ -404,6 +412,7 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
         t1, c1 = rows[-1][0], rows[-1][1]
         print(f"{n:<16} {100 * (c1 - c0) / (t1 - t0):>16.1f} {max(r[2] for r in rows):>13.1f} "
               f"{max(r[3] for r in rows):>13.1f} {max(r[4] for r in rows):>8d}")
+    print(f"Nice= applied: {edge.nice}; load average at the end {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print("exit codes after SIGTERM: " + ", ".join(f"{n} {p.returncode}" for n, p in edge.procs.items()))
     assert result["success"] and not result["collided"], result
     assert result["min_dist_m"] > 1.0, result
