@@ -1,6 +1,7 @@
 """`skyservo saliency dataset|train|eval|export|speed`: the learned Building-of-Concern mask, end to end.
 
-The work itself lives in services/perception/saliency/; this is only its command line.
+The work itself lives in deploy/saliency/ (data, training, evaluation, export) and
+services/perception/saliency/ (the network and its runtimes); this is only its command line.
 """
 from __future__ import annotations
 
@@ -132,11 +133,11 @@ def _run(args) -> int:
     import services.perception.saliency  # noqa: F401  (sets OpenMP's passive wait before torch loads)
     cmd = args.saliency_cmd
     if cmd == "dataset":
-        from services.perception.saliency.dataset import make_dataset
+        from deploy.saliency.dataset import make_dataset
         meta = make_dataset(args.out, args.n, args.seed, scenes=args.scenes, frames_per_scene=args.per_scene)
         print(f"wrote {args.n} frames to {args.out} ({meta['empty_fraction']:.0%} without a BoC)")
     elif cmd == "train":
-        from services.perception.saliency.train import train
+        from deploy.saliency.train import train
         res = train(args.data, args.out, args.epochs, args.batch, args.lr, args.seed, args.resume,
                     input_size=tuple(args.size), width=args.width, threads=args.threads, init=args.init,
                     coords=args.coords, average_from=args.average_from)
@@ -145,11 +146,11 @@ def _run(args) -> int:
         print(f"best val IoU {res['best_val_iou']} at epoch {res['best_epoch']}; kept {kept} -> {args.out}")
     elif cmd == "eval":
         from deploy.scenes_cli import scene_files
-        from services.perception.saliency.evaluate import evaluate
+        from deploy.saliency.evaluate import evaluate
         res = evaluate(scene_files(args.scenes), args.frames, args.model, args.out, args.seed, args.threads)
         print(json.dumps(res, indent=1))
     elif cmd == "export":
-        from services.perception.saliency.export import export
+        from deploy.saliency.export import export
         res = export(args.model, args.out)
         meta = res["metadata"]
         print(f"wrote {res['out']} ({res['bytes'] / 1e6:.2f} MB, input {meta['input_size']}, coords {meta['coords']}, "

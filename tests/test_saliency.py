@@ -18,12 +18,13 @@ from common.camera import Intrinsics
 from common.config import DEFAULTS
 from services.perception.boc import boc_mask, box_distance, building_of_concern
 from services.perception.saliency.backend import SaliencyMask
-from services.perception.saliency.dataset import SaliencyFolder, augment, make_dataset, random_look, relight, rotate
-from services.perception.saliency.evaluate import evaluate
-from services.perception.saliency.export import export
-from services.perception.saliency.loss import hybrid_loss, ssim, total_loss
+from deploy.saliency.dataset import SaliencyFolder, augment, make_dataset, random_look, relight, rotate
+from deploy.saliency.evaluate import evaluate
+from deploy.saliency.export import export
+from deploy.saliency.loss import hybrid_loss, ssim, total_loss
 from services.perception.saliency.model import BASNetLite, count_parameters
-from services.perception.saliency.train import last_path, load_model, train
+from deploy.saliency.train import last_path, train
+from services.perception.saliency.model import load_model
 from sim_bridge.camera import Camera
 from sim_bridge.scene import load_scene
 from sim_bridge.world import World

@@ -12,10 +12,10 @@ import torch
 from common.camera import Intrinsics
 from common.config import DEFAULTS
 from services.perception.saliency.backend import OnnxModelError, file_sha256, load_backend
-from services.perception.saliency.dataset import HFOV_DEG, sample_pose
-from services.perception.saliency.export import OPSET, export
+from deploy.saliency.dataset import HFOV_DEG, sample_pose
+from deploy.saliency.export import OPSET, export
 from services.perception.saliency.model import BASNetLite
-from services.perception.saliency.train import load_model
+from services.perception.saliency.model import load_model
 from sim_bridge.camera import Camera
 from sim_bridge.scene import load_scene
 from sim_bridge.world import World
@@ -73,8 +73,7 @@ def test_shipped_onnx_and_checkpoint_agree_on_rendered_frames(frames):
 
 NO_TORCH = """
 import importlib.abc, sys
-BLOCKED = ("torch", "pybullet", "matplotlib", "sim_bridge", "services.perception.saliency.dataset",
-           "services.perception.saliency.train", "services.perception.saliency.export")
+BLOCKED = ("torch", "pybullet", "matplotlib", "tqdm", "sim_bridge", "deploy")
 def blocked(name):
     return any(name == b or name.startswith(b + ".") for b in BLOCKED)
 class Refuse(importlib.abc.MetaPathFinder):

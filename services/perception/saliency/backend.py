@@ -58,7 +58,7 @@ class SaliencyMask(_LearnedMask):
     def __init__(self, model_path: str | Path, threads: int = 1, fuse: bool = True):
         import torch
 
-        from services.perception.saliency.train import load_model
+        from services.perception.saliency.model import load_model
         # torch's thread count is per process: the perception service owns its process
         check_threads(threads)
         torch.set_num_threads(int(threads))

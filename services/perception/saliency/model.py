@@ -19,9 +19,13 @@ the centre building taken for it.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from common.service import StartupError
 
 # Fixed input normalisation inside the model, so every caller feeds plain RGB in [0, 1].
 RGB_MEAN = (0.5, 0.5, 0.5)
@@ -232,3 +236,27 @@ def inference_ms(model: BASNetLite, size: tuple[int, int] = (160, 120), threads:
         return times
     finally:
         torch.set_num_threads(old)
+
+
+class CheckpointError(StartupError):
+    """A checkpoint that is missing or cannot be loaded into BASNetLite."""
+
+
+def load_model(path: str | Path) -> tuple[BASNetLite, dict]:
+    """-> (model in eval mode, config with input_size, width, ...) from a final or per-epoch checkpoint.
+
+    Raises CheckpointError, naming the file, if it is missing or is not a checkpoint of this model."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint (train one with `skyservo saliency train`, "
+                              "see models/README.md)")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        mc = dict(ck["model_config"])
+        mc["blocks"] = tuple(mc["blocks"])
+        model = BASNetLite(**mc)
+        model.load_state_dict(ck["model"])
+        cfg = {**ck["config"], "model_config": mc, "input_size": tuple(ck["config"]["input_size"])}
+    except Exception as e:  # truncated, another format, another network: all one answer for the user
+        raise CheckpointError(f"{path}: not a usable saliency checkpoint ({type(e).__name__}: {e})") from e
+    return model.eval(), cfg

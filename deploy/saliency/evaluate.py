@@ -22,7 +22,7 @@ from tqdm import tqdm
 from common.camera import Intrinsics
 from common.config import DEFAULTS
 from services.perception.saliency.backend import SaliencyMask
-from services.perception.saliency.dataset import HFOV_DEG, render_labelled, sample_pose, scene_boxes
+from deploy.saliency.dataset import HFOV_DEG, render_labelled, sample_pose, scene_boxes
 from sim_bridge.camera import Camera
 from sim_bridge.scene import load_scene
 from sim_bridge.world import World

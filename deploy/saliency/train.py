@@ -22,11 +22,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from common.service import StartupError
 from services.perception.saliency import check_threads
-from services.perception.saliency.dataset import SaliencyFolder
-from services.perception.saliency.loss import total_loss
-from services.perception.saliency.model import BASNetLite, count_parameters
+from deploy.saliency.dataset import SaliencyFolder
+from deploy.saliency.loss import total_loss
+from services.perception.saliency.model import BASNetLite, count_parameters, load_model
 
 DEFAULT_WIDTH = 8
 BN_BATCHES = 100  # training batches that re-measure the averaged weights' BatchNorm statistics
@@ -216,27 +215,3 @@ def _save(path: Path, obj: dict) -> None:
     tmp = path.with_name(path.name + ".tmp")
     torch.save(obj, tmp)
     tmp.replace(path)
-
-
-class CheckpointError(StartupError):
-    """A checkpoint that is missing or cannot be loaded into BASNetLite."""
-
-
-def load_model(path: str | Path) -> tuple[BASNetLite, dict]:
-    """-> (model in eval mode, config with input_size, width, ...) from a final or per-epoch checkpoint.
-
-    Raises CheckpointError, naming the file, if it is missing or is not a checkpoint of this model."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint (train one with `skyservo saliency train`, "
-                              "see models/README.md)")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-        mc = dict(ck["model_config"])
-        mc["blocks"] = tuple(mc["blocks"])
-        model = BASNetLite(**mc)
-        model.load_state_dict(ck["model"])
-        cfg = {**ck["config"], "model_config": mc, "input_size": tuple(ck["config"]["input_size"])}
-    except Exception as e:  # truncated, another format, another network: all one answer for the user
-        raise CheckpointError(f"{path}: not a usable saliency checkpoint ({type(e).__name__}: {e})") from e
-    return model.eval(), cfg

@@ -17,8 +17,7 @@ import numpy as np
 import torch
 
 from services.perception.saliency.backend import OnnxSaliencyMask, file_sha256
-from services.perception.saliency.model import BASNetLite
-from services.perception.saliency.train import load_model
+from services.perception.saliency.model import BASNetLite, load_model
 
 OPSET = 17  # read by ONNX Runtime 1.11 on: older companion-computer builds too
 CHECK_TOLERANCE = 1e-3
