@@ -1,55 +1,27 @@
-import time
-import uuid
+"""tests/unit: one process, no router, fast. tests/integration: real processes, Zenoh, pybullet flights.
+The marker follows the folder (`pytest -m unit`), and a run of both takes the unit tests first."""
+import pathlib
 
-import numpy as np
 import pytest
-import zenoh
 
-from common import config, keys
-from common.messages import DecodeError, decode
+from tests.helpers import Tap
 
-
-def stack_config(timing: str, mask: str = "oracle") -> dict:
-    """Stack tests fly the oracle mask unless they are about the network: the oracle is the
-    deterministic, torch-free yardstick (the service's default is `learned`)."""
-    cfg = config.load(env={})
-    cfg["timing"]["mode"] = timing
-    cfg["perception"]["mask_backend"] = mask
-    cfg["vehicle"] = "t" + uuid.uuid4().hex[:8]  # plus a free port each: runs never cross-talk
-    return cfg
+HERE = pathlib.Path(__file__).resolve().parent
+KINDS = ("unit", "integration")
 
 
-class Tap:
-    """A test's own subscription to one topic of a running stack, decoded, all samples kept."""
-
-    def __init__(self, session: zenoh.Session, vehicle: str, topic: str, cls):
-        self.cls = cls
-        self._sub = session.declare_subscriber(keys.key(vehicle, topic), zenoh.handlers.FifoChannel(4096))
-        self.items: list[tuple[float, object]] = []
-
-    def poll(self) -> list:
-        while (s := self._sub.handler.try_recv()) is not None:
-            try:
-                self.items.append((time.monotonic(), decode(s.payload.to_bytes(), self.cls)))
-            except DecodeError:
-                pass
-        return self.items
-
-    def wait(self, pred, timeout_s: float):
-        """First (t, msg) received after now that satisfies pred, or None."""
-        start = len(self.poll())
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for t, m in self.poll()[start:]:
-                if pred(m):
-                    return t, m
-            start = len(self.items)
-            time.sleep(0.005)
+def _kind(item) -> str | None:
+    try:
+        return pathlib.Path(item.fspath).resolve().relative_to(HERE).parts[0]
+    except ValueError:
         return None
 
 
-def speed(odo) -> float:
-    return float(np.linalg.norm(odo.velocity_enu))
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if (kind := _kind(item)) in KINDS:
+            item.add_marker(getattr(pytest.mark, kind))
+    items.sort(key=lambda item: _kind(item) != "unit")  # stable: the order within each kind stays
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ import pytest
 
 from deploy.latency import analyze, dropped, first_events, frames, held_speed, latencies_ms, summary
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 MS = 1_000_000
 
 

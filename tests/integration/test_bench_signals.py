@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXIT_BOUND_S = 20.0  # generous: the stop itself takes a few seconds (Stack.stop waits up to 5 s per child)
 
 

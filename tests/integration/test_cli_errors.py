@@ -18,9 +18,9 @@ import yaml
 from common import config
 from deploy.launcher import Stack, free_port
 from sim_bridge.scene import SceneError, load_scene
-from tests.conftest import stack_config
+from tests.helpers import stack_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCENES = ROOT / "scenes"
 LIMIT_S = 15.0  # generous: each of these answers in about a second (goto without a router: its 2 s timeout)
 

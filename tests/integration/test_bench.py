@@ -5,7 +5,7 @@ from pathlib import Path
 from common import config
 from deploy.bench import RUN_KEYS, run_bench, scene_files
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 
 def test_bench_smoke(tmp_path):

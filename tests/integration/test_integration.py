@@ -13,9 +13,9 @@ from common.messages import (MAX_PAYLOAD_BYTES, CameraInfo, Header, Image, Mask,
                              VelocityCommand, encode)
 from deploy.launcher import Stack
 from sim_bridge.scene import load_scene
-from tests.conftest import Tap, speed, stack_config
+from tests.helpers import Tap, speed, stack_config
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 
 @pytest.mark.parametrize("name", ["empty", "head_on"])
@@ -214,7 +214,7 @@ def test_children_stop_when_the_launcher_is_killed(tmp_path):
         time.sleep(120)
     """)
     parent = subprocess.Popen([sys.executable, "-c", launcher], stdout=subprocess.PIPE, text=True,
-                              cwd=Path(__file__).resolve().parents[1])
+                              cwd=Path(__file__).resolve().parents[2])
     pids = [int(x) for x in parent.stdout.readline().split()]
     time.sleep(3.0)  # vehicle_io is up and spinning
     assert all(_alive(p) for p in pids)

@@ -33,7 +33,7 @@ torch.set_num_threads(1)
 SIZE = (160, 120)       # rendered frames (w, h)
 INPUT = (80, 60)        # network input in these tests: a quarter of the pixels, same topology
 N_FRAMES = 12
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 
 def square(h=60, w=80, top=10, left=14, side=20) -> np.ndarray:
@@ -361,7 +361,7 @@ def test_perception_service_publishes_learned_masks_without_truth(trained, tmp_p
     from deploy.launcher import Stack
     from common import keys
     from common.messages import Mask
-    from tests.conftest import Tap, stack_config
+    from tests.helpers import Tap, stack_config
     scene_path = SCENES / "empty.yaml"
     cfg = stack_config("lockstep")
     cfg["perception"].update(mask_backend="learned", model_path=str(trained[0]))
@@ -401,7 +401,7 @@ def test_perception_refuses_a_missing_or_corrupt_checkpoint_without_a_traceback(
 
     from deploy.launcher import free_port
     ep = f"tcp/127.0.0.1:{free_port()}"
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     router = subprocess.Popen([sys.executable, "-m", "deploy.router", "--listen", ep], cwd=root,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     corrupt = tmp_path / "corrupt.pt"

@@ -8,7 +8,7 @@ from services.control.baselines import (FlowBalancer, balance_law, balance_yaw_r
 from services.control.interaction import interaction_matrix, yaw_flow
 from services.control.policy import METHODS, Policy, PolicyConfig
 from services.control.radial import radial_flow
-from tests.test_control_core import obs  # the one Observation builder of the policy tests
+from tests.helpers import obs
 
 MASK_METHODS = [m for m in METHODS if m != "depth_reactive"]  # depth_reactive triggers on its own sensor
 

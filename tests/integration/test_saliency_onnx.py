@@ -21,7 +21,7 @@ from sim_bridge.scene import load_scene
 from sim_bridge.world import World
 
 torch.set_num_threads(1)
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "models" / "boc_saliency.pt"
 SCENES = ("urban_01", "campus_01", "head_on", "urban_03", "campus_06")
 FRAMES_PER_SCENE = 10

@@ -20,7 +20,7 @@ from sim_bridge.scene import Building, SceneError, load_scene, scene_from_dict, 
 from sim_bridge.vehicle import Vehicle
 from sim_bridge.world import World
 
-SCENES = Path(__file__).resolve().parent.parent / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 BASE = {
     "name": "t",

@@ -14,7 +14,7 @@ from sim_bridge import scenegen
 from sim_bridge.scene import Building, Goal, Scene, Start, load_scene, scene_to_dict
 from sim_bridge.solvable import _wavefront, _wavefront_jacobi, check_path, check_scene, occupancy
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 PUBLIC = sorted(p for p in SCENES.iterdir() if p.suffix in (".yaml", ".yml", ".json"))
 
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 from deploy.launcher import Stack
-from tests.conftest import stack_config
+from tests.helpers import stack_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 BOOT = """
 import importlib.abc, runpy, sys

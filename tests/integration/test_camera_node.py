@@ -20,9 +20,9 @@ from services.vehicle_io.camera import Latest
 from sim_bridge.camera import Camera
 from sim_bridge.scene import load_scene
 from sim_bridge.world import World
-from tests.conftest import Tap, stack_config
+from tests.helpers import Tap, stack_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SIM_CALIBRATION = ROOT / "deploy" / "calibration" / "sim_320x240.yaml"
 FRAMES = 30
 LOSS = 3  # real-time streams drop under congestion (common.bus), here as with the sim's camera

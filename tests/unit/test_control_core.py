@@ -11,7 +11,8 @@ from services.control import radial_flow
 from services.control.cem import CEM, CEMConfig, quadratic_terms
 from services.control.flow_depth import INV_DEPTH_RANGE, inverse_depth_from_flow, metric_inverse_depth
 from services.control.interaction import InteractionQuadratic, interaction_matrix, yaw_flow
-from services.control.policy import Observation, Policy, PolicyConfig
+from services.control.policy import Policy, PolicyConfig
+from tests.helpers import obs
 
 INTR = Intrinsics.from_hfov(320, 240, 90.0)
 SMALL = Intrinsics.from_hfov(160, 120, 90.0)
@@ -205,14 +206,6 @@ def test_cem_on_desired_flow_pushes_away_and_finds_box_optimum(loss_over):
 
 
 # ---------------------------------------------------------------- policy
-def obs(mask=None, **kw):
-    d = dict(mask=mask, flow=None, boc_distance_m=None, track_id=1, position_enu=np.array([0.0, 0.0, 30.0]),
-             yaw_enu=0.0, velocity_enu=np.array([2.0, 0.0, 0.0]), goal_enu=np.array([100.0, 0.0, 30.0]),
-             goal_radius=2.0, last_command=np.array([2.0, 0.0, 0.0, 0.0]))
-    d.update(kw)
-    return Observation(**d)
-
-
 def area_mask(frac, intr=SMALL, centre=False):
     """Mask covering `frac` of the image: a band at the right edge, or centred."""
     m = np.zeros((intr.h, intr.w), np.float32)

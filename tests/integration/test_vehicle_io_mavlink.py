@@ -13,10 +13,10 @@ from common.messages import (Attitude, GpsFix, Header, VehicleState, VehicleStat
                              encode)
 from deploy.launcher import Stack, free_port, request_vehicle
 from services.vehicle_io.limits import Fence
-from tests.conftest import Tap, stack_config
+from tests.helpers import Tap, stack_config
 from tests.mavlink_peer import ScriptedAutopilot
 
-SCENE = Path(__file__).resolve().parents[1] / "scenes" / "empty.yaml"
+SCENE = Path(__file__).resolve().parents[2] / "scenes" / "empty.yaml"
 
 
 class Rig:
@@ -240,7 +240,7 @@ def test_a_bad_link_or_autopilot_setting_stops_vehicle_io_with_a_message(tmp_pat
     import subprocess
     import sys
     ep = f"tcp/127.0.0.1:{free_port()}"
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     router = subprocess.Popen([sys.executable, "-m", "deploy.router", "--listen", ep], cwd=root,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -10,9 +10,9 @@ from common.messages import Header, VelocityCommand, encode
 from deploy.latency import start_load, stop_load
 from deploy.launcher import Stack
 from sim_bridge.scene import load_scene
-from tests.conftest import Tap, stack_config
+from tests.helpers import Tap, stack_config
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 
 def _command(vehicle: str, seq: int, stamp_ns: int, failsafe: bool, vx: float = 1.0) -> bytes:

@@ -17,10 +17,10 @@ from common.mavlink import connect, mavlink, px4_custom_mode, px4_mode_name, res
 from deploy.launcher import Stack, free_port
 from sim_bridge.autopilot import Px4Autopilot
 from sim_bridge.vehicle import Vehicle
-from tests.conftest import Tap, stack_config
+from tests.helpers import Tap, stack_config
 
 M = mavlink
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 ORIGIN = (47.3769, 8.5417, 408.0)
 START = (5.0, -3.0, 10.0)
 YAW_ENU = math.radians(30.0)  # heading 60 deg (NED): "forward" is along no axis
@@ -326,7 +326,7 @@ def test_skyservo_sim_joins_a_given_router_and_stops_on_ctrl_c(tmp_path):
         proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "sim", "--scene", str(SCENES / "empty.yaml"),
                                  "--mavlink", f"udpout:127.0.0.1:{port}", "--router", router.endpoint, "--out",
                                  str(tmp_path / "sim"), "--vehicle-id", cfg["vehicle"]],
-                                cwd=Path(__file__).resolve().parents[1], env=env, stdout=subprocess.PIPE,
+                                cwd=Path(__file__).resolve().parents[2], env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
         try:
             images = Tap(router.session, cfg["vehicle"], "image", Image)

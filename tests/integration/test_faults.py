@@ -14,9 +14,9 @@ from deploy.faults import SetpointLog, outage
 from deploy.launcher import GaveUp, Stack
 from deploy.supervisor import RestartPolicy
 from sim_bridge.scene import load_scene
-from tests.conftest import stack_config
+from tests.helpers import stack_config
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 
 def _until_resumed(stack: Stack, log: SetpointLog, t_kill: float, timeout_s: float) -> dict:
@@ -159,7 +159,7 @@ def test_a_garbage_burst_does_not_evict_the_last_valid_sample(tmp_path):
     """The tester's case: garbage on sensors/clock used to replace the one valid tick in
     vehicle_io's one-sample inbox; now the valid tick stays and the command is flown."""
     from common.messages import VelocityCommand
-    from tests.conftest import Tap
+    from tests.helpers import Tap
     cfg = stack_config("realtime")
     with Stack(cfg, SCENES / "empty.yaml", tmp_path, services=("vehicle_io",)) as stack:
         setpoints = Tap(stack.session, cfg["vehicle"], "setpoint", VelocityCommand)
@@ -197,7 +197,7 @@ def test_skyservo_stack_restarts_a_killed_service_and_says_so(tmp_path):
     import signal
     import subprocess
     import sys
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     p = subprocess.Popen([sys.executable, "-m", "deploy.cli", "stack", "--scene", str(SCENES / "empty.yaml"),
                           "--out", str(tmp_path), "--set", "perception.mask_backend=oracle"], cwd=root,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -231,7 +231,7 @@ def test_a_restarted_mavlink_vehicle_io_waits_for_an_engage(tmp_path):
     autopilot holds after its offboard loss) until the operator engages again; then the flight goes on."""
     from common.messages import VehicleStatus
     from deploy.launcher import with_vehicle
-    from tests.conftest import Tap
+    from tests.helpers import Tap
     scene_path = SCENES / "head_on.yaml"
     cfg = with_vehicle(stack_config("realtime"), "mavlink")
     with Stack(cfg, scene_path, tmp_path, reengage=False) as stack:

@@ -17,9 +17,9 @@ from common.messages import Header, Image, Mask, VelocityCommand, encode
 from deploy.launcher import Stack
 from deploy.report import FrameRecorder, GifStream, write_gif
 from deploy.soak import RssSampler, process_tree, rss_mb, summarize, table
-from tests.conftest import stack_config
+from tests.helpers import stack_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCENES = ROOT / "scenes"
 
 

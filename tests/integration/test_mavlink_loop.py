@@ -3,9 +3,9 @@ from pathlib import Path
 
 from deploy.launcher import Stack, with_vehicle
 from sim_bridge.scene import load_scene
-from tests.conftest import stack_config
+from tests.helpers import stack_config
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 
 def test_mavlink_vehicle_avoids_the_tower_and_reaches_the_goal(tmp_path):

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from deploy.launcher import Stack, free_port
-from tests.conftest import stack_config
+from tests.helpers import stack_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
