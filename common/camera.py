@@ -23,7 +23,7 @@ class Intrinsics:
     cy: float
 
     @classmethod
-    def from_hfov(cls, w: int, h: int, hfov_deg: float) -> "Intrinsics":
+    def from_hfov(cls, w: int, h: int, hfov_deg: float) -> Intrinsics:
         fx = (w / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
         return cls(w=w, h=h, fx=fx, fy=fx, cx=w / 2.0, cy=h / 2.0)
 
@@ -44,7 +44,8 @@ class Intrinsics:
         v = np.arange(self.h, dtype=np.float32) + 0.5
         x = (u - self.cx) / self.fx
         y = (v - self.cy) / self.fy
-        return np.broadcast_to(x[None, :], (self.h, self.w)).copy(), np.broadcast_to(y[:, None], (self.h, self.w)).copy()
+        return (np.broadcast_to(x[None, :], (self.h, self.w)).copy(),
+                np.broadcast_to(y[:, None], (self.h, self.w)).copy())
 
 
 class CalibrationError(ValueError):

@@ -57,8 +57,8 @@ DEFAULTS: dict = {
     "control": {"policy": {}, "blind_distance_m": 0.3},
     # max_command_age_s: a command answering a camera frame older than this is refused (the
     # watchdog then hovers); the time base is the timing mode's clock
-    "vehicle_io": {"backend": "sim", "watchdog_s": 0.3, "max_command_age_s": 0.5, "max_vx": 3.0, "max_vy": 2.0, "max_vz": 1.0,
-                   "max_yaw_rate": 1.0,
+    "vehicle_io": {"backend": "sim", "watchdog_s": 0.3, "max_command_age_s": 0.5,
+                   "max_vx": 3.0, "max_vy": 2.0, "max_vz": 1.0, "max_yaw_rate": 1.0,
                    # safety limits that need the vehicle's position (MAVLink backend): no descent below
                    # min_alt_m above the take-off point, no flight beyond geofence_m from home
                    "min_alt_m": 2.0, "geofence_m": 1000.0,

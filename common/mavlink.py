@@ -72,7 +72,7 @@ def connect(url: str, source_system: int, source_component: int, baud: int = 576
         if ":" in device:
             device, b = device.rsplit(":", 1)
             baud = int(b)
-    elif not url.split(":", 1)[0] in ("udpin", "udpout", "udp", "tcp", "tcpin", "udpbcast"):
+    elif url.split(":", 1)[0] not in ("udpin", "udpout", "udp", "tcp", "tcpin", "udpbcast"):
         raise ValueError(f"MAVLink connection {url!r}: expected udpin:, udpout:, tcp:, tcpin: or a /dev/ device")
     return mavutil.mavlink_connection(device, baud=baud, source_system=source_system,
                                       source_component=source_component, autoreconnect=True)

@@ -96,7 +96,8 @@ class BenchStack(Stack):
                 p.kill()
 
 
-def fly_one(stack: Stack, scene_path: Path, keep_frames: bool, stop: threading.Event | None = None) -> tuple[dict, list]:
+def fly_one(stack: Stack, scene_path: Path, keep_frames: bool, stop: threading.Event | None = None
+            ) -> tuple[dict, list]:
     """One episode on a stack that has been reset to this scene; raises Abandoned once `stop` is set."""
     rec = FrameRecorder(stack.session, stack.cfg["vehicle"], every=5, keep_pairs=5) if keep_frames else None
 
@@ -147,12 +148,13 @@ def interrupted_md(intr: dict) -> list[str]:
 
 
 def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict, interrupted: dict | None = None) -> str:
-    scenes = sorted({r["scene"] for r in runs} | ({r["scene"] for r in interrupted["abandoned"] + interrupted["not_started"]}
-                                                  if interrupted else set()))
+    left = {r["scene"] for r in interrupted["abandoned"] + interrupted["not_started"]} if interrupted else set()
+    scenes = sorted({r["scene"] for r in runs} | left)
     suites = sorted({suite_of(s) for s in scenes})
     by = {(r["scene"], r["method"]): r for r in runs}
     vehicle = f"vehicle `{cfg.get('vehicle', 'sim')}` ({cfg.get('timing', 'lockstep')}), "
-    lines = ["# Benchmark", "", *(interrupted_md(interrupted) if interrupted else []), f"Perception `{cfg['perception']}`, {vehicle}cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
+    lines = ["# Benchmark", "", *(interrupted_md(interrupted) if interrupted else []),
+             f"Perception `{cfg['perception']}`, {vehicle}cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
              f"{len(scenes)} scenes x {len(methods)} methods, wall {cfg['wall_time_s']:.0f} s with {cfg['jobs']} jobs "
              f"(flights alone would take {cfg['flight_wall_time_sum_s']:.0f} s one after another: "
              f"x{cfg['parallel_speedup']}).",
@@ -280,7 +282,8 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
         signals.append(signum)
         if len(signals) == 1:
             stop.set()
-            say(f"\nbench: {signal.Signals(signum).name}, stopping (abandoning flights under way; again to kill at once)")
+            say(f"\nbench: {signal.Signals(signum).name}, stopping "
+                "(abandoning flights under way; again to kill at once)")
         else:
             for st in list(stacks):
                 st.kill_all()

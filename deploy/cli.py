@@ -166,6 +166,7 @@ def _stack(args, cfg) -> int:
 def _sim(args, cfg) -> int:
     """The simulator alone, in real time, as a PX4 vehicle on a MAVLink link; the camera stays on Zenoh."""
     import copy
+
     from sim_bridge.scene import load_scene
     load_scene(args.scene)  # fail before starting anything on a bad file
     out = _out_dir(args.out)
@@ -392,7 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--methods", default="fsvs,flow_balance,radial_flow_balance",
                    help="comma-separated: fsvs, flow_balance, radial_flow_balance, depth_reactive")
     b.add_argument("--perception", default="oracle", choices=["oracle", "learned"],
-                   help="mask backend: the oracle BoC rule on sim truth, or the trained network (perception.model_path)")
+                   help="mask backend: the oracle BoC rule on sim truth, or the trained network "
+                        "(perception.model_path)")
     b.add_argument("--speed", type=positive, default=2.0, help="cruise speed [m/s]")
     b.add_argument("--seed", type=int, default=0, help="seed of every flight (sensor noise, the CEM)")
     # measured on 2 cores, 6 scenes, lockstep, learned: 2 jobs 222 s, 3 jobs 206 s, 4 jobs 207 s (flights wait on each

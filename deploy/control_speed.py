@@ -38,7 +38,7 @@ def synthetic_frames(n: int = N_VARIANTS, seed: int = 0):
     x, y = intr.normalized_grid()
     fx, fy = intr.fx * DT, intr.fy * DT
     out = []
-    for k in range(n):
+    for _ in range(n):
         cx, cy = rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1)
         r = np.hypot((x - cx) / 0.62, (y - cy) / 0.6)  # ~40 % of a 90 deg image
         mask = (1.0 / (1.0 + np.exp((r - 1.0) / 0.05))).astype(np.float32)

@@ -149,7 +149,7 @@ def main(argv=None) -> int:
     (out / "faults.json").write_text(json.dumps({"scene": args.scene, "timing": args.timing,
                                                  "perception": args.perception, "runs": runs}, indent=2))
     plot(runs, out / "faults.png")
-    print(f"\n| killed | hover after kill [s] | hover [s] | resumed after kill [s] | restarts | goal |")
+    print("\n| killed | hover after kill [s] | hover [s] | resumed after kill [s] | restarts | goal |")
     print("|---|---|---|---|---|---|")
     for r in runs:
         print(f"| {r['victim']} | {r['hover_after_kill_s']} | {r['hover_s']} | {r['resume_after_kill_s']} | "

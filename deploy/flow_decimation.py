@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from common import config, keys
 from common.camera import Intrinsics
-from common.messages import Attitude, CameraInfo, DecodeError, FlowField, GpsFix, Goal, Mask, decode
+from common.messages import Attitude, CameraInfo, DecodeError, FlowField, Goal, GpsFix, Mask, decode
 from deploy.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
 from services.control.policy import Policy, PolicyConfig
@@ -71,7 +71,7 @@ def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
         att = got["attitude"][seq]
         yaw_rates.append((att.header.stamp_ns, att.yaw_rate_frd))
 
-        def obs_for(flow):
+        def obs_for(flow, seq=seq, att=att, last=last):  # called in this iteration only
             fp, fy = flow_per_period(flow, yaw_rates, POLICY_DT_S, hw)
             return observation(got["mask"][seq], fp, fy, got["gps"][seq], att, goal, origin, last)
         # each decimated field from the state the full-field policy is in (a copy: seeded CEM included)
@@ -85,7 +85,8 @@ def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
     for k in ks:
         d = np.max(np.asarray(diffs[k]), axis=1)  # worst axis, as a fraction of that axis's limit
         out[str(k)] = {"frames": len(d), "within_1pct": round(float(np.mean(d <= 0.01)), 4),
-                       "median_pct": round(100 * float(np.median(d)), 3), "p95_pct": round(100 * float(np.percentile(d, 95)), 3),
+                       "median_pct": round(100 * float(np.median(d)), 3),
+                       "p95_pct": round(100 * float(np.percentile(d, 95)), 3),
                        "max_pct": round(100 * float(d.max()), 3), "mode_changes": modes[k],
                        "bytes": int(np.prod(next(iter(got["flow"].values())).data.shape) * 2 // (k * k))}
     return out

@@ -89,7 +89,7 @@ def dropped(fr: dict[int, dict[str, int]]) -> dict[str, int]:
     """Frames that reached the previous stage but not this one. Only frames older than the newest
     one through the stage count: those still in flight when the trace was read are not lost."""
     out = {}
-    for prev, stage in zip(CHAIN, CHAIN[1:]):
+    for prev, stage in zip(CHAIN, CHAIN[1:], strict=False):
         last = max((s for s, f in fr.items() if stage in f), default=-1)
         out[stage] = sum(1 for s, f in fr.items() if prev in f and stage not in f and s < last)
     return out
@@ -103,7 +103,8 @@ def analyze(stats: dict) -> dict:
     counters = {f"{svc}.{k}": v for svc, d in sorted(stats.items()) for k, v in d.get("counters", {}).items()
                 if k.startswith("dropped.") or k in FRAME_DROPS.get(svc, ())}
     # frames the services let go themselves; a sensor inbox keeping only its newest fix is by design
-    drops["counters"] = sum(v for k, v in counters.items() if k.split(".", 1)[1] in FRAME_DROPS.get(k.split(".")[0], ()))
+    drops["counters"] = sum(v for k, v in counters.items()
+                            if k.split(".", 1)[1] in FRAME_DROPS.get(k.split(".")[0], ()))
     return {"end_to_end": summary(lat["end_to_end"]), "stages": {s: summary(lat[s]) for s in STAGES},
             "dropped": drops, "dropped_counters": counters,
             "trace_events": {s: len(ev.get(s, {})) for s in CHAIN},
@@ -185,6 +186,7 @@ class GpsSpeeds:
 
     def __init__(self, session, vehicle: str):
         import zenoh
+
         from common import keys
         self._sub = session.declare_subscriber(keys.key(vehicle, "gps"), zenoh.handlers.FifoChannel(1024))
         self.speeds: list[float] = []

@@ -18,11 +18,10 @@ from pathlib import Path
 import yaml
 import zenoh
 
+from common import keys
 from common.bus import open_session, wait_for_tokens
 from common.geometry import enu_to_geodetic
-from common.messages import (DecodeError, Goal, Header, SimEvent, Stats, VehicleRequest, VehicleStatus, decode,
-                             encode)
-from common import keys
+from common.messages import DecodeError, Goal, Header, SimEvent, Stats, VehicleRequest, VehicleStatus, decode, encode
 from deploy.supervisor import RestartPolicy, Supervisor
 
 SERVICES = ("sim_bridge", "perception", "control", "vehicle_io")
@@ -52,7 +51,8 @@ def with_vehicle(cfg: dict, vehicle: str) -> dict:
     if vehicle != "mavlink":
         raise ValueError(f"unknown vehicle {vehicle!r} (sim or mavlink)")
     port = free_port(socket.SOCK_DGRAM)
-    cfg = dict(cfg, timing=dict(cfg["timing"], mode="realtime"), sim=dict(cfg["sim"], mavlink=f"udpout:127.0.0.1:{port}"))
+    cfg = dict(cfg, timing=dict(cfg["timing"], mode="realtime"),
+               sim=dict(cfg["sim"], mavlink=f"udpout:127.0.0.1:{port}"))
     vio = dict(cfg["vehicle_io"], backend="mavlink")
     vio["mavlink"] = dict(vio["mavlink"], url=f"udpin:127.0.0.1:{port}", autopilot="px4")
     cfg["vehicle_io"] = vio
@@ -67,8 +67,9 @@ def request_vehicle(session: zenoh.Session, vehicle: str, action: str, timeout_s
     try:
         first = _await_status(sub, ready, timeout_s, "ready")
         before = first.counters.get(f"{action}_done", 0)
-        session.put(keys.key(vehicle, "vehicle_request"), encode(VehicleRequest(header=Header(vehicle, 0, time.time_ns(),
-                    "operator"), action=action)), congestion_control=zenoh.CongestionControl.BLOCK)
+        request = VehicleRequest(header=Header(vehicle, 0, time.time_ns(), "operator"), action=action)
+        session.put(keys.key(vehicle, "vehicle_request"), encode(request),
+                    congestion_control=zenoh.CongestionControl.BLOCK)
         return _await_status(sub, lambda st: st.counters.get(f"{action}_done", 0) > before, timeout_s,
                              f"done with {action}")
     finally:
@@ -95,6 +96,9 @@ class GaveUp(RuntimeError):
     """The supervisor stopped restarting a service: the flight cannot go on."""
 
 
+DEFAULT_RESTART = RestartPolicy()  # read only: one instance serves every Stack
+
+
 class Stack:
     """Router and services for one vehicle, supervised (`restart`: a RestartPolicy, or None to let
     a death stand). Use as a context manager: every child is stopped on exit.
@@ -103,7 +107,7 @@ class Stack:
     (a queryable on the goal key) and the episode's reset (a queryable on the launcher event key)."""
 
     def __init__(self, cfg: dict, scene: str, out_dir: str | Path, port: int | None = None,
-                 services=SERVICES, extra_args: dict | None = None, restart: RestartPolicy | None = RestartPolicy(),
+                 services=SERVICES, extra_args: dict | None = None, restart: RestartPolicy | None = DEFAULT_RESTART,
                  echo: bool = False, reengage: bool = True):
         self.cfg = cfg
         self.scene = scene
@@ -177,14 +181,14 @@ class Stack:
             self.endpoint = f"tcp/127.0.0.1:{self.port}"
         raise RuntimeError(f"router did not come up on {self.endpoint}; see {self.out / 'logs' / 'router.log'}")
 
-    def start(self, token_timeout_s: float = 60.0) -> "Stack":
+    def start(self, token_timeout_s: float = 60.0) -> Stack:
         try:
             return self._start(token_timeout_s)
         except BaseException:
             self.stop()  # __exit__ does not run when __enter__ raises: never leave children behind
             raise
 
-    def _start(self, token_timeout_s: float) -> "Stack":
+    def _start(self, token_timeout_s: float) -> Stack:
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
         self._start_router(self._fixed_port)
         # the endpoint really used: the port may have changed since the config was written

@@ -15,7 +15,6 @@ from common import keys
 from common.messages import DecodeError, Header, Image, Mask, VelocityCommand, decode
 from services.control.radial import desired_flow, radial_flow
 
-
 _MALLOC_BOUNDED = False
 
 

@@ -28,7 +28,8 @@ def add_parser(subparsers) -> None:
     t.add_argument("--epochs", type=int, default=30, help="passes over the training set")
     t.add_argument("--batch", type=int, default=8, help="frames per optimiser step")
     t.add_argument("--lr", type=float, default=1e-3, help="learning rate (Adam)")
-    t.add_argument("--seed", type=int, default=0, help="seed of the split, the initial weights, the shuffling and the augmentations")
+    t.add_argument("--seed", type=int, default=0,
+                   help="seed of the split, the initial weights, the shuffling and the augmentations")
     t.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
     t.add_argument("--init", default=None, help="start from this checkpoint's weights (fine-tune, e.g. on real "
                    "footage); a fresh optimiser, the checkpoint's network size")
@@ -104,7 +105,7 @@ def _speed_of_checkpoints(args) -> int:
     rgb = (np.random.default_rng(0).random((240, 320, 3)) * 255).astype(np.uint8)
     times: list[list[float]] = [[] for _ in maskers]
     for _ in range(args.rounds):
-        for (_, masker), t in zip(maskers, times):
+        for (_, masker), t in zip(maskers, times, strict=True):
             for i in range(args.frames + 3):
                 start = time.perf_counter()
                 masker.probability(rgb)
@@ -112,7 +113,7 @@ def _speed_of_checkpoints(args) -> int:
                     t.append((time.perf_counter() - start) * 1e3)
     first = statistics.median(times[0])
     print(f"1 thread, load average {os.getloadavg()[0]:.2f}")
-    for (m, _), t in zip(maskers, times):
+    for (m, _), t in zip(maskers, times, strict=True):
         p50 = statistics.median(t)
         print(f"  {m}: p50 {p50:.2f} ms, p95 {statistics.quantiles(t, n=20)[-1]:.2f} ms, x{p50 / first:.2f}")
     return 0
@@ -145,8 +146,8 @@ def _run(args) -> int:
                 else f"epoch {res['best_epoch']}")
         print(f"best val IoU {res['best_val_iou']} at epoch {res['best_epoch']}; kept {kept} -> {args.out}")
     elif cmd == "eval":
-        from deploy.scenes_cli import scene_files
         from deploy.saliency.evaluate import evaluate
+        from deploy.scenes_cli import scene_files
         res = evaluate(scene_files(args.scenes), args.frames, args.model, args.out, args.seed, args.threads)
         print(json.dumps(res, indent=1))
     elif cmd == "export":

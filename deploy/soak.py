@@ -185,7 +185,7 @@ def summarize(samples: list[tuple[float, dict[str, float]]], ref_s: float = 60.0
                        "change_pct": None, "max_growth_pct": None, "min_pct": None, "pass": None}
             continue
         ref = float(np.median([v for t, v in after if t <= after[0][0] + window]))
-        pct = lambda v: round(100.0 * (v - ref) / ref, 1) if ref > 0 else 0.0  # noqa: E731
+        pct = lambda v, ref=ref: round(100.0 * (v - ref) / ref, 1) if ref > 0 else 0.0  # noqa: E731
         top, low = max(v for _, v in after), min(v for _, v in after)
         rows[n] = {"ref_mb": round(ref, 1), "end_mb": series[-1][1], "max_mb": max(v for _, v in series),
                    "max_after_ref_mb": top, "change_pct": pct(series[-1][1]), "max_growth_pct": pct(top),
@@ -231,7 +231,7 @@ def plot(rep: dict, path: Path) -> None:
         pts = [(t / 60.0, row[n]) for t, row in samples if n in row]
         if not pts:
             continue
-        ts, vs = zip(*pts)
+        ts, vs = zip(*pts, strict=True)
         verdict = "" if r["pass"] is None else (" PASS" if r["pass"] else " FAIL")
         line, = ax.plot(ts, vs, lw=1.4, label=f"{n}: {r['ref_mb'] or 0:.0f} -> {vs[-1]:.0f} MB{verdict}")
         if r["ref_mb"]:
@@ -308,6 +308,7 @@ def run(args) -> int:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot  # noqa: F401  the demo imports it after its first flight: count it from the start
+
     from deploy.report import bound_malloc
     rep["malloc_bounded"] = bound_malloc()
     t_start = time.monotonic()

@@ -30,7 +30,8 @@ class Supervisor:
     give-up. Processes not in `names` (the simulator: it is the world) are not restarted."""
 
     def __init__(self, procs: dict, names, respawn, policy: RestartPolicy, on_event, period_s: float = 0.1):
-        self.procs, self.names, self.respawn, self.policy, self.on_event = procs, tuple(names), respawn, policy, on_event
+        self.procs, self.names, self.respawn = procs, tuple(names), respawn
+        self.policy, self.on_event = policy, on_event
         self.period_s = period_s
         self.restarts: dict[str, int] = {n: 0 for n in self.names}
         self.gave_up: str | None = None

@@ -207,7 +207,7 @@ class Px4Autopilot:
 
     # ------------------------------------------------------------------ link thread
 
-    def start(self) -> "Px4Autopilot":
+    def start(self) -> Px4Autopilot:
         self._thread = threading.Thread(target=self._run, name="px4-link", daemon=True)
         self._thread.start()
         return self

@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from sim_bridge.pybullet_quiet import p
 
 from common.camera import Intrinsics
+from sim_bridge.pybullet_quiet import p
 
 # Shading: strong ambient so no face goes black, diffuse so faces of a box differ.
 LIGHT = dict(lightDirection=[0.45, 0.75, 1.0], lightColor=[1.0, 1.0, 1.0], lightDistance=1000.0,
@@ -75,4 +75,5 @@ def stereo_depth(depth_m: np.ndarray, rng: np.random.Generator, decimate: int = 
     d = depth_m[k // 2::k, k // 2::k].astype(np.float64)
     noisy = d + rng.normal(0.0, 1.0, d.shape) * noise * d * d
     # beyond range there is no match at all: the sensor reports its range, not a noisy guess
-    return np.where(d >= max_range, max_range, np.clip(noisy, 0.1, max_range)).astype(np.float16)  # >= 0.1: no subnormals
+    # >= 0.1: no subnormals
+    return np.where(d >= max_range, max_range, np.clip(noisy, 0.1, max_range)).astype(np.float16)

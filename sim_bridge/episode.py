@@ -81,7 +81,7 @@ class Episode:
         with open(out / "trajectory.csv", "w", encoding="utf-8") as f:
             f.write("t,x,y,z,yaw\n")
             for row in self.rows:
-                f.write("%.4f,%.4f,%.4f,%.4f,%.5f\n" % row)
+                f.write("{:.4f},{:.4f},{:.4f},{:.4f},{:.5f}\n".format(*row))
         res = {**self.result(wall_time_s), **(extra or {})}
         (out / "result.json").write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
         (out / "scene.yaml").write_text(yaml.safe_dump(scene_to_dict(self.scene), sort_keys=False), encoding="utf-8")

@@ -27,8 +27,20 @@ import numpy as np
 
 from common.camera import Intrinsics
 from common.geometry import enu_to_geodetic, enu_to_ned
-from common.messages import (Attitude, CameraInfo, DepthImage, GpsFix, Header, Image, LabelImage, Odometry,
-                             SceneInfo, SimEvent, VelocityCommand, encode)
+from common.messages import (
+    Attitude,
+    CameraInfo,
+    DepthImage,
+    GpsFix,
+    Header,
+    Image,
+    LabelImage,
+    Odometry,
+    SceneInfo,
+    SimEvent,
+    VelocityCommand,
+    encode,
+)
 from common.service import Service, StartupError
 from sim_bridge.camera import Camera, stereo_depth
 from sim_bridge.episode import Episode

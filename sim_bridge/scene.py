@@ -32,7 +32,8 @@ import yaml
 
 from common.config import yaml_load, yaml_problem
 from common.geometry import box_signed_distance
-from common.messages import Goal as GoalMessage, goal_problem
+from common.messages import Goal as GoalMessage
+from common.messages import goal_problem
 
 # Procedural facade styles the world knows how to draw (see world.py).
 TEXTURES = ("office", "glass", "brick", "concrete")
@@ -268,7 +269,8 @@ def _scene_from_dict(d: Any) -> Scene:
     buildings = tuple(_building(b, f"buildings[{i}]") for i, b in enumerate(raw))
 
     if start.position[2] < START_CLEARANCE_M:
-        raise SceneError(f"start.position: z must be >= {START_CLEARANCE_M} m above the ground, got {start.position[2]}")
+        raise SceneError(f"start.position: z must be >= {START_CLEARANCE_M} m above the ground, "
+                         f"got {start.position[2]}")
     for i, b in enumerate(buildings):
         if b.distance(start.position) < START_CLEARANCE_M:
             raise SceneError(f"start.position: inside or within {START_CLEARANCE_M} m of buildings[{i}]")

@@ -118,7 +118,7 @@ def _wavefront_jacobi(blocked: np.ndarray, seeds: np.ndarray, cell_m: float) -> 
     D[seeds & ~blocked] = 0.0
     pen = _move_penalties(blocked)
     steps = [(_sl(di, ny, False), _sl(dj, nx, False), _sl(di, ny, True), _sl(dj, nx, True), w * cell_m + p)
-             for (di, dj, w), p in zip(_MOVES, pen)]
+             for (di, dj, w), p in zip(_MOVES, pen, strict=False)]
     for _ in range(ny * nx):
         before = D.copy()
         for a, b, c, d, wp in steps:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from sim_bridge.pybullet_quiet import p
 
 from .scene import TEXTURES, Scene
@@ -111,7 +112,7 @@ def _box_mesh(sx: float, sy: float, h: float, rng: np.random.Generator):
     # Each wall by its corners left-bottom, right-bottom as seen from outside, and normal.
     walls = [((hx, -hy), (hx, hy), (1, 0)), ((hx, hy), (-hx, hy), (0, 1)),
              ((-hx, hy), (-hx, -hy), (-1, 0)), ((-hx, -hy), (hx, -hy), (0, -1))]
-    V, I, U, N = [], [], [], []
+    V, IDX, U, N = [], [], [], []
     for (a, b, nrm) in walls:
         k = len(V)
         width = math.hypot(b[0] - a[0], b[1] - a[1])
@@ -120,14 +121,14 @@ def _box_mesh(sx: float, sy: float, h: float, rng: np.random.Generator):
         U += [[u0, 0], [u0 + width / FACADE_TILE_M, 0], [u0 + width / FACADE_TILE_M, h / FACADE_TILE_M],
               [u0, h / FACADE_TILE_M]]
         N += [[nrm[0], nrm[1], 0]] * 4
-        I += [k, k + 1, k + 2, k, k + 2, k + 3]  # counter-clockwise seen from outside
+        IDX += [k, k + 1, k + 2, k, k + 2, k + 3]  # counter-clockwise seen from outside
     k = len(V)
     V += [[hx, -hy, hz], [hx, hy, hz], [-hx, hy, hz], [-hx, -hy, hz]]
     U += [[hx / FACADE_TILE_M, -hy / FACADE_TILE_M], [hx / FACADE_TILE_M, hy / FACADE_TILE_M],
           [-hx / FACADE_TILE_M, hy / FACADE_TILE_M], [-hx / FACADE_TILE_M, -hy / FACADE_TILE_M]]
     N += [[0, 0, 1]] * 4
-    I += [k, k + 1, k + 2, k, k + 2, k + 3]
-    return V, I, U, N
+    IDX += [k, k + 1, k + 2, k, k + 2, k + 3]
+    return V, IDX, U, N
 
 
 def _write_png(dirpath: Path, name: str, rgb: np.ndarray) -> str:
@@ -170,7 +171,7 @@ class World:
         xy = np.vstack(pts)
         lo = np.floor((xy.min(axis=0) - GROUND_MARGIN_M) / GROUND_CELL_M) * GROUND_CELL_M + GROUND_GRID_OFFSET_M
         hi = np.ceil((xy.max(axis=0) + GROUND_MARGIN_M) / GROUND_CELL_M) * GROUND_CELL_M + GROUND_GRID_OFFSET_M
-        V, I, U = [], [], []
+        V, IDX, U = [], [], []
         for x in np.arange(lo[0], hi[0], GROUND_CELL_M):
             for y in np.arange(lo[1], hi[1], GROUND_CELL_M):
                 k = len(V)
@@ -178,8 +179,8 @@ class World:
                 V += [[qx, qy, 0.0] for qx, qy in quad]
                 # World-anchored UVs: grid lines stay on multiples of 10 m whatever the offset.
                 U += [[qx / GROUND_TILE_M, qy / GROUND_TILE_M] for qx, qy in quad]
-                I += [k, k + 1, k + 2, k, k + 2, k + 3]
-        vis = p.createVisualShape(p.GEOM_MESH, vertices=V, indices=I, uvs=U, normals=[[0, 0, 1]] * len(V),
+                IDX += [k, k + 1, k + 2, k, k + 2, k + 3]
+        vis = p.createVisualShape(p.GEOM_MESH, vertices=V, indices=IDX, uvs=U, normals=[[0, 0, 1]] * len(V),
                                   physicsClientId=c)
         col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
         uid = p.createMultiBody(0, col, vis, physicsClientId=c)
@@ -195,8 +196,8 @@ class World:
         style = b.texture or TEXTURES[i % len(TEXTURES)]
         tex = p.loadTexture(_write_png(tmp, f"building{i}", facade_texture(style, color, rng)), physicsClientId=c)
         sx, sy, h = b.size
-        V, I, U, N = _box_mesh(sx, sy, h, rng)
-        vis = p.createVisualShape(p.GEOM_MESH, vertices=V, indices=I, uvs=U, normals=N, physicsClientId=c)
+        V, IDX, U, N = _box_mesh(sx, sy, h, rng)
+        vis = p.createVisualShape(p.GEOM_MESH, vertices=V, indices=IDX, uvs=U, normals=N, physicsClientId=c)
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, h / 2], physicsClientId=c)
         orn = p.getQuaternionFromEuler([0, 0, math.radians(b.yaw_deg)])
         uid = p.createMultiBody(0, col, vis, basePosition=[b.center[0], b.center[1], h / 2],
@@ -236,7 +237,7 @@ class World:
                 pass
         self.client = None
 
-    def __enter__(self) -> "World":
+    def __enter__(self) -> World:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -66,7 +66,8 @@ class ScriptedAutopilot:
             last = now
             if self.heartbeat and now - last_hb >= 1.0:
                 last_hb = now
-                base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+                armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+                base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed
                 self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, self.autopilot, base, self.custom_mode,
                                              mavlink.MAV_STATE_ACTIVE)
             if self.heartbeat and now - last_tel >= 0.05:

@@ -149,7 +149,8 @@ def relight(rgb: np.ndarray, depth: np.ndarray, far: float, intr: Intrinsics, rn
     img = rgb.astype(np.float32)
     if ground is not None and look is not None and look["ground_mix"] > 0:
         lum = img.mean(axis=2, keepdims=True)
-        lum /= max(float(lum[ground].mean()), 1.0) if ground.any() else 1.0  # the texture's light and dark, the tint's colour
+        # the texture's light and dark, the tint's colour
+        lum /= max(float(lum[ground].mean()), 1.0) if ground.any() else 1.0
         a = look["ground_mix"]
         img = np.where(ground[..., None], img * (1 - a) + lum * look["ground_tint"] * a, img)
     is_sky = depth >= far

@@ -21,8 +21,8 @@ from tqdm import tqdm
 
 from common.camera import Intrinsics
 from common.config import DEFAULTS
-from services.perception.saliency.backend import SaliencyMask
 from deploy.saliency.dataset import HFOV_DEG, render_labelled, sample_pose, scene_boxes
+from services.perception.saliency.backend import SaliencyMask
 from sim_bridge.camera import Camera
 from sim_bridge.scene import load_scene
 from sim_bridge.world import World
@@ -69,7 +69,7 @@ def evaluate(scenes: list[str | Path], frames: int, model_path: str | Path, out_
         keep = set(np.linspace(0, frames - 1, min(N_EXAMPLES, frames)).round().astype(int).tolist())
         ious, maes, precisions, recalls, empty_ok, ms, examples = [], [], [], [], [], [], []
         bar = tqdm(total=frames, desc="evaluate", unit="frame", disable=not progress)
-        for scene, count in zip(loaded, counts):
+        for scene, count in zip(loaded, counts, strict=True):
             boxes = scene_boxes(scene)
             with World(scene, seed=int(rng.integers(2 ** 31))) as world:
                 for pos, yaw in _flight_poses(scene, count, rng):
@@ -113,8 +113,9 @@ def _plot_examples(examples: list, path: Path) -> None:
     import matplotlib.pyplot as plt
     n = max(len(examples), 1)
     fig, axes = plt.subplots(n, 3, figsize=(9, 2.3 * n), squeeze=False)
-    for row, (rgb, gt, prob) in zip(axes, examples):
-        for ax, img, title in zip(row, (rgb, gt, prob), ("image", "ground truth (BoC rule)", "prediction")):
+    for row, (rgb, gt, prob) in zip(axes, examples, strict=False):
+        titles = ("image", "ground truth (BoC rule)", "prediction")
+        for ax, img, title in zip(row, (rgb, gt, prob), titles, strict=True):
             ax.imshow(img, cmap=None if img.ndim == 3 else "gray", vmin=0, vmax=1)
             ax.set_title(title, fontsize=8)
     for ax in axes.flat:

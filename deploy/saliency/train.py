@@ -22,9 +22,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from services.perception.saliency import check_threads
 from deploy.saliency.dataset import SaliencyFolder
 from deploy.saliency.loss import total_loss
+from services.perception.saliency import check_threads
 from services.perception.saliency.model import BASNetLite, count_parameters, load_model
 
 DEFAULT_WIDTH = 8

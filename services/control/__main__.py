@@ -1,8 +1,8 @@
 import dataclasses
 
 from common.service import main
-from services.control.policy import PolicyConfig
 from services.control.node import Control
+from services.control.policy import PolicyConfig
 
 if __name__ == "__main__":
     main("control", "services.control", "Control: flow-synthesis visual servoing (radial flow x mask, interaction "

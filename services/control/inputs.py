@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.geometry import geodetic_to_enu, ned_to_enu
-from common.messages import Attitude, FlowField, GpsFix, Goal, Mask
+from common.messages import Attitude, FlowField, Goal, GpsFix, Mask
 from services.control.policy import Observation
 
 # The policy works in pixels per POLICY_DT_S whatever the camera rate: flow is rescaled to it and

@@ -12,8 +12,20 @@ import time
 import numpy as np
 
 from common.camera import Intrinsics
-from common.messages import (Attitude, CameraInfo, DecodeError, DepthImage, FlowField, GpsFix, Goal, Header, Mask,
-                             VelocityCommand, decode, goal_problem)
+from common.messages import (
+    Attitude,
+    CameraInfo,
+    DecodeError,
+    DepthImage,
+    FlowField,
+    Goal,
+    GpsFix,
+    Header,
+    Mask,
+    VelocityCommand,
+    decode,
+    goal_problem,
+)
 from common.service import Service
 from services.control.governor import SpeedGovernor
 from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, observation

@@ -67,7 +67,8 @@ class Perception:
         self.learned = None
         if pc["mask_backend"] == "learned":
             if pc["inference"] not in INFERENCE:
-                raise StartupError(f"unknown perception.inference {pc['inference']!r} (available: {', '.join(INFERENCE)})")
+                raise StartupError(f"unknown perception.inference {pc['inference']!r} "
+                                   f"(available: {', '.join(INFERENCE)})")
             from services.perception.saliency.backend import load_backend  # the runtime only when it is used
             self.learned = load_backend(model_path(pc["model_path"]), pc["inference"], int(pc["saliency_threads"]))
             svc.log.info("learned mask from %s on %s (input %s)", pc["model_path"], pc["inference"], self.learned.size)

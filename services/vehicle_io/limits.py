@@ -19,7 +19,7 @@ class Limits:
     max_yaw_rate: float
 
     @classmethod
-    def from_config(cls, c: dict) -> "Limits":
+    def from_config(cls, c: dict) -> Limits:
         return cls(c["max_vx"], c["max_vy"], c["max_vz"], c["max_yaw_rate"])
 
     def clamp(self, cmd: VelocityCommand) -> tuple[VelocityCommand, bool]:
@@ -63,7 +63,7 @@ class Fence:
     horizon_s: float = 1.0
 
     @classmethod
-    def from_config(cls, c: dict) -> "Fence":
+    def from_config(cls, c: dict) -> Fence:
         return cls(float(c["min_alt_m"]), float(c["geofence_m"]))
 
     def apply(self, cmd: VelocityCommand, pos_enu, yaw_enu: float) -> tuple[VelocityCommand, list[str]]:

@@ -20,8 +20,16 @@ import time
 import numpy as np
 
 from common.geometry import ned_to_enu, yaw_ned_to_enu
-from common.mavlink import (ARDUCOPTER_MODES, TYPE_MASK_VELOCITY_YAW_RATE, command_name, connect, mavlink,
-                            mode_name, px4_custom_mode, result_name)
+from common.mavlink import (
+    ARDUCOPTER_MODES,
+    TYPE_MASK_VELOCITY_YAW_RATE,
+    command_name,
+    connect,
+    mavlink,
+    mode_name,
+    px4_custom_mode,
+    result_name,
+)
 from common.messages import Attitude, GpsFix, Header, VehicleState, VelocityCommand
 
 HEARTBEAT_PERIOD_S = 1.0

@@ -151,7 +151,7 @@ def test_garbage_flood_on_every_key_changes_nothing_in_lockstep(tmp_path):
                 for s in info["stats"]}
     assert all(rejected[s] > 100 for s in ("perception", "control", "vehicle_io", "sim_bridge")), rejected
     a, b = clean.splitlines(), flooded.splitlines()
-    first = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), None)
+    first = next((i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), None)
     assert first is None and len(a) == len(b), f"trajectories differ from line {first}: {a[first]!r} vs {b[first]!r}"
 
 

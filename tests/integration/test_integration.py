@@ -9,8 +9,17 @@ import numpy as np
 import pytest
 import zenoh
 
-from common.messages import (MAX_PAYLOAD_BYTES, CameraInfo, Header, Image, Mask, Odometry, VehicleStatus,
-                             VelocityCommand, encode)
+from common.messages import (
+    MAX_PAYLOAD_BYTES,
+    CameraInfo,
+    Header,
+    Image,
+    Mask,
+    Odometry,
+    VehicleStatus,
+    VelocityCommand,
+    encode,
+)
 from deploy.launcher import Stack
 from sim_bridge.scene import load_scene
 from tests.helpers import Tap, speed, stack_config
@@ -59,7 +68,7 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
     a, c = ((tmp_path / r / "trajectory.csv").read_text().splitlines() for r in ("a", "c"))
     assert len(a) > 100
     # compared line by line: a failing `a == c` on two long strings sends pytest into a minutes-long diff
-    first = next((i for i, (la, lc) in enumerate(zip(a, c)) if la != lc), None)
+    first = next((i for i, (la, lc) in enumerate(zip(a, c, strict=False)) if la != lc), None)
     assert first is None and len(a) == len(c), (
         f"replay differs from line {first} of {len(a)}/{len(c)}: {a[first] if first is not None else ''!r} vs "
         f"{c[first] if first is not None else ''!r}")
@@ -107,8 +116,9 @@ def _send_bad_input(stack):
     # it is rejected.
     bad_image = encode(Image(header=Header(seq=10**6), data=np.zeros((4, 4, 3), np.uint8)))
     bad_info = encode(CameraInfo(width=10**6, height=10**6, fx=1.0, fy=1.0, cx=0.0, cy=0.0))
+    too_big = b"\x00" * (MAX_PAYLOAD_BYTES + 1)
     for topic, payload, service, counter in (("image", bad_image, "perception", "rejected.image_size"),
-                                             ("image", b"\x00" * (MAX_PAYLOAD_BYTES + 1), "perception", "rejected.image"),
+                                             ("image", too_big, "perception", "rejected.image"),
                                              ("camera_info", bad_info, "control", "rejected.camera_info")):
         deadline = time.monotonic() + 15.0
         while time.monotonic() < deadline:
@@ -201,6 +211,7 @@ def test_children_stop_when_the_launcher_is_killed(tmp_path):
     import signal
     import subprocess
     import sys
+
     from deploy.launcher import free_port
     ep = f"tcp/127.0.0.1:{free_port()}"
     launcher = textwrap.dedent(f"""

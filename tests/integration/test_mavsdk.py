@@ -80,7 +80,8 @@ def test_mavsdk_flies_the_sim_forward_in_offboard(sim_process):
     pos = _wait("a global position", lambda: (p := telemetry.position()) and math.isfinite(p.latitude_deg) and p,
                 10.0)
     assert pos.latitude_deg == pytest.approx(47.3769, abs=1e-6) and pos.longitude_deg == pytest.approx(8.5417, abs=1e-6)
-    assert pos.absolute_altitude_m == pytest.approx(418.0, abs=0.1) and abs(pos.relative_altitude_m - 10.0) < 0.1  # home on the ground
+    # home on the ground
+    assert pos.absolute_altitude_m == pytest.approx(418.0, abs=0.1) and abs(pos.relative_altitude_m - 10.0) < 0.1
     assert _wait("flight mode HOLD", lambda: telemetry.flight_mode() == FlightMode.HOLD, 5.0)
     assert telemetry.in_air() and not telemetry.armed()
 

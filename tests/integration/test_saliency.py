@@ -16,15 +16,14 @@ import torch
 
 from common.camera import Intrinsics
 from common.config import DEFAULTS
-from services.perception.boc import boc_mask, box_distance, building_of_concern
-from services.perception.saliency.backend import SaliencyMask
 from deploy.saliency.dataset import SaliencyFolder, augment, make_dataset, random_look, relight, rotate
 from deploy.saliency.evaluate import evaluate
 from deploy.saliency.export import export
 from deploy.saliency.loss import hybrid_loss, ssim, total_loss
-from services.perception.saliency.model import BASNetLite, count_parameters
 from deploy.saliency.train import last_path, train
-from services.perception.saliency.model import load_model
+from services.perception.boc import boc_mask, box_distance, building_of_concern
+from services.perception.saliency.backend import SaliencyMask
+from services.perception.saliency.model import BASNetLite, count_parameters, load_model
 from sim_bridge.camera import Camera
 from sim_bridge.scene import load_scene
 from sim_bridge.world import World
@@ -303,7 +302,7 @@ def test_weight_averaging_is_the_mean_of_the_epochs_and_can_start_at_a_resume(da
     ck = torch.load(last_path(tmp_path / "a.pt"), weights_only=False)
     assert ck["avg_epochs"] == [2, 3]
     # the mean of epoch 2's and epoch 3's weights: epoch 2's from a run stopped there
-    two = train(data_dir, tmp_path / "b.pt", epochs=2, **kw)
+    train(data_dir, tmp_path / "b.pt", epochs=2, **kw)
     w2 = torch.load(last_path(tmp_path / "b.pt"), weights_only=False)["model"]
     name = "decoder.0.0.conv.weight"
     assert torch.allclose(ck["avg_model"][name], (w2[name] + ck["model"][name]) / 2, atol=1e-6)
@@ -358,9 +357,10 @@ def test_perception_service_publishes_learned_masks_without_truth(trained, tmp_p
     from the network (source 'learned'), and the flight needs none of the sim's truth: the sim
     publishes none (sim.truth auto) and answers no scene query."""
     import zenoh
-    from deploy.launcher import Stack
+
     from common import keys
     from common.messages import Mask
+    from deploy.launcher import Stack
     from tests.helpers import Tap, stack_config
     scene_path = SCENES / "empty.yaml"
     cfg = stack_config("lockstep")
@@ -408,7 +408,8 @@ def test_perception_refuses_a_missing_or_corrupt_checkpoint_without_a_traceback(
     corrupt.write_bytes(b"\x80\x02 not a checkpoint")
     try:
         time.sleep(1.5)
-        for path, says in ((tmp_path / "missing.pt", "no such checkpoint"), (corrupt, "not a usable saliency checkpoint")):
+        for path, says in ((tmp_path / "missing.pt", "no such checkpoint"),
+                           (corrupt, "not a usable saliency checkpoint")):
             run = subprocess.run([sys.executable, "-m", "services.perception", "--router", ep,
                                   "--set", "perception.mask_backend=learned", "--set", f"perception.model_path={path}",
                                   "--set", "perception.inference=torch"],

@@ -11,11 +11,10 @@ import torch
 
 from common.camera import Intrinsics
 from common.config import DEFAULTS
-from services.perception.saliency.backend import OnnxModelError, file_sha256, load_backend
 from deploy.saliency.dataset import HFOV_DEG, sample_pose
-from deploy.saliency.export import OPSET, export
-from services.perception.saliency.model import BASNetLite
-from services.perception.saliency.model import load_model
+from deploy.saliency.export import OPSET
+from services.perception.saliency.backend import OnnxModelError, file_sha256, load_backend
+from services.perception.saliency.model import BASNetLite, load_model
 from sim_bridge.camera import Camera
 from sim_bridge.scene import load_scene
 from sim_bridge.world import World

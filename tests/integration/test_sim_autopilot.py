@@ -317,6 +317,7 @@ def test_skyservo_sim_joins_a_given_router_and_stops_on_ctrl_c(tmp_path):
     import signal
     import subprocess
     import sys
+
     from common.messages import Image
     cfg = stack_config("realtime")
     port = free_port()

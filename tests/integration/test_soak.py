@@ -159,7 +159,7 @@ def test_the_gif_thinning_is_even_and_reaches_the_end():
     """The GIF's choice of pairs, without Zenoh: all of the first max/2, then ever sparser, evenly
     spaced, nothing beyond max_frames however long the flight."""
     class Counting(FrameRecorder):
-        def __init__(self, max_frames):  # noqa: no subscribers: only the GIF's choice of pairs
+        def __init__(self, max_frames):  # no subscribers: only the GIF's choice of pairs
             self.max_frames, self._gif_level, self._gif_k = max_frames, 0, 0
             self._gif_quota = max(1, max_frames // 2)
             self.gif = type("G", (), {"n": 0})()

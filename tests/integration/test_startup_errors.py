@@ -71,7 +71,8 @@ def test_a_stack_with_a_bad_scene_fails_fast_and_says_why(tmp_path):
 @pytest.mark.parametrize("module", ["services.control", "services.vehicle_io", "services.perception"])
 def test_a_running_service_stops_on_a_signal(module, sig, router):
     import signal
-    p = subprocess.Popen([sys.executable, "-m", module, "--router", router], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-m", module, "--router", router], cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 30.0
         err = ""

@@ -9,8 +9,7 @@ import pytest
 import zenoh
 
 from common.mavlink import TYPE_MASK_VELOCITY_YAW_RATE, mavlink
-from common.messages import (Attitude, GpsFix, Header, VehicleState, VehicleStatus, VelocityCommand,
-                             encode)
+from common.messages import Attitude, GpsFix, Header, VehicleState, VehicleStatus, VelocityCommand, encode
 from deploy.launcher import Stack, free_port, request_vehicle
 from services.vehicle_io.limits import Fence
 from tests.helpers import Tap, stack_config

@@ -3,8 +3,15 @@ import numpy as np
 import pytest
 
 from common.camera import Intrinsics
-from services.control.baselines import (FlowBalancer, balance_law, balance_yaw_rate, derotate, half_magnitudes,
-                                        half_slices, radial_balance_yaw_rate)
+from services.control.baselines import (
+    FlowBalancer,
+    balance_law,
+    balance_yaw_rate,
+    derotate,
+    half_magnitudes,
+    half_slices,
+    radial_balance_yaw_rate,
+)
 from services.control.interaction import interaction_matrix, yaw_flow
 from services.control.policy import METHODS, Policy, PolicyConfig
 from services.control.radial import radial_flow
@@ -176,8 +183,10 @@ def test_policy_baselines_share_goal_mode_and_altitude_hold():
         g = p.step(obs(None, goal_enu=np.array([0.0, 100.0, 40.0])))
         ref = Policy(SMALL, DT).step(obs(None, goal_enu=np.array([0.0, 100.0, 40.0])))
         assert g.mode == "goal" and np.allclose(g.command, ref.command)
-        low = Policy(SMALL, DT, PolicyConfig(method=method)).step(obs(half_mask("left"), position_enu=np.array([0.0, 0.0, 20.0])))
-        high = Policy(SMALL, DT, PolicyConfig(method=method)).step(obs(half_mask("left"), position_enu=np.array([0.0, 0.0, 40.0])))
+        low = Policy(SMALL, DT, PolicyConfig(method=method)).step(
+            obs(half_mask("left"), position_enu=np.array([0.0, 0.0, 20.0])))
+        high = Policy(SMALL, DT, PolicyConfig(method=method)).step(
+            obs(half_mask("left"), position_enu=np.array([0.0, 0.0, 40.0])))
         assert low.mode == high.mode == "avoid"
         assert low.command[2] < 0 < high.command[2], method
 

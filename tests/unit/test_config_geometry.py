@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from common import config, geometry as g
+from common import config
+from common import geometry as g
 from common.camera import Intrinsics
 
 

@@ -181,7 +181,7 @@ def test_cem_respects_bounds_warm_start_and_reset():
     A2, b2 = M.T @ M, rng.normal(size=4)
     cem2 = CEM(CEMConfig(lower=lo, upper=hi, iterations=1, seed=1))
     losses = [cem2.solve(A2, b2)[1] for _ in range(4)]
-    assert all(l2 <= l1 + 1e-12 for l1, l2 in zip(losses, losses[1:]))
+    assert all(l2 <= l1 + 1e-12 for l1, l2 in zip(losses, losses[1:], strict=False))
 
 
 @pytest.mark.parametrize("loss_over", ["all", "mask"])
@@ -191,7 +191,8 @@ def test_cem_on_desired_flow_pushes_away_and_finds_box_optimum(loss_over):
     out = {}
     for side in ("right", "left"):
         m, inv = building_scene(SMALL, side)
-        A, b, c = quadratic_terms(interaction_matrix(SMALL, inv, DT), R * m[..., None], None if loss_over == "all" else m)
+        A, b, c = quadratic_terms(interaction_matrix(SMALL, inv, DT), R * m[..., None],
+                                  None if loss_over == "all" else m)
         v, loss = CEM(CEMConfig(lower=tuple(lo), upper=tuple(hi), iterations=10, seed=0)).solve(A, b, c)
         v_opt, l_opt = box_qp(A, b, lo, hi)
         assert loss - c <= l_opt + 1e-3 * c  # CEM reaches the exact box optimum's loss
@@ -199,10 +200,10 @@ def test_cem_on_desired_flow_pushes_away_and_finds_box_optimum(loss_over):
         # only the well-determined DoFs are compared with the exact optimum
         np.testing.assert_allclose(v[[0, 1, 3]], v_opt[[0, 1, 3]], atol=0.05 * hi.max())
         out[side] = v
-    r, l = out["right"], out["left"]
+    r, lft = out["right"], out["left"]
     assert r[1] < 0 and r[3] < 0, r  # building on the right: go / turn left
-    assert l[1] > 0 and l[3] > 0, l
-    np.testing.assert_allclose((l * [1, -1, 1, -1])[[0, 1, 3]], r[[0, 1, 3]], atol=0.05 * hi.max())  # mirror
+    assert lft[1] > 0 and lft[3] > 0, lft
+    np.testing.assert_allclose((lft * [1, -1, 1, -1])[[0, 1, 3]], r[[0, 1, 3]], atol=0.05 * hi.max())  # mirror
 
 
 # ---------------------------------------------------------------- policy

@@ -8,7 +8,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-from sim_bridge.pybullet_quiet import p
 import pytest
 import yaml
 
@@ -16,6 +15,7 @@ from common.camera import Intrinsics
 from common.geometry import body_frd_to_enu, camera_rotation_world, world_to_camera
 from sim_bridge.camera import Camera
 from sim_bridge.episode import Episode
+from sim_bridge.pybullet_quiet import p
 from sim_bridge.scene import Building, SceneError, load_scene, scene_from_dict, scene_to_dict
 from sim_bridge.vehicle import Vehicle
 from sim_bridge.world import World
@@ -193,7 +193,7 @@ def test_projection_matches_intrinsics(intr):
         _, _, _, _, seg = p.getCameraImage(intr.w, intr.h, cam.view_matrix(pos, yaw), cam.proj,
                                            renderer=p.ER_TINY_RENDERER, physicsClientId=w.client)
         seg = np.reshape(seg, (intr.h, intr.w))
-        for q, i in zip(pts, ids):
+        for q, i in zip(pts, ids, strict=False):
             rows, cols = np.nonzero(seg == i)
             assert len(rows) >= 4
             measured = np.array([cols.mean() + 0.5, rows.mean() + 0.5])  # pixel centres

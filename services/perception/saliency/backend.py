@@ -80,8 +80,8 @@ class OnnxSaliencyMask(_LearnedMask):
         pt = path.with_suffix(".pt")
         if not path.is_file():
             how = "" if pt.is_file() else f"{pt} is missing too: train one with `skyservo saliency train`, then "
-            raise OnnxModelError(f"{path}: no such ONNX model ({how}make it with `skyservo saliency export --model {pt} "
-                                 f"--out {path}`, see models/README.md)")
+            raise OnnxModelError(f"{path}: no such ONNX model ({how}make it with "
+                                 f"`skyservo saliency export --model {pt} --out {path}`, see models/README.md)")
         if int(threads) < 1:  # ONNX Runtime reads 0 as "every core", which the other services need
             raise ValueError(f"threads must be >= 1, not {threads}")
         import onnxruntime as ort

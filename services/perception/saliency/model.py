@@ -110,7 +110,7 @@ class Refiner(nn.Module):
             skips.append(x)
             x = F.max_pool2d(x, 2, ceil_mode=True)
         x = self.mid(x)
-        for dec, skip in zip(self.dec, reversed(skips)):
+        for dec, skip in zip(self.dec, reversed(skips), strict=False):
             x = dec(torch.cat([_up_to(x, skip), skip], 1))
         return coarse + self.out(x)
 
@@ -131,7 +131,7 @@ class BASNetLite(nn.Module):
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
         self.stem = ConvBNReLU(5 if coords else 3, ch[0], stride=2)
         stages, cin = [], ch[0]
-        for i, (c, n) in enumerate(zip(ch, blocks)):
+        for i, (c, n) in enumerate(zip(ch, blocks, strict=False)):
             # stage 0 works at the stem's resolution, 1-3 halve with a strided block,
             # the extra stage 4 halves with a max-pool as BASNet's extra stages do
             first = BasicBlock(cin, c, stride=2 if i in (1, 2, 3) else 1)
@@ -146,7 +146,7 @@ class BASNetLite(nn.Module):
         skips = ch[::-1]
         self.decoder = nn.ModuleList()
         cin = ch[4]
-        for skip, cout in zip(skips, outs):
+        for skip, cout in zip(skips, outs, strict=False):
             self.decoder.append(DecoderStage(cin + skip, cout))
             cin = cout
         self.side_bridge = nn.Conv2d(ch[4], 1, 3, padding=1)
@@ -164,7 +164,7 @@ class BASNetLite(nn.Module):
             feats.append(h)
         h = self.bridge(h)
         sides = [_resize(self.side_bridge(h), size)] if with_sides else []
-        for k, (dec, skip) in enumerate(zip(self.decoder, reversed(feats))):
+        for k, (dec, skip) in enumerate(zip(self.decoder, reversed(feats), strict=False)):
             h = dec(torch.cat([_up_to(h, skip), skip], 1))
             if with_sides and k < len(self.decoder) - 1:
                 sides.append(_resize(self.sides[k](h), size))
@@ -182,7 +182,7 @@ class BASNetLite(nn.Module):
             self._coord_grids[key] = torch.cat([col, row])[None]
         return torch.cat([x, self._coord_grids[key].expand(n, -1, -1, -1)], 1)
 
-    def with_coords(self) -> "BASNetLite":
+    def with_coords(self) -> BASNetLite:
         """A copy that also sees the coordinate channels and computes exactly what this one does
         (their stem weights start at zero): fine-tuning an RGB-only checkpoint into one with coords."""
         if self.coords:
@@ -205,7 +205,7 @@ class BASNetLite(nn.Module):
         coarse, _ = self._decode(x, with_sides=False)
         return torch.sigmoid(_resize(self.refiner(coarse), x.shape[-2:]))
 
-    def fuse(self) -> "BASNetLite":
+    def fuse(self) -> BASNetLite:
         """Fold every BatchNorm into its convolution; only for inference (eval mode)."""
         for m in self.modules():
             if isinstance(m, ConvBN):
