@@ -33,12 +33,15 @@ runpy.run_module(MODULE, run_name="__main__", alter_sys=True)
 """
 
 TOOLS = ["torch", "pybullet", "matplotlib", "tqdm", "sim_bridge", "deploy"]
-FORBIDDEN = {
-    "services.perception": TOOLS,
-    "services.control": [*TOOLS, "cv2", "onnxruntime"],
-    "services.vehicle_io": [*TOOLS, "cv2", "onnxruntime"],
+LEARNED = ["--set", "perception.mask_backend=learned"]
+CASES = {  # id: (module, forbidden, arguments)
+    "perception": ("services.perception", TOOLS, [*LEARNED, "--set", "perception.inference=onnx"]),
+    # the torch runtime may load torch (which tries tqdm for torch.hub), never the simulator or the tools
+    "perception-torch": ("services.perception", ["pybullet", "matplotlib", "sim_bridge", "deploy"],
+                         [*LEARNED, "--set", "perception.inference=torch"]),
+    "control": ("services.control", [*TOOLS, "cv2", "onnxruntime"], []),
+    "vehicle_io": ("services.vehicle_io", [*TOOLS, "cv2", "onnxruntime"], []),
 }
-ARGS = {"services.perception": ["--set", "perception.mask_backend=learned", "--set", "perception.inference=onnx"]}
 
 
 @pytest.fixture(scope="module")
@@ -48,9 +51,10 @@ def router(tmp_path_factory):
         yield stack.endpoint
 
 
-@pytest.mark.parametrize("module", sorted(FORBIDDEN))
-def test_a_runtime_service_starts_without_the_packages_of_other_processes(module, router):
-    cmd = [sys.executable, "-c", BOOT, ",".join(FORBIDDEN[module]), module, "--router", router, *ARGS.get(module, [])]
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_a_runtime_service_starts_without_the_packages_of_other_processes(case, router):
+    module, forbidden, args = CASES[case]
+    cmd = [sys.executable, "-c", BOOT, ",".join(forbidden), module, "--router", router, *args]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     err = ""
     try:
@@ -69,7 +73,8 @@ def test_a_runtime_service_starts_without_the_packages_of_other_processes(module
         p.wait()
     assert "BLOCKED IMPORT" not in err, err
     if module == "services.perception":
-        assert "learned mask from" in err and "on onnx" in err, err
+        runtime = args[-1].split("=")[1]
+        assert "learned mask from" in err and f" on {runtime} (input" in err, err
 
 
 def test_the_blocker_catches_a_forbidden_import():
