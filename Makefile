@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[all,test]'  # every extra: the demo and the suite need them all
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -18,7 +18,10 @@ demo: $(STAMP)
 	$(VENV)/bin/skyservo demo --out out/demo
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(VENV)/bin/lint-imports
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest -q tests/unit
+	$(PY) -m pytest -q tests/integration
 
 clean:
 	rm -rf out .pytest_cache

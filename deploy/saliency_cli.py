@@ -1,6 +1,7 @@
 """`skyservo saliency dataset|train|eval|export|speed`: the learned Building-of-Concern mask, end to end.
 
-The work itself lives in services/perception/saliency/; this is only its command line.
+The work itself lives in deploy/saliency/ (data, training, evaluation, export) and
+services/perception/saliency/ (the network and its runtimes); this is only its command line.
 """
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ def add_parser(subparsers) -> None:
     t.add_argument("--epochs", type=int, default=30, help="passes over the training set")
     t.add_argument("--batch", type=int, default=8, help="frames per optimiser step")
     t.add_argument("--lr", type=float, default=1e-3, help="learning rate (Adam)")
-    t.add_argument("--seed", type=int, default=0, help="seed of the split, the initial weights, the shuffling and the augmentations")
+    t.add_argument("--seed", type=int, default=0,
+                   help="seed of the split, the initial weights, the shuffling and the augmentations")
     t.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
     t.add_argument("--init", default=None, help="start from this checkpoint's weights (fine-tune, e.g. on real "
                    "footage); a fresh optimiser, the checkpoint's network size")
@@ -103,7 +105,7 @@ def _speed_of_checkpoints(args) -> int:
     rgb = (np.random.default_rng(0).random((240, 320, 3)) * 255).astype(np.uint8)
     times: list[list[float]] = [[] for _ in maskers]
     for _ in range(args.rounds):
-        for (_, masker), t in zip(maskers, times):
+        for (_, masker), t in zip(maskers, times, strict=True):
             for i in range(args.frames + 3):
                 start = time.perf_counter()
                 masker.probability(rgb)
@@ -111,7 +113,7 @@ def _speed_of_checkpoints(args) -> int:
                     t.append((time.perf_counter() - start) * 1e3)
     first = statistics.median(times[0])
     print(f"1 thread, load average {os.getloadavg()[0]:.2f}")
-    for (m, _), t in zip(maskers, times):
+    for (m, _), t in zip(maskers, times, strict=True):
         p50 = statistics.median(t)
         print(f"  {m}: p50 {p50:.2f} ms, p95 {statistics.quantiles(t, n=20)[-1]:.2f} ms, x{p50 / first:.2f}")
     return 0
@@ -132,11 +134,11 @@ def _run(args) -> int:
     import services.perception.saliency  # noqa: F401  (sets OpenMP's passive wait before torch loads)
     cmd = args.saliency_cmd
     if cmd == "dataset":
-        from services.perception.saliency.dataset import make_dataset
+        from deploy.saliency.dataset import make_dataset
         meta = make_dataset(args.out, args.n, args.seed, scenes=args.scenes, frames_per_scene=args.per_scene)
         print(f"wrote {args.n} frames to {args.out} ({meta['empty_fraction']:.0%} without a BoC)")
     elif cmd == "train":
-        from services.perception.saliency.train import train
+        from deploy.saliency.train import train
         res = train(args.data, args.out, args.epochs, args.batch, args.lr, args.seed, args.resume,
                     input_size=tuple(args.size), width=args.width, threads=args.threads, init=args.init,
                     coords=args.coords, average_from=args.average_from)
@@ -144,12 +146,12 @@ def _run(args) -> int:
                 else f"epoch {res['best_epoch']}")
         print(f"best val IoU {res['best_val_iou']} at epoch {res['best_epoch']}; kept {kept} -> {args.out}")
     elif cmd == "eval":
+        from deploy.saliency.evaluate import evaluate
         from deploy.scenes_cli import scene_files
-        from services.perception.saliency.evaluate import evaluate
         res = evaluate(scene_files(args.scenes), args.frames, args.model, args.out, args.seed, args.threads)
         print(json.dumps(res, indent=1))
     elif cmd == "export":
-        from services.perception.saliency.export import export
+        from deploy.saliency.export import export
         res = export(args.model, args.out)
         meta = res["metadata"]
         print(f"wrote {res['out']} ({res['bytes'] / 1e6:.2f} MB, input {meta['input_size']}, coords {meta['coords']}, "

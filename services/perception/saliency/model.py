@@ -19,9 +19,13 @@ the centre building taken for it.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from common.service import StartupError
 
 # Fixed input normalisation inside the model, so every caller feeds plain RGB in [0, 1].
 RGB_MEAN = (0.5, 0.5, 0.5)
@@ -106,7 +110,7 @@ class Refiner(nn.Module):
             skips.append(x)
             x = F.max_pool2d(x, 2, ceil_mode=True)
         x = self.mid(x)
-        for dec, skip in zip(self.dec, reversed(skips)):
+        for dec, skip in zip(self.dec, reversed(skips), strict=False):
             x = dec(torch.cat([_up_to(x, skip), skip], 1))
         return coarse + self.out(x)
 
@@ -127,7 +131,7 @@ class BASNetLite(nn.Module):
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
         self.stem = ConvBNReLU(5 if coords else 3, ch[0], stride=2)
         stages, cin = [], ch[0]
-        for i, (c, n) in enumerate(zip(ch, blocks)):
+        for i, (c, n) in enumerate(zip(ch, blocks, strict=False)):
             # stage 0 works at the stem's resolution, 1-3 halve with a strided block,
             # the extra stage 4 halves with a max-pool as BASNet's extra stages do
             first = BasicBlock(cin, c, stride=2 if i in (1, 2, 3) else 1)
@@ -142,7 +146,7 @@ class BASNetLite(nn.Module):
         skips = ch[::-1]
         self.decoder = nn.ModuleList()
         cin = ch[4]
-        for skip, cout in zip(skips, outs):
+        for skip, cout in zip(skips, outs, strict=False):
             self.decoder.append(DecoderStage(cin + skip, cout))
             cin = cout
         self.side_bridge = nn.Conv2d(ch[4], 1, 3, padding=1)
@@ -160,7 +164,7 @@ class BASNetLite(nn.Module):
             feats.append(h)
         h = self.bridge(h)
         sides = [_resize(self.side_bridge(h), size)] if with_sides else []
-        for k, (dec, skip) in enumerate(zip(self.decoder, reversed(feats))):
+        for k, (dec, skip) in enumerate(zip(self.decoder, reversed(feats), strict=False)):
             h = dec(torch.cat([_up_to(h, skip), skip], 1))
             if with_sides and k < len(self.decoder) - 1:
                 sides.append(_resize(self.sides[k](h), size))
@@ -178,7 +182,7 @@ class BASNetLite(nn.Module):
             self._coord_grids[key] = torch.cat([col, row])[None]
         return torch.cat([x, self._coord_grids[key].expand(n, -1, -1, -1)], 1)
 
-    def with_coords(self) -> "BASNetLite":
+    def with_coords(self) -> BASNetLite:
         """A copy that also sees the coordinate channels and computes exactly what this one does
         (their stem weights start at zero): fine-tuning an RGB-only checkpoint into one with coords."""
         if self.coords:
@@ -201,7 +205,7 @@ class BASNetLite(nn.Module):
         coarse, _ = self._decode(x, with_sides=False)
         return torch.sigmoid(_resize(self.refiner(coarse), x.shape[-2:]))
 
-    def fuse(self) -> "BASNetLite":
+    def fuse(self) -> BASNetLite:
         """Fold every BatchNorm into its convolution; only for inference (eval mode)."""
         for m in self.modules():
             if isinstance(m, ConvBN):
@@ -232,3 +236,27 @@ def inference_ms(model: BASNetLite, size: tuple[int, int] = (160, 120), threads:
         return times
     finally:
         torch.set_num_threads(old)
+
+
+class CheckpointError(StartupError):
+    """A checkpoint that is missing or cannot be loaded into BASNetLite."""
+
+
+def load_model(path: str | Path) -> tuple[BASNetLite, dict]:
+    """-> (model in eval mode, config with input_size, width, ...) from a final or per-epoch checkpoint.
+
+    Raises CheckpointError, naming the file, if it is missing or is not a checkpoint of this model."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint (train one with `skyservo saliency train`, "
+                              "see models/README.md)")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        mc = dict(ck["model_config"])
+        mc["blocks"] = tuple(mc["blocks"])
+        model = BASNetLite(**mc)
+        model.load_state_dict(ck["model"])
+        cfg = {**ck["config"], "model_config": mc, "input_size": tuple(ck["config"]["input_size"])}
+    except Exception as e:  # truncated, another format, another network: all one answer for the user
+        raise CheckpointError(f"{path}: not a usable saliency checkpoint ({type(e).__name__}: {e})") from e
+    return model.eval(), cfg

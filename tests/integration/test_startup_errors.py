@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from deploy.launcher import Stack, free_port
-from tests.conftest import stack_config
+from tests.helpers import stack_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,8 @@ def test_a_stack_with_a_bad_scene_fails_fast_and_says_why(tmp_path):
 @pytest.mark.parametrize("module", ["services.control", "services.vehicle_io", "services.perception"])
 def test_a_running_service_stops_on_a_signal(module, sig, router):
     import signal
-    p = subprocess.Popen([sys.executable, "-m", module, "--router", router], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-m", module, "--router", router], cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 30.0
         err = ""

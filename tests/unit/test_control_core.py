@@ -11,7 +11,8 @@ from services.control import radial_flow
 from services.control.cem import CEM, CEMConfig, quadratic_terms
 from services.control.flow_depth import INV_DEPTH_RANGE, inverse_depth_from_flow, metric_inverse_depth
 from services.control.interaction import InteractionQuadratic, interaction_matrix, yaw_flow
-from services.control.policy import Observation, Policy, PolicyConfig
+from services.control.policy import Policy, PolicyConfig
+from tests.helpers import obs
 
 INTR = Intrinsics.from_hfov(320, 240, 90.0)
 SMALL = Intrinsics.from_hfov(160, 120, 90.0)
@@ -180,7 +181,7 @@ def test_cem_respects_bounds_warm_start_and_reset():
     A2, b2 = M.T @ M, rng.normal(size=4)
     cem2 = CEM(CEMConfig(lower=lo, upper=hi, iterations=1, seed=1))
     losses = [cem2.solve(A2, b2)[1] for _ in range(4)]
-    assert all(l2 <= l1 + 1e-12 for l1, l2 in zip(losses, losses[1:]))
+    assert all(l2 <= l1 + 1e-12 for l1, l2 in zip(losses, losses[1:], strict=False))
 
 
 @pytest.mark.parametrize("loss_over", ["all", "mask"])
@@ -190,7 +191,8 @@ def test_cem_on_desired_flow_pushes_away_and_finds_box_optimum(loss_over):
     out = {}
     for side in ("right", "left"):
         m, inv = building_scene(SMALL, side)
-        A, b, c = quadratic_terms(interaction_matrix(SMALL, inv, DT), R * m[..., None], None if loss_over == "all" else m)
+        A, b, c = quadratic_terms(interaction_matrix(SMALL, inv, DT), R * m[..., None],
+                                  None if loss_over == "all" else m)
         v, loss = CEM(CEMConfig(lower=tuple(lo), upper=tuple(hi), iterations=10, seed=0)).solve(A, b, c)
         v_opt, l_opt = box_qp(A, b, lo, hi)
         assert loss - c <= l_opt + 1e-3 * c  # CEM reaches the exact box optimum's loss
@@ -198,21 +200,13 @@ def test_cem_on_desired_flow_pushes_away_and_finds_box_optimum(loss_over):
         # only the well-determined DoFs are compared with the exact optimum
         np.testing.assert_allclose(v[[0, 1, 3]], v_opt[[0, 1, 3]], atol=0.05 * hi.max())
         out[side] = v
-    r, l = out["right"], out["left"]
+    r, lft = out["right"], out["left"]
     assert r[1] < 0 and r[3] < 0, r  # building on the right: go / turn left
-    assert l[1] > 0 and l[3] > 0, l
-    np.testing.assert_allclose((l * [1, -1, 1, -1])[[0, 1, 3]], r[[0, 1, 3]], atol=0.05 * hi.max())  # mirror
+    assert lft[1] > 0 and lft[3] > 0, lft
+    np.testing.assert_allclose((lft * [1, -1, 1, -1])[[0, 1, 3]], r[[0, 1, 3]], atol=0.05 * hi.max())  # mirror
 
 
 # ---------------------------------------------------------------- policy
-def obs(mask=None, **kw):
-    d = dict(mask=mask, flow=None, boc_distance_m=None, track_id=1, position_enu=np.array([0.0, 0.0, 30.0]),
-             yaw_enu=0.0, velocity_enu=np.array([2.0, 0.0, 0.0]), goal_enu=np.array([100.0, 0.0, 30.0]),
-             goal_radius=2.0, last_command=np.array([2.0, 0.0, 0.0, 0.0]))
-    d.update(kw)
-    return Observation(**d)
-
-
 def area_mask(frac, intr=SMALL, centre=False):
     """Mask covering `frac` of the image: a band at the right edge, or centred."""
     m = np.zeros((intr.h, intr.w), np.float32)

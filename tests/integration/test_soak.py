@@ -17,9 +17,9 @@ from common.messages import Header, Image, Mask, VelocityCommand, encode
 from deploy.launcher import Stack
 from deploy.report import FrameRecorder, GifStream, write_gif
 from deploy.soak import RssSampler, process_tree, rss_mb, summarize, table
-from tests.conftest import stack_config
+from tests.helpers import stack_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCENES = ROOT / "scenes"
 
 
@@ -159,7 +159,7 @@ def test_the_gif_thinning_is_even_and_reaches_the_end():
     """The GIF's choice of pairs, without Zenoh: all of the first max/2, then ever sparser, evenly
     spaced, nothing beyond max_frames however long the flight."""
     class Counting(FrameRecorder):
-        def __init__(self, max_frames):  # noqa: no subscribers: only the GIF's choice of pairs
+        def __init__(self, max_frames):  # no subscribers: only the GIF's choice of pairs
             self.max_frames, self._gif_level, self._gif_k = max_frames, 0, 0
             self._gif_quota = max(1, max_frames // 2)
             self.gif = type("G", (), {"n": 0})()

@@ -9,13 +9,22 @@ import numpy as np
 import pytest
 import zenoh
 
-from common.messages import (MAX_PAYLOAD_BYTES, CameraInfo, Header, Image, Mask, Odometry, VehicleStatus,
-                             VelocityCommand, encode)
+from common.messages import (
+    MAX_PAYLOAD_BYTES,
+    CameraInfo,
+    Header,
+    Image,
+    Mask,
+    Odometry,
+    VehicleStatus,
+    VelocityCommand,
+    encode,
+)
 from deploy.launcher import Stack
 from sim_bridge.scene import load_scene
-from tests.conftest import Tap, speed, stack_config
+from tests.helpers import Tap, speed, stack_config
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 
 @pytest.mark.parametrize("name", ["empty", "head_on"])
@@ -59,7 +68,7 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
     a, c = ((tmp_path / r / "trajectory.csv").read_text().splitlines() for r in ("a", "c"))
     assert len(a) > 100
     # compared line by line: a failing `a == c` on two long strings sends pytest into a minutes-long diff
-    first = next((i for i, (la, lc) in enumerate(zip(a, c)) if la != lc), None)
+    first = next((i for i, (la, lc) in enumerate(zip(a, c, strict=False)) if la != lc), None)
     assert first is None and len(a) == len(c), (
         f"replay differs from line {first} of {len(a)}/{len(c)}: {a[first] if first is not None else ''!r} vs "
         f"{c[first] if first is not None else ''!r}")
@@ -107,8 +116,9 @@ def _send_bad_input(stack):
     # it is rejected.
     bad_image = encode(Image(header=Header(seq=10**6), data=np.zeros((4, 4, 3), np.uint8)))
     bad_info = encode(CameraInfo(width=10**6, height=10**6, fx=1.0, fy=1.0, cx=0.0, cy=0.0))
+    too_big = b"\x00" * (MAX_PAYLOAD_BYTES + 1)
     for topic, payload, service, counter in (("image", bad_image, "perception", "rejected.image_size"),
-                                             ("image", b"\x00" * (MAX_PAYLOAD_BYTES + 1), "perception", "rejected.image"),
+                                             ("image", too_big, "perception", "rejected.image"),
                                              ("camera_info", bad_info, "control", "rejected.camera_info")):
         deadline = time.monotonic() + 15.0
         while time.monotonic() < deadline:
@@ -201,6 +211,7 @@ def test_children_stop_when_the_launcher_is_killed(tmp_path):
     import signal
     import subprocess
     import sys
+
     from deploy.launcher import free_port
     ep = f"tcp/127.0.0.1:{free_port()}"
     launcher = textwrap.dedent(f"""
@@ -214,7 +225,7 @@ def test_children_stop_when_the_launcher_is_killed(tmp_path):
         time.sleep(120)
     """)
     parent = subprocess.Popen([sys.executable, "-c", launcher], stdout=subprocess.PIPE, text=True,
-                              cwd=Path(__file__).resolve().parents[1])
+                              cwd=Path(__file__).resolve().parents[2])
     pids = [int(x) for x in parent.stdout.readline().split()]
     time.sleep(3.0)  # vehicle_io is up and spinning
     assert all(_alive(p) for p in pids)
