@@ -37,7 +37,7 @@ from common.messages import DecodeError, SimEvent, Stats, VehicleStatus, decode
 from deploy.launcher import free_port
 from sim_bridge.scene import load_scene
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EDGE = ROOT / "deploy" / "edge"
 UNITS = {"router": "skyservo-router.service", "perception": "skyservo-perception.service",
          "control": "skyservo-control.service", "vehicle_io": "skyservo-vehicle-io.service",
