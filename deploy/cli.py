@@ -431,6 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
     from deploy.scenes_cli import add_parser as add_scenes_parser
     add_scenes_parser(sub)
     add_saliency_parser(sub)
+    from deploy.mission import add_parsers as add_mission_parsers  # health, mission
+    add_mission_parsers(sub, positive)
     return ap
 
 
@@ -444,6 +446,9 @@ def _run(args) -> int:
     if args.cmd == "router":
         from deploy.router import main as router_main
         return router_main(["--listen", args.listen])
+    if args.cmd in ("health", "mission"):
+        from deploy import mission
+        return getattr(mission, args.cmd)(args, config.from_args(args))
     cfg = config.from_args(args)
     return {"demo": _demo, "stack": _stack, "sim": _sim, "goto": _goto, "bench": _bench, "latency": _latency,
             "engage": _request, "release": _request}[args.cmd](args, cfg)

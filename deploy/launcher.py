@@ -95,7 +95,165 @@ class GaveUp(RuntimeError):
     """The supervisor stopped restarting a service: the flight cannot go on."""
 
 
-class Stack:
+class Operator:
+    """The operator's side of one vehicle's flights, over a client session on a running router: the
+    goal and the episode's reset latched for services that (re)start later, the start event, the
+    wait for the sim's result, stats, engage. Stack is one that also runs the router and services;
+    `skyservo mission` (deploy/mission.py) is one against services that run elsewhere (a compose
+    stack, other hosts). `services`: those it expects, by name (begin() waits for control's
+    goal only when control is one of them)."""
+
+    def __init__(self, cfg: dict, services=SERVICES):
+        self.cfg = cfg
+        self.services = tuple(services)
+        self.session: zenoh.Session | None = None
+        self._done = None
+        self._resets = 0
+        self._latched_goal: bytes | None = None
+        self._latched_reset: dict | None = None
+        self._queryables = []
+        self._engaged = False
+
+    def open(self) -> "Operator":
+        """The session and the latches' queryables (RouterUnreachable when no router answers)."""
+        self.session = open_session(self.cfg)
+        self._queryables = [self.session.declare_queryable(self.key("goal"), self._answer_goal),
+                            self.session.declare_queryable(self.key("launcher_event"), self._answer_reset)]
+        return self
+
+    def close(self) -> None:
+        if self.session is not None:
+            self._done = None
+            for q in self._queryables:
+                q.undeclare()
+            self._queryables = []
+            self.session.close()
+            self.session = None
+
+    def check_alive(self) -> None:
+        """Called while waiting for the result: raise when the episode can no longer end (Stack: the
+        sim's process died, the supervisor gave up). Here: nothing to watch."""
+
+    # --- the latch: what a restarted service asks for -----------------------------------------------------
+
+    def _answer_goal(self, query) -> None:
+        if self._latched_goal is not None:
+            query.reply(self.key("goal"), self._latched_goal)
+
+    def _answer_reset(self, query) -> None:
+        params = dict(p.split("=", 1) for p in str(query.parameters).split(";") if "=" in p)
+        latch = self._latched_reset
+        if latch is not None and params.get("service") in latch["targets"]:
+            query.reply(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]), event="reset",
+                                                                    result=latch)))
+
+    def key(self, topic: str) -> str:
+        return keys.key(self.cfg["vehicle"], topic)
+
+    def publish_goal(self, scene) -> None:
+        o = scene.origin
+        lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
+        goal = Goal(header=Header(self.cfg["vehicle"], 0, 0, "wgs84"), lat_deg=lat, lon_deg=lon, alt_amsl=alt,
+                    radius_m=scene.goal.radius)
+        self._latched_goal = encode(goal)
+        self.session.put(self.key("goal"), self._latched_goal, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def begin(self, scene, goal_timeout_s: float = 10.0) -> None:
+        """Publish the goal, wait until control has taken it, then start the episode.
+
+        Taken = control's goal count went up: the count survives resets, so "> 0" would let the
+        second episode start before control has its goal, and its first frames would hover."""
+        if self._done is None:
+            self._done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
+        goals = lambda: self.stats(0.5).get("control", {}).get("counters", {}).get("goal.accepted", 0)  # noqa: E731
+        before = goals() if "control" in self.services else 0
+        deadline = time.monotonic() + goal_timeout_s
+        while True:
+            self.publish_goal(scene)
+            if "control" not in self.services or goals() > before:
+                break
+            if time.monotonic() > deadline:
+                raise RuntimeError("control did not take the goal")
+        if self.cfg["vehicle_io"]["backend"] == "mavlink" and "vehicle_io" in self.services:
+            self.engage()
+        self._event("start", {})
+
+    def engage(self, timeout_s: float = 30.0, ready=lambda st: st.link == "ok" and not st.armed) -> None:
+        """Ask vehicle_io to take control of the autopilot, once it reports the autopilot disarmed
+        (after a reset the sim's autopilot reboots; engaging before its reboot shows would be
+        undone by the next heartbeat)."""
+        st = request_vehicle(self.session, self.cfg["vehicle"], "engage", timeout_s, ready=ready)
+        if not st.engaged:
+            raise RuntimeError(f"vehicle_io could not engage: {st.error}")
+        self._engaged = True
+
+    def wait_done(self, on_done_timeout_s: float, observer=None) -> dict:
+        done = self._done
+        deadline = time.monotonic() + on_done_timeout_s
+        while time.monotonic() < deadline:
+            s = done.handler.try_recv()
+            if s is not None:
+                try:
+                    ev = decode(s.payload.to_bytes(), SimEvent)
+                except DecodeError:
+                    continue
+                if ev.event == "done":
+                    return ev.result
+            self.check_alive()
+            if observer is not None:
+                observer()
+            time.sleep(0.01)
+        raise TimeoutError(f"no result within {on_done_timeout_s:.0f} s")
+
+    def stats(self, timeout_s: float = 2.0, trace: bool = False) -> dict:
+        """Counters and stage timings of every running service, by service name; with trace, also
+        each service's per-frame events ({stage: [[seq, wall ns], ...]}, see Counters.trace)."""
+        out = {}
+        sel = f"{keys.ROOT}/{self.cfg['vehicle']}/*/stats" + ("?trace" if trace else "")
+        for reply in self.session.get(sel, timeout=timeout_s, target=zenoh.QueryTarget.ALL):
+            if reply.ok is not None:
+                try:
+                    st = decode(reply.ok.payload.to_bytes(), Stats)
+                except DecodeError:
+                    continue
+                out[st.service] = {"counters": st.counters, "timings": st.timings}
+                if trace:
+                    out[st.service]["trace"] = st.trace
+        return out
+
+    def _event(self, event: str, payload: dict) -> None:
+        self.session.put(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]),
+                                                                     event=event, result=payload)))
+
+    def _await_resets(self, services, n: int, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            stats = self.stats(0.5)
+            late = [s for s in services if stats.get(s, {}).get("counters", {}).get("episode", 0) < n]
+            if not late:
+                return
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"no reset from {late} within {timeout_s:.0f} s")
+            time.sleep(0.05)
+
+    def reset(self, scene, out_dir, policy: dict | None = None, timeout_s: float = 60.0) -> None:
+        """Next episode in the running processes: the sim loads `scene` first (perception then asks
+        it for the new buildings), then every other service starts afresh, control with `policy`."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        n = self._resets + 1
+        self._latched_goal = None  # the last episode's goal: a control asking now must wait for the new one
+        self._event("reset", {"scene": str(scene), "out": str(out), "targets": ["sim_bridge"], "episode": n})
+        self._await_resets(["sim_bridge"], n, timeout_s)
+        others = [s for s in self.services if s != "sim_bridge"]
+        self._latched_reset = {"policy": policy or {}, "targets": others, "episode": n}
+        self._event("reset", self._latched_reset)
+        self._await_resets(others, n, timeout_s)
+        self._resets = n
+        self.scene = scene
+
+
+class Stack(Operator):
     """Router and services for one vehicle, supervised (`restart`: a RestartPolicy, or None to let
     a death stand). Use as a context manager: every child is stopped on exit.
 
@@ -105,18 +263,14 @@ class Stack:
     def __init__(self, cfg: dict, scene: str, out_dir: str | Path, port: int | None = None,
                  services=SERVICES, extra_args: dict | None = None, restart: RestartPolicy | None = RestartPolicy(),
                  echo: bool = False, reengage: bool = True):
-        self.cfg = cfg
+        super().__init__(cfg, services)
         self.scene = scene
         self.out = Path(out_dir)
         self._fixed_port = port is not None
         self.port = port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.services = tuple(services)
         self.extra_args = extra_args or {}
         self.procs: dict[str, subprocess.Popen] = {}
-        self.session: zenoh.Session | None = None
-        self._done = None
-        self._resets = 0
         self._logs = []
         self._argv: dict[str, list[str]] = {}
         self.restart_policy = restart
@@ -124,10 +278,6 @@ class Stack:
         self.events: list[dict] = []
         self._echo = echo
         self._t0 = time.monotonic()
-        self._latched_goal: bytes | None = None
-        self._latched_reset: dict | None = None
-        self._queryables = []
-        self._engaged = False
         self._reengage_after_restart = reengage
 
     def _env(self) -> dict:
@@ -196,9 +346,7 @@ class Stack:
                 argv += ["--scene", str(self.scene), "--out", str(self.out)]
             argv += self.extra_args.get(name, [])
             self._spawn(name, argv)
-        self.session = open_session(self.cfg)
-        self._queryables = [self.session.declare_queryable(self.key("goal"), self._answer_goal),
-                            self.session.declare_queryable(self.key("launcher_event"), self._answer_reset)]
+        self.open()
         missing = self._await_up(token_timeout_s)
         dead = {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
         if missing or dead:
@@ -264,58 +412,11 @@ class Stack:
         if self.supervisor is not None and self.supervisor.gave_up:
             raise GaveUp(self.supervisor.gave_up)
 
-    # --- the latch: what a restarted service asks for -----------------------------------------------------
-
-    def _answer_goal(self, query) -> None:
-        if self._latched_goal is not None:
-            query.reply(self.key("goal"), self._latched_goal)
-
-    def _answer_reset(self, query) -> None:
-        params = dict(p.split("=", 1) for p in str(query.parameters).split(";") if "=" in p)
-        latch = self._latched_reset
-        if latch is not None and params.get("service") in latch["targets"]:
-            query.reply(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]), event="reset",
-                                                                    result=latch)))
-
-    def key(self, topic: str) -> str:
-        return keys.key(self.cfg["vehicle"], topic)
-
-    def publish_goal(self, scene) -> None:
-        o = scene.origin
-        lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
-        goal = Goal(header=Header(self.cfg["vehicle"], 0, 0, "wgs84"), lat_deg=lat, lon_deg=lon, alt_amsl=alt,
-                    radius_m=scene.goal.radius)
-        self._latched_goal = encode(goal)
-        self.session.put(self.key("goal"), self._latched_goal, congestion_control=zenoh.CongestionControl.BLOCK)
-
-    def begin(self, scene, goal_timeout_s: float = 10.0) -> None:
-        """Publish the goal, wait until control has taken it, then start the episode.
-
-        Taken = control's goal count went up: the count survives resets, so "> 0" would let the
-        second episode start before control has its goal, and its first frames would hover."""
-        if self._done is None:
-            self._done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
-        goals = lambda: self.stats(0.5).get("control", {}).get("counters", {}).get("goal.accepted", 0)  # noqa: E731
-        before = goals() if "control" in self.services else 0
-        deadline = time.monotonic() + goal_timeout_s
-        while True:
-            self.publish_goal(scene)
-            if "control" not in self.services or goals() > before:
-                break
-            if time.monotonic() > deadline:
-                raise RuntimeError("control did not take the goal")
-        if self.cfg["vehicle_io"]["backend"] == "mavlink" and "vehicle_io" in self.services:
-            self.engage()
-        self._event("start", {})
-
-    def engage(self, timeout_s: float = 30.0, ready=lambda st: st.link == "ok" and not st.armed) -> None:
-        """Ask vehicle_io to take control of the autopilot, once it reports the autopilot disarmed
-        (after a reset the sim's autopilot reboots; engaging before its reboot shows would be
-        undone by the next heartbeat)."""
-        st = request_vehicle(self.session, self.cfg["vehicle"], "engage", timeout_s, ready=ready)
-        if not st.engaged:
-            raise RuntimeError(f"vehicle_io could not engage: {st.error}")
-        self._engaged = True
+    def check_alive(self) -> None:
+        if self.procs["sim_bridge"].poll() is not None:
+            raise RuntimeError(f"sim_bridge exited ({self.procs['sim_bridge'].returncode}) before finishing: "
+                               f"{self.last_log_line('sim_bridge')}")
+        self.check()
 
     def fly(self, scene, on_done_timeout_s: float, observer=None) -> dict:
         """begin(), then wait for the sim's result; observer() is called between polls."""
@@ -324,74 +425,6 @@ class Stack:
         result["supervisor"] = self.supervision()
         return result
 
-    def wait_done(self, on_done_timeout_s: float, observer=None) -> dict:
-        done = self._done
-        deadline = time.monotonic() + on_done_timeout_s
-        while time.monotonic() < deadline:
-            s = done.handler.try_recv()
-            if s is not None:
-                try:
-                    ev = decode(s.payload.to_bytes(), SimEvent)
-                except DecodeError:
-                    continue
-                if ev.event == "done":
-                    return ev.result
-            if self.procs["sim_bridge"].poll() is not None:
-                raise RuntimeError(f"sim_bridge exited ({self.procs['sim_bridge'].returncode}) before finishing: "
-                                   f"{self.last_log_line('sim_bridge')}")
-            self.check()
-            if observer is not None:
-                observer()
-            time.sleep(0.01)
-        raise TimeoutError(f"no result within {on_done_timeout_s:.0f} s")
-
-    def stats(self, timeout_s: float = 2.0, trace: bool = False) -> dict:
-        """Counters and stage timings of every running service, by service name; with trace, also
-        each service's per-frame events ({stage: [[seq, wall ns], ...]}, see Counters.trace)."""
-        out = {}
-        sel = f"{keys.ROOT}/{self.cfg['vehicle']}/*/stats" + ("?trace" if trace else "")
-        for reply in self.session.get(sel, timeout=timeout_s, target=zenoh.QueryTarget.ALL):
-            if reply.ok is not None:
-                try:
-                    st = decode(reply.ok.payload.to_bytes(), Stats)
-                except DecodeError:
-                    continue
-                out[st.service] = {"counters": st.counters, "timings": st.timings}
-                if trace:
-                    out[st.service]["trace"] = st.trace
-        return out
-
-    def _event(self, event: str, payload: dict) -> None:
-        self.session.put(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]),
-                                                                     event=event, result=payload)))
-
-    def _await_resets(self, services, n: int, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            stats = self.stats(0.5)
-            late = [s for s in services if stats.get(s, {}).get("counters", {}).get("episode", 0) < n]
-            if not late:
-                return
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"no reset from {late} within {timeout_s:.0f} s")
-            time.sleep(0.05)
-
-    def reset(self, scene, out_dir, policy: dict | None = None, timeout_s: float = 60.0) -> None:
-        """Next episode in the running processes: the sim loads `scene` first (perception then asks
-        it for the new buildings), then every other service starts afresh, control with `policy`."""
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        n = self._resets + 1
-        self._latched_goal = None  # the last episode's goal: a control asking now must wait for the new one
-        self._event("reset", {"scene": str(scene), "out": str(out), "targets": ["sim_bridge"], "episode": n})
-        self._await_resets(["sim_bridge"], n, timeout_s)
-        others = [s for s in self.services if s != "sim_bridge"]
-        self._latched_reset = {"policy": policy or {}, "targets": others, "episode": n}
-        self._event("reset", self._latched_reset)
-        self._await_resets(others, n, timeout_s)
-        self._resets = n
-        self.scene = scene
-
     def kill(self, name: str) -> None:
         self.procs[name].send_signal(signal.SIGKILL)
         self.procs[name].wait()
@@ -399,13 +432,7 @@ class Stack:
     def stop(self) -> None:
         if self.supervisor is not None:
             self.supervisor.stop()  # first: nothing may be restarted while the stack stops
-        if self.session is not None:
-            self._done = None
-            for q in self._queryables:
-                q.undeclare()
-            self._queryables = []
-            self.session.close()
-            self.session = None
+        self.close()
         order = [n for n in self.procs if n != "router"] + (["router"] if "router" in self.procs else [])
         for name in order:
             p = self.procs[name]

@@ -1,0 +1,181 @@
+"""`skyservo health` and `skyservo mission`: a service's liveliness as an exit code, and one flight
+run against services that are already up elsewhere (a compose stack, other hosts).
+
+health: exits 0 while the service's liveliness token (keys.alive) is up, 1 otherwise, within about
+2 s: the container healthcheck of every service. `router` is healthy when a client session opens.
+
+mission: waits for the services' tokens, publishes the scene's goal and latches it (a control that
+restarts asks for it), starts the episode, waits for the sim's 'done', then writes result.json,
+trajectory.png next to the sim's trajectory.csv and scene.yaml. The sim writes those into its own
+--out: give the mission the same folder (one mounted volume in the compose stack); a sim on another
+host without a shared folder leaves only result.json here. Exit 0 when the flight reached the goal
+without collision, 1 otherwise.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import sys
+import time
+from pathlib import Path
+
+import zenoh
+
+from common import keys
+from deploy.launcher import Operator
+
+ROUTER = "router"
+
+
+def add_parsers(sub, positive) -> None:
+    """Register `health` and `mission` on the `skyservo` subparsers (deploy/cli.py; `positive`: its
+    argparse type for a number > 0)."""
+    from common.config import add_arguments as config_arguments
+    h = sub.add_parser("health",
+                       help="exit 0 while a service's liveliness token is alive, 1 otherwise (a healthcheck)",
+                       description="Exit 0 while SERVICE's liveliness token is up on the router, 1 otherwise "
+                       "(no token, no router), within about --timeout seconds. SERVICE `router`: healthy when a "
+                       "client session opens.")
+    h.add_argument("service", metavar="SERVICE", help="sim_bridge, perception, control, vehicle_io, camera, router, ...")
+    h.add_argument("--timeout", type=positive, default=2.0, help="seconds for the whole check")
+    h.add_argument("-q", "--quiet", action="store_true", help="no output, the exit code only")
+    config_arguments(h)
+    m = sub.add_parser("mission",
+                       help="fly one scene against services already running (a compose stack, other hosts)",
+                       description="Wait for the services' liveliness tokens, publish the scene's goal (latched "
+                       "for a control that restarts), start the episode, wait for the sim's result, and write "
+                       "result.json and trajectory.png into --out (the sim writes trajectory.csv and scene.yaml "
+                       "into its own --out: share that folder). Exit 0 when the goal was reached without "
+                       "collision, 1 otherwise.")
+    m.add_argument("--scene", required=True, metavar="FILE", help="the scene the sim flies (its goal is published)")
+    m.add_argument("--out", required=True, metavar="DIR", help="output folder (the sim's --out)")
+    m.add_argument("--timeout", type=positive, default=600.0, help="seconds for the episode to end, after the start")
+    m.add_argument("--wait", type=positive, default=120.0, help="seconds to wait for the services' tokens")
+    m.add_argument("--services", default="sim_bridge,perception,control,vehicle_io",
+                   help="comma-separated services whose tokens must be up before the start")
+    config_arguments(m)
+
+
+# --- health -----------------------------------------------------------------------------------------------
+
+def token_alive(session: zenoh.Session, vehicle: str, service: str, timeout_s: float) -> bool:
+    for reply in session.liveliness().get(keys.alive(vehicle, service), timeout=timeout_s):
+        if reply.ok is not None:
+            return True
+    return False
+
+
+def health(args, cfg) -> int:
+    from common.bus import RouterUnreachable, open_session
+    t0 = time.monotonic()
+    cfg = copy.deepcopy(cfg)
+    # half the budget to reach the router, the rest for the token query
+    cfg["zenoh"]["connect_timeout_ms"] = int(min(cfg["zenoh"]["connect_timeout_ms"], args.timeout * 500))
+    vehicle, router = cfg["vehicle"], cfg["zenoh"]["router"]
+    try:
+        session = open_session(cfg)
+    except RouterUnreachable:
+        return _health_says(args, 1, f"{args.service}: no router at {router}")
+    try:
+        if args.service == ROUTER:
+            return _health_says(args, 0, f"router at {router}: up")
+        left = max(0.2, args.timeout - (time.monotonic() - t0))
+        ok = token_alive(session, vehicle, args.service, left)
+    finally:
+        session.close()
+    where = f"{keys.alive(vehicle, args.service)} on {router}"
+    return _health_says(args, 0 if ok else 1, f"{args.service}: {'alive' if ok else 'no liveliness token'} ({where})")
+
+
+def _health_says(args, code: int, text: str) -> int:
+    if not args.quiet:
+        print(text, file=sys.stdout if code == 0 else sys.stderr, flush=True)
+    return code
+
+
+# --- mission ----------------------------------------------------------------------------------------------
+
+class RemoteOperator(Operator):
+    """An Operator whose check_alive() watches the sim's liveliness token instead of its process:
+    the token's DELETE (the sim stopped or died) ends the wait at once."""
+
+    def open(self) -> "RemoteOperator":
+        super().open()
+        self._sim_token = self.session.liveliness().declare_subscriber(
+            keys.alive(self.cfg["vehicle"], "sim_bridge"), zenoh.handlers.FifoChannel(16))
+        return self
+
+    def close(self) -> None:
+        if self.session is not None:
+            self._sim_token.undeclare()
+        super().close()
+
+    def check_alive(self) -> None:
+        while "sim_bridge" in self.services and (s := self._sim_token.handler.try_recv()) is not None:
+            if s.kind == zenoh.SampleKind.DELETE:
+                raise RuntimeError("sim_bridge's liveliness token went away before the episode ended "
+                                   "(the sim stopped or died; see its log)")
+
+
+def judge(out: Path, scene, result: dict) -> tuple[bool, str]:
+    """Success from the files, not only from the sim's word: the last trajectory point within the
+    goal radius, and no collision in the result."""
+    from deploy.report import read_trajectory
+    import numpy as np
+    traj_csv = out / "trajectory.csv"
+    if not traj_csv.exists():
+        return bool(result.get("success")), f"no {traj_csv} (the sim writes it into its own --out)"
+    traj = read_trajectory(traj_csv)
+    if len(traj) == 0:
+        return False, f"{traj_csv} is empty"
+    last = np.asarray(traj[-1][1:4], float)
+    dist = float(np.linalg.norm(last - np.asarray(scene.goal.position, float)))
+    ok = dist <= scene.goal.radius and not result.get("collided", True) and bool(result.get("success"))
+    return ok, (f"last point {dist:.2f} m from the goal (radius {scene.goal.radius:g} m), "
+                f"collided {result.get('collided')}, success {result.get('success')}")
+
+
+def mission(args, cfg) -> int:
+    from common.bus import wait_for_tokens
+    from deploy.report import plot_trajectory, summary_line
+    from sim_bridge.scene import load_scene
+    scene = load_scene(args.scene)  # a bad file: exit 2 before anything else
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    services = [s for s in args.services.split(",") if s]
+    t0 = time.monotonic()
+    op = RemoteOperator(cfg, services).open()  # RouterUnreachable: one line, exit 1
+    try:
+        print(f"mission: waiting for {', '.join(services)} on {cfg['zenoh']['router']} (vehicle {cfg['vehicle']})",
+              flush=True)
+        missing = wait_for_tokens(op.session, cfg["vehicle"], services, args.wait)
+        if missing:
+            print(f"skyservo mission: no liveliness token from {', '.join(sorted(missing))} within {args.wait:g} s",
+                  file=sys.stderr)
+            return 1
+        t_up = time.monotonic()
+        try:
+            op.begin(scene)
+            print(f"mission: goal of {scene.name} accepted, episode started", flush=True)
+            result = op.wait_done(args.timeout)
+        except (RuntimeError, TimeoutError) as e:
+            print(f"skyservo mission: {e}", file=sys.stderr)
+            (out / "result.json").write_text(json.dumps({"scene": scene.name, "success": False, "error": str(e)},
+                                                        indent=2) + "\n")
+            return 1
+        result["services"] = op.stats()
+    finally:
+        op.close()
+    result["mission"] = {"wait_for_services_s": round(t_up - t0, 2), "flight_wall_s": round(time.monotonic() - t_up, 2),
+                         "router": cfg["zenoh"]["router"], "vehicle": cfg["vehicle"]}
+    if result.get("scene") not in (None, scene.name):
+        result["success"] = False
+        result["mission"]["error"] = f"the sim flew scene {result.get('scene')!r}, the mission's is {scene.name!r}"
+    ok, why = judge(out, scene, result)
+    result["mission"]["judged"] = why
+    if (out / "trajectory.csv").exists():
+        plot_trajectory(scene, out / "trajectory.csv", result, out / "trajectory.png")
+    (out / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(summary_line(scene.name, result), flush=True)
+    print(f"mission: {'success' if ok else 'FAILED'}: {why}", flush=True)
+    return 0 if ok else 1
