@@ -1,7 +1,150 @@
-# Placeholder: the compose stack (router + four services) is filled in by its own issue.
-# Until then run `skyservo stack` or each service with `python -m ...` (see README).
-version: "3.8"
+# The compose stack: a Zenoh router and one container per service, each in its own network
+# namespace, reaching the router by name (tcp/router:7447): the multi-host layout on one machine.
+#
+#   docker compose up -d && docker compose logs -f mission     # profile sim (.env: COMPOSE_PROFILES=sim)
+#   COMPOSE_PROFILES=vehicle SKYSERVO_TIMING=realtime MAVLINK_URL=udpin:0.0.0.0:14540 docker compose up -d
+#   make compose-test                                           # podman + podman-compose, end to end
+#
+# Profiles: `sim` (the default, see .env): sim_bridge + vehicle_io (sim backend) + a one-shot
+# `mission` that publishes the scene's goal, starts the episode, writes result.json,
+# trajectory.csv, trajectory.png and scene.yaml into ${SKYSERVO_OUT:-./out/compose} and exits 0 on
+# success. `vehicle`: vehicle_io's MAVLink backend (MAVLINK_URL) and the camera node, no simulator;
+# send the goal with `skyservo goto` and `skyservo engage`. router, perception and control run in both.
+# Images: deploy/docker/Dockerfile, one target per role (BASE_IMAGE build argument).
+# podman-compose 1.0.3 (Debian 12) knows no profiles: name the services (deploy/compose/compose_test.sh).
+version: "3.9"
+
+x-skyservo: &skyservo
+  environment: &environment
+    SKYSERVO_CONFIG: /etc/skyservo/skyservo.yaml
+    SKYSERVO_ROUTER: tcp/router:7447
+    SKYSERVO_VEHICLE: ${SKYSERVO_VEHICLE:-uav1}
+    SKYSERVO_TIMING: ${SKYSERVO_TIMING:-lockstep}
+    # Credentials (the next issue: Zenoh TLS / user-password): a client config with them, mounted below
+    # ZENOH_CONFIG: /etc/skyservo/zenoh/client.json5
+  volumes: &volumes
+    - ./deploy/compose/skyservo.yaml:/etc/skyservo/skyservo.yaml:ro
+    - ./scenes:/app/scenes:ro
+    # Credentials: certificates, keys, the client config; read-only, never built into an image
+    # - ./deploy/zenoh/certs:/etc/skyservo/zenoh/certs:ro
+    # - ./deploy/zenoh/client.json5:/etc/skyservo/zenoh/client.json5:ro
+  restart: unless-stopped
+  depends_on: &on_router
+    router:
+      condition: service_healthy
+  # logs: every service writes to stdout/stderr (`docker compose logs SERVICE`)
+
+x-health: &health
+  interval: 10s
+  timeout: 5s
+  retries: 3
+  start_period: 60s
+
 services:
   router:
-    image: skyservo:latest
-    command: ["skyservo", "router", "--listen", "tcp/0.0.0.0:7447"]
+    image: localhost/skyservo/router:latest
+    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: router,
+            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    command: ["python", "-m", "deploy.router", "--config", "/etc/skyservo/zenoh/router.json5"]
+    volumes:
+      - ./deploy/zenoh/router.json5:/etc/skyservo/zenoh/router.json5:ro
+      - ./deploy/compose/skyservo.yaml:/etc/skyservo/skyservo.yaml:ro   # for its healthcheck
+      # Credentials: the router's certificate, key, CA and user list (next issue)
+      # - ./deploy/zenoh/certs:/etc/skyservo/zenoh/certs:ro
+    environment: *environment
+    ports: ["${ROUTER_PORT:-7447}:7447"]   # services on other hosts connect here: tcp/<this host>:7447
+    restart: unless-stopped
+    healthcheck:
+      <<: *health
+      test: ["CMD-SHELL", "skyservo health router -q --router tcp/127.0.0.1:7447"]
+
+  perception:
+    <<: *skyservo
+    image: localhost/skyservo/perception:latest
+    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: perception,
+            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    command: ["python", "-m", "services.perception"]
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health perception -q"]}
+
+  control:
+    <<: *skyservo
+    image: localhost/skyservo/control:latest
+    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: control,
+            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    command: ["python", "-m", "services.control"]
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health control -q"]}
+
+  # --- profile sim: the simulator closes the loop ----------------------------------------------------
+  sim_bridge:
+    <<: *skyservo
+    profiles: [sim]
+    image: localhost/skyservo/sim:latest
+    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: sim,
+            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    command: ["python", "-m", "sim_bridge", "--scene", "/app/scenes/${SKYSERVO_SCENE:-default.yaml}", "--out", "/out"]
+    volumes:
+      - ./deploy/compose/skyservo.yaml:/etc/skyservo/skyservo.yaml:ro
+      - ./scenes:/app/scenes:ro
+      - ${SKYSERVO_OUT:-./out/compose}:/out        # trajectory.csv, result.json, scene.yaml
+    # the sim is the world: one episode per start. A crash ends the running mission (the sim's token
+    # goes); the restarted sim waits for the next one (`docker compose run mission`)
+    restart: on-failure
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health sim_bridge -q"]}
+
+  vehicle_io:
+    <<: *skyservo
+    profiles: [sim]
+    image: localhost/skyservo/vehicle_io:latest
+    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: vehicle_io,
+            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    command: ["python", "-m", "services.vehicle_io"]
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q"]}
+
+  mission:
+    <<: *skyservo
+    profiles: [sim]
+    image: localhost/skyservo/mission:latest
+    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: mission,
+            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    command: ["skyservo", "mission", "--scene", "/app/scenes/${SKYSERVO_SCENE:-default.yaml}", "--out", "/out",
+              "--timeout", "${MISSION_TIMEOUT:-900}"]
+    volumes:
+      - ./deploy/compose/skyservo.yaml:/etc/skyservo/skyservo.yaml:ro
+      - ./scenes:/app/scenes:ro
+      - ${SKYSERVO_OUT:-./out/compose}:/out        # the sim's folder: the mission judges its trajectory.csv
+    restart: "no"                                   # one-shot: its exit code is the flight's verdict
+    depends_on:
+      router: {condition: service_healthy}
+      sim_bridge: {condition: service_healthy}
+      perception: {condition: service_healthy}
+      control: {condition: service_healthy}
+      vehicle_io: {condition: service_healthy}
+
+  # --- profile vehicle: a real (or SITL) flight controller, a real camera, no simulator -------------
+  vehicle_io_mavlink:
+    <<: *skyservo
+    profiles: [vehicle]
+    image: localhost/skyservo/vehicle_io:latest
+    command: ["python", "-m", "services.vehicle_io"]
+    environment:
+      <<: *environment
+      SKYSERVO_TIMING: ${SKYSERVO_TIMING:-realtime}
+      SKYSERVO__vehicle_io__backend: mavlink
+      # serial:/dev/ttyACM0 (add it under devices), udpin:0.0.0.0:14540, tcp:HOST:5760
+      SKYSERVO__vehicle_io__mavlink__url: ${MAVLINK_URL:-udpin:0.0.0.0:14540}
+      SKYSERVO__vehicle_io__mavlink__autopilot: ${MAVLINK_AUTOPILOT:-px4}
+    ports: ["${MAVLINK_UDP_PORT:-14540}:14540/udp"]
+    # devices: ["/dev/ttyACM0:/dev/ttyACM0"]
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q"]}
+
+  camera:
+    <<: *skyservo
+    profiles: [vehicle]
+    image: localhost/skyservo/perception:latest     # OpenCV is in the perception image
+    command: ["python", "-m", "services.vehicle_io.camera", "--source", "${CAMERA_SOURCE:-0}",
+              "--calibration", "${CAMERA_CALIBRATION:-deploy/calibration/sim_320x240.yaml}"]
+    environment:
+      <<: *environment
+      SKYSERVO_TIMING: ${SKYSERVO_TIMING:-realtime}
+    # devices: ["/dev/video0:/dev/video0"]          # a USB camera; an rtsp:// source needs none
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health camera -q"]}

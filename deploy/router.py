@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import signal
@@ -27,21 +28,31 @@ def zenoh_reason(e: Exception) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="skyservo router", description="Run a Zenoh router (mode router, "
                                  "multicast scouting off) that every skyservo service connects to.")
-    ap.add_argument("--listen", default=DEFAULT_LISTEN, metavar="ENDPOINT",
-                    help="endpoint to listen on, PROTOCOL/ADDRESS (default: %(default)s)")
+    ap.add_argument("--listen", default=None, metavar="ENDPOINT",
+                    help=f"endpoint to listen on, PROTOCOL/ADDRESS (default: the --config file's listen/endpoints, "
+                    f"else {DEFAULT_LISTEN})")
+    ap.add_argument("--config", metavar="FILE", help="a Zenoh JSON5 router config (listen endpoints, and later TLS, "
+                    "authentication, access control); mode router and multicast scouting off are always applied")
     args = ap.parse_args(argv)
-    if not ENDPOINT.match(args.listen):
+    if args.listen is not None and not ENDPOINT.match(args.listen):
         print(f"router: --listen {args.listen}: expected PROTOCOL/ADDRESS, e.g. {DEFAULT_LISTEN}", file=sys.stderr)
         return 2
+    try:
+        conf = router_config(args.listen, args.config, default_listen=DEFAULT_LISTEN)
+    except (OSError, zenoh.ZError, ValueError) as e:
+        print(f"router: --config {args.config}: {zenoh_reason(e)}", file=sys.stderr)
+        return 2
+    listen = json.loads(conf.get_json("listen/endpoints"))
+    where = ", ".join(listen.get("router", []) if isinstance(listen, dict) else listen)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
-        session = zenoh.open(router_config(args.listen))
+        session = zenoh.open(conf)
     except zenoh.ZError as e:
-        print(f"router: cannot listen on {args.listen}: {zenoh_reason(e)}", file=sys.stderr)
+        print(f"router: cannot listen on {where}: {zenoh_reason(e)}", file=sys.stderr)
         return 1
-    print(f"router {session.info.zid()} listening on {args.listen}", flush=True)
+    print(f"router {session.info.zid()} listening on {where}", flush=True)
     parent = os.getppid()
     while not stop.wait(1.0):
         if os.getppid() != parent:  # the launcher is gone: nobody will stop us
