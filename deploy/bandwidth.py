@@ -19,8 +19,6 @@ import threading
 import time
 from pathlib import Path
 
-import zenoh
-
 from common import config, keys
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -110,7 +108,8 @@ def main(argv=None) -> int:
             counter.on = False
             seconds = time.monotonic() - t0
             sub.undeclare()
-        what = (f"{scene.name} flown in {cfg['timing']['mode']} at {rate:g} Hz, {cfg['perception']['mask_backend']} mask "
+        what = (f"{scene.name} flown in {cfg['timing']['mode']} at {rate:g} Hz, "
+                f"{cfg['perception']['mask_backend']} mask "
                 f"(success {result['success']})")
     rows = table(counter, seconds, cfg["vehicle"], rate)
     md = markdown(rows, seconds, rate, what)

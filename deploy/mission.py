@@ -36,7 +36,8 @@ def add_parsers(sub, positive) -> None:
                        description="Exit 0 while SERVICE's liveliness token is up on the router, 1 otherwise "
                        "(no token, no router), within about --timeout seconds. SERVICE `router`: healthy when a "
                        "client session opens.")
-    h.add_argument("service", metavar="SERVICE", help="sim_bridge, perception, control, vehicle_io, camera, router, ...")
+    h.add_argument("service", metavar="SERVICE",
+                   help="sim_bridge, perception, control, vehicle_io, camera, router, ...")
     h.add_argument("--timeout", type=positive, default=2.0, help="seconds for the whole check")
     h.add_argument("-q", "--quiet", action="store_true", help="no output, the exit code only")
     config_arguments(h)
@@ -99,7 +100,7 @@ class RemoteOperator(Operator):
     """An Operator whose check_alive() watches the sim's liveliness token instead of its process:
     the token's DELETE (the sim stopped or died) ends the wait at once."""
 
-    def open(self) -> "RemoteOperator":
+    def open(self) -> RemoteOperator:
         super().open()
         self._sim_token = self.session.liveliness().declare_subscriber(
             keys.alive(self.cfg["vehicle"], "sim_bridge"), zenoh.handlers.FifoChannel(16))
@@ -120,8 +121,9 @@ class RemoteOperator(Operator):
 def judge(out: Path, scene, result: dict) -> tuple[bool, str]:
     """Success from the files, not only from the sim's word: the last trajectory point within the
     goal radius, and no collision in the result."""
-    from deploy.report import read_trajectory
     import numpy as np
+
+    from deploy.report import read_trajectory
     traj_csv = out / "trajectory.csv"
     if not traj_csv.exists():
         return bool(result.get("success")), f"no {traj_csv} (the sim writes it into its own --out)"

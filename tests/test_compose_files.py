@@ -61,6 +61,7 @@ def test_compose_settings_load():
 
 def test_router_takes_its_config_file(tmp_path):
     import json
+
     from common.bus import router_config
     c = router_config(None, str(ROOT / "deploy" / "zenoh" / "router.json5"))
     assert json.loads(c.get_json("listen/endpoints")) == ["tcp/0.0.0.0:7447"]
