@@ -56,7 +56,7 @@ services:
     restart: unless-stopped
     healthcheck:
       <<: *health
-      test: ["CMD-SHELL", "skyservo health router -q --router tcp/127.0.0.1:7447"]
+      test: ["CMD-SHELL", "skyservo health router -q --timeout 4 --router tcp/127.0.0.1:7447"]
 
   perception:
     <<: *skyservo
@@ -64,7 +64,7 @@ services:
     build: {context: ., dockerfile: deploy/docker/Dockerfile, target: perception,
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
     command: ["python", "-m", "services.perception"]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health perception -q"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health perception -q --timeout 4"]}
 
   control:
     <<: *skyservo
@@ -72,7 +72,7 @@ services:
     build: {context: ., dockerfile: deploy/docker/Dockerfile, target: control,
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
     command: ["python", "-m", "services.control"]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health control -q"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health control -q --timeout 4"]}
 
   # --- profile sim: the simulator closes the loop ----------------------------------------------------
   sim_bridge:
@@ -89,7 +89,7 @@ services:
     # the sim is the world: one episode per start. A crash ends the running mission (the sim's token
     # goes); the restarted sim waits for the next one (`docker compose run mission`)
     restart: on-failure
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health sim_bridge -q"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health sim_bridge -q --timeout 4"]}
 
   vehicle_io:
     <<: *skyservo
@@ -98,7 +98,7 @@ services:
     build: {context: ., dockerfile: deploy/docker/Dockerfile, target: vehicle_io,
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
     command: ["python", "-m", "services.vehicle_io"]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q --timeout 4"]}
 
   mission:
     <<: *skyservo
@@ -135,7 +135,7 @@ services:
       SKYSERVO__vehicle_io__mavlink__autopilot: ${MAVLINK_AUTOPILOT:-px4}
     ports: ["${MAVLINK_UDP_PORT:-14540}:14540/udp"]
     # devices: ["/dev/ttyACM0:/dev/ttyACM0"]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q --timeout 4"]}
 
   camera:
     <<: *skyservo
@@ -147,4 +147,4 @@ services:
       <<: *environment
       SKYSERVO_TIMING: ${SKYSERVO_TIMING:-realtime}
     # devices: ["/dev/video0:/dev/video0"]          # a USB camera; an rtsp:// source needs none
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health camera -q"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health camera -q --timeout 4"]}

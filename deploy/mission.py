@@ -80,7 +80,7 @@ def health(args, cfg) -> int:
     try:
         if args.service == ROUTER:
             return _health_says(args, 0, f"router at {router}: up")
-        left = max(0.2, args.timeout - (time.monotonic() - t0))
+        left = max(1.0, args.timeout - (time.monotonic() - t0))  # a loaded host: still one real query
         ok = token_alive(session, vehicle, args.service, left)
     finally:
         session.close()
