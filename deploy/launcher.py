@@ -118,7 +118,7 @@ class Operator:
         self._queryables = []
         self._engaged = False
 
-    def open(self) -> "Operator":
+    def open(self) -> Operator:
         """The session and the latches' queryables (RouterUnreachable when no router answers)."""
         self.session = open_session(self.cfg)
         self._queryables = [self.session.declare_queryable(self.key("goal"), self._answer_goal),
