@@ -167,8 +167,7 @@ class Operator:
 
         Taken = control's goal count went up: the count survives resets, so "> 0" would let the
         second episode start before control has its goal, and its first frames would hover."""
-        if self._done is None:
-            self._done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
+        self.watch_done()
         goals = lambda: self.stats(0.5).get("control", {}).get("counters", {}).get("goal.accepted", 0)  # noqa: E731
         before = goals() if "control" in self.services else 0
         deadline = time.monotonic() + goal_timeout_s
@@ -190,6 +189,12 @@ class Operator:
         if not st.engaged:
             raise RuntimeError(f"vehicle_io could not engage: {st.error}")
         self._engaged = True
+
+    def watch_done(self) -> None:
+        """Subscribe to the sim's events, so wait_done() can hear the end of an episode someone else
+        started (a sim with --autostart); begin() does this itself."""
+        if self._done is None:
+            self._done = self.session.declare_subscriber(self.key("sim_event"), zenoh.handlers.FifoChannel(8))
 
     def wait_done(self, on_done_timeout_s: float, observer=None) -> dict:
         done = self._done

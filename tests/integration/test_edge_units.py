@@ -31,10 +31,10 @@ import yaml
 import zenoh
 
 from common import config, keys
-from common.bus import open_session, wait_for_tokens
+from common.bus import wait_for_tokens
 from common.geometry import enu_to_geodetic
-from common.messages import DecodeError, SimEvent, Stats, VehicleStatus, decode
-from deploy.launcher import free_port
+from common.messages import DecodeError, VehicleStatus, decode
+from deploy.launcher import Operator, free_port
 from sim_bridge.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -317,7 +317,7 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
     operator_env = {k: v for k, v in os.environ.items() if not k.startswith(("SKYSERVO", "ZENOH"))}
     operator_env.update(SKYSERVO_CONFIG=str(edge.cfg_path), PYTHONPATH=str(ROOT))
     helpers: dict[str, subprocess.Popen] = {}
-    session = None
+    op = None
     samples: dict[str, list] = {}
     try:
         edge.start("router")
@@ -326,7 +326,8 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
             edge.start(name)
         # the sim's camera is this flight's camera: the camera unit replays a video on a vehicle of its own
         edge.start("camera", {"SKYSERVO_VEHICLE": vehicle + "cam"})
-        session = open_session(cfg)
+        op = Operator(cfg, services=()).open()
+        session = op.session
         frames = {"camera": 0}
         cam_sub = session.declare_subscriber(keys.key(vehicle + "cam", "image"),
                                              lambda s: frames.__setitem__("camera", frames["camera"] + 1))
@@ -340,7 +341,7 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
             cwd=ROOT, env=operator_env, stdout=sim_log, stderr=subprocess.STDOUT)
         edge.procs["sim"] = helpers["sim"]  # watched for an early exit with the others
         status_sub = session.declare_subscriber(keys.key(vehicle, "vehicle_status"), zenoh.handlers.RingChannel(4))
-        done_sub = session.declare_subscriber(keys.key(vehicle, "sim_event"), zenoh.handlers.FifoChannel(16))
+        op.watch_done()
 
         def link_ok():
             s = status_sub.handler.try_recv()
@@ -367,36 +368,21 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
         pids["sim (not edge)"] = helpers["sim"].pid  # without its render process
         base = {n: (time.monotonic(), cpu_s(pid)) for n, pid in pids.items()}
         samples = {n: [] for n in pids}
-        result = None
-        next_sample = time.monotonic() + 1.0
-        deadline = time.monotonic() + 150
-        while result is None and time.monotonic() < deadline:
-            s = done_sub.handler.try_recv()
-            if s is not None:
-                try:
-                    ev = decode(s.payload.to_bytes(), SimEvent)
-                except DecodeError:
-                    continue
-                if ev.event == "done":
-                    result = ev.result
-                continue
-            if time.monotonic() >= next_sample:
-                next_sample += 1.0
+        next_sample = [time.monotonic() + 1.0]
+
+        def sample():
+            if time.monotonic() >= next_sample[0]:
+                next_sample[0] += 1.0
                 for n, pid in pids.items():
                     samples[n].append((time.monotonic(), cpu_s(pid), *rss_mb(pid)))
             edge.check_alive()
-            time.sleep(0.02)
-        assert result is not None, "no 'done' from the sim within 150 s of the engage"
+        result = op.wait_done(150, observer=sample)  # TimeoutError: no 'done' within 150 s of the engage
         flight_s = time.monotonic() - t_engaged
-        stats = {}
-        for reply in session.get(f"{keys.ROOT}/{vehicle}/*/stats", timeout=2.0, target=zenoh.QueryTarget.ALL):
-            if reply.ok is not None:
-                st = decode(reply.ok.payload.to_bytes(), Stats)
-                stats[st.service] = st.counters
+        stats = {n: v["counters"] for n, v in op.stats().items()}
         cam_sub.undeclare()
     finally:
-        if session is not None:
-            session.close()
+        if op is not None:
+            op.close()
         edge.stop()  # the units, the sim and the operator's goto --hold: SIGTERM, then SIGKILL
 
     on_disk = json.loads((tmp_path / "sim" / "result.json").read_text())
