@@ -118,8 +118,8 @@ class Inbox:
 class Subscription:
     """Typed subscription over an Inbox: only valid messages ever wait in it."""
 
-    def __init__(self, sub: zenoh.Subscriber, inbox: Inbox, cls: type, counters: Counters, topic: str):
-        self._sub, self._inbox, self.cls, self.counters, self.topic = sub, inbox, cls, counters, topic
+    def __init__(self, sub: zenoh.Subscriber, inbox: Inbox):
+        self._sub, self._inbox = sub, inbox  # the subscriber is held: undeclared when this is dropped
 
     def poll(self):
         """Oldest waiting message, or None."""
@@ -176,8 +176,7 @@ class Bus:
 
     def _subscribe(self, topic: str, cls: type, size: int) -> Subscription:
         inbox = Inbox(size, self.wake, self.counters, topic, cls)
-        return Subscription(self.session.declare_subscriber(self.key(topic), inbox), inbox, cls, self.counters,
-                            topic)
+        return Subscription(self.session.declare_subscriber(self.key(topic), inbox), inbox)
 
     def wait(self, timeout_s: float) -> bool:
         """Sleep until a sample arrives on any subscription (or timeout_s). Poll after it returns:
