@@ -371,8 +371,9 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
                                                             if (names[p], m) not in seen]}
         summary = write_outputs(out, scenes, methods, runs, frames, cfg, intr)
     finally:
-        for sig, h in previous.items():
-            signal.signal(sig, h)
+        if not signals:  # once stopping, ours stays to the exit: a late Ctrl-C must not make exit 130 a death by SIGINT
+            for sig, h in previous.items():
+                signal.signal(sig, h)
     if signals:  # a signal during the last writes still ends the process with its code
         name = signal.Signals(signals[0]).name
         print(f"bench interrupted by {name}: {len(runs)}/{len(tasks)} runs finished, {len(abandoned)} abandoned, "

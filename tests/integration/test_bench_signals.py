@@ -54,7 +54,7 @@ def wait_for_flight(proc: subprocess.Popen, out: Path, timeout_s: float = 60.0) 
 @pytest.mark.parametrize("sig, to_group, twice, code", [
     (signal.SIGINT, True, False, 130),    # Ctrl-C in a terminal: the whole foreground group hears it
     (signal.SIGTERM, False, False, 143),  # kill PID: only the bench hears it, its stacks rely on it
-    (signal.SIGINT, False, True, 130),    # Ctrl-C again while stopping: children killed, none left behind
+    (signal.SIGINT, False, True, 130),    # Ctrl-C again and again: children killed, still 130
 ], ids=["sigint_group", "sigterm_bench", "sigint_twice"])
 def test_bench_stops_on_signal(tmp_path, sig, to_group, twice, code):
     out = tmp_path / "bench"
@@ -67,11 +67,15 @@ def test_bench_stops_on_signal(tmp_path, sig, to_group, twice, code):
             os.killpg(pgid, sig)
         else:
             proc.send_signal(sig)
-        if twice:
-            time.sleep(0.3)
-            proc.send_signal(sig)
+        deadline = t0 + EXIT_BOUND_S
+        while twice and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)  # a user hammering Ctrl-C: while stopping, and in the last moments before the exit
+            try:
+                proc.send_signal(sig)
+            except ProcessLookupError:
+                break
         try:
-            rc = proc.wait(timeout=EXIT_BOUND_S)
+            rc = proc.wait(timeout=max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             pytest.fail(f"bench still running {EXIT_BOUND_S:.0f} s after {sig.name}")
         took = time.monotonic() - t0
