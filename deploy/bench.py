@@ -262,7 +262,8 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
     SIGINT / SIGTERM (when called from the main thread): the workers abandon the flight under way
     (marked abandoned, not a failure), start nothing new and stop their stacks; results.json,
     report.md and plots/ are written for the runs that finished, marked interrupted, and the bench
-    raises SystemExit(130 / 143). A second signal SIGKILLs every child at once."""
+    raises SystemExit(130 / 143), leaving both signals ignored to the exit. A second signal SIGKILLs every
+    child at once."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "plots").mkdir(exist_ok=True)
     names = {p: load_scene(p).name for p in scenes}
@@ -371,9 +372,10 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
                                                             if (names[p], m) not in seen]}
         summary = write_outputs(out, scenes, methods, runs, frames, cfg, intr)
     finally:
-        if not signals:  # once stopping, ours stays to the exit: a late Ctrl-C must not make exit 130 a death by SIGINT
-            for sig, h in previous.items():
-                signal.signal(sig, h)
+        for sig, h in previous.items():
+            # Once stopping, further signals are ignored to the exit: Python puts SIG_DFL back while it shuts
+            # down, and a late Ctrl-C would turn exit 130 into a death by SIGINT
+            signal.signal(sig, signal.SIG_IGN if signals else h)
     if signals:  # a signal during the last writes still ends the process with its code
         name = signal.Signals(signals[0]).name
         print(f"bench interrupted by {name}: {len(runs)}/{len(tasks)} runs finished, {len(abandoned)} abandoned, "
