@@ -27,5 +27,5 @@ clean:
 	rm -rf out .pytest_cache
 
 # the compose stack end to end with podman (host preparation only where needed): build, fly, judge
-compose-test:
-	bash deploy/compose/compose_test.sh
+compose-test: $(STAMP)
+	PYTHON=$(abspath $(PY)) bash deploy/compose/compose_test.sh

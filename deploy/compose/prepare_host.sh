@@ -20,7 +20,10 @@ say() { echo "prepare_host: $*"; }
 
 if ! command -v podman >/dev/null || ! command -v podman-compose >/dev/null || ! command -v debootstrap >/dev/null; then
   say "installing podman podman-compose debootstrap"
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -q podman podman-compose debootstrap >/dev/null
+  # a fresh machine may have no package lists yet: fetch them once if the first try fails
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -q podman podman-compose debootstrap >/dev/null \
+    || { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q podman podman-compose \
+         debootstrap >/dev/null; }
 fi
 
 if [ -f /sys/fs/cgroup/unified/cgroup.controllers ] && grep -qw hugetlb /sys/fs/cgroup/unified/cgroup.controllers; then
