@@ -155,15 +155,34 @@ class Bus:
     def key(self, topic: str) -> str:
         return keys.key(self.vehicle, topic)
 
+    def _may(self, verb: str, topic: str) -> None:
+        """A service declares only what its role's rights allow: the router's access control is made
+        from the same table (common/keys.py RIGHTS), so a use missing there fails here, loudly, first."""
+        if self.service in keys.SERVICES and not keys.allowed(self.service, verb, topic):
+            raise PermissionError(f"{self.service} may not {verb} {keys.TOPICS[topic]}: add the right to "
+                                  "common/keys.py RIGHTS (the router's access control is generated from it)")
+
+    def serve(self, topic: str, handler) -> zenoh.Queryable:
+        self._may("serve", topic)
+        return self.session.declare_queryable(self.key(topic), handler)
+
+    def ask(self, topic: str, timeout_s: float, parameters: str = ""):
+        """Replies to a query on `topic` (an iterator, as zenoh's get)."""
+        self._may("ask", topic)
+        sel = self.key(topic) + (f"?{parameters}" if parameters else "")
+        return self.session.get(sel, timeout=timeout_s)
+
     def announce(self) -> None:
         """Declare the liveliness token once every subscription exists: then the launcher may start."""
         self._token = self.session.liveliness().declare_token(keys.alive(self.vehicle, self.service))
 
     def stream(self, topic: str) -> Publisher:
+        self._may("put", topic)
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         return Publisher(self.session.declare_publisher(self.key(topic), congestion_control=cc, express=True))
 
     def command(self, topic: str) -> Publisher:
+        self._may("put", topic)
         return Publisher(self.session.declare_publisher(
             self.key(topic), congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.INTERACTIVE_HIGH, express=True))
@@ -175,6 +194,7 @@ class Bus:
         return self._subscribe(topic, cls, size)
 
     def _subscribe(self, topic: str, cls: type, size: int) -> Subscription:
+        self._may("sub", topic)
         inbox = Inbox(size, self.wake, self.counters, topic, cls)
         return Subscription(self.session.declare_subscriber(self.key(topic), inbox), inbox)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import math
 import os
 import re
@@ -20,7 +21,8 @@ DEFAULTS: dict = {
     "vehicle": "uav1",
     # connect_timeout_ms: how long opening a session waits for the router; a process that cannot reach
     # it exits with one line, and its supervisor (stack, compose, systemd) starts it again
-    "zenoh": {"router": "tcp/127.0.0.1:7447", "config_file": None, "connect_timeout_ms": 2000},
+    # router None: the config file's connect endpoint (skyservo secrets init writes one), else DEFAULT_ROUTER
+    "zenoh": {"router": None, "config_file": None, "connect_timeout_ms": 2000},
     "timing": {"mode": "lockstep", "frame_period_s": 0.1, "stale_s": 0.3},
     "camera": {"width": 320, "height": 240, "hfov_deg": 90.0},
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,
@@ -74,6 +76,9 @@ ENV_SHORTCUTS = {
     "SKYSERVO_TIMING": ("timing", "mode"),
     "ZENOH_CONFIG": ("zenoh", "config_file"),
 }
+
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 
 class ConfigError(ValueError):
@@ -267,7 +272,25 @@ def load(path: str | None = None, overrides: list[str] | None = None, env=None) 
         if not all(dest):
             raise ConfigError(f"--set {item}: {k!r} is not a setting name (SECTION.KEY)")
         _set_path(cfg, dest, _value(v, dest, f"--set {item}"), f"--set {item}")
+    if not cfg["zenoh"].get("router"):
+        cfg["zenoh"]["router"] = _file_endpoint(cfg["zenoh"].get("config_file")) or DEFAULT_ROUTER
     return cfg
+
+
+def _file_endpoint(path: str | None) -> str | None:
+    """The first connect endpoint of a Zenoh client config file (JSON5), so its TLS endpoint is the
+    one used unless --router says otherwise."""
+    if not path:
+        return None
+    import zenoh  # here, not at the top: the config tools that never open a session stay light
+
+    try:
+        listed = json.loads(zenoh.Config.from_file(path).get_json("connect/endpoints"))
+    except Exception as e:  # zenoh raises its own error type for unreadable and invalid files alike
+        raise ConfigError(f"zenoh.config_file {path}: not a Zenoh config it can open "
+                          f"({' '.join(str(e).split(' at ')[0].split())})") from None
+    listed = listed.get("client") if isinstance(listed, dict) else listed
+    return listed[0] if listed else None
 
 
 def add_arguments(parser: argparse.ArgumentParser, router: bool | str = True) -> None:
@@ -279,7 +302,11 @@ def add_arguments(parser: argparse.ArgumentParser, router: bool | str = True) ->
                         help=f"vehicle id in key expressions (default: $SKYSERVO_VEHICLE, else {DEFAULTS['vehicle']})")
     if router:
         parser.add_argument("--router", metavar="ENDPOINT", help=router if isinstance(router, str) else
-                            f"Zenoh router endpoint (default: $SKYSERVO_ROUTER, else {DEFAULTS['zenoh']['router']})")
+                            f"Zenoh router endpoint (default: $SKYSERVO_ROUTER, else the --zenoh-config file's, else "
+                            f"{DEFAULT_ROUTER})")
+    parser.add_argument("--zenoh-config", dest="zenoh_config", metavar="FILE",
+                        help="this process's Zenoh client config, e.g. DIR/control.json5 from `skyservo secrets "
+                        "init` (TLS certificate, password; its endpoint unless --router) (default: $ZENOH_CONFIG)")
     parser.add_argument("--timing", choices=["lockstep", "realtime"],
                         help=f"time base (default: $SKYSERVO_TIMING, else {DEFAULTS['timing']['mode']})")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
@@ -293,6 +320,8 @@ def from_args(args: argparse.Namespace) -> dict:
         sets.append(f"vehicle={args.vehicle_id}")
     if getattr(args, "router", None):
         sets.append(f"zenoh.router={args.router}")
+    if getattr(args, "zenoh_config", None):
+        sets.append(f"zenoh.config_file={args.zenoh_config}")
     if args.timing:
         sets.append(f"timing.mode={args.timing}")
     return load(args.config, sets)

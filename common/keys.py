@@ -35,6 +35,47 @@ TOPICS = {
 }
 
 
+# Who may do what, per topic: the router's access control is generated from this (common/acl.py), and
+# a Bus refuses to declare what its role may not, so a new key or use cannot drift from the rights.
+# put/sub: publish/subscribe; serve/ask: declare a queryable/query it. The operator (launcher, mission,
+# bench, goto, engage, health) also reads every topic of its vehicle: reading flies nothing.
+ROLES = ("sim_bridge", "camera", "perception", "control", "vehicle_io", "operator")
+OBSERVER = "operator"
+RIGHTS = {
+    "image": {"put": ("sim_bridge", "camera"), "sub": ("perception",)},
+    "camera_info": {"put": ("sim_bridge", "camera"), "sub": ("control",)},
+    "gps": {"put": ("sim_bridge", "vehicle_io"), "sub": ("control",)},
+    "attitude": {"put": ("sim_bridge", "vehicle_io"), "sub": ("control",)},
+    "stereo_depth": {"put": ("sim_bridge",), "sub": ("control",)},
+    "clock": {"put": ("sim_bridge", "camera"), "sub": ("control", "vehicle_io")},
+    "vehicle_state": {"put": ("vehicle_io",)},
+    "odometry": {"put": ("sim_bridge",), "sub": ("perception",)},
+    "depth": {"put": ("sim_bridge",)},
+    "labels": {"put": ("sim_bridge",), "sub": ("perception",)},
+    "scene": {"serve": ("sim_bridge",), "ask": ("perception",)},
+    "sim_event": {"put": ("sim_bridge",)},
+    "mask": {"put": ("perception",), "sub": ("control",)},
+    "flow": {"put": ("perception",), "sub": ("control",)},
+    "command": {"put": ("control",), "sub": ("vehicle_io",)},
+    "setpoint": {"put": ("vehicle_io",), "sub": ("sim_bridge",)},
+    "vehicle_status": {"put": ("vehicle_io",)},
+    "vehicle_request": {"put": ("operator",), "sub": ("vehicle_io",)},
+    "goal": {"put": ("operator",), "serve": ("operator",), "sub": ("control",), "ask": ("control",)},
+    "launcher_event": {"put": ("operator",), "serve": ("operator",),
+                       "sub": ("sim_bridge", "camera", "perception", "control", "vehicle_io"),
+                       "ask": ("sim_bridge", "camera", "perception", "control", "vehicle_io")},
+}
+SERVICES = ("sim_bridge", "camera", "perception", "control", "vehicle_io")  # each serves its stats, holds its token
+VERBS = ("put", "sub", "serve", "ask")
+
+
+def allowed(role: str, verb: str, topic: str) -> bool:
+    """May `role` `verb` (put / sub / serve / ask) `topic`? The observer may sub and ask anything."""
+    if role == OBSERVER and verb in ("sub", "ask"):
+        return True
+    return role in RIGHTS[topic].get(verb, ())
+
+
 def key(vehicle: str, topic: str) -> str:
     if topic not in TOPICS:
         raise KeyError(f"unknown topic {topic!r}; known: {sorted(TOPICS)}")

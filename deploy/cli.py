@@ -374,8 +374,31 @@ def build_parser() -> argparse.ArgumentParser:
                    "udpin:HOST:PORT, tcp:, tcpin: or a serial device")
     m.add_argument("--out", default="out/sim", help="output folder (created): logs/, the flight")
     r = sub.add_parser("router", help="run only the Zenoh router")
-    r.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
-                   help="endpoint to listen on, PROTOCOL/ADDRESS")
+    r.add_argument("--listen", metavar="ENDPOINT", help="endpoint to listen on, PROTOCOL/ADDRESS (default: the "
+                   "--config file's, else tcp/127.0.0.1:7447)")
+    r.add_argument("--config", metavar="FILE", help="a Zenoh router config, e.g. DIR/router.json5 from "
+                   "`skyservo secrets init` (TLS, authentication, access control)")
+    r.add_argument("--insecure", action="store_true", help="listen beyond loopback without TLS, authentication and "
+                   "access control anyway (loud warning)")
+    sec = sub.add_parser("secrets", help="credentials for Zenoh: a CA, per-role certificates, keys, passwords, "
+                         "the router's access control and one client config per role")
+    secsub = sec.add_subparsers(dest="secrets_cmd", required=True)
+    si = secsub.add_parser("init", help="make (or complete) a secrets folder; never overwrites keys without --force")
+    si.add_argument("dir", type=Path, help="folder to write (created 0700): router.json5, <identity>.json5, "
+                    "certificates, keys, passwords.txt")
+    si.add_argument("--endpoint", default="tls/127.0.0.1:7447", help="the router endpoint the clients connect to, "
+                    "tls/HOST:PORT; HOST goes into the router certificate (default: %(default)s)")
+    si.add_argument("--listen", help="the router's listen endpoint (default: --endpoint), e.g. tls/0.0.0.0:7447")
+    si.add_argument("--roles", nargs="*", default=[], metavar="NAME=ROLE",
+                    help="extra identities beside one per role, e.g. alice=operator groundstation=operator")
+    si.add_argument("--vehicle", dest="vehicles", action="append", metavar="ID",
+                    help="vehicle id the rules cover (repeatable; default uav0)")
+    si.add_argument("--san", action="append", default=[], metavar="HOST", help="another name or IP address the "
+                    "router is reached by (repeatable)")
+    si.add_argument("--installed-at", type=Path, metavar="PATH", help="where the processes will read the files "
+                    "(a container's /run/secrets, the vehicle's /etc/skyservo/secrets), if not DIR itself")
+    si.add_argument("--force", action="store_true", help="new CA, keys and passwords for everyone")
+    secsub.add_parser("table", help="print the roles x keys x rights table (markdown)")
     g = sub.add_parser("goto", help="send control a GPS goal by hand and wait until control accepts it",
                        description="Publish a WGS84 goal on mission/goal and wait until control counts it as "
                        "accepted (its stats' goal.accepted). Exit 0 accepted, 1 refused or nobody answered, "
@@ -447,7 +470,11 @@ def _run(args) -> int:
         return saliency_run(args)
     if args.cmd == "router":
         from deploy.router import main as router_main
-        return router_main(["--listen", args.listen])
+        return router_main((["--listen", args.listen] if args.listen else []) + (["--config", args.config] if
+                           args.config else []) + (["--insecure"] if args.insecure else []))
+    if args.cmd == "secrets":
+        from deploy.secrets import run as secrets_run
+        return secrets_run(args)
     if args.cmd in ("health", "mission"):
         from deploy import mission
         return getattr(mission, args.cmd)(args, config.from_args(args))

@@ -25,14 +25,39 @@ def zenoh_reason(e: Exception) -> str:
     return " ".join(text.split()).strip(" .")
 
 
+LOOPBACK = re.compile(r"^[a-z0-9+-]+/(127\.\d+\.\d+\.\d+|\[::1\]|localhost):\d+$")
+
+
+def insecure_reasons(conf: zenoh.Config, listen: list[str]) -> list[str]:
+    """Why this router would let an unauthenticated or unauthorised client in beyond loopback
+    (empty: every listener is on loopback, or it is tls/ with authentication and a default-deny ACL)."""
+    outside = [e for e in listen if not LOOPBACK.match(e.split("?")[0].split("#")[0])]
+    if not outside:
+        return []
+
+    def get(path: str):
+        return json.loads(conf.get_json(path))
+
+    why = [f"{e} is not tls/" for e in outside if not e.startswith("tls/")]
+    tls, acl = get("transport/link/tls"), get("access_control")
+    if not (tls.get("enable_mtls") or get("transport/auth/usrpwd").get("dictionary_file")):
+        why.append("no authentication (neither mutual TLS nor a user/password dictionary)")
+    if not (acl.get("enabled") and acl.get("default_permission") == "deny"):
+        why.append("no default-deny access control")
+    return why
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="skyservo router", description="Run a Zenoh router (mode router, "
                                  "multicast scouting off) that every skyservo service connects to.")
     ap.add_argument("--listen", default=None, metavar="ENDPOINT",
                     help=f"endpoint to listen on, PROTOCOL/ADDRESS (default: the --config file's listen/endpoints, "
                     f"else {DEFAULT_LISTEN})")
-    ap.add_argument("--config", metavar="FILE", help="a Zenoh JSON5 router config (listen endpoints, and later TLS, "
-                    "authentication, access control); mode router and multicast scouting off are always applied")
+    ap.add_argument("--config", metavar="FILE", help="a Zenoh JSON5 router config (listen endpoints, TLS, "
+                    "authentication, access control: `skyservo secrets init` makes one); mode router and multicast "
+                    "scouting off are always applied")
+    ap.add_argument("--insecure", action="store_true", help="listen beyond loopback without TLS, authentication "
+                    "or access control anyway (anyone who reaches the port can then fly the vehicle)")
     args = ap.parse_args(argv)
     if args.listen is not None and not ENDPOINT.match(args.listen):
         print(f"router: --listen {args.listen}: expected PROTOCOL/ADDRESS, e.g. {DEFAULT_LISTEN}", file=sys.stderr)
@@ -43,7 +68,17 @@ def main(argv=None) -> int:
         print(f"router: --config {args.config}: {zenoh_reason(e)}", file=sys.stderr)
         return 2
     listen = json.loads(conf.get_json("listen/endpoints"))
-    where = ", ".join(listen.get("router", []) if isinstance(listen, dict) else listen)
+    listen = listen.get("router", []) if isinstance(listen, dict) else listen
+    where = ", ".join(listen)
+    why = insecure_reasons(conf, listen)
+    if why and not args.insecure:
+        print(f"router: refusing to listen on {where}: {'; '.join(why)}. Make credentials with `skyservo secrets "
+              "init DIR --endpoint tls/HOST:7447` and run `skyservo router --config DIR/router.json5`, or pass "
+              "--insecure", file=sys.stderr)
+        return 2
+    if why:
+        print(f"router: WARNING: INSECURE: {'; '.join(why)}: anyone who reaches {where} can command the vehicle",
+              file=sys.stderr, flush=True)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())

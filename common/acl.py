@@ -1,0 +1,79 @@
+"""The router's access control, generated from the rights in common/keys.py: default deny, one rule
+set per role allowing exactly its puts, subscriptions, queryables, queries and liveliness.
+
+A role's right becomes Zenoh ACL messages on both sides of the router. Ingress is what the role's
+client sends to the router, egress what the router sends to it: a subscriber must also be allowed to
+receive the puts (egress put), a publisher to hear of subscribers (egress declare_subscriber: a
+client publishes only where someone listens), a querier to receive replies, a queryable to receive
+queries. Subjects are certificate common names and/or user names, never ZIDs (not authenticated).
+"""
+from __future__ import annotations
+
+from common import keys
+
+# right -> (ingress messages, egress messages)
+MESSAGES = {
+    "put": (("put",), ("declare_subscriber",)),
+    "sub": (("declare_subscriber",), ("put",)),
+    "serve": (("declare_queryable", "reply"), ("query",)),
+    "ask": (("query",), ("reply", "declare_queryable")),
+    "token": (("liveliness_token",), ()),
+    "watch": (("declare_liveliness_subscriber", "liveliness_query"), ("liveliness_token",)),
+}
+
+
+def role_rights(role: str, vehicle: str) -> dict[str, list[str]]:
+    """Right -> the key expressions `role` holds it on, for one vehicle."""
+    out: dict[str, list[str]] = {v: [] for v in MESSAGES}
+    for topic in keys.TOPICS:
+        for verb in keys.VERBS:
+            if keys.allowed(role, verb, topic):
+                out[verb].append(keys.key(vehicle, topic))
+    if role in keys.SERVICES:
+        out["serve"].append(keys.stats(vehicle, role))
+        out["token"].append(keys.alive(vehicle, role))
+    if role == keys.OBSERVER:
+        out["ask"] += [keys.stats(vehicle, s) for s in keys.SERVICES]
+        out["watch"].append(keys.alive_prefix(vehicle))
+    return {v: ks for v, ks in out.items() if ks}
+
+
+def access_control(subjects: dict[str, dict[str, list[str]]], vehicles: list[str]) -> dict:
+    """The `access_control` section of a router config. subjects: identity name -> {"role": [role],
+    "cert_common_names": [...], "usernames": [...]} (both given: a client must match both)."""
+    rules, policies, subj = [], [], []
+    roles = sorted({s["role"][0] for s in subjects.values()})
+    for role in roles:
+        ids = []
+        for vehicle in vehicles:
+            for verb, exprs in role_rights(role, vehicle).items():
+                for flow, messages in zip(("ingress", "egress"), MESSAGES[verb], strict=True):
+                    if not messages:
+                        continue
+                    rid = f"{role}.{vehicle}.{verb}.{flow}"
+                    rules.append({"id": rid, "messages": list(messages), "flows": [flow],
+                                  "permission": "allow", "key_exprs": exprs})
+                    ids.append(rid)
+        members = [n for n, s in subjects.items() if s["role"][0] == role]
+        policies.append({"id": role, "rules": ids, "subjects": members})
+    for name, s in subjects.items():
+        subj.append({"id": name} | {k: v for k, v in s.items() if k in ("cert_common_names", "usernames") and v})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subj, "policies": policies}
+
+
+def rights_table() -> str:
+    """The roles x keys x rights table of the README, as markdown."""
+    roles = list(keys.ROLES)
+    head = "| key (`skyservo/VEHICLE/...`) | " + " | ".join(roles) + " |"
+    lines = [head, "|---" * (len(roles) + 1) + "|"]
+    for topic, path in keys.TOPICS.items():
+        cells = []
+        for role in roles:
+            got = [v for v in keys.VERBS if keys.allowed(role, v, topic)]
+            cells.append(", ".join(got) or "")
+        lines.append(f"| `{path}` | " + " | ".join(cells) + " |")
+    lines.append("| `<service>/stats` | " + " | ".join("serve (own)" if r in keys.SERVICES else "ask"
+                                                      for r in roles) + " |")
+    lines.append("| `alive/<service>` | " + " | ".join("token (own)" if r in keys.SERVICES else "watch"
+                                                     for r in roles) + " |")
+    return "\n".join(lines)
