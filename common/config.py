@@ -22,7 +22,9 @@ DEFAULTS: dict = {
     # connect_timeout_ms: how long opening a session waits for the router; a process that cannot reach
     # it exits with one line, and its supervisor (stack, compose, systemd) starts it again
     # router None: the config file's connect endpoint (skyservo secrets init writes one), else DEFAULT_ROUTER
-    "zenoh": {"router": None, "config_file": None, "connect_timeout_ms": 2000},
+    # secrets: a `skyservo secrets init` folder; a launcher (demo, stack, bench) then runs a tls/ router with
+    # its router.json5 and gives every process it starts its own DIR/<role>.json5
+    "zenoh": {"router": None, "config_file": None, "secrets": None, "connect_timeout_ms": 2000},
     "timing": {"mode": "lockstep", "frame_period_s": 0.1, "stale_s": 0.3},
     "camera": {"width": 320, "height": 240, "hfov_deg": 90.0},
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,
@@ -320,6 +322,8 @@ def from_args(args: argparse.Namespace) -> dict:
         sets.append(f"vehicle={args.vehicle_id}")
     if getattr(args, "router", None):
         sets.append(f"zenoh.router={args.router}")
+    if getattr(args, "secure", None):
+        sets.append(f"zenoh.secrets={args.secure}")
     if getattr(args, "zenoh_config", None):
         sets.append(f"zenoh.config_file={args.zenoh_config}")
     if args.timing:

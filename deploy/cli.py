@@ -361,11 +361,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--scene", default=str(DEFAULT_SCENE), help=scene_help)
     d.add_argument("--out", default="out/demo", help="output folder (created)")
     d.add_argument("--timeout", type=positive, default=900.0, help="wall-clock limit for the flight [s]")
+    secure_help = ("fly with the credentials of `skyservo secrets init DIR`: a tls/ router with mutual TLS, "
+                   "passwords and its access control, every process with its own role (zenoh.secrets)")
+    d.add_argument("--secure", metavar="DIR", help=secure_help)
     s = sub.add_parser("stack", help="start router and services and keep them running")
     s.add_argument("--scene", default=str(DEFAULT_SCENE), help=scene_help + " the sim loads")
     s.add_argument("--out", default="out/stack", help="output folder (created): logs/, config.yaml, the flight")
     s.add_argument("--port", type=int, default=None, help="router port on 127.0.0.1 (default: a free one)")
     s.add_argument("--fly", action="store_true", help="publish the scene goal, fly once, print the result, exit")
+    s.add_argument("--secure", metavar="DIR", help=secure_help)
     m = sub.add_parser("sim", help="run only the simulator, in real time, as a PX4 vehicle on a MAVLink link "
                        "(camera on Zenoh); starts its own router unless --router is given")
     m.add_argument("--scene", default=str(DEFAULT_SCENE), help=scene_help)
@@ -392,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("--roles", nargs="*", default=[], metavar="NAME=ROLE",
                     help="extra identities beside one per role, e.g. alice=operator groundstation=operator")
     si.add_argument("--vehicle", dest="vehicles", action="append", metavar="ID",
-                    help="vehicle id the rules cover (repeatable; default uav0)")
+                    help="vehicle id the rules cover (repeatable; default: the config's, uav1)")
     si.add_argument("--san", action="append", default=[], metavar="HOST", help="another name or IP address the "
                     "router is reached by (repeatable)")
     si.add_argument("--installed-at", type=Path, metavar="PATH", help="where the processes will read the files "
@@ -424,12 +428,14 @@ def build_parser() -> argparse.ArgumentParser:
     # other within a stack, so a third stack fills the idle CPU; a fourth adds nothing)
     b.add_argument("--jobs", type=positive_int, default=3, help="stacks flying in parallel")
     b.add_argument("--out", default="out/bench", help="output folder (created)")
+    b.add_argument("--secure", metavar="DIR", help=secure_help)
     b.add_argument("--report-only", action="store_true", help="rebuild results.json, report.md and plots from the "
                    "runs already in --out (e.g. after an interrupted bench), flying nothing")
     b.add_argument("--report-wall-s", type=finite, default=0.0, help="with --report-only: the wall time to report [s]")
     lat = sub.add_parser("latency", help="fly one scene in real time and time every frame camera -> flow -> mask -> "
                          "command -> setpoint -> applied; latency.json, latency.png")
     lat.add_argument("--scene", required=True, help=scene_help)
+    lat.add_argument("--secure", metavar="DIR", help=secure_help)
     lat.add_argument("--rate", type=positive, default=20.0, help="camera rate [Hz] (timing.frame_period_s = 1/HZ)")
     lat.add_argument("--duration", type=positive, default=None,
                      help="stop after this many seconds of flight (default: when the episode ends)")

@@ -20,6 +20,7 @@ import zenoh
 
 from common import keys
 from common.bus import open_session, wait_for_tokens
+from common.config import ConfigError
 from common.geometry import enu_to_geodetic
 from common.messages import DecodeError, Goal, Header, SimEvent, Stats, VehicleRequest, VehicleStatus, decode, encode
 from deploy.supervisor import RestartPolicy, Supervisor
@@ -40,6 +41,25 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def secrets_dir(cfg: dict) -> Path | None:
+    """zenoh.secrets, checked: a folder made by `skyservo secrets init` with a config for every role."""
+    d = cfg["zenoh"].get("secrets")
+    if not d:
+        return None
+    d = Path(d).resolve()
+    missing = [f"{r}.json5" for r in ("router",) + keys.ROLES if not (d / f"{r}.json5").is_file()]
+    if missing:
+        raise ConfigError(f"zenoh.secrets {d}: no {', '.join(missing)}; make it with `skyservo secrets init {d}`")
+    try:
+        vehicles = json.loads((d / "manifest.json").read_text())["vehicles"]
+    except (OSError, ValueError, KeyError):
+        vehicles = None  # made by hand: the router's rules will tell
+    if vehicles is not None and cfg["vehicle"] not in vehicles:
+        raise ConfigError(f"zenoh.secrets {d}: its access control covers vehicles {', '.join(vehicles)}, not "
+                          f"{cfg['vehicle']}; add it with `skyservo secrets init {d} --vehicle {cfg['vehicle']}`")
+    return d
 
 
 def with_vehicle(cfg: dict, vehicle: str) -> dict:
@@ -218,8 +238,11 @@ class Operator:
         """Counters and stage timings of every running service, by service name; with trace, also
         each service's per-frame events ({stage: [[seq, wall ns], ...]}, see Counters.trace)."""
         out = {}
-        sel = f"{keys.ROOT}/{self.cfg['vehicle']}/*/stats" + ("?trace" if trace else "")
-        for reply in self.session.get(sel, timeout=timeout_s, target=zenoh.QueryTarget.ALL):
+        # one query per service, not one on */stats: the router's access control lets each service
+        # answer on its own key only, and a wildcard query is not within it
+        pending = [self.session.get(keys.stats(self.cfg["vehicle"], s) + ("?trace" if trace else ""),
+                                    timeout=timeout_s) for s in keys.SERVICES]
+        for reply in (r for replies in pending for r in replies):
             if reply.ok is not None:
                 try:
                     st = decode(reply.ok.payload.to_bytes(), Stats)
@@ -272,12 +295,16 @@ class Stack(Operator):
     def __init__(self, cfg: dict, scene: str, out_dir: str | Path, port: int | None = None,
                  services=SERVICES, extra_args: dict | None = None, restart: RestartPolicy | None = DEFAULT_RESTART,
                  echo: bool = False, reengage: bool = True):
+        self.secrets = secrets_dir(cfg)
+        if self.secrets:  # the launcher itself is the operator
+            cfg = dict(cfg, zenoh=dict(cfg["zenoh"], config_file=str(self.secrets / "operator.json5")))
         super().__init__(cfg, services)
         self.scene = scene
         self.out = Path(out_dir)
         self._fixed_port = port is not None
         self.port = port or free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self._scheme = "tls" if self.secrets else "tcp"
+        self.endpoint = f"{self._scheme}/127.0.0.1:{self.port}"
         self.extra_args = extra_args or {}
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs = []
@@ -289,12 +316,16 @@ class Stack(Operator):
         self._t0 = time.monotonic()
         self._reengage_after_restart = reengage
 
-    def _env(self) -> dict:
-        """Children read the launcher's resolved config, so a --set given here reaches every process."""
+    def _env(self, name: str) -> dict:
+        """Children read the launcher's resolved config, so a --set given here reaches every process;
+        with secrets, each its own role's Zenoh config."""
         env = dict(os.environ)
         env.update(SKYSERVO_CONFIG=str(self.out / "config.yaml"), SKYSERVO_ROUTER=self.endpoint,
                    SKYSERVO_VEHICLE=self.cfg["vehicle"], SKYSERVO_TIMING=self.cfg["timing"]["mode"],
                    PYTHONUNBUFFERED="1")
+        env.pop("ZENOH_CONFIG", None)
+        if self.secrets and name != "router":
+            env["ZENOH_CONFIG"] = str(self.secrets / f"{name}.json5")
         # four single-threaded processes share two cores: BLAS thread pools only fight each other
         env.setdefault("OPENBLAS_NUM_THREADS", "1")
         env.setdefault("OMP_NUM_THREADS", "1")
@@ -311,7 +342,7 @@ class Stack(Operator):
         start = log.tell()
         self._logs.append(log)
         self._argv[name] = argv
-        self.procs[name] = subprocess.Popen(argv, env=self._env(), stdout=log, stderr=subprocess.STDOUT,
+        self.procs[name] = subprocess.Popen(argv, env=self._env(name), stdout=log, stderr=subprocess.STDOUT,
                                             cwd=Path(__file__).resolve().parents[1])
         return start
 
@@ -319,7 +350,8 @@ class Stack(Operator):
         """Start the router and wait for its own 'listening' line: a port that merely accepts could be
         another run's router, and a free port can be taken between picking and binding it."""
         for _ in range(attempts):
-            start = self._spawn("router", [sys.executable, "-m", "deploy.router", "--listen", self.endpoint],
+            conf = ["--config", str(self.secrets / "router.json5")] if self.secrets else []
+            start = self._spawn("router", [sys.executable, "-m", "deploy.router", "--listen", self.endpoint] + conf,
                                 append="router" in self._argv)
             log = self.out / "logs" / "router.log"
             deadline = time.monotonic() + 20.0
@@ -333,7 +365,7 @@ class Stack(Operator):
             if fixed_port:
                 break
             self.port = free_port()
-            self.endpoint = f"tcp/127.0.0.1:{self.port}"
+            self.endpoint = f"{self._scheme}/127.0.0.1:{self.port}"
         raise RuntimeError(f"router did not come up on {self.endpoint}; see {self.out / 'logs' / 'router.log'}")
 
     def start(self, token_timeout_s: float = 60.0) -> Stack:

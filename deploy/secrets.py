@@ -26,11 +26,13 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from common import acl, keys
+from common.config import DEFAULTS
 
 DEFAULT_ENDPOINT = "tls/127.0.0.1:7447"
 NAME = re.compile(r"^[a-z][a-z0-9_-]{0,31}$")
 VALID_DAYS = 365
 ROUTER = "router"
+MANIFEST = "manifest.json"
 
 
 class SecretsError(ValueError):
@@ -54,8 +56,8 @@ def parse_identities(specs: list[str]) -> dict[str, str]:
     for spec in specs:
         name, _, role = spec.partition("=")
         role = role or name
-        if not NAME.match(name) or name in (ROUTER, "ca", "passwords", "identities"):
-            raise SecretsError(f"--roles {spec}: a name is [a-z][a-z0-9_-]*, not router, ca, passwords, identities")
+        if not NAME.match(name) or name in (ROUTER, "ca", "passwords", "manifest"):
+            raise SecretsError(f"--roles {spec}: a name is [a-z][a-z0-9_-]*, not router, ca, passwords, manifest")
         if role not in keys.ROLES:
             raise SecretsError(f"--roles {spec}: unknown role {role!r}; roles: {', '.join(keys.ROLES)}")
         out[name] = role
@@ -175,10 +177,10 @@ def init(out: Path, endpoint: str = DEFAULT_ENDPOINT, listen: str | None = None,
     listen = listen or endpoint
     if endpoint_host(listen)[0] != "tls":
         raise SecretsError(f"--listen {listen}: the router listens on tls/HOST:PORT")
-    known = out / "identities.json"  # the extras of earlier runs stay: re-running only adds
-    earlier = json.loads(known.read_text()) if known.exists() and not force else {}
-    identities = earlier | parse_identities(roles or [])
-    vehicles = vehicles or ["uav0"]
+    manifest = out / MANIFEST  # the identities and vehicles of earlier runs stay: re-running only adds
+    earlier = json.loads(manifest.read_text()) if manifest.exists() and not force else {}
+    identities = earlier.get("identities", {}) | parse_identities(roles or [])
+    vehicles = list(dict.fromkeys(earlier.get("vehicles", []) + (vehicles or [])) or [DEFAULTS["vehicle"]])
     for v in vehicles:
         if not NAME.match(v):
             raise SecretsError(f"--vehicle {v!r}: a vehicle id is [a-z][a-z0-9_-]*")
@@ -204,7 +206,7 @@ def init(out: Path, endpoint: str = DEFAULT_ENDPOINT, listen: str | None = None,
                private=False)
         made.append(name)
     pw = _passwords(out / "passwords.txt", list(identities), force)
-    _write(known, json.dumps(identities, indent=1).encode(), private=False)
+    _write(manifest, json.dumps({"identities": identities, "vehicles": vehicles}, indent=1).encode(), private=False)
     _write(out / "router.json5", _json5(f"Zenoh router: listens on {listen}, mTLS + user/password, default-deny ACL",
                                         router_config(lay, listen, identities, vehicles)), private=True)
     for name, role in identities.items():
