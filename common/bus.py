@@ -70,12 +70,13 @@ class Publisher:
     """Puts encoded messages; the attachment carries the wall-clock send time, so every subscriber can
     report transport latency (decode included) whatever time base the message stamps use."""
 
-    def __init__(self, pub: zenoh.Publisher):
-        self._pub = pub
+    def __init__(self, pub: zenoh.Publisher, counters: Counters, topic: str):
+        self._pub, self._counters, self._sent = pub, counters, f"sent.{topic}"
 
     def send(self, msg) -> None:
         payload = encode(msg)
         self._pub.put(payload, attachment=struct.pack("<q", time.time_ns()))
+        self._counters.inc(self._sent)  # against the subscribers' received.<topic>: nothing lost, nothing added
 
 
 class Inbox:
@@ -179,13 +180,14 @@ class Bus:
     def stream(self, topic: str) -> Publisher:
         self._may("put", topic)
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
-        return Publisher(self.session.declare_publisher(self.key(topic), congestion_control=cc, express=True))
+        return Publisher(self.session.declare_publisher(self.key(topic), congestion_control=cc, express=True),
+                         self.counters, topic)
 
     def command(self, topic: str) -> Publisher:
         self._may("put", topic)
         return Publisher(self.session.declare_publisher(
             self.key(topic), congestion_control=zenoh.CongestionControl.BLOCK,
-            priority=zenoh.Priority.INTERACTIVE_HIGH, express=True))
+            priority=zenoh.Priority.INTERACTIVE_HIGH, express=True), self.counters, topic)
 
     def latest(self, topic: str, cls: type) -> Subscription:
         return self._subscribe(topic, cls, 1)

@@ -131,6 +131,7 @@ class Operator:
         self.cfg = cfg
         self.services = tuple(services)
         self.session: zenoh.Session | None = None
+        self.sent = {"goal": 0, "launcher_event": 0}  # against the services' received.<topic>
         self._done = None
         self._resets = 0
         self._latched_goal: bytes | None = None
@@ -181,6 +182,7 @@ class Operator:
                     radius_m=scene.goal.radius)
         self._latched_goal = encode(goal)
         self.session.put(self.key("goal"), self._latched_goal, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.sent["goal"] += 1
 
     def begin(self, scene, goal_timeout_s: float = 10.0) -> None:
         """Publish the goal, wait until control has taken it, then start the episode.
@@ -256,6 +258,7 @@ class Operator:
     def _event(self, event: str, payload: dict) -> None:
         self.session.put(self.key("launcher_event"), encode(SimEvent(header=Header(self.cfg["vehicle"]),
                                                                      event=event, result=payload)))
+        self.sent["launcher_event"] += 1
 
     def _await_resets(self, services, n: int, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
