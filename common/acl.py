@@ -32,6 +32,7 @@ def role_rights(role: str, vehicle: str) -> dict[str, list[str]]:
     if role in keys.SERVICES:
         out["serve"].append(keys.stats(vehicle, role))
         out["token"].append(keys.alive(vehicle, role))
+        out["watch"].append(keys.alive(vehicle, role))  # its own only: the container's healthcheck
     if role == keys.OBSERVER:
         out["ask"] += [keys.stats(vehicle, s) for s in keys.SERVICES]
         out["watch"].append(keys.alive_prefix(vehicle))
@@ -55,7 +56,8 @@ def access_control(subjects: dict[str, dict[str, list[str]]], vehicles: list[str
                                   "permission": "allow", "key_exprs": exprs})
                     ids.append(rid)
         members = [n for n, s in subjects.items() if s["role"][0] == role]
-        policies.append({"id": role, "rules": ids, "subjects": members})
+        if ids:  # a role with no rights (monitor) is a subject without a policy: authenticated, allowed nothing
+            policies.append({"id": role, "rules": ids, "subjects": members})
     for name, s in subjects.items():
         subj.append({"id": name} | {k: v for k, v in s.items() if k in ("cert_common_names", "usernames") and v})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subj, "policies": policies}
@@ -74,6 +76,6 @@ def rights_table() -> str:
         lines.append(f"| `{path}` | " + " | ".join(cells) + " |")
     lines.append("| `<service>/stats` | " + " | ".join("serve (own)" if r in keys.SERVICES else "ask"
                                                       for r in roles) + " |")
-    lines.append("| `alive/<service>` | " + " | ".join("token (own)" if r in keys.SERVICES else "watch"
+    lines.append("| `alive/<service>` | " + " | ".join("token, watch (own)" if r in keys.SERVICES else "watch"
                                                      for r in roles) + " |")
     return "\n".join(lines)

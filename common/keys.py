@@ -38,8 +38,9 @@ TOPICS = {
 # Who may do what, per topic: the router's access control is generated from this (common/acl.py), and
 # a Bus refuses to declare what its role may not, so a new key or use cannot drift from the rights.
 # put/sub: publish/subscribe; serve/ask: declare a queryable/query it. The operator (launcher, mission,
-# bench, goto, engage, health) also reads every topic of its vehicle: reading flies nothing.
-ROLES = ("sim_bridge", "camera", "perception", "control", "vehicle_io", "operator")
+# bench, goto, engage, health) also subscribes to every topic of its vehicle: reading flies nothing.
+# monitor: authenticates and may do nothing else (the router container's healthcheck: "does it answer?")
+ROLES = ("sim_bridge", "camera", "perception", "control", "vehicle_io", "operator", "monitor")
 OBSERVER = "operator"
 RIGHTS = {
     "image": {"put": ("sim_bridge", "camera"), "sub": ("perception",)},
@@ -70,8 +71,8 @@ VERBS = ("put", "sub", "serve", "ask")
 
 
 def allowed(role: str, verb: str, topic: str) -> bool:
-    """May `role` `verb` (put / sub / serve / ask) `topic`? The observer may sub and ask anything."""
-    if role == OBSERVER and verb in ("sub", "ask"):
+    """May `role` `verb` (put / sub / serve / ask) `topic`? The observer may subscribe to anything."""
+    if role == OBSERVER and verb == "sub":
         return True
     return role in RIGHTS[topic].get(verb, ())
 

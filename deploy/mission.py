@@ -57,6 +57,35 @@ def add_parsers(sub, positive) -> None:
     config_arguments(m)
 
 
+# --- traffic ----------------------------------------------------------------------------------------------
+
+# received.<topic> counts per subscription: the sim hears launcher events in its service shell (resets)
+# and in its own loop (start)
+SUBSCRIPTIONS = {("sim_bridge", "launcher_event"): 2}
+
+
+def traffic(stats: dict, operator_sent: dict) -> dict:
+    """Every topic: what each subscriber received against what its putters (the services, and the
+    operator) sent, from the services' sent.<topic> / received.<topic> counters. More received than
+    sent is a message injected (by a client the access control should have stopped); fewer is a
+    message lost (an access control that drops a role's own traffic, or a DROP stream under load:
+    only lockstep, where every stream blocks, promises none)."""
+    out = {"injected": [], "lost": []}
+    for topic, rights in keys.RIGHTS.items():
+        putters = [s for s in rights.get("put", ()) if s in stats]
+        sent = sum(stats[s]["counters"].get(f"sent.{topic}", 0) for s in putters) + operator_sent.get(topic, 0)
+        if "operator" in rights.get("put", ()):
+            putters.append("operator")
+        for s in rights.get("sub", ()):
+            if s not in stats or s in putters:
+                continue
+            got, want = stats[s]["counters"].get(f"received.{topic}", 0), sent * SUBSCRIPTIONS.get((s, topic), 1)
+            if got != want:
+                out["injected" if got > want else "lost"].append(
+                    f"{topic}: {'+'.join(putters) or 'nobody'} sent {sent}, {s} received {got}")
+    return out
+
+
 # --- health -----------------------------------------------------------------------------------------------
 
 def token_alive(session: zenoh.Session, vehicle: str, service: str, timeout_s: float) -> bool:
@@ -169,7 +198,8 @@ def mission(args, cfg) -> int:
     finally:
         op.close()
     result["mission"] = {"wait_for_services_s": round(t_up - t0, 2), "flight_wall_s": round(time.monotonic() - t_up, 2),
-                         "router": cfg["zenoh"]["router"], "vehicle": cfg["vehicle"]}
+                         "router": cfg["zenoh"]["router"], "vehicle": cfg["vehicle"], "sent": dict(op.sent),
+                         "traffic": traffic(result["services"], op.sent)}
     if result.get("scene") not in (None, scene.name):
         result["success"] = False
         result["mission"]["error"] = f"the sim flew scene {result.get('scene')!r}, the mission's is {scene.name!r}"

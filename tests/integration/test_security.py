@@ -14,6 +14,7 @@ from common import keys
 from common.bus import open_session
 from deploy.attack import attack
 from deploy.launcher import Stack, free_port
+from deploy.mission import traffic
 from deploy.secrets import init
 from sim_bridge.scene import load_scene
 from tests.helpers import stack_config
@@ -124,29 +125,6 @@ def test_the_router_refuses_an_open_listener_without_security(tmp_path):
     assert "WARNING: INSECURE" in err
 
 
-# received.<topic> counts per subscription: the sim hears launcher events in its service shell (resets)
-# and in its own loop (start)
-SUBSCRIPTIONS = {("sim_bridge", "launcher_event"): 2}
-
-
-def sent_received(stats: dict, operator_sent: dict) -> list[str]:
-    """Every topic: what its subscribers received against what its putters (the services, and the
-    launcher as the operator) sent. A mismatch is a message lost (an ACL that drops a role's own
-    traffic) or added (an attacker)."""
-    problems = []
-    for topic, rights in keys.RIGHTS.items():
-        putters = [s for s in rights.get("put", ()) if s in stats]
-        subs = [s for s in rights.get("sub", ()) if s in stats and s not in putters]
-        sent = sum(stats[s]["counters"].get(f"sent.{topic}", 0) for s in putters) + operator_sent.get(topic, 0)
-        if "operator" in rights.get("put", ()):
-            putters.append("operator")
-        for s in subs:
-            got = stats[s]["counters"].get(f"received.{topic}", 0)
-            if got != sent * SUBSCRIPTIONS.get((s, topic), 1):
-                problems.append(f"{topic}: {'+'.join(putters) or 'nobody'} sent {sent}, {s} received {got}")
-    return problems
-
-
 def test_unprivileged_identity_injects_nothing_into_a_secure_flight(tmp_path):
     """During a lockstep flight with the generated ACL, the camera identity sends 1000 commands, 1000
     setpoints, 100 goals and 100 engage requests: none reaches a service, the flight flies the same
@@ -159,7 +137,7 @@ def test_unprivileged_identity_injects_nothing_into_a_secure_flight(tmp_path):
     with Stack(cfg, HEAD_ON, tmp_path / "a") as stack:
         first = stack.fly(scene, on_done_timeout_s=240)
         before = stack.stats()
-        assert sent_received(before, stack.sent) == []
+        assert traffic(before, stack.sent) == {"injected": [], "lost": []}
         stack.reset(HEAD_ON, tmp_path / "b")
         rogue_cfg = dict(cfg, zenoh=dict(cfg["zenoh"], router=stack.endpoint,
                                          config_file=str(tmp_path / "secrets" / "camera.json5")))
@@ -174,7 +152,7 @@ def test_unprivileged_identity_injects_nothing_into_a_secure_flight(tmp_path):
         rogue.close()
     assert sent == {"command": 1000, "setpoint": 1000, "goal": 100, "vehicle_request": 100}
     assert first["success"] and second["success"], (first, second)
-    assert sent_received(after, operator_sent) == []
+    assert traffic(after, operator_sent) == {"injected": [], "lost": []}
     assert after["vehicle_io"]["counters"].get("received.vehicle_request", 0) == 0
     assert after["control"]["counters"]["received.goal"] == operator_sent["goal"] > 0
     a, b = ((tmp_path / r / "trajectory.csv").read_text().splitlines() for r in "ab")
