@@ -1,6 +1,11 @@
 # The compose stack: a Zenoh router and one container per service, each in its own network
-# namespace, reaching the router by name (tcp/router:7447): the multi-host layout on one machine.
+# namespace, reaching the router by name (tls/router:7447): the multi-host layout on one machine.
+# Secure by default: mutual TLS, passwords and the router's generated access control, each
+# container holding only its own role's certificate, key and config (compose secrets under
+# /run/secrets). Make them once (make compose-test does it when they are missing):
 #
+#   skyservo secrets init out/compose/secrets --endpoint tls/router:7447 --listen tls/0.0.0.0:7447 \
+#       --installed-at /run/secrets --san localhost
 #   docker compose up -d && docker compose logs -f mission     # profile sim (.env: COMPOSE_PROFILES=sim)
 #   COMPOSE_PROFILES=vehicle SKYSERVO_TIMING=realtime MAVLINK_URL=udpin:0.0.0.0:14540 docker compose up -d
 #   make compose-test                                           # podman + podman-compose, end to end
@@ -9,25 +14,22 @@
 # `mission` that publishes the scene's goal, starts the episode, writes result.json,
 # trajectory.csv, trajectory.png and scene.yaml into ${SKYSERVO_OUT:-./out/compose} and exits 0 on
 # success. `vehicle`: vehicle_io's MAVLink backend (MAVLINK_URL) and the camera node, no simulator;
-# send the goal with `skyservo goto` and `skyservo engage`. router, perception and control run in both.
-# Images: deploy/docker/Dockerfile, one target per role (BASE_IMAGE build argument).
-# podman-compose 1.0.3 (Debian 12) knows no profiles: name the services (deploy/compose/compose_test.sh).
+# send the goal with `skyservo goto` and `skyservo engage` (--zenoh-config DIR/operator.json5).
+# router, perception and control run in both.
+# Images: deploy/docker/Dockerfile, one target per role (BASE_IMAGE build argument); no secret is
+# ever built into one. podman-compose 1.0.3 (Debian 12) knows no profiles: name the services
+# (deploy/compose/compose_test.sh), and give SKYSERVO_SECRETS as an absolute path.
 version: "3.9"
 
 x-skyservo: &skyservo
   environment: &environment
     SKYSERVO_CONFIG: /etc/skyservo/skyservo.yaml
-    SKYSERVO_ROUTER: tcp/router:7447
     SKYSERVO_VEHICLE: ${SKYSERVO_VEHICLE:-uav1}
     SKYSERVO_TIMING: ${SKYSERVO_TIMING:-lockstep}
-    # Credentials (the next issue: Zenoh TLS / user-password): a client config with them, mounted below
-    # ZENOH_CONFIG: /etc/skyservo/zenoh/client.json5
+    # each service's ZENOH_CONFIG is its own role's /run/secrets/<role>.json5 (its endpoint: tls/router:7447)
   volumes: &volumes
     - ./deploy/compose/skyservo.yaml:/etc/skyservo/skyservo.yaml:ro
     - ./scenes:/app/scenes:ro
-    # Credentials: certificates, keys, the client config; read-only, never built into an image
-    # - ./deploy/zenoh/certs:/etc/skyservo/zenoh/certs:ro
-    # - ./deploy/zenoh/client.json5:/etc/skyservo/zenoh/client.json5:ro
   restart: unless-stopped
   depends_on: &on_router
     router:
@@ -45,18 +47,19 @@ services:
     image: localhost/skyservo/router:latest
     build: {context: ., dockerfile: deploy/docker/Dockerfile, target: router,
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
-    command: ["python", "-m", "deploy.router", "--config", "/etc/skyservo/zenoh/router.json5"]
+    # refuses to listen beyond loopback without TLS, authentication and a default-deny ACL
+    command: ["python", "-m", "deploy.router", "--config", "/run/secrets/router.json5"]
     volumes:
-      - ./deploy/zenoh/router.json5:/etc/skyservo/zenoh/router.json5:ro
       - ./deploy/compose/skyservo.yaml:/etc/skyservo/skyservo.yaml:ro   # for its healthcheck
-      # Credentials: the router's certificate, key, CA and user list (next issue)
-      # - ./deploy/zenoh/certs:/etc/skyservo/zenoh/certs:ro
+    secrets: [ca.crt, router.crt, router.key, router.json5, passwords.txt,
+              monitor.crt, monitor.key, monitor.json5]                 # monitor: the healthcheck's identity
     environment: *environment
-    ports: ["${ROUTER_PORT:-7447}:7447"]   # services on other hosts connect here: tcp/<this host>:7447
+    ports: ["${ROUTER_PORT:-7447}:7447"]   # services on other hosts connect here: tls/<this host>:7447
     restart: unless-stopped
     healthcheck:
       <<: *health
-      test: ["CMD-SHELL", "skyservo health router -q --timeout 4 --router tcp/127.0.0.1:7447"]
+      test: ["CMD-SHELL", "skyservo health router -q --timeout 4 --zenoh-config /run/secrets/monitor.json5
+             --router tls/127.0.0.1:7447"]
 
   perception:
     <<: *skyservo
@@ -64,6 +67,8 @@ services:
     build: {context: ., dockerfile: deploy/docker/Dockerfile, target: perception,
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
     command: ["python", "-m", "services.perception"]
+    environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/perception.json5}
+    secrets: [ca.crt, perception.crt, perception.key, perception.json5]
     healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health perception -q --timeout 4"]}
 
   control:
@@ -72,6 +77,8 @@ services:
     build: {context: ., dockerfile: deploy/docker/Dockerfile, target: control,
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
     command: ["python", "-m", "services.control"]
+    environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/control.json5}
+    secrets: [ca.crt, control.crt, control.key, control.json5]
     healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health control -q --timeout 4"]}
 
   # --- profile sim: the simulator closes the loop ----------------------------------------------------
@@ -82,6 +89,8 @@ services:
     build: {context: ., dockerfile: deploy/docker/Dockerfile, target: sim,
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
     command: ["python", "-m", "sim_bridge", "--scene", "/app/scenes/${SKYSERVO_SCENE:-default.yaml}", "--out", "/out"]
+    environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/sim_bridge.json5}
+    secrets: [ca.crt, sim_bridge.crt, sim_bridge.key, sim_bridge.json5]
     volumes:
       - ./deploy/compose/skyservo.yaml:/etc/skyservo/skyservo.yaml:ro
       - ./scenes:/app/scenes:ro
@@ -98,6 +107,8 @@ services:
     build: {context: ., dockerfile: deploy/docker/Dockerfile, target: vehicle_io,
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
     command: ["python", "-m", "services.vehicle_io"]
+    environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/vehicle_io.json5}
+    secrets: [ca.crt, vehicle_io.crt, vehicle_io.key, vehicle_io.json5]
     healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q --timeout 4"]}
 
   mission:
@@ -108,6 +119,8 @@ services:
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
     command: ["skyservo", "mission", "--scene", "/app/scenes/${SKYSERVO_SCENE:-default.yaml}", "--out", "/out",
               "--timeout", "${MISSION_TIMEOUT:-900}"]
+    environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/operator.json5}
+    secrets: [ca.crt, operator.crt, operator.key, operator.json5]
     volumes:
       - ./deploy/compose/skyservo.yaml:/etc/skyservo/skyservo.yaml:ro
       - ./scenes:/app/scenes:ro
@@ -128,11 +141,13 @@ services:
     command: ["python", "-m", "services.vehicle_io"]
     environment:
       <<: *environment
+      ZENOH_CONFIG: /run/secrets/vehicle_io.json5
       SKYSERVO_TIMING: ${SKYSERVO_TIMING:-realtime}
       SKYSERVO__vehicle_io__backend: mavlink
       # serial:/dev/ttyACM0 (add it under devices), udpin:0.0.0.0:14540, tcp:HOST:5760
       SKYSERVO__vehicle_io__mavlink__url: ${MAVLINK_URL:-udpin:0.0.0.0:14540}
       SKYSERVO__vehicle_io__mavlink__autopilot: ${MAVLINK_AUTOPILOT:-px4}
+    secrets: [ca.crt, vehicle_io.crt, vehicle_io.key, vehicle_io.json5]
     ports: ["${MAVLINK_UDP_PORT:-14540}:14540/udp"]
     # devices: ["/dev/ttyACM0:/dev/ttyACM0"]
     healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q --timeout 4"]}
@@ -145,6 +160,37 @@ services:
               "--calibration", "${CAMERA_CALIBRATION:-deploy/calibration/sim_320x240.yaml}"]
     environment:
       <<: *environment
+      ZENOH_CONFIG: /run/secrets/camera.json5
       SKYSERVO_TIMING: ${SKYSERVO_TIMING:-realtime}
+    secrets: [ca.crt, camera.crt, camera.key, camera.json5]
     # devices: ["/dev/video0:/dev/video0"]          # a USB camera; an rtsp:// source needs none
     healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health camera -q --timeout 4"]}
+
+# every file of `skyservo secrets init` a container needs, each mounted only where its role runs
+secrets:
+  ca.crt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/ca.crt"}
+  passwords.txt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/passwords.txt"}
+  router.crt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/router.crt"}
+  router.key: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/router.key"}
+  router.json5: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/router.json5"}
+  monitor.crt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/monitor.crt"}
+  monitor.key: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/monitor.key"}
+  monitor.json5: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/monitor.json5"}
+  sim_bridge.crt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/sim_bridge.crt"}
+  sim_bridge.key: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/sim_bridge.key"}
+  sim_bridge.json5: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/sim_bridge.json5"}
+  camera.crt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/camera.crt"}
+  camera.key: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/camera.key"}
+  camera.json5: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/camera.json5"}
+  perception.crt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/perception.crt"}
+  perception.key: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/perception.key"}
+  perception.json5: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/perception.json5"}
+  control.crt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/control.crt"}
+  control.key: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/control.key"}
+  control.json5: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/control.json5"}
+  vehicle_io.crt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/vehicle_io.crt"}
+  vehicle_io.key: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/vehicle_io.key"}
+  vehicle_io.json5: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/vehicle_io.json5"}
+  operator.crt: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/operator.crt"}
+  operator.key: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/operator.key"}
+  operator.json5: {file: "${SKYSERVO_SECRETS:-./out/compose/secrets}/operator.json5"}

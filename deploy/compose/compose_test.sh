@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # make compose-test: build the images from the working tree, bring the `sim` profile of
 # docker-compose.yml up with podman-compose, fly the scene (default scenes/default.yaml) with the
-# one-shot mission container, judge the flight from trajectory.csv, bring everything down.
+# one-shot mission container, judge the flight from trajectory.csv, bring everything down. Secure:
+# credentials from `skyservo secrets init` (out/compose/secrets), and a rogue container with the
+# camera's identity attacks during the flight: the judge wants 0 messages injected (and 0 lost).
 # Prints build time, image sizes and the flight's summary line; out/compose/ keeps result.json,
 # trajectory.csv, trajectory.png, scene.yaml and every container's log.
 #
@@ -75,6 +77,16 @@ for t in "${TARGETS[@]}"; do
 done
 build_s=$(( $(date +%s) - t_build ))
 
+# --- credentials: every container gets only its own role's files (compose secrets) -------------------
+# Re-running keeps the keys and passwords (secrets init never overwrites them without --force)
+SECRETS=${SKYSERVO_SECRETS:-$OUT/secrets}
+mkdir -p "$SECRETS"
+SECRETS=$(cd "$SECRETS" && pwd)   # podman-compose passes a secret's file to podman as it is: absolute
+export SKYSERVO_SECRETS=$SECRETS
+"$PY" -m deploy.cli secrets init "$SECRETS" --endpoint tls/router:7447 --listen tls/0.0.0.0:7447 \
+  --installed-at /run/secrets --san localhost --vehicle "${SKYSERVO_VEHICLE:-uav1}" >"$OUT/secrets.log"
+say "credentials in $SECRETS (mutual TLS, passwords, default-deny ACL; see secrets.log)"
+
 # --- fly --------------------------------------------------------------------------------------------
 # podman-compose 1.0.3 has no profiles and does not wait for service_healthy: name the services of
 # the sim profile; the mission waits for every service's liveliness token itself
@@ -98,9 +110,22 @@ MISSION=${COMPOSE_PROJECT_NAME}_mission_run
 podman rm -f "$MISSION" >/dev/null 2>&1 || true
 "${PC[@]}" run --no-deps -d --name "$MISSION" mission >"$OUT/logs/compose-run.log" 2>&1 \
   || { tail -20 "$OUT/logs/compose-run.log"; exit 1; }
+# a rogue container on the stack's network with a valid but unprivileged identity (the camera's)
+# tries to fly the vehicle during the flight: nothing it sends may reach a service
+ROGUE=${COMPOSE_PROJECT_NAME}_rogue
+podman rm -f "$ROGUE" >/dev/null 2>&1 || true
+rogue_mounts=()
+for f in ca.crt camera.crt camera.key camera.json5; do rogue_mounts+=(-v "$SECRETS/$f:/run/secrets/$f:ro"); done
+podman run -d --name "$ROGUE" --network "${COMPOSE_PROJECT_NAME}_default" "${rogue_mounts[@]}" \
+  -e SKYSERVO_VEHICLE="${SKYSERVO_VEHICLE:-uav1}" localhost/skyservo/mission:latest \
+  python -m deploy.attack --zenoh-config /run/secrets/camera.json5 --rate 100 >/dev/null
 podman logs -f "$MISSION" 2>&1 | tee "$OUT/logs/mission.log"
 mission_rc=$(podman wait "$MISSION")
 podman rm -f "$MISSION" >/dev/null 2>&1 || true
+podman wait "$ROGUE" >/dev/null 2>&1 || true
+podman logs "$ROGUE" >"$OUT/logs/rogue.log" 2>&1 || true
+podman rm -f "$ROGUE" >/dev/null 2>&1 || true
+say "rogue container (camera identity): $(tail -n 1 "$OUT/logs/rogue.log")"
 fly_s=$(( $(date +%s) - t_fly ))
 # every container's healthcheck, once, by hand (podman runs them from systemd timers, absent here)
 health=""
@@ -111,11 +136,12 @@ say "healthchecks:$health"
 
 # --- judge from the files ---------------------------------------------------------------------------
 set +e
-verdict=$("$PY" - "$OUT" "scenes/$SKYSERVO_SCENE" <<'PYEOF'
+verdict=$("$PY" - "$OUT" "scenes/$SKYSERVO_SCENE" "$OUT/logs/rogue.log" <<'PYEOF'
 import csv, json, math, sys
 from pathlib import Path
 import yaml
 out, scene = Path(sys.argv[1]), yaml.safe_load(open(sys.argv[2]))
+rogue = Path(sys.argv[3]).read_text() if Path(sys.argv[3]).exists() else ""
 goal, radius = scene["goal"]["position"], float(scene["goal"]["radius"])
 try:
     rows = list(csv.DictReader(open(out / "trajectory.csv")))
@@ -125,8 +151,13 @@ except OSError as e:
 last = [float(rows[-1][k]) for k in "xyz"]
 d = math.dist(last, goal)
 ok = d <= radius and not res.get("collided", True) and bool(res.get("success"))
+traffic = res.get("mission", {}).get("traffic", {"injected": ["no traffic check"], "lost": []})
+attacked = "attack: sent 1000 command, 1000 setpoint, 100 goal, 100 vehicle_request" in rogue
+ok = ok and attacked and not traffic["injected"] and not traffic["lost"]
 print(f"{'reached the goal' if ok else 'FAILED'}: last of {len(rows)} trajectory points {d:.2f} m from the goal "
-      f"(radius {radius:g} m), collided {res.get('collided')}, min distance {res.get('min_dist_m')} m")
+      f"(radius {radius:g} m), collided {res.get('collided')}, min distance {res.get('min_dist_m')} m; "
+      f"rogue {'sent 2200 messages' if attacked else 'did not run'}: injected {traffic['injected'] or 0}, "
+      f"lost {traffic['lost'] or 0}")
 sys.exit(0 if ok else 1)
 PYEOF
 )

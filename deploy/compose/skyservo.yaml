@@ -3,10 +3,10 @@
 # SKYSERVO_VEHICLE, SKYSERVO_ROUTER, SKYSERVO_TIMING, SKYSERVO__<section>__<key>=<value>.
 vehicle: uav1
 zenoh:
-  router: tcp/router:7447        # the router's service name on the compose network
+  # the endpoint (tls/router:7447, the router's service name) and the credentials come from each
+  # container's ZENOH_CONFIG=/run/secrets/<role>.json5 (skyservo secrets init)
   # a container can start before the router answers: it exits after this and compose restarts it
   connect_timeout_ms: 5000
-  # config_file: /etc/skyservo/zenoh/client.json5   # credentials (TLS, user/password): next issue
 timing:
   mode: lockstep                 # the compose flight: deterministic, whatever the machine's load
   frame_period_s: 0.1
