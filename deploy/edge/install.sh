@@ -14,8 +14,12 @@
 #   --unit-dir DIR    where the units go (default /etc/systemd/system)
 #   --src DIR         the skyservo source to install (default: this checkout)
 #   --python EXE      the Python 3.11 to make the venv with (default python3.11, else python3)
-#   --extras LIST     pip extras (default perception,camera: OpenCV + ONNX Runtime; the base holds common,
-#                     control and vehicle_io). Jetson with JetPack's GStreamer OpenCV: see the README.
+#   --extras LIST     pip extras (default perception,camera,secrets: OpenCV + ONNX Runtime, and cryptography
+#                     for `skyservo secrets init`; the base holds common, control and vehicle_io).
+#                     Jetson with JetPack's GStreamer OpenCV: see the README.
+#   --secrets DIR     a folder made elsewhere by `skyservo secrets init DIR --installed-at /etc/skyservo/secrets`
+#                     (the ground station's CA): copied to ETC/secrets without ca.key. Without it, secrets
+#                     are made here when ETC/secrets has none (tls/127.0.0.1:7447, loopback only).
 #   --system-site-packages   make the venv see the system's packages (JetPack's python3-opencv)
 #   --no-start        enable the target but do not start it now
 #   --dry-run         print the steps instead of running them
@@ -26,7 +30,8 @@ ETC=/etc/skyservo
 UNIT_DIR=/etc/systemd/system
 SRC="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 PYTHON=""
-EXTRAS=perception,camera
+EXTRAS=perception,camera,secrets
+SECRETS_FROM=""
 VENV_ARGS=()
 START=1
 DRY=0
@@ -43,6 +48,7 @@ while [[ $# -gt 0 ]]; do
     --python) PYTHON="${2:?--python needs an executable}"; shift 2 ;;
     --extras) EXTRAS="${2?--extras needs a list}"; shift 2 ;;
     --system-site-packages) VENV_ARGS+=(--system-site-packages); shift ;;
+    --secrets) SECRETS_FROM="${2:?--secrets needs a folder}"; shift 2 ;;
     --no-start) START=0; shift ;;
     --dry-run) DRY=1; shift ;;
     -h|--help) usage; exit 0 ;;
@@ -88,8 +94,6 @@ done
 
 # 2. the venv, and the package with only the edge extras: perception (OpenCV + ONNX Runtime) and
 # camera (OpenCV's capture) on top of the base (common, control, vehicle_io: no torch, no pybullet).
-# NOTE: these extras come with the pyproject split of issue 12; with a pyproject that has none yet,
-# pip warns that the extra does not exist and installs the full dependency list.
 if [[ -x "$PREFIX/bin/python" ]]; then
   note "venv $PREFIX exists"
 else
@@ -128,7 +132,26 @@ else
   run install -m 0640 -o root -g "$USER_NAME" "$SRC/deploy/calibration/sim_320x240.yaml" "$ETC/camera.yaml"
   note "WARNING: $ETC/camera.yaml is the SIMULATOR's camera: replace it with your camera's calibration before flying"
 fi
-# credentials (later): $ETC/zenoh-client.json5 and $ETC/keys/, root:skyservo 0640; see skyservo.env
+# 4b. credentials: every process's certificate, key, password and Zenoh config, readable by the
+# service user only; the CA's key is never readable by it (and not copied at all with --secrets)
+SEC="$ETC/secrets"
+if [[ -n "$SECRETS_FROM" ]]; then
+  [[ -f "$SECRETS_FROM/router.json5" ]] || { echo "install.sh: --secrets $SECRETS_FROM has no router.json5" >&2; exit 2; }
+  grep -q "\"$SEC/ca.crt\"" "$SECRETS_FROM/router.json5" || note "WARNING: $SECRETS_FROM was not made with \
+--installed-at $SEC: its configs name other paths"
+  run install -d -m 0700 -o "$USER_NAME" -g "$USER_NAME" "$SEC"
+  for f in "$SECRETS_FROM"/*; do
+    case "$(basename "$f")" in ca.key) continue ;; esac
+    run install -m 0600 -o "$USER_NAME" -g "$USER_NAME" "$f" "$SEC/"
+  done
+elif [[ -f "$SEC/router.json5" ]]; then
+  note "$SEC exists: kept (add identities with $PREFIX/bin/skyservo secrets init $SEC --roles NAME=ROLE)"
+else
+  run "$PREFIX/bin/skyservo" secrets init "$SEC" --endpoint tls/127.0.0.1:7447
+  run chown -R "$USER_NAME:$USER_NAME" "$SEC"
+  run chown root:root "$SEC/ca.key"
+  note "made $SEC (loopback tls/127.0.0.1:7447); $SEC/ca.key is root's: move it off the vehicle if you can"
+fi
 
 # 5. units (ours: always replaced), rewritten to PREFIX and ETC when those are not the defaults
 run install -d -m 0755 "$UNIT_DIR"

@@ -9,12 +9,10 @@
 vehicle: uav1                      # the id in every key expression; one per vehicle on a shared router
 
 zenoh:
-  # where every service connects; skyservo.env's SKYSERVO_ROUTER overrides it (the router unit
-  # listens on SKYSERVO_ROUTER_LISTEN). Loopback: the whole edge set runs on this computer.
-  router: tcp/127.0.0.1:7447
+  # the endpoint and the credentials: each unit's ZENOH_CONFIG=/etc/skyservo/secrets/<role>.json5
+  # (tls/127.0.0.1:7447 unless the secrets were made with another --endpoint)
   # after this long without the router a service exits with one line and systemd starts it again
   connect_timeout_ms: 2000
-  # config_file: /etc/skyservo/zenoh-client.json5   # credentials (TLS / auth) go here, see skyservo.env
 
 timing:
   mode: realtime                   # a real vehicle has no lockstep: wall-clock time everywhere

@@ -35,6 +35,7 @@ from common.bus import wait_for_tokens
 from common.geometry import enu_to_geodetic
 from common.messages import DecodeError, VehicleStatus, decode
 from deploy.launcher import Operator, free_port
+from deploy.secrets import init
 from sim_bridge.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -146,8 +147,12 @@ def test_units_restart_on_failure_as_skyservo_under_the_target_with_one_config()
             assert "skyservo-router.service" in one(u, "Unit", "After"), fname
         for var in re.findall(r"\$\{?([A-Za-z_][A-Za-z0-9_]*)", one(u, "Service", "ExecStart")):
             assert var in env_file, f"{fname}: ExecStart uses ${var}, which skyservo.env does not set"
+        if name != "router":  # each its own identity; the router its generated, secure config
+            assert f"ZENOH_CONFIG=/etc/skyservo/secrets/{name}.json5" in values(u, "Service", "Environment"), fname
+        else:
+            assert one(u, "Service", "ExecStart").endswith("--config /etc/skyservo/secrets/router.json5")
     assert env_file["SKYSERVO_TIMING"] == "realtime"
-    assert "#ZENOH_CONFIG=/etc/skyservo/zenoh-client.json5" in (EDGE / "skyservo.env").read_text()
+    assert not {"SKYSERVO_ROUTER", "ZENOH_CONFIG"} & set(env_file), "the secrets' endpoint must not be overridden"
     cfg = config.load(str(EDGE / "skyservo.yaml"), env={})  # every key known, every type right
     assert cfg["timing"]["mode"] == "realtime" and cfg["vehicle_io"]["backend"] == "mavlink"
     assert cfg["perception"]["mask_backend"] == "learned" and cfg["perception"]["inference"] == "onnx"
@@ -167,7 +172,7 @@ def test_systemd_analyze_verifies_the_units(tmp_path):
 def test_install_script_parses_and_its_dry_run_prints_every_step_and_changes_nothing(tmp_path):
     script = EDGE / "install.sh"
     assert subprocess.run(["bash", "-n", str(script)]).returncode == 0
-    assert script.read_text().splitlines()[:25].count("set -euo pipefail") == 1
+    assert script.read_text().splitlines()[:35].count("set -euo pipefail") == 1
     prefix, etc, units = tmp_path / "opt", tmp_path / "etc", tmp_path / "units"
     r = subprocess.run(["bash", str(script), "--dry-run", "--prefix", str(prefix), "--etc", str(etc),
                         "--unit-dir", str(units), "--python", sys.executable],
@@ -182,6 +187,8 @@ def test_install_script_parses_and_its_dry_run_prints_every_step_and_changes_not
     for fname in [*UNITS.values(), "skyservo.target"]:
         assert f"{units}/{fname}" in out
     assert f"{etc}/skyservo.yaml" in out and f"{etc}/skyservo.env" in out
+    assert f"skyservo secrets init {etc}/secrets --endpoint tls/127.0.0.1:7447" in out and "secrets" in extras
+    assert f"chown root:root {etc}/secrets/ca.key" in out
     assert "systemctl daemon-reload" in out and "systemctl enable skyservo.target" in out
     assert not prefix.exists() and not etc.exists() and not units.exists(), "a dry run changed files"
     bad = subprocess.run(["bash", str(script), "--bogus"], capture_output=True, text=True)
@@ -208,11 +215,15 @@ class Edge:
 
     def __init__(self, tmp: Path, port: int, udp: int, vehicle: str):
         self.tmp = tmp
-        self.endpoint = f"tcp/127.0.0.1:{port}"
+        self.endpoint = f"tls/127.0.0.1:{port}"
         self.vehicle = vehicle
         (tmp / "logs").mkdir()
         (tmp / "state").mkdir()
+        # what install.sh makes on the vehicle, on this flight's port; the camera unit flies its own vehicle id
+        self.secrets = tmp / "secrets"
+        init(self.secrets, endpoint=self.endpoint, vehicles=[vehicle, vehicle + "cam"])
         self.paths = {"/opt/skyservo/bin/python": sys.executable,
+                      "/etc/skyservo/secrets": str(self.secrets),
                       "/etc/skyservo/skyservo.yaml": str(tmp / "skyservo.yaml"),
                       "/etc/skyservo/skyservo.env": str(tmp / "skyservo.env"),
                       "/etc/skyservo/camera.yaml": str(ROOT / "deploy" / "calibration" / "sim_320x240.yaml"),
@@ -220,12 +231,9 @@ class Edge:
                       "/var/lib/skyservo": str(tmp / "state")}
         cfg = yaml.safe_load((EDGE / "skyservo.yaml").read_text())
         cfg["vehicle"] = vehicle
-        cfg["zenoh"]["router"] = self.endpoint
         cfg["vehicle_io"]["mavlink"]["url"] = f"udpin:127.0.0.1:{udp}"  # the sim sends to it (udpout)
         (tmp / "skyservo.yaml").write_text(self.map(yaml.safe_dump(cfg, sort_keys=False)))
         env = (EDGE / "skyservo.env").read_text()
-        env = re.sub(r"(?m)^SKYSERVO_ROUTER(_LISTEN)?=.*$", lambda m: f"SKYSERVO_ROUTER{m.group(1) or ''}="
-                     f"{self.endpoint}", env)
         env = re.sub(r"(?m)^SKYSERVO_CAMERA_SOURCE=.*$", f"SKYSERVO_CAMERA_SOURCE={_video(tmp / 'camera.avi')}", env)
         (tmp / "skyservo.env").write_text(self.map(env))
         self.cfg_path = tmp / "skyservo.yaml"
@@ -315,7 +323,9 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
     scene = load_scene(SCENE)
     lat, lon, alt = enu_to_geodetic(scene.goal.position, scene.origin.lat, scene.origin.lon, scene.origin.alt)
     operator_env = {k: v for k, v in os.environ.items() if not k.startswith(("SKYSERVO", "ZENOH"))}
-    operator_env.update(SKYSERVO_CONFIG=str(edge.cfg_path), PYTHONPATH=str(ROOT))
+    operator_env.update(SKYSERVO_CONFIG=str(edge.cfg_path), PYTHONPATH=str(ROOT),
+                        ZENOH_CONFIG=str(edge.secrets / "operator.json5"))  # goto, engage: the operator
+    cfg["zenoh"] = dict(cfg["zenoh"], config_file=str(edge.secrets / "operator.json5"), router=edge.endpoint)
     helpers: dict[str, subprocess.Popen] = {}
     op = None
     samples: dict[str, list] = {}
@@ -338,7 +348,8 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
         helpers["sim"] = subprocess.Popen(
             [sys.executable, "-m", "deploy.cli", "sim", "--config", str(edge.cfg_path), "--router", edge.endpoint,
              "--mavlink", f"udpout:127.0.0.1:{udp}", "--scene", str(SCENE), "--out", str(tmp_path / "sim")],
-            cwd=ROOT, env=operator_env, stdout=sim_log, stderr=subprocess.STDOUT)
+            cwd=ROOT, env=operator_env | {"ZENOH_CONFIG": str(edge.secrets / "sim_bridge.json5")}, stdout=sim_log,
+            stderr=subprocess.STDOUT)
         edge.procs["sim"] = helpers["sim"]  # watched for an early exit with the others
         status_sub = session.declare_subscriber(keys.key(vehicle, "vehicle_status"), zenoh.handlers.RingChannel(4))
         op.watch_done()
