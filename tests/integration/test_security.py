@@ -2,6 +2,7 @@
 who cannot connect, what a connected but unprivileged identity cannot do, and that every role's
 own traffic still passes."""
 import json
+import logging
 import subprocess
 import sys
 import threading
@@ -158,3 +159,21 @@ def test_unprivileged_identity_injects_nothing_into_a_secure_flight(tmp_path):
     a, b = ((tmp_path / r / "trajectory.csv").read_text().splitlines() for r in "ab")
     first_diff = next((i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), None)
     assert first_diff is None and len(a) == len(b), f"the attacked flight differs from line {first_diff}"
+
+
+def test_a_service_cannot_declare_what_its_role_may_not(router):
+    """The Bus checks the rights table before the router would: a stray use fails loudly at start-up."""
+    from common import config
+    from common.bus import Bus
+    from common.log import Counters
+    cfg = config.load(env={"ZENOH_CONFIG": str(router["dir"] / "perception.json5"), "SKYSERVO_ROUTER":
+                           router["endpoint"], "SKYSERVO_VEHICLE": router["vehicle"]})
+    bus = Bus(cfg, "perception", Counters(logging.getLogger("test")))
+    try:
+        bus.stream("mask")  # its own
+        for make in (lambda: bus.command("command"), lambda: bus.stream("image"), lambda: bus.serve("goal", print),
+                     lambda: bus.ask("goal", 0.1)):
+            with pytest.raises(PermissionError, match="common/keys.py RIGHTS"):
+                make()
+    finally:
+        bus.close()
