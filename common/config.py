@@ -69,7 +69,10 @@ DEFAULTS: dict = {
                    "mavlink": {"url": "udpin:0.0.0.0:14540", "baud": 57600, "autopilot": "px4",
                                "system_id": 1, "component_id": 191,  # MAV_COMP_ID_ONBOARD_COMPUTER
                                "setpoint_hz": 20.0, "telemetry_hz": 20.0, "link_timeout_s": 2.0,
-                               "ack_timeout_s": 1.0, "ack_retries": 3, "takeoff_alt_m": 10.0}},
+                               "ack_timeout_s": 1.0, "ack_retries": 3, "takeoff_alt_m": 10.0,
+                               # MAVLink 2 signing (mavlink.key of `skyservo secrets init`): sign all we
+                               # send, drop what arrives unsigned; the autopilot must hold the same key
+                               "signing_key_file": None}},
 }
 
 ENV_SHORTCUTS = {

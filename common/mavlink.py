@@ -63,9 +63,24 @@ def command_name(command: int) -> str:
     return entry.name if entry is not None else f"MAV_CMD {command}"
 
 
-def connect(url: str, source_system: int, source_component: int, baud: int = 57600):
+def read_signing_key(path: str) -> bytes:
+    """A MAVLink 2 signing key: 32 bytes as 64 hex digits in a file (`skyservo secrets init` writes
+    mavlink.key; the autopilot gets the same key once, over a trusted link, with SETUP_SIGNING)."""
+    try:
+        text = open(path, encoding="ascii").read().strip()
+        key = bytes.fromhex(text)
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"MAVLink signing key {path}: {getattr(e, 'strerror', None) or e}") from None
+    if len(key) != 32:
+        raise ValueError(f"MAVLink signing key {path}: {len(key)} bytes, expected 32 (64 hex digits)")
+    return key
+
+
+def connect(url: str, source_system: int, source_component: int, baud: int = 57600, signing_key: bytes | None = None):
     """A pymavlink connection from `udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcp:HOST:PORT`,
-    `tcpin:HOST:PORT`, or a serial device (`/dev/ttyACM0`, optionally `/dev/ttyACM0:921600`)."""
+    `tcpin:HOST:PORT`, or a serial device (`/dev/ttyACM0`, optionally `/dev/ttyACM0:921600`).
+    With a signing key every message sent is signed, and every message received without a valid
+    signature is dropped (pymavlink returns it as BAD_DATA, which the caller counts)."""
     device = url
     if url.startswith("/dev/") or url.startswith("serial:"):
         device = url.removeprefix("serial:")
@@ -74,5 +89,8 @@ def connect(url: str, source_system: int, source_component: int, baud: int = 576
             baud = int(b)
     elif url.split(":", 1)[0] not in ("udpin", "udpout", "udp", "tcp", "tcpin", "udpbcast"):
         raise ValueError(f"MAVLink connection {url!r}: expected udpin:, udpout:, tcp:, tcpin: or a /dev/ device")
-    return mavutil.mavlink_connection(device, baud=baud, source_system=source_system,
+    conn = mavutil.mavlink_connection(device, baud=baud, source_system=source_system,
                                       source_component=source_component, autoreconnect=True)
+    if signing_key is not None:
+        conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+    return conn

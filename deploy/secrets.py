@@ -206,6 +206,8 @@ def init(out: Path, endpoint: str = DEFAULT_ENDPOINT, listen: str | None = None,
                private=False)
         made.append(name)
     pw = _passwords(out / "passwords.txt", list(identities), force)
+    if force or not (out / "mavlink.key").exists():  # MAVLink 2 signing: vehicle_io and its autopilot
+        _write(out / "mavlink.key", (secrets.token_hex(32) + "\n").encode(), private=True)
     _write(manifest, json.dumps({"identities": identities, "vehicles": vehicles}, indent=1).encode(), private=False)
     _write(out / "router.json5", _json5(f"Zenoh router: listens on {listen}, mTLS + user/password, default-deny ACL",
                                         router_config(lay, listen, identities, vehicles)), private=True)

@@ -88,7 +88,8 @@ def main(argv=None) -> int:
             rt = copy.deepcopy(cfg)
             got.update(realtime_latency(rt, Path(args.scene), run_dir / "realtime", args.duration))
             runs[mode].append(got)
-    keys = ("wall_s", "flight_wall_s", "image_transport_ms", "end_to_end_median_ms", "end_to_end_p95_ms", "cpu_cores_total")
+    keys = ("wall_s", "flight_wall_s", "image_transport_ms", "end_to_end_median_ms", "end_to_end_p95_ms",
+            "cpu_cores_total")
     med = {m: {k: statistics.median(v[k] for v in runs[m] if v[k] is not None) for k in keys} for m in runs}
     rep = {"command": "python -m deploy.security_cost " + " ".join(argv or sys.argv[1:]), "scene": args.scene,
            "rounds": args.rounds, "runs": runs, "median": med,

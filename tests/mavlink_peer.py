@@ -16,10 +16,10 @@ from common.mavlink import ARDUCOPTER_MODES, connect, mavlink, mode_name, px4_cu
 
 
 class ScriptedAutopilot:
-    def __init__(self, url: str, kind: str = "px4", alt_m: float = 10.0):
+    def __init__(self, url: str, kind: str = "px4", alt_m: float = 10.0, signing_key: bytes | None = None):
         self.kind = kind
         self.autopilot = mavlink.MAV_AUTOPILOT_PX4 if kind == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-        self.conn = connect(url, 1, 1)
+        self.conn = connect(url, 1, 1, signing_key=signing_key)
         self.custom_mode = px4_custom_mode("HOLD") if kind == "px4" else ARDUCOPTER_MODES["LOITER"]
         self.armed = False
         self.alt_m, self.takeoff_target = alt_m, None

@@ -28,6 +28,7 @@ from common.mavlink import (
     mavlink,
     mode_name,
     px4_custom_mode,
+    read_signing_key,
     result_name,
 )
 from common.messages import Attitude, GpsFix, Header, VehicleState, VelocityCommand
@@ -60,7 +61,10 @@ class MavlinkBackend:
         self.link_timeout_s = float(m["link_timeout_s"])
         self.ack_timeout_s, self.ack_retries = float(m["ack_timeout_s"]), int(m["ack_retries"])
         self.takeoff_alt_m = float(m["takeoff_alt_m"])
-        self.conn = connect(self.url, int(m["system_id"]), int(m["component_id"]), int(m["baud"]))
+        key = read_signing_key(m["signing_key_file"]) if m.get("signing_key_file") else None
+        self.conn = connect(self.url, int(m["system_id"]), int(m["component_id"]), int(m["baud"]), signing_key=key)
+        if key is not None:
+            log.info("MAVLink 2 signing on: unsigned or wrongly signed messages are dropped (rejected.mavlink)")
         self.pubs = {t: bus.stream(t) for t in ("gps", "attitude", "vehicle_state")}
         self._send_lock = threading.Lock()  # pymavlink's sequence counter is not thread-safe
         self._lock = threading.Lock()
