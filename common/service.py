@@ -69,7 +69,14 @@ class Service:
                 self._apply_reset(reset, ev.result)
 
     def _apply_reset(self, reset, payload: dict) -> None:
-        if reset is None or self.name not in payload.get("targets", [self.name]):
+        targets, episode = payload.get("targets", [self.name]), payload.get("episode", 0)
+        if not isinstance(targets, list):  # checked before `in`: a string or number here killed the loop
+            self.counters.reject("reset", f"targets must be a list of service names, got {targets!r:.80}")
+            return
+        if reset is None or self.name not in targets:
+            return
+        if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0:
+            self.counters.reject("reset", f"episode must be a whole number >= 0, got {episode!r:.80}")
             return
         try:
             self.clock.reset()
@@ -77,8 +84,8 @@ class Service:
             self.counters.inc("resets")
             # the launcher waits for this episode number, not a count: a restarted process that
             # recovered the episode from the latch has counted one reset, not all of them
-            self.counters.set("episode", int(payload.get("episode", 0)))
-            self.log.info("reset for %s", payload.get("scene", "?"))
+            self.counters.set("episode", episode)
+            self.log.info("reset to episode %d", episode)
         except Exception as e:  # a bad reset must not kill the service: count it, stay up
             self.counters.reject("reset", f"{type(e).__name__}: {e}")
 
@@ -96,7 +103,8 @@ class Service:
             except DecodeError as e:
                 self.counters.reject("launcher_latch", str(e))
                 continue
-            if ev.event == "reset" and int(ev.result.get("episode", 0)) > 0:
+            episode = ev.result.get("episode")
+            if ev.event == "reset" and isinstance(episode, int) and not isinstance(episode, bool) and episode > 0:
                 self.log.info("joining episode %s from the launcher's latch", ev.result.get("episode"))
                 self._apply_reset(reset, ev.result)
 

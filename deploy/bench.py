@@ -3,7 +3,8 @@
 The method is a setting of the control service (control.policy.method), so every method runs the
 same services, sensors and vehicle. Each job starts one stack (own router port and vehicle id, so
 `--jobs N` stacks fly side by side without cross-talk) and resets it between runs: new scene,
-output folder and method in the running processes, replaying exactly like a fresh start.
+output folder and method in the running processes, replaying exactly like a fresh start. Every
+sim is started with the bench's --out and told only a run name, <method>/<scene>, under it.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from tqdm import tqdm
 from deploy.launcher import Stack, with_vehicle
 from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_trajectory
 from deploy.scenes_cli import scene_files  # noqa: F401  (re-exported: the bench takes files or folders)
+from sim_bridge.episode import run_problem
 from sim_bridge.scene import load_scene
 
 METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
@@ -269,6 +271,9 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
     names = {p: load_scene(p).name for p in scenes}
     if len(set(names.values())) != len(names):
         raise ValueError("scene names must be unique across the suite")
+    for n in names.values():  # before any flight: the sim would refuse the run name <method>/<scene>
+        if "/" in n or run_problem(n):
+            raise ValueError(f"scene name {n!r} cannot name a run folder: use letters, digits and _ . - only")
     tasks = [(p, m) for p in scenes for m in methods]
     runs, frames, abandoned, lock = [], {}, [], threading.Lock()
     stop, stacks, signals = threading.Event(), [], []
@@ -313,7 +318,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
                 return
             first_method = tasks[0][1]
             stack = BenchStack(with_vehicle(run_config(base_cfg, first_method, perception, speed, seed, j), vehicle),
-                               scenes[0], out / "_stacks" / f"job{j}", stop=stop)
+                               scenes[0], out / "_stacks" / f"job{j}", sim_out=out, stop=stop)
             stacks.append(stack)
             try:
                 stack.start()
@@ -328,7 +333,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
                     except queue.Empty:
                         return
                     try:
-                        stack.reset(p, out / m / names[p], policy={"method": m, "cruise_speed": speed})
+                        stack.reset(p, f"{m}/{names[p]}", policy={"method": m, "cruise_speed": speed})
                     except Exception:
                         if stopping():
                             return  # stopped before this run flew: it counts as not started

@@ -23,6 +23,7 @@ from common.bus import open_session, wait_for_tokens
 from common.geometry import enu_to_geodetic
 from common.messages import DecodeError, Goal, Header, SimEvent, Stats, VehicleRequest, VehicleStatus, decode, encode
 from deploy.supervisor import RestartPolicy, Supervisor
+from sim_bridge.scene import Scene, load_scene, scene_to_dict
 
 SERVICES = ("sim_bridge", "perception", "control", "vehicle_io")
 # restarted when they die; the simulator is the world: when it dies the episode is over
@@ -245,14 +246,16 @@ class Operator:
                 raise RuntimeError(f"no reset from {late} within {timeout_s:.0f} s")
             time.sleep(0.05)
 
-    def reset(self, scene, out_dir, policy: dict | None = None, timeout_s: float = 60.0) -> None:
-        """Next episode in the running processes: the sim loads `scene` first (perception then asks
-        it for the new buildings), then every other service starts afresh, control with `policy`."""
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+    def reset(self, scene, run: str | None = None, policy: dict | None = None, timeout_s: float = 60.0) -> None:
+        """Next episode in the running processes: the sim loads `scene` (a Scene, or a file read here)
+        first (perception then asks it for the new buildings), then every other service starts afresh,
+        control with `policy`. The sim is sent the scene itself, never a path, and writes its outputs
+        into `run` (a relative name such as fsvs/head_on) under the out folder it was started with, or
+        into that folder itself without one."""
+        sc = scene if isinstance(scene, Scene) else load_scene(scene)
         n = self._resets + 1
         self._latched_goal = None  # the last episode's goal: a control asking now must wait for the new one
-        self._event("reset", {"scene": str(scene), "out": str(out), "targets": ["sim_bridge"], "episode": n})
+        self._event("reset", {"scene": scene_to_dict(sc), "run": run, "targets": ["sim_bridge"], "episode": n})
         self._await_resets(["sim_bridge"], n, timeout_s)
         others = [s for s in self.services if s != "sim_bridge"]
         self._latched_reset = {"policy": policy or {}, "targets": others, "episode": n}
@@ -271,10 +274,11 @@ class Stack(Operator):
 
     def __init__(self, cfg: dict, scene: str, out_dir: str | Path, port: int | None = None,
                  services=SERVICES, extra_args: dict | None = None, restart: RestartPolicy | None = DEFAULT_RESTART,
-                 echo: bool = False, reengage: bool = True):
+                 echo: bool = False, reengage: bool = True, sim_out: str | Path | None = None):
         super().__init__(cfg, services)
         self.scene = scene
         self.out = Path(out_dir)
+        self.sim_out = Path(sim_out) if sim_out is not None else self.out  # the sim's --out: runs go under it
         self._fixed_port = port is not None
         self.port = port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
@@ -352,7 +356,7 @@ class Stack(Operator):
         for name in self.services:
             argv = [sys.executable, "-m", MODULES[name]]
             if name == "sim_bridge":
-                argv += ["--scene", str(self.scene), "--out", str(self.out)]
+                argv += ["--scene", str(self.scene), "--out", str(self.sim_out.resolve())]
             argv += self.extra_args.get(name, [])
             self._spawn(name, argv)
         self.open()

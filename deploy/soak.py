@@ -265,7 +265,7 @@ def fly_once(stack, scene, scene_path: Path, flight_dir: Path, lam: float, first
     trajectory.png and result.json (with the services' stats)."""
     from deploy.report import FrameRecorder, plot_trajectory
     if not first:
-        stack.reset(scene_path, flight_dir)
+        stack.reset(scene_path)  # into the sim's own --out, flight_dir, again
     rec = FrameRecorder(stack.session, stack.cfg["vehicle"], gif_path=flight_dir / "frames.gif",
                         commands_path=flight_dir / "commands.csv", lam=lam)
     try:

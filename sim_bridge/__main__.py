@@ -4,7 +4,8 @@ from sim_bridge.node import Sim
 
 def _options(p):
     p.add_argument("--scene", help="scene file (.yaml/.yml/.json); default: config sim.scene")
-    p.add_argument("--out", help="directory for trajectory.csv, result.json, scene.yaml")
+    p.add_argument("--out", help="directory for trajectory.csv, result.json, scene.yaml; a reset may name a run "
+                   "folder under it, never one elsewhere (without --out or sim.out nothing is written)")
     p.add_argument("--autostart", action="store_true", help="start flying at once instead of waiting for the "
                    "launcher's start event")
     p.add_argument("--mavlink", metavar="URL", help="behave like a PX4 autopilot on this MAVLink link (e.g. "

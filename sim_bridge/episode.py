@@ -4,11 +4,15 @@ Outputs of write(out_dir): trajectory.csv (header t,x,y,z,yaw: ENU metres, yaw_e
 row per physics step), result.json and scene.yaml (the scene flown, as scene_to_dict).
 min_dist_m is the minimum over recorded steps of the distance to any building surface
 (null in JSON when the scene has no buildings).
+
+Where they go is never a path from the wire: a reset may name a run (run_folder), a relative name
+resolved under the out folder the sim was started with, and only inside it.
 """
 from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +22,37 @@ from .scene import Scene, scene_to_dict
 from .vehicle import Vehicle
 
 RUNNING, GOAL, COLLISION, TIMEOUT = "running", "goal", "collision", "timeout"
+RUN_PART = re.compile(r"[A-Za-z0-9_.-]+")
+MAX_RUN_CHARS = 200  # the bench's <method>/<scene> is a few dozen
+
+
+def run_problem(run) -> str | None:
+    """Why `run` cannot name a run folder, or None: parts of [A-Za-z0-9_.-] joined by '/', none
+    of them '.' or '..', nothing absolute, at most MAX_RUN_CHARS characters."""
+    if not isinstance(run, str):
+        return f"run must be a string, got {type(run).__name__}"
+    if not 0 < len(run) <= MAX_RUN_CHARS:
+        return f"run must have 1 to {MAX_RUN_CHARS} characters, got {len(run)}"
+    for part in run.split("/"):
+        if not RUN_PART.fullmatch(part) or set(part) == {"."}:
+            return (f"run {run!r}: expected a relative name of parts [A-Za-z0-9_.-] joined by '/', "
+                    f"none of them '.' or '..' (part {part!r})")
+    return None
+
+
+def run_folder(root: Path | None, run) -> Path | None:
+    """The folder a reset's outputs go to: `run` under `root` (the sim's start-time out folder), root
+    itself when run is None; None when there is no root (nothing is written). ValueError for a bad
+    name, or one that resolves outside root (a symbolic link inside it pointing out)."""
+    if run is not None and (bad := run_problem(run)):
+        raise ValueError(bad)
+    if root is None or run is None:
+        return root
+    base = Path(root).resolve()
+    path = (base / run).resolve()
+    if not path.is_relative_to(base):
+        raise ValueError(f"run {run!r} resolves to {path}, outside the out folder {base}")
+    return path
 
 
 class Episode:

@@ -16,6 +16,8 @@ MAVLink (`sim.mavlink` = a URL): the vehicle behaves like a PX4 autopilot on tha
 (sim_bridge.autopilot) and flies the setpoints it takes there, in real time whatever
 `timing.mode` says; hold = hover. GPS and attitude then go out as MAVLink telemetry only (on Zenoh
 vehicle_io publishes them from it: one owner per topic); camera, stereo depth and truth stay here.
+A reset carries the scene itself and at most a run name: the sim opens no file and writes into no
+folder a message names, only into a run folder under the --out it was started with.
 """
 from __future__ import annotations
 
@@ -43,15 +45,16 @@ from common.messages import (
 )
 from common.service import Service, StartupError
 from sim_bridge.camera import Camera, stereo_depth
-from sim_bridge.episode import Episode
+from sim_bridge.episode import Episode, run_folder
 from sim_bridge.render_process import RenderProcess
-from sim_bridge.scene import load_scene
+from sim_bridge.scene import Scene, SceneError, load_scene, scene_from_dict
 from sim_bridge.vehicle import Vehicle
 from sim_bridge.world import World
 
 PHYSICS_DT_S = 0.05  # longest physics step (two per 10 Hz frame): a 0.3 m sphere cannot skip a wall at 5 m/s
 SETPOINT_LOSS_S = 0.5
 HOVER = (0.0, 0.0, 0.0, 0.0)
+RESET_KEYS = {"scene", "run", "targets", "episode", "policy"}
 
 
 TRUTH_TOPICS = ("odometry", "depth", "labels")  # and the "scene" queryable
@@ -86,7 +89,9 @@ class Sim:
         self.camera = self._in_process_camera = Camera(self.intr)
         self.world = self.autopilot = None
         self._mavlink = bool(sc["mavlink"])
-        self._load(scene_path, out_dir)
+        # the one folder this process writes into, fixed at start: resets only name runs under it
+        self.out_root = Path(out_dir).resolve() if out_dir else None
+        self._load(load_scene(scene_path), self.out_root)
         bus = svc.bus
         self.truth = publishes_truth(cfg)
         if sc["mavlink"]:
@@ -119,11 +124,11 @@ class Sim:
                           "physics runs in real time%s", url, system_id,
                           " (timing.mode lockstep is ignored by the sim)" if self.svc.clock.lockstep else "")
 
-    def _load(self, scene_path: str, out_dir: str | None) -> None:
+    def _load(self, scene: Scene, out_dir: Path | None) -> None:
         """Everything an episode owns, from scratch: a reset replays exactly like a fresh process."""
         sc = self.svc.cfg["sim"]
-        self.scene = load_scene(scene_path)
-        self.out_dir = Path(out_dir) if out_dir else None
+        self.scene = scene
+        self.out_dir = out_dir
         self.rng = np.random.default_rng(sc["seed"])
         if self.world is not None:
             self.world.close()
@@ -154,8 +159,21 @@ class Sim:
             self.camera.close()
 
     def reset(self, payload: dict) -> None:
-        """Launcher reset: a new scene (and output folder) in this process."""
-        self._load(payload["scene"], payload.get("out"))
+        """Launcher reset: the scene the message carries, validated as a scene file is, and its outputs
+        in the run folder it may name under our start-time out folder. Everything is checked before
+        anything changes: a refused reset (raised, counted by the service) leaves the episode as it was."""
+        extra = set(payload) - RESET_KEYS
+        if extra:  # "out" among them: a sender that still expects us to write where it says
+            raise ValueError(f"unknown reset fields {sorted(extra)} (outputs go under the sim's own --out; "
+                             "a reset may name a run)")
+        d = payload.get("scene")
+        if not isinstance(d, dict):
+            hint = " (a file name? the sim opens no path it is sent)" if isinstance(d, str) else ""
+            raise SceneError(f"expected the scene itself, a mapping, got {type(d).__name__}{hint}", "reset")
+        scene = scene_from_dict(d, source="reset")
+        out = run_folder(self.out_root, payload.get("run"))
+        self._load(scene, out)
+        self.svc.log.info("reset: scene %r, outputs %s", scene.name, out or "not written (no --out)")
         if self.setpoints is not None:
             self.setpoints.drain()  # answers to the last episode's frames
 

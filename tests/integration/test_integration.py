@@ -53,19 +53,20 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
     # a missed setpoint hovers one frame and the replay diverges; a loaded CI machine can stall the
     # cold first frame past the 2 s default, and the dead-peer timeout has its own test
     cfg["sim"]["lockstep_timeout_s"] = 30.0
-    with Stack(cfg, head_on, tmp_path / "a") as stack:
+    with Stack(cfg, head_on, tmp_path) as stack:  # the first episode writes into the sim's --out itself
         stack.fly(load_scene(head_on), on_done_timeout_s=240)
-        stack.reset(empty, tmp_path / "b", policy={"method": "radial_flow_balance"})
+        stack.reset(empty, "b", policy={"method": "radial_flow_balance"})  # runs: folders under it
         r_empty = stack.fly(load_scene(empty), on_done_timeout_s=240)
-        stack.reset(head_on, tmp_path / "c", policy={"method": "fsvs"})
+        stack.reset(head_on, "c", policy={"method": "fsvs"})
         stack.fly(load_scene(head_on), on_done_timeout_s=240)
         stats = stack.stats()
     assert r_empty["success"] and r_empty["scene"] == "empty"
     assert all(stats[s]["counters"]["resets"] == 2 for s in stats)
     assert stats["control"]["counters"].get("mode.idle", 0) == 0  # every episode began with its goal known
-    misses = {r: json.loads((tmp_path / r / "result.json").read_text())["missed_setpoints"] for r in "abc"}
+    runs = {"a": tmp_path, "b": tmp_path / "b", "c": tmp_path / "c"}
+    misses = {r: json.loads((d / "result.json").read_text())["missed_setpoints"] for r, d in runs.items()}
     assert misses == {"a": 0, "b": 0, "c": 0}
-    a, c = ((tmp_path / r / "trajectory.csv").read_text().splitlines() for r in ("a", "c"))
+    a, c = ((runs[r] / "trajectory.csv").read_text().splitlines() for r in ("a", "c"))
     assert len(a) > 100
     # compared line by line: a failing `a == c` on two long strings sends pytest into a minutes-long diff
     first = next((i for i, (la, lc) in enumerate(zip(a, c, strict=False)) if la != lc), None)
