@@ -33,3 +33,15 @@ class Clock:
 
     def age_s(self, stamp_ns: int | None) -> float:
         return float("inf") if stamp_ns is None else (self.now_ns() - stamp_ns) * 1e-9
+
+
+def stamp_problem(stamp_ns: int, now_ns: int, max_age_s: float, max_lead_s: float) -> tuple[str, str] | None:
+    """("old" | "early", why) for a stamp further than max_age_s behind now_ns or max_lead_s ahead of
+    it, else None. Both directions: a faulty publisher's clock can be wrong either way, and a
+    stamp from the future would otherwise pass every age check for as long as it stays ahead."""
+    age_s = (now_ns - stamp_ns) * 1e-9
+    if age_s > max_age_s:
+        return "old", f"stamped {age_s:.3f} s ago (at most {max_age_s:g} s)"
+    if -age_s > max_lead_s:
+        return "early", f"stamped {-age_s:.3f} s ahead of the clock (at most {max_lead_s:g} s)"
+    return None

@@ -21,9 +21,15 @@ DEFAULTS: dict = {
     # connect_timeout_ms: how long opening a session waits for the router; a process that cannot reach
     # it exits with one line, and its supervisor (stack, compose, systemd) starts it again
     "zenoh": {"router": "tcp/127.0.0.1:7447", "config_file": None, "connect_timeout_ms": 2000},
-    "timing": {"mode": "lockstep", "frame_period_s": 0.1, "stale_s": 0.3},
+    # max_lead_s: a command or setpoint stamped further ahead of the receiver's clock than this is
+    # refused (a faulty clock, or a forged stamp that would pass every age check while it stays ahead);
+    # between hosts it must cover their clock skew
+    "timing": {"mode": "lockstep", "frame_period_s": 0.1, "stale_s": 0.3, "max_lead_s": 0.5},
     "camera": {"width": 320, "height": 240, "hfov_deg": 90.0},
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,
+            # a setpoint stamped longer ago than this is refused (vehicle_io forwards none older than
+            # vehicle_io.max_command_age_s; the rest is slack for its hop to us)
+            "max_setpoint_age_s": 1.0,
             "autostart": False, "tau_s": 0.3, "stereo_range_m": 10.0, "stereo_noise": 0.01, "stereo_decimate": 4,
             # ground-truth keys (sim_bridge/truth/*): auto = only for the oracle mask, which needs them
             "truth": "auto",

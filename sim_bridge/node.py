@@ -16,6 +16,10 @@ MAVLink (`sim.mavlink` = a URL): the vehicle behaves like a PX4 autopilot on tha
 (sim_bridge.autopilot) and flies the setpoints it takes there, in real time whatever
 `timing.mode` says; hold = hover. GPS and attitude then go out as MAVLink telemetry only (on Zenoh
 vehicle_io publishes them from it: one owner per topic); camera, stereo depth and truth stay here.
+A setpoint stamped longer ago than `sim.max_setpoint_age_s` or more than `timing.max_lead_s` ahead
+(on sim time in lockstep, wall time in real time) is refused, counted `rejected.old_setpoint` /
+`rejected.early_setpoint`: vehicle_io checks its commands so, and a setpoint that skipped it must
+not fly either.
 A reset carries the scene itself and at most a run name: the sim opens no file and writes into no
 folder a message names, only into a run folder under the --out it was started with.
 """
@@ -28,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from common.camera import Intrinsics
+from common.clock import stamp_problem
 from common.geometry import enu_to_geodetic, enu_to_ned
 from common.messages import (
     Attitude,
@@ -89,6 +94,8 @@ class Sim:
         self.camera = self._in_process_camera = Camera(self.intr)
         self.world = self.autopilot = None
         self._mavlink = bool(sc["mavlink"])
+        self.max_setpoint_age_s = float(sc["max_setpoint_age_s"])
+        self.max_lead_s = float(cfg["timing"]["max_lead_s"])
         # the one folder this process writes into, fixed at start: resets only name runs under it
         self.out_root = Path(out_dir).resolve() if out_dir else None
         self._load(load_scene(scene_path), self.out_root)
@@ -215,17 +222,24 @@ class Sim:
         return stereo_depth(depth, self.rng, int(sc["stereo_decimate"]), float(sc["stereo_noise"]),
                             float(sc["stereo_range_m"]))
 
+    def _stamp_ok(self, cmd: VelocityCommand, now_ns: int) -> bool:
+        bad = stamp_problem(cmd.header.stamp_ns, now_ns, self.max_setpoint_age_s, self.max_lead_s)
+        if bad:
+            self.svc.counters.reject(f"{bad[0]}_setpoint", f"answering frame {cmd.answers_seq}: {bad[1]}")
+        return bad is None
+
     def _await_setpoint(self) -> VelocityCommand | None:
         """Lockstep: the setpoint answering this frame, or None after the timeout."""
         deadline = time.monotonic() + self.lockstep_timeout_s
         while self.svc.running and time.monotonic() < deadline:
             for cmd in self.setpoints.drain():
-                if cmd.answers_seq == self.seq:
+                if cmd.answers_seq != self.seq:
+                    self.svc.counters.inc("setpoint_other_frame")
+                elif self._stamp_ok(cmd, self._stamp_ns()):
                     self.svc.counters.time_ms("pipeline", (time.perf_counter() - self._frame_wall) * 1e3)
                     if not cmd.failsafe:
                         self.svc.counters.trace("applied", cmd.answers_seq)
                     return cmd
-                self.svc.counters.inc("setpoint_other_frame")
             self.svc.bus.wait_until(deadline)
         return None
 
@@ -234,6 +248,8 @@ class Sim:
         frame is due (time.monotonic()), physics following the wall clock throughout."""
         while self.svc.running and self.status == "running":
             for cmd, (mono, wall_ns) in self.setpoints.drain_timed():
+                if not self._stamp_ok(cmd, wall_ns):
+                    continue
                 self._advance_to(mono)  # the old setpoint flew until this one arrived
                 self._latest, self._latest_wall = cmd, mono
                 if not cmd.failsafe:

@@ -1,9 +1,16 @@
 """vehicle_io shell: control's commands in -> clamped, fenced setpoints to the backend; watchdog
-hover; engage/release requests to the backend; its status out."""
+hover; engage/release requests to the backend; its status out.
+
+A command's stamp is judged both ways on the time base (sim time in lockstep, wall time in real
+time): older than vehicle_io.max_command_age_s is `rejected.old_command`, more than
+timing.max_lead_s ahead `rejected.early_command`. A failsafe command skips them only because it
+must be a hover: one that moves is `rejected.moving_failsafe`.
+"""
 from __future__ import annotations
 
 import time
 
+from common.clock import stamp_problem
 from common.messages import Header, VehicleRequest, VehicleStatus, VelocityCommand
 from common.service import Service, StartupError
 from services.vehicle_io.backends import make_backend
@@ -20,6 +27,9 @@ class VehicleIO:
         c = svc.cfg["vehicle_io"]
         self.limits = Limits.from_config(c)
         self.max_age_s = float(c["max_command_age_s"])
+        t = svc.cfg["timing"]
+        # lockstep: a command may overtake its own frame's clock tick, one frame period ahead of our clock
+        self.max_lead_s = float(t["max_lead_s"]) + (float(t["frame_period_s"]) if svc.clock.lockstep else 0.0)
         self.fence = Fence.from_config(c)
         self.commands = svc.bus.queue("command", VelocityCommand, 64)
         self.requests = svc.bus.queue("vehicle_request", VehicleRequest, 8)
@@ -61,14 +71,21 @@ class VehicleIO:
                                      f"{self.frame_seq}")
             return False
         if cmd.failsafe:
+            if (cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate) != (0.0, 0.0, 0.0, 0.0):
+                self.svc.counters.reject("moving_failsafe", f"frame {cmd.answers_seq}: failsafe with velocity "
+                                         f"{(cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate)}")
+                return False
             return True
         if cmd.answers_seq >= 0 and cmd.answers_seq < self.last_seq:
             self.svc.counters.reject("stale_command", f"answers frame {cmd.answers_seq} after {self.last_seq}")
             return False
-        age = self.svc.clock.age_s(cmd.header.stamp_ns)
-        if age > self.max_age_s:
-            self.svc.counters.reject("old_command", f"frame {cmd.answers_seq} is {age:.3f} s old "
-                                     f"(vehicle_io.max_command_age_s {self.max_age_s})")
+        clock = self.svc.clock
+        bad = stamp_problem(cmd.header.stamp_ns, clock.now_ns(), self.max_age_s, self.max_lead_s)
+        if bad and bad[0] == "early" and clock.lockstep and self.frame_seq < 0:
+            bad = None  # no clock tick yet (a restart mid-flight): sim time is unknown, not behind
+        if bad:
+            limit = "vehicle_io.max_command_age_s" if bad[0] == "old" else "timing.max_lead_s"
+            self.svc.counters.reject(f"{bad[0]}_command", f"frame {cmd.answers_seq} {bad[1]}; {limit}")
             return False
         return True
 

@@ -1,5 +1,5 @@
 """Inputs bounded on the wire, with real processes on a real router: a reset names no path and a bad
-one changes nothing."""
+one changes nothing; setpoints and commands stamped out of time never fly."""
 import os
 import time
 from pathlib import Path
@@ -7,10 +7,10 @@ from pathlib import Path
 import yaml
 import zenoh
 
-from common.messages import Header, SceneInfo, SimEvent, decode, encode
+from common.messages import Header, Odometry, SceneInfo, SimEvent, VelocityCommand, decode, encode
 from deploy.launcher import Stack
-from sim_bridge.scene import scene_from_dict
-from tests.helpers import stack_config
+from sim_bridge.scene import load_scene, scene_from_dict
+from tests.helpers import Tap, speed, stack_config
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 ORIGIN = {"lat": 47.3769, "lon": 8.5417, "alt": 408.0}
@@ -38,6 +38,17 @@ def wait_counter(stack, service: str, name: str, n: int, timeout_s: float = 20.0
             return c
         time.sleep(0.2)
     raise AssertionError(f"{service} {name} did not reach {n}: {counters(stack, service)}")
+
+
+def seen(tap: Tap, pred, timeout_s: float):
+    """The first message the tap has received, before or after this call, that satisfies pred."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        hit = next((m for _, m in tap.poll() if pred(m)), None)
+        if hit is not None:
+            return hit
+        time.sleep(0.005)
+    return None
 
 
 def test_a_reset_sends_no_path_and_a_bad_one_changes_nothing(tmp_path):
@@ -87,3 +98,80 @@ def test_a_reset_sends_no_path_and_a_bad_one_changes_nothing(tmp_path):
     assert (out / "ok" / "1" / "result.json").exists() and (out / "ok" / "1" / "trajectory.csv").exists()
     assert sorted(os.listdir(tmp_path)) == ["out", "outside", "start.yaml"]
     assert os.listdir(outside) == [] and not (tmp_path.parent / "etc").exists()
+
+
+def test_the_sim_flies_no_setpoint_stamped_out_of_time(tmp_path):
+    """Lockstep: at frame k (sim time t), a setpoint answering k but stamped more than
+    sim.max_setpoint_age_s before t, or timing.max_lead_s after it, is refused and the sim keeps
+    waiting; the one stamped t flies."""
+    cfg = stack_config("lockstep")
+    cfg["sim"]["lockstep_timeout_s"] = 30.0  # no step may pass by timeout: every frame is ours to answer
+    with Stack(cfg, SCENES / "empty.yaml", tmp_path, services=("sim_bridge",)) as stack:
+        clock = Tap(stack.session, cfg["vehicle"], "clock", Header)
+        odo = Tap(stack.session, cfg["vehicle"], "odometry", Odometry)
+
+        def setpoint(seq: int, stamp_ns: int, vx: float) -> bytes:
+            return encode(VelocityCommand(header=Header(cfg["vehicle"], seq, stamp_ns, "base_link"), vx=vx,
+                                          mode="goal", answers_seq=seq))
+
+        stack.begin(load_scene(SCENES / "empty.yaml"))
+        for k in range(16):
+            tick = seen(clock, lambda m, k=k: m.seq == k, 20.0)
+            assert tick is not None, f"no frame {k}"
+            t_ns = tick.stamp_ns
+            if k == 15:  # t = 1.5 s
+                put(stack, "setpoint", setpoint(k, 0, 3.0))  # 1.5 s old
+                put(stack, "setpoint", setpoint(k, t_ns + 2_000_000_000, 3.0))  # 2 s early
+                c = wait_counter(stack, "sim_bridge", "rejected.early_setpoint", 1)
+                assert c.get("rejected.old_setpoint", 0) == 1, c
+                assert clock.wait(lambda m: m.seq > 15, 1.0) is None, "a refused setpoint answered the frame"
+            put(stack, "setpoint", setpoint(k, t_ns, 0.0))
+        assert seen(clock, lambda m: m.seq == 16, 20.0) is not None
+        assert max(speed(m) for _, m in odo.poll()) < 1e-6, "a refused setpoint was flown"
+
+
+def test_the_sim_in_real_time_flies_no_setpoint_stamped_out_of_time(tmp_path):
+    """Real time: 20 setpoints stamped 2 s ahead and 20 stamped 3 s ago never move the vehicle; the same
+    stamped now do."""
+    cfg = stack_config("realtime")
+    with Stack(cfg, SCENES / "empty.yaml", tmp_path, services=("sim_bridge",)) as stack:
+        odo = Tap(stack.session, cfg["vehicle"], "odometry", Odometry)
+        stack.begin(load_scene(SCENES / "empty.yaml"))
+
+        def stream(offset_ns: int, n: int = 20) -> None:
+            for _ in range(n):
+                put(stack, "setpoint", encode(VelocityCommand(
+                    header=Header(cfg["vehicle"], 0, time.time_ns() + offset_ns, "base_link"), vx=2.0, mode="goal")))
+                time.sleep(0.05)
+
+        stream(2_000_000_000)
+        stream(-3_000_000_000)
+        c = wait_counter(stack, "sim_bridge", "rejected.old_setpoint", 20)
+        assert c.get("rejected.early_setpoint", 0) == 20, c
+        assert max(speed(m) for _, m in odo.poll()) < 1e-6, "a setpoint stamped out of time was flown"
+        stream(0)
+        assert odo.wait(lambda m: speed(m) > 0.5, 5.0) is not None, "setpoints stamped now did not fly"
+
+
+def test_vehicle_io_forwards_no_command_stamped_out_of_time(tmp_path):
+    """Real time: a command stamped 2 s ahead (`early_command`), one 2 s old (`old_command`) and a
+    failsafe that moves (`moving_failsafe`) are refused; one stamped now is forwarded."""
+    cfg = stack_config("realtime")
+    with Stack(cfg, SCENES / "empty.yaml", tmp_path, services=("vehicle_io",)) as stack:
+        setpoints = Tap(stack.session, cfg["vehicle"], "setpoint", VelocityCommand)
+
+        def command(seq: int, offset_ns: int, vx: float, failsafe: bool = False) -> bytes:
+            return encode(VelocityCommand(header=Header(cfg["vehicle"], seq, time.time_ns() + offset_ns, "base_link"),
+                                          vx=vx, mode="failsafe" if failsafe else "goal", failsafe=failsafe,
+                                          answers_seq=seq))
+
+        put(stack, "clock", encode(Header(cfg["vehicle"], 10, time.time_ns(), "sim")))
+        put(stack, "command", command(10, 2_000_000_000, 1.1))
+        put(stack, "command", command(10, -2_000_000_000, 1.2))
+        put(stack, "command", command(10, 0, 1.3, failsafe=True))
+        c = wait_counter(stack, "vehicle_io", "rejected.moving_failsafe", 1)
+        assert c.get("rejected.early_command", 0) == 1 and c.get("rejected.old_command", 0) == 1, c
+        put(stack, "command", command(10, 0, 1.4))
+        got = setpoints.wait(lambda m: m.vx > 0, 5.0)
+        assert got is not None and abs(got[1].vx - 1.4) < 1e-9, "the command stamped now was not forwarded"
+        assert [m.vx for _, m in setpoints.poll() if m.vx > 0] == [1.4], "a refused command was forwarded"

@@ -1,8 +1,9 @@
-"""Inputs bounded on the wire, the pure checks: run names (no paths from a reset)."""
+"""Inputs bounded on the wire, the pure checks: run names (no paths from a reset), stamps both ways."""
 import os
 
 import pytest
 
+from common.clock import stamp_problem
 from sim_bridge.episode import MAX_RUN_CHARS, run_folder, run_problem
 
 
@@ -37,3 +38,16 @@ def test_a_symbolic_link_out_of_the_out_folder_is_refused(tmp_path):
     assert run_problem("link/x") is None  # the name is fine: where it resolves is not
     with pytest.raises(ValueError, match="outside the out folder"):
         run_folder(out, "link/x")
+
+
+def test_stamps_judged_both_ways():
+    s = 1_000_000_000
+    assert stamp_problem(10 * s, 10 * s, 0.5, 0.5) is None
+    assert stamp_problem(10 * s - s // 2, 10 * s, 0.5, 0.5) is None  # at the limits: still fine
+    assert stamp_problem(10 * s + s // 2, 10 * s, 0.5, 0.5) is None
+    old = stamp_problem(8 * s, 10 * s, 0.5, 0.5)
+    early = stamp_problem(13 * s, 10 * s, 0.5, 0.5)
+    assert old[0] == "old" and "2.000 s ago" in old[1]
+    assert early[0] == "early" and "3.000 s ahead" in early[1]
+    assert stamp_problem(2**62, 10 * s, 0.5, 0.5)[0] == "early"  # far future: never "young enough"
+    assert stamp_problem(-(2**62), 10 * s, 0.5, 0.5)[0] == "old"
