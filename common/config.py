@@ -57,6 +57,10 @@ DEFAULTS: dict = {
                    "inference": "onnx",
                    # flow and mask at the same time on two threads (false: one after the other)
                    "concurrent": True},
+    # control refuses a goal farther than max_goal_distance_m (horizontal) from home or lower than
+    # min_altitude_m above it; home = the ground below the first GPS fix (the fix's altitude minus its
+    # height above home when the fix carries one, as the sim's and MAVLink's do)
+    "mission": {"max_goal_distance_m": 2000.0, "min_altitude_m": 2.0},
     # control.policy is open: its keys are the fields of services.control.policy.PolicyConfig
     # blind_distance_m: the forward speed is capped so that speed x measured latency (camera frame
     # -> command) stays below it (services/control/governor.py); in lockstep the latency is 0

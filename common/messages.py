@@ -75,6 +75,9 @@ class GpsFix:
     lon_deg: float = 0.0
     alt_amsl: float = 0.0
     vel_ned: np.ndarray = _arr(("float64", "float32"), 1, (3,))
+    # height above home, the ground below the take-off point (MAVLink GLOBAL_POSITION_INT relative_alt):
+    # control's altitude floor for goals stands on it; None when the source does not know it
+    relative_alt_m: float | None = None
 
 
 @dataclass

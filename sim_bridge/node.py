@@ -209,8 +209,9 @@ class Sim:
             noisy = v.position + self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m > 0 else v.position
             o = self.scene.origin
             lat, lon, alt = enu_to_geodetic(noisy, o.lat, o.lon, o.alt)
+            # home is the flat ground below the spawn point, as for the MAVLink autopilot: z is the height above it
             p["gps"].send(GpsFix(header=body, lat_deg=lat, lon_deg=lon, alt_amsl=alt,
-                                 vel_ned=enu_to_ned(v.velocity)))
+                                 vel_ned=enu_to_ned(v.velocity), relative_alt_m=float(noisy[2])))
             p["attitude"].send(Attitude(header=body, yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
         i = self.intr
         p["camera_info"].send(CameraInfo(header=hdr, width=i.w, height=i.h, fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy))

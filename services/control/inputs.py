@@ -5,6 +5,8 @@ exactly the same Observation.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common.geometry import geodetic_to_enu, ned_to_enu
@@ -41,6 +43,27 @@ def flow_per_period(flow: FlowField, yaw_rates, dt: float, camera_hw) -> tuple[n
     if k is not None and k > 1:
         data = np.repeat(np.repeat(data, k, axis=0), k, axis=1)
     return data, (float(np.mean(rates)) if rates else None)
+
+
+def home_of(fix: GpsFix) -> tuple[float, float, float]:
+    """(lat, lon, alt AMSL) of home: the ground below this fix when the fix says how high above home
+    it is (the sim's and an autopilot's do), else the fix itself (a vehicle standing at home)."""
+    ground = fix.alt_amsl - fix.relative_alt_m if fix.relative_alt_m is not None else fix.alt_amsl
+    return fix.lat_deg, fix.lon_deg, ground
+
+
+def goal_beyond(goal: Goal, home, max_distance_m: float, min_altitude_m: float) -> str | None:
+    """Why a goal is out of the mission's bounds around home, or None: farther than max_distance_m
+    horizontally, or lower than min_altitude_m above home. A goal that passes goal_problem can still
+    be 10 000 km away or underground: a faulty publisher (a zeroed altitude, a swapped lat/lon) is
+    bounded here, whoever it is."""
+    e, n, up = geodetic_to_enu(goal.lat_deg, goal.lon_deg, goal.alt_amsl, *home)
+    d = math.hypot(e, n)
+    if d > max_distance_m:
+        return f"{d:.0f} m from home, farther than mission.max_goal_distance_m {max_distance_m:g} m"
+    if up < min_altitude_m:
+        return f"{up:.1f} m above home, lower than mission.min_altitude_m {min_altitude_m:g} m"
+    return None
 
 
 def observation(mask: Mask, flow_px, flow_yaw, gps: GpsFix, att: Attitude, goal: Goal | None, origin,

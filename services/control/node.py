@@ -28,7 +28,7 @@ from common.messages import (
 )
 from common.service import Service
 from services.control.governor import SpeedGovernor
-from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, observation
+from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, goal_beyond, home_of, observation
 from services.control.policy import Policy, PolicyConfig
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
@@ -46,6 +46,8 @@ class Control:
         self.blind_distance_m = float(svc.cfg["control"]["blind_distance_m"])
         self.sensor_wait_s = float(svc.cfg["sim"]["lockstep_timeout_s"])
         self.policy_cfg = PolicyConfig(**svc.cfg["control"]["policy"])
+        m = svc.cfg["mission"]
+        self.max_goal_distance_m, self.min_altitude_m = float(m["max_goal_distance_m"]), float(m["min_altitude_m"])
         self.masks = bus.queue("mask", Mask, 16)
         self.flows = bus.queue("flow", FlowField, 16)
         self.gps_sub = bus.latest("gps", GpsFix)
@@ -73,6 +75,7 @@ class Control:
         self.gps = self.att = self.goal = self.stereo = self.info = None
         self._next_goal_ask = 0.0
         self.origin = None  # (lat, lon): local ENU frame anchored at the first fix, z = metres AMSL
+        self.home = None  # (lat, lon, alt AMSL) of the ground below the first fix: the goal's bounds
         self.policy: Policy | None = None
         self.intr: Intrinsics | None = None
         self.pending: dict[str, dict[int, object]] = {"mask": {}, "flow": {}}
@@ -95,8 +98,10 @@ class Control:
         self._new_episode()
 
     def _take_goal(self, gl: Goal) -> None:
-        """Counted either way: `skyservo goto` and the launcher read goal.accepted to know control has it."""
-        bad = goal_problem(gl)
+        """Counted either way: `skyservo goto` and the launcher read goal.accepted to know control has it.
+        Before the first fix home is unknown (the launcher sends the goal before the sim's first frame):
+        the goal is taken, and checked against home when the fix comes."""
+        bad = goal_problem(gl) or self._out_of_bounds(gl)
         if bad:
             self.svc.counters.reject("goal", bad)
             return
@@ -105,6 +110,17 @@ class Control:
             self.svc.log.info("goal %.7f %.7f %.1f m AMSL r=%.1f", gl.lat_deg, gl.lon_deg, gl.alt_amsl, gl.radius_m)
         self.goal = gl
         self.svc.counters.inc("goal.accepted")
+
+    def _out_of_bounds(self, gl: Goal) -> str | None:
+        return None if self.home is None else goal_beyond(gl, self.home, self.max_goal_distance_m,
+                                                          self.min_altitude_m)
+
+    def _found_home(self, fix: GpsFix) -> None:
+        self.home = home_of(fix)
+        bad = self.goal is not None and self._out_of_bounds(self.goal)
+        if bad:  # taken before home was known: dropped now, and control idles (hovers) without a goal
+            self.svc.counters.reject("goal", f"{bad} (checked at the first fix)")
+            self.goal = None
 
     def _poll_inputs(self) -> None:
         clock = self.svc.clock
@@ -119,6 +135,7 @@ class Control:
             self.gps = g
             if self.origin is None:
                 self.origin = (g.lat_deg, g.lon_deg)
+                self._found_home(g)
         if (sd := self.stereo_sub.poll()) is not None:
             self.stereo = sd
         if (a := self.att_sub.poll()) is not None:

@@ -225,7 +225,8 @@ class MavlinkBackend:
     def _on_global_position_int(self, m) -> None:
         self.relative_alt_m = m.relative_alt / 1000.0
         self.pubs["gps"].send(GpsFix(header=self._header("base_link"), lat_deg=m.lat * 1e-7, lon_deg=m.lon * 1e-7,
-                                     alt_amsl=m.alt / 1000.0, vel_ned=np.array([m.vx, m.vy, m.vz], float) / 100.0))
+                                     alt_amsl=m.alt / 1000.0, vel_ned=np.array([m.vx, m.vy, m.vz], float) / 100.0,
+                                     relative_alt_m=self.relative_alt_m))
 
     def _on_attitude(self, m) -> None:
         self._yaw_ned, self._yaw_rate = float(m.yaw), float(m.yawspeed)  # NED yaw rate > 0 = turning right = FRD

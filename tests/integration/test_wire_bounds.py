@@ -1,13 +1,16 @@
 """Inputs bounded on the wire, with real processes on a real router: a reset names no path and a bad
-one changes nothing; setpoints and commands stamped out of time never fly."""
+one changes nothing; setpoints and commands stamped out of time never fly; a goal out of the
+mission's bounds is refused."""
 import os
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 import zenoh
 
-from common.messages import Header, Odometry, SceneInfo, SimEvent, VelocityCommand, decode, encode
+from common.geometry import enu_to_geodetic
+from common.messages import Goal, GpsFix, Header, Odometry, SceneInfo, SimEvent, VelocityCommand, decode, encode
 from deploy.launcher import Stack
 from sim_bridge.scene import load_scene, scene_from_dict
 from tests.helpers import Tap, speed, stack_config
@@ -175,3 +178,31 @@ def test_vehicle_io_forwards_no_command_stamped_out_of_time(tmp_path):
         got = setpoints.wait(lambda m: m.vx > 0, 5.0)
         assert got is not None and abs(got[1].vx - 1.4) < 1e-9, "the command stamped now was not forwarded"
         assert [m.vx for _, m in setpoints.poll() if m.vx > 0] == [1.4], "a refused command was forwarded"
+
+
+def test_control_refuses_a_goal_out_of_the_mission_bounds(tmp_path):
+    """A goal 5 km away taken before the first fix is dropped when the fix comes (home known); then a
+    goal 1 m above home is refused; one 100 m away at 10 m is taken."""
+    cfg = stack_config("lockstep")
+    home = (ORIGIN["lat"], ORIGIN["lon"], ORIGIN["alt"])
+    with Stack(cfg, SCENES / "empty.yaml", tmp_path, services=("control",)) as stack:
+
+        def goal(east: float, up: float) -> bytes:
+            lat, lon, alt = enu_to_geodetic((east, 0.0, up), *home)
+            return encode(Goal(header=Header(cfg["vehicle"], 0, 0, "wgs84"), lat_deg=lat, lon_deg=lon, alt_amsl=alt))
+
+        put(stack, "goal", goal(5000.0, 10.0))
+        wait_counter(stack, "control", "goal.accepted", 1)
+        lat, lon, alt = enu_to_geodetic((0.0, 0.0, 10.0), *home)  # the vehicle 10 m above home
+        put(stack, "gps", encode(GpsFix(header=Header(cfg["vehicle"], 0, 0, "base_link"), lat_deg=lat, lon_deg=lon,
+                                        alt_amsl=alt, vel_ned=np.zeros(3), relative_alt_m=10.0)))
+        wait_counter(stack, "control", "rejected.goal", 1)
+        time.sleep(2.1)  # rejections are logged at most every 2 s per reason: this one too
+        put(stack, "goal", goal(100.0, 1.0))
+        c = wait_counter(stack, "control", "rejected.goal", 2)
+        put(stack, "goal", goal(100.0, 10.0))
+        c = wait_counter(stack, "control", "goal.accepted", 2)
+        assert c["rejected.goal"] == 2, c
+    log = (tmp_path / "logs" / "control.log").read_text()
+    assert "5000 m from home, farther than mission.max_goal_distance_m 2000 m (checked at the first fix)" in log
+    assert "1.0 m above home, lower than mission.min_altitude_m 2 m" in log

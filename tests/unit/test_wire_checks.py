@@ -1,10 +1,19 @@
-"""Inputs bounded on the wire, the pure checks: run names (no paths from a reset), stamps both ways."""
+"""Inputs bounded on the wire, the pure checks: run names (no paths from a reset), stamps both ways,
+the mission's bounds on a goal around home."""
 import os
+from pathlib import Path
 
 import pytest
 
+from common import config
 from common.clock import stamp_problem
+from common.geometry import enu_to_geodetic
+from common.messages import Goal, GpsFix
+from services.control.inputs import goal_beyond, home_of
 from sim_bridge.episode import MAX_RUN_CHARS, run_folder, run_problem
+from sim_bridge.scene import load_scene
+
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 
 @pytest.mark.parametrize("run", ["fsvs/head_on", "a", "job-1/x_y.z", "a/b/c", "..a", "a..b", "x" * MAX_RUN_CHARS])
@@ -51,3 +60,42 @@ def test_stamps_judged_both_ways():
     assert early[0] == "early" and "3.000 s ahead" in early[1]
     assert stamp_problem(2**62, 10 * s, 0.5, 0.5)[0] == "early"  # far future: never "young enough"
     assert stamp_problem(-(2**62), 10 * s, 0.5, 0.5)[0] == "old"
+
+
+def _goal(home, east, north, up, radius=3.0) -> Goal:
+    lat, lon, alt = enu_to_geodetic((east, north, up), *home)
+    return Goal(lat_deg=lat, lon_deg=lon, alt_amsl=alt, radius_m=radius)
+
+
+def test_home_is_the_ground_below_the_first_fix():
+    airborne = GpsFix(lat_deg=47.0, lon_deg=8.0, alt_amsl=418.0, relative_alt_m=10.0)
+    assert home_of(airborne) == (47.0, 8.0, 408.0)
+    assert home_of(GpsFix(lat_deg=47.0, lon_deg=8.0, alt_amsl=418.0)) == (47.0, 8.0, 418.0)  # at home
+
+
+def test_goal_bounds_around_home():
+    home = (47.3769, 8.5417, 408.0)
+    assert goal_beyond(_goal(home, 100.0, 0.0, 10.0), home, 2000.0, 2.0) is None
+    assert goal_beyond(_goal(home, 1400.0, -1400.0, 10.0), home, 2000.0, 2.0) is None  # 1980 m
+    far = goal_beyond(_goal(home, 1500.0, 1500.0, 10.0), home, 2000.0, 2.0)
+    assert far and "2121 m from home" in far and "max_goal_distance_m" in far
+    assert goal_beyond(_goal(home, 0.0, 0.0, 5000.0), home, 2000.0, 2.0) is None  # high is not far
+    low = goal_beyond(_goal(home, 100.0, 0.0, 1.0), home, 2000.0, 2.0)
+    assert low and "1.0 m above home" in low and "min_altitude_m" in low
+    zeroed = Goal(lat_deg=home[0], lon_deg=home[1], alt_amsl=0.0)  # an altitude left at 0: 408 m underground
+    assert "min_altitude_m" in goal_beyond(zeroed, home, 2000.0, 2.0)
+    swapped = Goal(lat_deg=home[1], lon_deg=home[0], alt_amsl=418.0)  # lat and lon swapped: thousands of km
+    assert "max_goal_distance_m" in goal_beyond(swapped, home, 2000.0, 2.0)
+
+
+@pytest.mark.parametrize("path", sorted(SCENES.glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_shipped_scene_is_inside_the_default_bounds(path):
+    """What the sim's first fix gives control as home (the spawn point, relative_alt = its z) and the goal
+    the launcher publishes: inside the defaults, or the stack would fly none of them."""
+    scene, m = load_scene(path), config.DEFAULTS["mission"]
+    o = scene.origin
+    lat, lon, alt = enu_to_geodetic(scene.start.position, o.lat, o.lon, o.alt)
+    home = home_of(GpsFix(lat_deg=lat, lon_deg=lon, alt_amsl=alt, relative_alt_m=scene.start.position[2]))
+    glat, glon, galt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
+    goal = Goal(lat_deg=glat, lon_deg=glon, alt_amsl=galt, radius_m=scene.goal.radius)
+    assert goal_beyond(goal, home, m["max_goal_distance_m"], m["min_altitude_m"]) is None
