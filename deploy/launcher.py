@@ -23,6 +23,7 @@ from common.bus import open_session, wait_for_tokens
 from common.geometry import enu_to_geodetic
 from common.messages import DecodeError, Goal, Header, SimEvent, Stats, VehicleRequest, VehicleStatus, decode, encode
 from deploy.supervisor import RestartPolicy, Supervisor
+from sim_bridge.episode import run_problem
 from sim_bridge.scene import Scene, load_scene, scene_to_dict
 
 SERVICES = ("sim_bridge", "perception", "control", "vehicle_io")
@@ -252,6 +253,8 @@ class Operator:
         control with `policy`. The sim is sent the scene itself, never a path, and writes its outputs
         into `run` (a relative name such as fsvs/head_on) under the out folder it was started with, or
         into that folder itself without one."""
+        if run is not None and (bad := run_problem(run)):
+            raise ValueError(bad)  # here, at once: the sim would refuse it, and we would wait out timeout_s
         sc = scene if isinstance(scene, Scene) else load_scene(scene)
         n = self._resets + 1
         self._latched_goal = None  # the last episode's goal: a control asking now must wait for the new one

@@ -39,6 +39,13 @@ def test_run_folder_without_a_name_or_an_out_folder(tmp_path):
         run_folder(None, "../x")  # refused even when nothing would be written
 
 
+def test_the_launcher_refuses_a_bad_run_before_sending_anything():
+    from deploy.launcher import Operator
+    op = Operator(config.load(env={}))  # no session: nothing may be sent for a name the sim would refuse
+    with pytest.raises(ValueError, match="run '../x'"):
+        op.reset(SCENES / "empty.yaml", run="../x")
+
+
 def test_a_symbolic_link_out_of_the_out_folder_is_refused(tmp_path):
     out, outside = tmp_path / "out", tmp_path / "outside"
     out.mkdir()
