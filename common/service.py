@@ -70,7 +70,7 @@ class Service:
 
     def _apply_reset(self, reset, payload: dict) -> None:
         targets, episode = payload.get("targets", [self.name]), payload.get("episode", 0)
-        if not isinstance(targets, list):  # checked before `in`: a string or number here killed the loop
+        if not isinstance(targets, list):  # before `in`: a number there ended the loop, a string matched parts
             self.counters.reject("reset", f"targets must be a list of service names, got {targets!r:.80}")
             return
         if reset is None or self.name not in targets:
