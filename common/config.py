@@ -25,9 +25,15 @@ DEFAULTS: dict = {
     # secrets: a `skyservo secrets init` folder; a launcher (demo, stack, bench) then runs a tls/ router with
     # its router.json5 and gives every process it starts its own DIR/<role>.json5
     "zenoh": {"router": None, "config_file": None, "secrets": None, "connect_timeout_ms": 2000},
-    "timing": {"mode": "lockstep", "frame_period_s": 0.1, "stale_s": 0.3},
+    # max_lead_s: a command or setpoint stamped further ahead of the receiver's clock than this is
+    # refused (a faulty clock, or a forged stamp that would pass every age check while it stays ahead);
+    # between hosts it must cover their clock skew
+    "timing": {"mode": "lockstep", "frame_period_s": 0.1, "stale_s": 0.3, "max_lead_s": 0.5},
     "camera": {"width": 320, "height": 240, "hfov_deg": 90.0},
     "sim": {"scene": None, "out": None, "lockstep_timeout_s": 2.0, "gps_noise_m": 0.0, "seed": 0,
+            # a setpoint stamped longer ago than this is refused (vehicle_io forwards none older than
+            # vehicle_io.max_command_age_s; the rest is slack for its hop to us)
+            "max_setpoint_age_s": 1.0,
             "autostart": False, "tau_s": 0.3, "stereo_range_m": 10.0, "stereo_noise": 0.01, "stereo_decimate": 4,
             # ground-truth keys (sim_bridge/truth/*): auto = only for the oracle mask, which needs them
             "truth": "auto",
@@ -55,6 +61,10 @@ DEFAULTS: dict = {
                    "inference": "onnx",
                    # flow and mask at the same time on two threads (false: one after the other)
                    "concurrent": True},
+    # control refuses a goal farther than max_goal_distance_m (horizontal) from home or lower than
+    # min_altitude_m above it; home = the ground below the first GPS fix (the fix's altitude minus its
+    # height above home when the fix carries one, as the sim's and MAVLink's do)
+    "mission": {"max_goal_distance_m": 2000.0, "min_altitude_m": 2.0},
     # control.policy is open: its keys are the fields of services.control.policy.PolicyConfig
     # blind_distance_m: the forward speed is capped so that speed x measured latency (camera frame
     # -> command) stays below it (services/control/governor.py); in lockstep the latency is 0

@@ -16,6 +16,12 @@ MAVLink (`sim.mavlink` = a URL): the vehicle behaves like a PX4 autopilot on tha
 (sim_bridge.autopilot) and flies the setpoints it takes there, in real time whatever
 `timing.mode` says; hold = hover. GPS and attitude then go out as MAVLink telemetry only (on Zenoh
 vehicle_io publishes them from it: one owner per topic); camera, stereo depth and truth stay here.
+A setpoint stamped longer ago than `sim.max_setpoint_age_s` or more than `timing.max_lead_s` ahead
+(on sim time in lockstep, wall time in real time) is refused, counted `rejected.old_setpoint` /
+`rejected.early_setpoint`: vehicle_io checks its commands so, and a setpoint that skipped it must
+not fly either.
+A reset carries the scene itself and at most a run name: the sim opens no file and writes into no
+folder a message names, only into a run folder under the --out it was started with.
 """
 from __future__ import annotations
 
@@ -26,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from common.camera import Intrinsics
+from common.clock import stamp_problem
 from common.geometry import enu_to_geodetic, enu_to_ned
 from common.messages import (
     Attitude,
@@ -43,15 +50,16 @@ from common.messages import (
 )
 from common.service import Service, StartupError
 from sim_bridge.camera import Camera, stereo_depth
-from sim_bridge.episode import Episode
+from sim_bridge.episode import Episode, run_folder
 from sim_bridge.render_process import RenderProcess
-from sim_bridge.scene import load_scene
+from sim_bridge.scene import Scene, SceneError, load_scene, scene_from_dict
 from sim_bridge.vehicle import Vehicle
 from sim_bridge.world import World
 
 PHYSICS_DT_S = 0.05  # longest physics step (two per 10 Hz frame): a 0.3 m sphere cannot skip a wall at 5 m/s
 SETPOINT_LOSS_S = 0.5
 HOVER = (0.0, 0.0, 0.0, 0.0)
+RESET_KEYS = {"scene", "run", "targets", "episode", "policy"}
 
 
 TRUTH_TOPICS = ("odometry", "depth", "labels")  # and the "scene" queryable
@@ -86,7 +94,11 @@ class Sim:
         self.camera = self._in_process_camera = Camera(self.intr)
         self.world = self.autopilot = None
         self._mavlink = bool(sc["mavlink"])
-        self._load(scene_path, out_dir)
+        self.max_setpoint_age_s = float(sc["max_setpoint_age_s"])
+        self.max_lead_s = float(cfg["timing"]["max_lead_s"])
+        # the one folder this process writes into, fixed at start: resets only name runs under it
+        self.out_root = Path(out_dir).resolve() if out_dir else None
+        self._load(load_scene(scene_path), self.out_root)
         bus = svc.bus
         self.truth = publishes_truth(cfg)
         if sc["mavlink"]:
@@ -119,11 +131,11 @@ class Sim:
                           "physics runs in real time%s", url, system_id,
                           " (timing.mode lockstep is ignored by the sim)" if self.svc.clock.lockstep else "")
 
-    def _load(self, scene_path: str, out_dir: str | None) -> None:
+    def _load(self, scene: Scene, out_dir: Path | None) -> None:
         """Everything an episode owns, from scratch: a reset replays exactly like a fresh process."""
         sc = self.svc.cfg["sim"]
-        self.scene = load_scene(scene_path)
-        self.out_dir = Path(out_dir) if out_dir else None
+        self.scene = scene
+        self.out_dir = out_dir
         self.rng = np.random.default_rng(sc["seed"])
         if self.world is not None:
             self.world.close()
@@ -154,8 +166,21 @@ class Sim:
             self.camera.close()
 
     def reset(self, payload: dict) -> None:
-        """Launcher reset: a new scene (and output folder) in this process."""
-        self._load(payload["scene"], payload.get("out"))
+        """Launcher reset: the scene the message carries, validated as a scene file is, and its outputs
+        in the run folder it may name under our start-time out folder. Everything is checked before
+        anything changes: a refused reset (raised, counted by the service) leaves the episode as it was."""
+        extra = set(payload) - RESET_KEYS
+        if extra:  # "out" among them: a sender that still expects us to write where it says
+            raise ValueError(f"unknown reset fields {sorted(extra)} (outputs go under the sim's own --out; "
+                             "a reset may name a run)")
+        d = payload.get("scene")
+        if not isinstance(d, dict):
+            hint = " (a file name? the sim opens no path it is sent)" if isinstance(d, str) else ""
+            raise SceneError(f"expected the scene itself, a mapping, got {type(d).__name__}{hint}", "reset")
+        scene = scene_from_dict(d, source="reset")
+        out = run_folder(self.out_root, payload.get("run"))
+        self._load(scene, out)
+        self.svc.log.info("reset: scene %r, outputs %s", scene.name, out or "not written (no --out)")
         if self.setpoints is not None:
             self.setpoints.drain()  # answers to the last episode's frames
 
@@ -184,8 +209,9 @@ class Sim:
             noisy = v.position + self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m > 0 else v.position
             o = self.scene.origin
             lat, lon, alt = enu_to_geodetic(noisy, o.lat, o.lon, o.alt)
+            # home is the flat ground below the spawn point, as for the MAVLink autopilot: z is the height above it
             p["gps"].send(GpsFix(header=body, lat_deg=lat, lon_deg=lon, alt_amsl=alt,
-                                 vel_ned=enu_to_ned(v.velocity)))
+                                 vel_ned=enu_to_ned(v.velocity), relative_alt_m=float(noisy[2])))
             p["attitude"].send(Attitude(header=body, yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
         i = self.intr
         p["camera_info"].send(CameraInfo(header=hdr, width=i.w, height=i.h, fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy))
@@ -197,17 +223,24 @@ class Sim:
         return stereo_depth(depth, self.rng, int(sc["stereo_decimate"]), float(sc["stereo_noise"]),
                             float(sc["stereo_range_m"]))
 
+    def _stamp_ok(self, cmd: VelocityCommand, now_ns: int) -> bool:
+        bad = stamp_problem(cmd.header.stamp_ns, now_ns, self.max_setpoint_age_s, self.max_lead_s)
+        if bad:
+            self.svc.counters.reject(f"{bad[0]}_setpoint", f"answering frame {cmd.answers_seq}: {bad[1]}")
+        return bad is None
+
     def _await_setpoint(self) -> VelocityCommand | None:
         """Lockstep: the setpoint answering this frame, or None after the timeout."""
         deadline = time.monotonic() + self.lockstep_timeout_s
         while self.svc.running and time.monotonic() < deadline:
             for cmd in self.setpoints.drain():
-                if cmd.answers_seq == self.seq:
+                if cmd.answers_seq != self.seq:
+                    self.svc.counters.inc("setpoint_other_frame")
+                elif self._stamp_ok(cmd, self._stamp_ns()):
                     self.svc.counters.time_ms("pipeline", (time.perf_counter() - self._frame_wall) * 1e3)
                     if not cmd.failsafe:
                         self.svc.counters.trace("applied", cmd.answers_seq)
                     return cmd
-                self.svc.counters.inc("setpoint_other_frame")
             self.svc.bus.wait_until(deadline)
         return None
 
@@ -216,6 +249,8 @@ class Sim:
         frame is due (time.monotonic()), physics following the wall clock throughout."""
         while self.svc.running and self.status == "running":
             for cmd, (mono, wall_ns) in self.setpoints.drain_timed():
+                if not self._stamp_ok(cmd, wall_ns):
+                    continue
                 self._advance_to(mono)  # the old setpoint flew until this one arrived
                 self._latest, self._latest_wall = cmd, mono
                 if not cmd.failsafe:
