@@ -94,8 +94,7 @@ class Service:
         whatever it would otherwise have heard only once, before it existed."""
         if reset is None:
             return
-        sel = f"{self.bus.key('launcher_event')}?service={self.name}"
-        for reply in self.bus.session.get(sel, timeout=1.0):
+        for reply in self.bus.ask("launcher_event", 1.0, f"service={self.name}"):
             if reply.ok is None:
                 continue
             try:

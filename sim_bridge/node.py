@@ -112,8 +112,7 @@ class Sim:
         self.launcher = bus.queue("launcher_event", SimEvent, 8)
         self._queryable = None
         if self.truth:
-            self._queryable = bus.session.declare_queryable(bus.key("scene"),
-                                                            lambda q: q.reply(q.key_expr, self._scene_info))
+            self._queryable = bus.serve("scene", lambda q: q.reply(q.key_expr, self._scene_info))
         svc.log.info("ground truth on sim_bridge/truth/*: %s", "published" if self.truth else "off")
         self.autostart = autostart
 

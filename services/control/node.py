@@ -63,7 +63,7 @@ class Control:
         """The goal is latched by whoever set it (a queryable on the goal key): a control that
         starts after it was published, or restarts mid-flight, asks instead of waiting forever."""
         self._next_goal_ask = time.monotonic() + GOAL_ASK_PERIOD_S
-        for reply in self.svc.bus.session.get(self.svc.bus.key("goal"), timeout=GOAL_ASK_TIMEOUT_S):
+        for reply in self.svc.bus.ask("goal", GOAL_ASK_TIMEOUT_S):
             if reply.ok is None:
                 continue
             try:

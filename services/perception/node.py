@@ -40,7 +40,7 @@ def fetch_scene(svc: Service, timeout_s: float = 30.0) -> SceneInfo:
     """Ask the simulator for the scene's buildings (the oracle only); retry until it answers."""
     deadline = time.monotonic() + timeout_s
     while svc.running and time.monotonic() < deadline:
-        for reply in svc.bus.session.get(svc.bus.key("scene"), timeout=1.0):
+        for reply in svc.bus.ask("scene", 1.0):
             if reply.ok is not None:
                 try:
                     return decode(reply.ok.payload.to_bytes(), SceneInfo)

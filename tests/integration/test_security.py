@@ -139,7 +139,7 @@ def test_unprivileged_identity_injects_nothing_into_a_secure_flight(tmp_path):
         first = stack.fly(scene, on_done_timeout_s=240)
         before = stack.stats()
         assert traffic(before, stack.sent) == {"injected": [], "lost": []}
-        stack.reset(HEAD_ON, tmp_path / "b")
+        stack.reset(HEAD_ON, "b")
         rogue_cfg = dict(cfg, zenoh=dict(cfg["zenoh"], router=stack.endpoint,
                                          config_file=str(tmp_path / "secrets" / "camera.json5")))
         rogue = open_session(rogue_cfg)
@@ -156,7 +156,7 @@ def test_unprivileged_identity_injects_nothing_into_a_secure_flight(tmp_path):
     assert traffic(after, operator_sent) == {"injected": [], "lost": []}
     assert after["vehicle_io"]["counters"].get("received.vehicle_request", 0) == 0
     assert after["control"]["counters"]["received.goal"] == operator_sent["goal"] > 0
-    a, b = ((tmp_path / r / "trajectory.csv").read_text().splitlines() for r in "ab")
+    a, b = ((d / "trajectory.csv").read_text().splitlines() for d in (tmp_path / "a", tmp_path / "a" / "b"))
     first_diff = next((i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), None)
     assert first_diff is None and len(a) == len(b), f"the attacked flight differs from line {first_diff}"
 
