@@ -39,7 +39,9 @@ DEFAULTS: dict = {
             "truth": "auto",
             # behave like a PX4 autopilot on this MAVLink link (e.g. udpout:127.0.0.1:14540): setpoints
             # come from it, not from Zenoh, and physics runs in real time
-            "mavlink": None, "mavlink_system_id": 1},
+            "mavlink": None, "mavlink_system_id": 1,
+            # as a PX4 holding this MAVLink 2 signing key (secrets init's mavlink.key): only signed messages count
+            "mavlink_signing_key_file": None},
     # mask_backend: learned (the network, from the image alone) or oracle (the BoC rule on the sim's
     # ground truth: ablations and the benchmark's yardstick)
     "perception": {"mask_backend": "learned", "corridor_half_width_m": 4.0, "corridor_half_height_m": 3.0,

@@ -117,11 +117,14 @@ class Sim:
         self.autostart = autostart
 
     def _start_autopilot(self, url: str, system_id: int) -> None:
-        from common.mavlink import connect, mavlink  # pymavlink only in this mode
+        from common.mavlink import connect, mavlink, read_signing_key  # pymavlink only in this mode
         from sim_bridge.autopilot import Px4Autopilot
         o, v = self.scene.origin, self.vehicle
+        key_file = self.svc.cfg["sim"].get("mavlink_signing_key_file")
         try:
-            conn = connect(url, system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
+            # as a PX4 that holds a signing key: unsigned or wrongly signed messages are dropped
+            key = read_signing_key(key_file) if key_file else None
+            conn = connect(url, system_id, mavlink.MAV_COMP_ID_AUTOPILOT1, signing_key=key)
         except (OSError, ValueError) as e:
             raise StartupError(f"sim.mavlink {url!r}: {e}") from None
         self.autopilot = Px4Autopilot(conn, (o.lat, o.lon, o.alt), v.position, v.yaw_enu, system_id=system_id,

@@ -332,8 +332,9 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
     try:
         edge.start("router")
         _wait_for(lambda: "listening on" in edge.log("router"), 20, "the router's 'listening on'", edge)
+        key = str(edge.secrets / "mavlink.key")  # MAVLink 2 signing between vehicle_io and the (sim's) PX4
         for name in ("perception", "control", "vehicle_io"):
-            edge.start(name)
+            edge.start(name, {"SKYSERVO__vehicle_io__mavlink__signing_key_file": key} if name == "vehicle_io" else {})
         # the sim's camera is this flight's camera: the camera unit replays a video on a vehicle of its own
         edge.start("camera", {"SKYSERVO_VEHICLE": vehicle + "cam"})
         op = Operator(cfg, services=()).open()
@@ -347,7 +348,8 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
         edge._logs.append(sim_log)
         helpers["sim"] = subprocess.Popen(
             [sys.executable, "-m", "deploy.cli", "sim", "--config", str(edge.cfg_path), "--router", edge.endpoint,
-             "--mavlink", f"udpout:127.0.0.1:{udp}", "--scene", str(SCENE), "--out", str(tmp_path / "sim")],
+             "--mavlink", f"udpout:127.0.0.1:{udp}", "--scene", str(SCENE), "--out", str(tmp_path / "sim"),
+             "--set", f"sim.mavlink_signing_key_file={key}"],
             cwd=ROOT, env=operator_env | {"ZENOH_CONFIG": str(edge.secrets / "sim_bridge.json5")}, stdout=sim_log,
             stderr=subprocess.STDOUT)
         edge.procs["sim"] = helpers["sim"]  # watched for an early exit with the others
@@ -414,6 +416,8 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
     assert result["success"] and not result["collided"], result
     assert result["min_dist_m"] > 1.0, result
     vio, ctl, per = stats["vehicle_io"], stats["control"], stats["perception"]
+    assert "MAVLink 2 signing on" in edge.log("vehicle_io", 400)
+    assert stats["sim_bridge"].get("rejected.mavlink", 0) == 0, "the PX4 dropped vehicle_io's signed messages"
     assert vio.get("engaged", 0) == 1 and vio.get("setpoints_sent", 0) > 10 * result["sim_time_s"] * 0.5
     assert ctl.get("received.gps", 0) > 0 and ctl.get("mode.avoid", 0) > 0  # GPS from vehicle_io's MAVLink
     assert per.get("frames", 0) > 5 * result["sim_time_s"], per  # 10 Hz camera, at least half of it

@@ -21,14 +21,14 @@ SCENE = Path(__file__).resolve().parents[2] / "scenes" / "empty.yaml"
 class Rig:
     """vehicle_io (backend mavlink) + a scripted autopilot + the test's Zenoh taps."""
 
-    def __init__(self, tmp_path, kind="px4", **mav):
+    def __init__(self, tmp_path, kind="px4", fc_key: bytes | None = None, **mav):
         port = free_port()
         self.cfg = cfg = stack_config("realtime")
         cfg["vehicle_io"]["backend"] = "mavlink"
         cfg["vehicle_io"]["mavlink"].update(url=f"udpin:127.0.0.1:{port}", autopilot=kind, ack_timeout_s=0.4,
                                             **mav)
         self.stack = Stack(cfg, SCENE, tmp_path, services=("vehicle_io",)).start()
-        self.fc = ScriptedAutopilot(f"udpout:127.0.0.1:{port}", kind)
+        self.fc = ScriptedAutopilot(f"udpout:127.0.0.1:{port}", kind, signing_key=fc_key)
         s, v = self.stack.session, cfg["vehicle"]
         self.status = Tap(s, v, "vehicle_status", VehicleStatus)
 
@@ -273,3 +273,36 @@ def test_operator_engage_and_release_from_the_command_line(rig, capsys):
     rig.fc.refuse[mavlink.MAV_CMD_COMPONENT_ARM_DISARM] = mavlink.MAV_RESULT_DENIED
     assert main(["engage", *common]) == 1
     assert "MAV_RESULT_DENIED" in capsys.readouterr().err
+
+
+def test_mavlink2_signing_flies_only_with_the_autopilots_key(tmp_path):
+    """vehicle_io with secrets init's mavlink.key against an autopilot holding the same key: linked,
+    engaged, every message it got signed. Without the key vehicle_io hears the autopilot but is not
+    obeyed; with another key it does not even believe the autopilot is there."""
+    from common.mavlink import read_signing_key
+    from deploy.secrets import init
+    init(tmp_path / "s")
+    key_file = str(tmp_path / "s" / "mavlink.key")
+    key = read_signing_key(key_file)
+    r = Rig(tmp_path / "same", fc_key=key, signing_key_file=key_file)
+    try:
+        r.wait_status(lambda m: m.link == "ok")
+        st = r.engage()
+        assert st.engaged, st.error
+        assert r.fc.received and all(m._signed for _, m in r.fc.received)
+    finally:
+        r.close()
+    r = Rig(tmp_path / "unsigned", fc_key=key, ack_retries=1)
+    try:
+        r.wait_status(lambda m: m.link == "ok")  # a signed heartbeat reads fine without a key
+        st = r.engage()
+        assert not st.engaged and "no COMMAND_ACK" in st.error
+        assert not r.fc.of_type("COMMAND_LONG"), "the autopilot took an unsigned command"
+    finally:
+        r.close()
+    r = Rig(tmp_path / "other", fc_key=bytes(32), signing_key_file=key_file)
+    try:
+        st = r.wait_status(lambda m: m.counters.get("rejected.mavlink", 0) >= 3, 10.0)
+        assert st.link != "ok" and not r.status.wait(lambda m: m.link == "ok", 1.0)
+    finally:
+        r.close()
