@@ -206,6 +206,7 @@ def command_line(args) -> str:
             args.perception, "--load", str(args.load), "--out", str(args.out)]
     argv += ["--duration", f"{args.duration:g}"] if args.duration is not None else []
     argv += ["--compare", args.compare] if args.compare else []
+    argv += ["--secure", args.secure] if getattr(args, "secure", None) else []
     argv += [a for item in args.set for a in ("--set", item)]
     return shlex.join(argv)
 

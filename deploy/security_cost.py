@@ -38,7 +38,7 @@ def lockstep_flight(cfg: dict, scene_path: Path, out: Path) -> dict:
 def realtime_latency(cfg: dict, scene_path: Path, out: Path, duration_s: float) -> dict:
     from deploy import latency
     args = argparse.Namespace(scene=str(scene_path), rate=20.0, duration=duration_s, perception="learned", load=0,
-                              out=str(out), compare=None, secure=cfg["zenoh"].get("secrets"))
+                              out=str(out), compare=None, set=[])
     latency.run(args, cfg)
     rep = json.loads((out / "latency.json").read_text())
     return {"end_to_end_median_ms": rep["end_to_end"].get("p50_ms"), "end_to_end_p95_ms":
