@@ -118,7 +118,7 @@ def stack(tmp_path_factory):
 
 def _camera(stack, *args) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "services.vehicle_io.camera", *map(str, args)],
-                            env=stack._env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            env=stack._env("camera"), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 def _taps(stack) -> dict[str, Tap]:
@@ -143,7 +143,7 @@ def test_a_video_replay_drives_perception_like_the_sim_camera(stack, frames, tmp
     assert proc.returncode == 0, err
     assert f"end of {video} after {FRAMES} frames" in err and "Traceback" not in err
 
-    assert f"counters {{'published': {FRAMES}}}" in err
+    assert f"'published': {FRAMES}}}" in err and f"'sent.image': {FRAMES}," in err
     images = _msgs(taps["image"])
     seqs = [m.header.seq for m in images]
     assert seqs == sorted(set(seqs)) and set(seqs) <= set(range(FRAMES)) and len(seqs) >= FRAMES - LOSS, seqs
@@ -195,7 +195,7 @@ def test_another_size_is_undistorted_resized_and_its_intrinsics_scaled(stack, fr
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     assert "calibration is for 1280x960, the source gives 640x480: scaled to it" in err
-    assert "counters {'published': 10}" in err
+    assert "'published': 10}" in err and "'sent.image': 10," in err
     images = _msgs(taps["image"])
     assert len(images) >= 10 - LOSS and all(m.data.shape == (240, 320, 3) for m in images)
     infos = _msgs(taps["camera_info"])
