@@ -307,7 +307,7 @@ def test_every_option_has_help_and_shows_its_default():
     for piece in ("--lat", "--lon", "--radius", "(default: 3.0)", "--timeout", "(default: 5.0)", "(required)"):
         assert piece in r.stdout, piece
     r, _ = cli("router", "--help")
-    assert "(default: tcp/127.0.0.1:7447)" in r.stdout
+    assert "(default: the --config file's, else tcp/127.0.0.1:7447)" in r.stdout
 
 
 def test_stack_config_yaml_loads_back_and_records_the_router(tmp_path):
