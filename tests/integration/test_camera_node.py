@@ -118,7 +118,8 @@ def stack(tmp_path_factory):
 
 def _camera(stack, *args) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "services.vehicle_io.camera", *map(str, args)],
-                            env=stack._env("camera"), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            env=stack._env("camera"), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
 
 
 def _taps(stack) -> dict[str, Tap]:
