@@ -27,9 +27,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     g.add_argument("--n", type=int, required=True, help="number of scenes (required)")
     g.add_argument("--seed", type=int, default=0, help="the same seed gives the same scenes (default: %(default)s)")
     g.add_argument("--out", required=True, help="output folder (created; required); files gen_<seed>_<k>.yaml")
-    g.add_argument("--kind", choices=("mixed", "campus", "urban"), default="mixed",
-                   help="campus: 1-4 tall buildings; urban: 6-15 blocks of 20-80 m; mixed: either, by scene "
-                   "(default: %(default)s)")
+    from sim_bridge.scenegen import KINDS
+    g.add_argument("--family", "--kind", dest="family", choices=KINDS, default="mixed",
+                   help="campus: 1-4 tall buildings; urban: 6-15 blocks of 20-80 m; mixed: either, by scene; "
+                   "wall, slot, slalom, grid, behind_goal, thin_towers, rotated_slab, side_by_side: the harder "
+                   "families (README 'Scene families') (default: %(default)s)")
     c = sub.add_parser("check", help="check scene files (or folders of them) are solvable; exit 1 if any is not")
     c.add_argument("paths", nargs="+", metavar="PATH", help="scene file (.yaml/.yml/.json) or folder of them")
     c.add_argument("--min-width", type=float, default=10.0, help="corridor width in m (default: %(default)s)")
@@ -63,7 +65,7 @@ def _generate(args) -> int:
         return 2
     scenes = []
     for k in tqdm(range(args.n), desc="scenes", unit="scene"):
-        scenes.extend(generate_one(args.seed, k, args.kind))
+        scenes.extend(generate_one(args.seed, k, args.family))
     paths = write(scenes, args.out)
     print(f"wrote {len(paths)} scenes to {args.out}")
     return 0

@@ -4,7 +4,9 @@
 - campus: 1-4 tall buildings, one in the line of attack (offset and turned at random),
   the others behind it or beside the line;
 - urban: 6-15 blocks of varied heights (20-80 m) and rotations scattered over the
-  start-goal corridor.
+  start-goal corridor;
+- the harder families of sim_bridge/families.py (wall, slot, slalom, grid, behind_goal,
+  thin_towers, rotated_slab, side_by_side), named <family>_<seed>_<k>.
 Start at z 8-12 m (goal at the same altitude), goal 80-140 m away in a random direction,
 start yaw within 60 degrees of the goal bearing. A draw is rejected and redrawn when the
 start or goal is within 3 m of a building (the start also within START_FACE_M of one), or
@@ -18,10 +20,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from sim_bridge.families import FAMILIES
 from sim_bridge.scene import TEXTURES, Building, Goal, Scene, Start, scene_from_dict, scene_to_dict
 from sim_bridge.solvable import check_scene
 
-KINDS = ("mixed", "campus", "urban")
+KINDS = ("mixed", "campus", "urban") + tuple(FAMILIES)
 MIN_WIDTH_M = 10.0
 CLEAR_M = 3.0          # start and goal at least this far from every building
 START_FACE_M = 20.0    # and the start this far from the nearest face, so the camera sees it coming
@@ -90,7 +93,10 @@ def _draw(rng: np.random.Generator, kind: str, name: str) -> Scene | None:
     gx, gy = _r(sx + dist * math.cos(theta)), _r(sy + dist * math.sin(theta))
     yaw = math.degrees(theta) + rng.uniform(-60.0, 60.0)
     yaw = _r((yaw + 180.0) % 360.0 - 180.0, 1.0)
-    boxes, desc = (_campus if kind == "campus" else _urban)(rng, dist, theta)
+    if kind in FAMILIES:
+        boxes, desc = FAMILIES[kind](rng, dist)
+    else:
+        boxes, desc = (_campus if kind == "campus" else _urban)(rng, dist, theta)
     buildings = []
     for u, v, a, b, h, yrel in boxes:
         cx, cy = _to_world(u, v, theta)
@@ -121,11 +127,12 @@ def generate_one(seed: int, k: int, kind: str = "mixed") -> list[Scene]:
         raise ValueError(f"kind: expected one of {', '.join(KINDS)}, got {kind!r}")
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(k)])
     kk = kind if kind != "mixed" else ("campus" if k % 2 == 0 else "urban")
+    name = f"{kind}_{seed}_{k}" if kind in FAMILIES else f"gen_{seed}_{k}"
     for _ in range(MAX_TRIES):
-        s = _draw(rng, kk, f"gen_{seed}_{k}")
+        s = _draw(rng, kk, name)
         if s is not None:
             return [s]
-    raise RuntimeError(f"gen_{seed}_{k}: no solvable {kk} scene in {MAX_TRIES} draws")
+    raise RuntimeError(f"{name}: no solvable {kk} scene in {MAX_TRIES} draws")
 
 
 def generate(n: int, seed: int, kind: str = "mixed") -> list[Scene]:
