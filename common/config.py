@@ -35,6 +35,8 @@ DEFAULTS: dict = {
             # vehicle_io.max_command_age_s; the rest is slack for its hop to us)
             "max_setpoint_age_s": 1.0,
             "autostart": False, "tau_s": 0.3, "stereo_range_m": 10.0, "stereo_noise": 0.01, "stereo_decimate": 4,
+            # the simulated airframe's limits (horizontal speed scaled, not clipped per axis)
+            "max_hspeed": 5.0, "max_vspeed": 2.0, "max_accel": 4.0,
             # ground-truth keys (sim_bridge/truth/*): auto = only for the oracle mask, which needs them
             "truth": "auto",
             # behave like a PX4 autopilot on this MAVLink link (e.g. udpout:127.0.0.1:14540): setpoints

@@ -8,7 +8,6 @@ sim is started with the bench's --out and told only a run name, <method>/<scene>
 """
 from __future__ import annotations
 
-import copy
 import json
 import queue
 import signal
@@ -24,20 +23,22 @@ from tqdm import tqdm
 from deploy.launcher import Stack, with_vehicle
 from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_trajectory
 from deploy.scenes_cli import scene_files  # noqa: F401  (re-exported: the bench takes files or folders)
+from deploy.speed import with_speed
 from sim_bridge.episode import run_problem
 from sim_bridge.scene import load_scene
 
 METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
 RUN_KEYS = ("scene", "method", "success", "reached_goal", "collided", "timeout", "min_dist_m", "traj_length_m",
+            "ground_speed_median_mps", "ground_speed_max_mps",
             "sim_time_s", "wall_time_s", "steps")
 COLOURS = {"fsvs": "tab:blue", "flow_balance": "tab:orange", "radial_flow_balance": "tab:green",
            "depth_reactive": "tab:purple"}
 
 
 def run_config(base: dict, method: str, perception: str, speed: float, seed: int, run_id: int) -> dict:
-    cfg = copy.deepcopy(base)
+    cfg = with_speed(base, speed)  # and the limits that must follow it, or a SpeedError naming one
     cfg["vehicle"] = f"bench{run_id}"
-    cfg["control"]["policy"].update(method=method, cruise_speed=speed)
+    cfg["control"]["policy"].update(method=method)
     cfg["perception"]["mask_backend"] = perception
     cfg["sim"]["seed"] = seed
     return cfg

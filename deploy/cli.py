@@ -103,7 +103,13 @@ def _running(stack):
 
 def _demo(args, cfg) -> int:
     from deploy.launcher import GaveUp, Stack, with_vehicle
+    from deploy.speed import SpeedError, with_speed
     cfg = with_vehicle(cfg, args.vehicle)
+    if args.speed is not None:
+        try:
+            cfg = with_speed(cfg, args.speed)
+        except SpeedError as e:
+            raise UsageError(f"--speed: {e}") from None
     from deploy.report import FrameRecorder, SimProgress, plot_trajectory, summary_line
     from sim_bridge.scene import load_scene
     scene = load_scene(args.scene)  # fail before starting anything on a bad file
@@ -216,6 +222,11 @@ def _bench(args, cfg) -> int:
     if twice:
         n, fs = next(iter(twice.items()))
         raise UsageError(f"--scenes: scene names must be unique across the suite; {n!r} is the name in {', '.join(fs)}")
+    from deploy.speed import SpeedError, with_speed
+    try:
+        with_speed(cfg, args.speed)  # refused here, at once, rather than in every job
+    except SpeedError as e:
+        raise UsageError(f"--speed: {e}") from None
     if args.report_only:
         from deploy.bench import report_from_disk
         summary = report_from_disk(Path(args.out), files, methods,
@@ -361,6 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--scene", default=str(DEFAULT_SCENE), help=scene_help)
     d.add_argument("--out", default="out/demo", help="output folder (created)")
     d.add_argument("--timeout", type=positive, default=900.0, help="wall-clock limit for the flight [s]")
+    d.add_argument("--speed", type=positive, default=None, help="cruise speed [m/s], with the limits that must "
+                   "follow it raised from their defaults (refused above one you set) (default: the config's, 2)")
     secure_help = ("fly with the credentials of `skyservo secrets init DIR`: a tls/ router with mutual TLS, "
                    "passwords and its access control, every process with its own role (zenoh.secrets)")
     d.add_argument("--secure", metavar="DIR", help=secure_help)
@@ -422,7 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--perception", default="oracle", choices=["oracle", "learned"],
                    help="mask backend: the oracle BoC rule on sim truth, or the trained network "
                         "(perception.model_path)")
-    b.add_argument("--speed", type=positive, default=2.0, help="cruise speed [m/s]")
+    b.add_argument("--speed", type=positive, default=2.0, help="cruise speed [m/s], with the limits that must "
+                   "follow it raised from their defaults (refused above one you set) (default: %(default)s)")
     b.add_argument("--seed", type=int, default=0, help="seed of every flight (sensor noise, the CEM)")
     # measured on 2 cores, 6 scenes, lockstep, learned: 2 jobs 222 s, 3 jobs 206 s, 4 jobs 207 s (flights wait on each
     # other within a stack, so a third stack fills the idle CPU; a fourth adds nothing)

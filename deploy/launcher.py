@@ -386,6 +386,10 @@ class Stack(Operator):
             raise
 
     def _start(self, token_timeout_s: float) -> Stack:
+        from deploy.speed import speed_problems  # the policy's defaults: not for a mere operator
+        if problems := speed_problems(self.cfg):
+            raise ConfigError("; ".join(problems) + ": it would be clamped in silence (skyservo demo|bench --speed "
+                              "raises the default limits)")
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
         self._start_router(self._fixed_port)
         # the endpoint really used: the port may have changed since the config was written

@@ -107,7 +107,19 @@ class Episode:
             "sim_time_s": self.sim_time,
             "wall_time_s": float(wall_time_s),
             "steps": self.steps,
+            **self.ground_speed(),
         }
+
+    def ground_speed(self) -> dict:
+        """The horizontal speed actually flown, step by step (m/s): median, p90 and max."""
+        if len(self.rows) < 2:
+            return {"ground_speed_median_mps": None, "ground_speed_p90_mps": None, "ground_speed_max_mps": None}
+        r = np.asarray(self.rows)
+        dt = np.diff(r[:, 0])
+        v = np.hypot(np.diff(r[:, 1]), np.diff(r[:, 2]))[dt > 0] / dt[dt > 0]
+        return {"ground_speed_median_mps": round(float(np.median(v)), 3),
+                "ground_speed_p90_mps": round(float(np.percentile(v, 90)), 3),
+                "ground_speed_max_mps": round(float(v.max()), 3)}
 
     def write(self, out_dir, wall_time_s: float, extra: dict | None = None) -> dict:
         """Write trajectory.csv, result.json (result + extra), scene.yaml into out_dir; returns the result."""

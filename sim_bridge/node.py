@@ -143,7 +143,8 @@ class Sim:
             self.world.close()
         self.world = World(self.scene, seed=sc["seed"])
         self._camera_for(self.scene, sc["seed"])
-        self.vehicle = Vehicle(np.array(self.scene.start.position, float), self.scene.start.yaw_rad, tau=sc["tau_s"])
+        self.vehicle = Vehicle(np.array(self.scene.start.position, float), self.scene.start.yaw_rad, tau=sc["tau_s"],
+                               max_hspeed=sc["max_hspeed"], max_vspeed=sc["max_vspeed"], max_accel=sc["max_accel"])
         self.episode = Episode(self.scene, self.world)
         self._scene_info = encode(scene_info(self.scene, self.svc.bus.vehicle))
         self.started = self.finished = False
