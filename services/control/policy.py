@@ -101,6 +101,11 @@ class PolicyConfig:
     dr_speed: float = 1.0  # m/s forward when the way is clear of near returns
     dr_gain: float = 1.0  # rad/s per unit of closeness asymmetry
 
+    def __post_init__(self):
+        if self.cruise_speed > self.max_speed[0]:  # it would be clamped in silence
+            raise ValueError(f"control.policy.cruise_speed {self.cruise_speed:g} m/s is above max_speed[0] "
+                             f"{self.max_speed[0]:g}: raise it too (skyservo demo|bench --speed does)")
+
 
 @dataclass
 class Observation:

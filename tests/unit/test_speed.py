@@ -54,3 +54,10 @@ def test_the_result_records_the_ground_speed_flown():
         ep.record(t, (x, 0.0, 10.0), 0.0)
     r = ep.result(1.0)
     assert r["ground_speed_max_mps"] == pytest.approx(3.0) and r["ground_speed_median_mps"] == pytest.approx(2.0)
+
+
+def test_control_refuses_a_cruise_above_its_own_forward_limit():
+    from services.control.policy import PolicyConfig
+    with pytest.raises(ValueError, match="cruise_speed 4 m/s is above max_speed"):
+        PolicyConfig(cruise_speed=4.0)
+    assert PolicyConfig(cruise_speed=4.0, max_speed=(4.0, 2.0, 1.0, 0.5)).cruise_speed == 4.0
