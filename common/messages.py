@@ -187,13 +187,16 @@ class VehicleRequest:
     action: str = ""
 
 
+DEFAULT_GOAL_RADIUS_M = 3.0  # the one default of scenes, goals and the policy
+
+
 @dataclass
 class Goal:
     header: Header = field(default_factory=Header)
     lat_deg: float = 0.0
     lon_deg: float = 0.0
     alt_amsl: float = 0.0
-    radius_m: float = 3.0
+    radius_m: float = DEFAULT_GOAL_RADIUS_M
 
 
 def goal_problem(g: Goal) -> str | None:

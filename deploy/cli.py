@@ -104,6 +104,7 @@ def _running(stack):
 def _demo(args, cfg) -> int:
     from deploy.launcher import GaveUp, Stack, with_vehicle
     from deploy.speed import SpeedError, with_speed
+    from services.control.policy import PolicyConfig
     cfg = with_vehicle(cfg, args.vehicle)
     if args.speed is not None:
         try:
@@ -117,8 +118,9 @@ def _demo(args, cfg) -> int:
     t0 = time.monotonic()
     with _running(Stack(cfg, args.scene, out, echo=True)) as stack:
         # frames.gif and commands.csv stream to disk as the flight goes: memory stays bounded
+        lam = float(cfg["control"]["policy"].get("lam", PolicyConfig.lam))  # the GIF labels what control flies
         rec = FrameRecorder(stack.session, cfg["vehicle"], gif_path=out / "frames.gif",
-                            commands_path=out / "commands.csv", lam=float(cfg["control"]["policy"].get("lam", 10.0)))
+                            commands_path=out / "commands.csv", lam=lam)
         try:
             with SimProgress(stack.session, cfg["vehicle"], scene.time_limit_s, cfg["timing"]["mode"]) as bar:
                 def observe():

@@ -13,6 +13,7 @@ import zenoh
 
 from common import keys
 from common.messages import DecodeError, Header, Image, Mask, VelocityCommand, decode
+from services.control.policy import PolicyConfig
 from services.control.radial import desired_flow, radial_flow
 
 _MALLOC_BOUNDED = False
@@ -98,7 +99,7 @@ class FrameRecorder:
     IMAGE_BACKLOG = 8  # frames waiting for their mask; masks come a few frames late at most
 
     def __init__(self, session: zenoh.Session, vehicle: str, every: int = 3, max_frames: int = 400,
-                 gif_path: Path | None = None, commands_path: Path | None = None, lam: float = 10.0,
+                 gif_path: Path | None = None, commands_path: Path | None = None, lam: float = PolicyConfig.lam,
                  fps: float = 5.0, keep_pairs: int | None = None):
         bound_malloc()  # frames come and go at 10 Hz: see bound_malloc
         self.every, self.max_frames, self.lam = every, max_frames, lam
@@ -246,7 +247,8 @@ class SimProgress:
         self._bar.close()
 
 
-def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, lam: float = 10.0, step: int = 16) -> np.ndarray:
+def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, lam: float = PolicyConfig.lam,
+                    step: int = 16) -> np.ndarray:
     """Camera with the mask tinted red | desired flow F* = R * M as arrows (u and v on one scale)."""
     h, w = mask.shape
     left = rgb.astype(np.float32)
@@ -266,7 +268,7 @@ def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, lam: float = 10
     return np.concatenate([left, right], axis=1)
 
 
-def write_gif(pairs, path: Path, lam: float = 10.0, fps: float = 5.0) -> None:
+def write_gif(pairs, path: Path, lam: float = PolicyConfig.lam, fps: float = 5.0) -> None:
     """frames.gif from (seq, rgb, mask) pairs, one frame at a time (see GifStream)."""
     gif = GifStream(path, fps)
     try:

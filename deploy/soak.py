@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from services.control.policy import PolicyConfig
+
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
 
@@ -297,7 +299,7 @@ def run(args) -> int:
     cfg["timing"]["mode"] = "realtime"
     if args.perception:
         cfg["perception"]["mask_backend"] = args.perception
-    lam = float(cfg["control"]["policy"].get("lam", 10.0))
+    lam = float(cfg["control"]["policy"].get("lam", PolicyConfig.lam))
     out = Path(args.out)
     flight_dir = out / "flight"
     flight_dir.mkdir(parents=True, exist_ok=True)

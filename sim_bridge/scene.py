@@ -32,8 +32,8 @@ import yaml
 
 from common.config import yaml_load, yaml_problem
 from common.geometry import box_signed_distance
+from common.messages import DEFAULT_GOAL_RADIUS_M, goal_problem
 from common.messages import Goal as GoalMessage
-from common.messages import goal_problem
 
 # Procedural facade styles the world knows how to draw (see world.py).
 TEXTURES = ("office", "glass", "brick", "concrete")
@@ -81,7 +81,7 @@ class Start:
 @dataclass(frozen=True)
 class Goal:
     position: tuple[float, float, float]
-    radius: float = 3.0
+    radius: float = DEFAULT_GOAL_RADIUS_M
 
 
 @dataclass(frozen=True)
@@ -240,7 +240,8 @@ def _scene_from_dict(d: Any) -> Scene:
     start = Start(_vector(s["position"], 3, "start.position"), _number(s.get("yaw_deg", 0.0), "start.yaw_deg",
                                                                         MAX_YAW_DEG))
     g = _mapping(d["goal"], "goal", {"position", "radius"}, {"position"})
-    goal = Goal(_vector(g["position"], 3, "goal.position"), _number(g.get("radius", 3.0), "goal.radius"))
+    goal = Goal(_vector(g["position"], 3, "goal.position"),
+                _number(g.get("radius", DEFAULT_GOAL_RADIUS_M), "goal.radius"))
     if goal.radius <= 0:
         raise SceneError(f"goal.radius: expected a positive number, got {goal.radius}")
     if goal.position[2] < 0:

@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from common.geometry import geodetic_to_enu, ned_to_enu
-from common.messages import Attitude, FlowField, Goal, GpsFix, Mask
+from common.messages import DEFAULT_GOAL_RADIUS_M, Attitude, FlowField, Goal, GpsFix, Mask
 from services.control.policy import Observation
 
 # The policy works in pixels per POLICY_DT_S whatever the camera rate: flow is rescaled to it and
@@ -76,4 +76,4 @@ def observation(mask: Mask, flow_px, flow_yaw, gps: GpsFix, att: Attitude, goal:
                        position_enu=enu(gps.lat_deg, gps.lon_deg, gps.alt_amsl), yaw_enu=att.yaw_enu_rad,
                        velocity_enu=ned_to_enu(gps.vel_ned),
                        goal_enu=None if goal is None else enu(goal.lat_deg, goal.lon_deg, goal.alt_amsl),
-                       goal_radius=goal.radius_m if goal else 3.0, last_command=last_command)
+                       goal_radius=goal.radius_m if goal else DEFAULT_GOAL_RADIUS_M, last_command=last_command)

@@ -29,6 +29,7 @@ import numpy as np
 
 from common.camera import Intrinsics
 from common.geometry import enu_to_body_frd, wrap_pi
+from common.messages import DEFAULT_GOAL_RADIUS_M
 from services.control.baselines import FlowBalancer, depth_reactive
 from services.control.cem import CEM, CEMConfig
 from services.control.flow_depth import INV_DEPTH_PRIOR, FlowDepth, masked_distance, with_prior
@@ -117,7 +118,7 @@ class Observation:
     yaw_enu: float
     velocity_enu: np.ndarray | None = None
     goal_enu: np.ndarray | None = None
-    goal_radius: float = 2.0
+    goal_radius: float = DEFAULT_GOAL_RADIUS_M
     last_command: np.ndarray | None = None  # (4,) FRD [vx, vy, vz, yaw_rate]
     flow_yaw_rate: float | None = None  # measured mean yaw rate (FRD) over the flow interval, if known
     depth_m: np.ndarray | None = None  # short-range stereo depth (m), for depth_reactive only
