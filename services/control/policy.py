@@ -11,18 +11,18 @@ closed-loop study, *when* to avoid decides success more than *how*, hence three 
   3. a BoC closer than `near_engage_m` engages (and holds) even as a small sliver, else
      the vehicle clips corners when it turns back toward the goal.
 
-`PolicyConfig.method` selects the avoidance law only: 'fsvs' (ours: CEM on the flow-synthesis
-loss), 'flow_balance' (the paper's naive flow balancing on the observed, derotated flow) or
-'radial_flow_balance' (the same law on the masked radial flow F* = R * M), see
-services/control/baselines.py. Every method shares the goal mode, the mode switching above
-(the same engage/release logic on the same mask) and the altitude hold, so a benchmark
+`PolicyConfig.method` selects the avoidance law only, one file each in services/control/laws/:
+'fsvs' (ours: CEM on the flow-synthesis loss), 'flow_balance' (the paper's naive flow balancing
+on the observed, derotated flow), 'radial_flow_balance' (the same law on the masked radial flow
+F* = R * M) or 'depth_reactive' (its own short-range sensor decides when). Every method shares
+the goal mode, the mode switching above (the same engage/release logic on the same mask) and
+the altitude hold, so a benchmark
 compares avoidance laws and nothing else. The mu damping is part of fsvs; the baselines fly
 at their own constant forward speed (fb_speed / rfb_speed), as the authors ran them.
 """
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,10 +30,7 @@ import numpy as np
 from common.camera import Intrinsics
 from common.geometry import enu_to_body_frd, wrap_pi
 from common.messages import DEFAULT_GOAL_RADIUS_M
-from services.control.baselines import FlowBalancer, depth_reactive
-from services.control.cem import CEM, CEMConfig
-from services.control.flow_depth import INV_DEPTH_PRIOR, FlowDepth, masked_distance, with_prior
-from services.control.interaction import InteractionQuadratic
+from services.control.flow_depth import INV_DEPTH_PRIOR, FlowDepth, masked_distance
 from services.control.radial import radial_flow
 
 MODES = ("idle", "goal", "avoid", "arrived")
@@ -133,6 +130,7 @@ class Decision:
 
 class Policy:
     def __init__(self, intr: Intrinsics, dt: float = 0.1, cfg: PolicyConfig | None = None):
+        from services.control.laws import LAWS  # the laws read Observation and PolicyConfig from here
         self.intr, self.dt = intr, float(dt)
         self.cfg = cfg = cfg or PolicyConfig()
         if cfg.method not in METHODS:
@@ -146,33 +144,25 @@ class Policy:
             raise ValueError(f"derotate_from must be 'command' or 'attitude', got {cfg.derotate_from!r}")
         if not 0.0 <= cfg.release_area <= cfg.engage_area:
             raise ValueError("need 0 <= release_area <= engage_area (hysteresis)")
-        # Per-frame invariants.
+        # Per-frame invariants, shared by the mode rules and the laws.
         self.R = radial_flow(intr.h, intr.w, cfg.lam)
         self.grid = intr.normalized_grid()
-        self.quad = InteractionQuadratic(intr, self.dt, grid=self.grid, R=self.R)
         self.depth = FlowDepth(intr, self.dt, grid=self.grid)
-        self._inv_buf, self._inv_z_buf = np.empty((2, intr.h, intr.w), np.float32)
-        self._prior_buf = np.empty((intr.h, intr.w), np.float32)
+        self._inv_buf = np.empty((intr.h, intr.w), np.float32)
         self._frame_inv: np.ndarray | None = None
-        self.balancer = FlowBalancer(intr, self.dt, self.R, grid=self.grid)  # precomputed halves
         ph = max(1, round(cfg.centre_patch * intr.h))
         pw = max(1, round(cfg.centre_patch * intr.w))
         r0, c0 = (intr.h - ph) // 2, (intr.w - pw) // 2
         self.patch = (slice(r0, r0 + ph), slice(c0, c0 + pw))
-        m = cfg.max_speed
-        self.max_speed = np.asarray(m, dtype=np.float64)
-        self.cem = CEM(CEMConfig(
-            n_samples=cfg.cem_samples, top_k=cfg.cem_top_k, iterations=cfg.cem_iterations,
-            horizon=cfg.cem_horizon, seed=cfg.cem_seed,
-            lower=(cfg.avoid_min_vx, -m[1], -min(m[2], cfg.avoid_max_vz), -m[3]),
-            upper=(m[0], m[1], min(m[2], cfg.avoid_max_vz), m[3])))
+        self.max_speed = np.asarray(cfg.max_speed, dtype=np.float64)
+        self.law = LAWS[cfg.method](self)
         self.reset()
 
     def reset(self) -> None:
         self.engaged = False
         self.engaged_track: int | None = None
         self.prev_yaw: float | None = None
-        self.cem.reset()
+        self.law.reset()
 
     # ------------------------------------------------------------------ helpers
     def _mask_stats(self, mask) -> tuple[float, float]:
@@ -194,11 +184,11 @@ class Policy:
         else:
             now = engage  # another building: it has to earn engagement by itself
         if now and not self.engaged:
-            self.cem.reset()  # the last encounter's solution says nothing about this one
+            self.law.reset()  # a new encounter
         self.engaged = now
         self.engaged_track = track if now else None
 
-    def _yaw_rate_seen(self, obs: Observation) -> float:
+    def yaw_rate_seen(self, obs: Observation) -> float:
         """Yaw rate during the flow interval, for derotation (FRD sign).
 
         'command' (default) uses the command in force over the interval: robust when the
@@ -213,7 +203,7 @@ class Policy:
             return float(obs.last_command[3])
         return 0.0  # no command in force: the vehicle was told to hover
 
-    def _velocity_body(self, obs: Observation) -> np.ndarray:
+    def velocity_body(self, obs: Observation) -> np.ndarray:
         if obs.velocity_enu is not None:
             return enu_to_body_frd(np.asarray(obs.velocity_enu, dtype=np.float64), obs.yaw_enu)
         if obs.last_command is not None:
@@ -224,19 +214,19 @@ class Policy:
         """The masked building's distance from flow when the mask brings none (learned masks)."""
         if obs.mask is None or obs.flow is None or area < self.cfg.near_min_area:
             return None
-        v = self._velocity_body(obs)
+        v = self.velocity_body(obs)
         if float(np.linalg.norm(v)) < 0.3:  # hovering: flow carries no depth
             return None
-        return masked_distance(self._flow_inverse_depth(obs), obs.mask)
+        return masked_distance(self.flow_inverse_depth(obs), obs.mask)
 
-    def _flow_inverse_depth(self, obs: Observation) -> np.ndarray:
+    def flow_inverse_depth(self, obs: Observation) -> np.ndarray:
         """This frame's metric inverse depth (NaN where flow cannot tell): computed once, read twice."""
         if self._frame_inv is None:
-            self._frame_inv = self.depth.metric(obs.flow, self._velocity_body(obs), self._yaw_rate_seen(obs),
+            self._frame_inv = self.depth.metric(obs.flow, self.velocity_body(obs), self.yaw_rate_seen(obs),
                                                 out=self._inv_buf)
         return self._frame_inv
 
-    def _vz_hold(self, obs: Observation) -> float:
+    def vz_hold(self, obs: Observation) -> float:
         err_up = float(obs.goal_enu[2] - obs.position_enu[2])
         return float(np.clip(-self.cfg.k_alt * err_up, -self.max_speed[2], self.max_speed[2]))
 
@@ -249,99 +239,17 @@ class Policy:
             err = wrap_pi(math.atan2(g[1] - p[1], g[0] - p[0]) - obs.yaw_enu)  # + = goal to the left
         yaw_rate = float(np.clip(-c.k_yaw * err, -m[3], m[3]))  # FRD: left turn is negative
         vx = min(c.cruise_speed * max(0.0, math.cos(err)), c.k_approach * d_h, m[0])
-        return np.array([vx, 0.0, self._vz_hold(obs), yaw_rate]), err
+        return np.array([vx, 0.0, self.vz_hold(obs), yaw_rate]), err
 
-    def _loss_weights(self, mask: np.ndarray) -> np.ndarray | None:
-        if self.cfg.loss_over == "all":
-            return None
-        if self.cfg.loss_over == "mask":
-            return mask
-        bg = 1.0 - mask
-        return mask / max(float(mask.sum()), 1.0) + self.cfg.background_weight * bg / max(float(bg.sum()), 1.0)
-
-    def _avoid_command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
-        """The one dispatch point of the avoidance law (PolicyConfig.method)."""
-        if self.cfg.method == "fsvs":
-            return self._fsvs_command(obs, centre_cov, diag)
-        return self._balance_command(obs, diag)
-
-    def _balance_command(self, obs: Observation, diag: dict) -> np.ndarray:
-        """Baselines: constant forward speed, yaw from flow balancing, altitude hold, no sidestep."""
-        c, m = self.cfg, self.max_speed
-        if c.method == "flow_balance":
-            gain, speed = c.fb_gain, c.fb_speed
-            if obs.flow is None:  # first frame: nothing to balance yet
-                yaw_rate, w_left, w_right = 0.0, None, None
-            else:
-                # derotate: a turn's own flow would otherwise push the law further the same way
-                yaw_seen = self._yaw_rate_seen(obs) if c.fb_derotate else 0.0
-                diag["yaw_rate_derot"] = yaw_seen
-                yaw_rate, w_left, w_right = self.balancer.observed(obs.flow, yaw_seen, gain, m[3])
-        else:  # radial_flow_balance: the desired flow F* = R * M, not the observed one
-            gain, speed = c.rfb_gain, c.rfb_speed
-            yaw_rate, w_left, w_right = self.balancer.radial(obs.mask, gain, m[3])
-        diag["wL"], diag["wR"] = w_left, w_right
-        vz = float(np.clip(c.avoid_alt_hold * self._vz_hold(obs), -m[2], m[2])) if obs.goal_enu is not None else 0.0
-        return np.array([min(speed, m[0]), 0.0, vz, yaw_rate])
-
-    def _fsvs_command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
-        c = self.cfg
-        mask = obs.mask.astype(np.float32, copy=False)
-        v_body = self._velocity_body(obs)
-        speed = float(np.linalg.norm(v_body))
-        yaw_seen = self._yaw_rate_seen(obs)
-        prior = c.inv_depth_prior
-        if obs.boc_distance_m is not None and obs.boc_distance_m > 0:
-            # what we know about the building beats a generic prior on its own pixels
-            prior = self._prior_buf
-            prior.fill(c.inv_depth_prior)
-            np.copyto(prior, np.float32(1.0 / obs.boc_distance_m), where=mask >= 0.5)
-        if obs.flow is not None:
-            # the velocity's own norm is the speed, so this is the inverse depth the distance used
-            inv_z = with_prior(self._flow_inverse_depth(obs), prior, out=self._inv_z_buf)
-        else:
-            inv_z = np.broadcast_to(np.asarray(prior, dtype=np.float32), mask.shape)
-        # == quadratic_terms(interaction_matrix(...), R * M, w) without materialising L or R * M
-        A, b, c0 = self.quad.radial_terms(inv_z, mask, self._loss_weights(mask))
-        t0 = time.perf_counter()
-        v, loss = self.cem.solve(A, b, c0)
-        diag["cem_ms"] = 1e3 * (time.perf_counter() - t0)
-        diag["loss"] = loss
-        diag["speed"] = speed
-        diag["yaw_rate_derot"] = yaw_seen
-        v = v.copy()
-        if centre_cov >= c.centre_cov_threshold:
-            # the radial flow always asks for full speed at the building: only this holds it back
-            v[0] *= c.mu
-            unmeasured = c.distance_from_flow and diag.get("boc_distance_flow") is None
-            if obs.boc_distance_m is None and unmeasured and speed < c.probe_speed:
-                v[0] = max(float(v[0]), min(c.probe_speed, float(self.max_speed[0])))  # move to see depth
-        if c.view_cone_deg > 0:
-            lim = math.tan(math.radians(c.view_cone_deg)) * max(float(v[0]), 0.0) + c.view_slack
-            diag["sidestep_cut"] = float(abs(v[1]) - lim) if abs(v[1]) > lim else 0.0
-            v[1] = float(np.clip(v[1], -lim, lim))
-        if obs.goal_enu is not None and c.avoid_alt_hold > 0:
-            # Added, not replaced: the CEM's vz is bounded to avoid_max_vz, so the P-term wins
-            # once the altitude error exceeds ~avoid_max_vz / k_alt and the vehicle cannot
-            # drift off the goal altitude on a spurious vertical mask asymmetry.
-            v[2] = np.clip(v[2] + c.avoid_alt_hold * self._vz_hold(obs), -self.max_speed[2], self.max_speed[2])
-        return v
-
-    # ------------------------------------------------------------------ step
-    def _depth_reactive_step(self, obs: Observation, d_h: float, diag: dict) -> Decision:
-        """depth_reactive: avoid while the stereo sensor has a return in range, else goal mode."""
-        c = self.cfg
+    def _own_trigger_step(self, obs: Observation, d_h: float, diag: dict) -> Decision:
+        """A law that decides itself when to avoid (depth_reactive): its command, else goal mode."""
         goal_cmd, err = self._goal_command(obs, d_h)
         diag["heading_error"] = err
-        if obs.depth_m is None:
-            return Decision(goal_cmd, "goal", diag)
-        seen, vx, yaw = depth_reactive(obs.depth_m, c.dr_range, c.dr_stop, c.dr_speed, c.dr_gain,
-                                       self.max_speed[3], tie_sign=-err)
-        self.engaged = seen
-        if not seen:
-            return Decision(goal_cmd, "goal", diag)
-        return Decision(np.array([vx, 0.0, self._vz_hold(obs), yaw]), "avoid", diag)
+        cmd = self.law.command(obs, 0.0, diag)
+        self.engaged = cmd is not None
+        return Decision(goal_cmd, "goal", diag) if cmd is None else Decision(cmd, "avoid", diag)
 
+    # ------------------------------------------------------------------ step
     def step(self, obs: Observation) -> Decision:
         self._frame_inv = None
         area, centre_cov = self._mask_stats(obs.mask)
@@ -357,8 +265,8 @@ class Policy:
                 self.engaged, self.engaged_track = False, None
                 return Decision(np.zeros(4), "arrived", diag)
 
-            if self.cfg.method == "depth_reactive":
-                return self._depth_reactive_step(obs, d_h, diag)
+            if self.law.own_trigger:
+                return self._own_trigger_step(obs, d_h, diag)
             boc = obs.boc_distance_m
             if boc is None and self.cfg.distance_from_flow:
                 boc = self._distance_from_flow(obs, area)
@@ -375,7 +283,7 @@ class Policy:
             diag["engaged_track"] = self.engaged_track
 
             if self.engaged:
-                return Decision(self._avoid_command(obs, centre_cov, diag), "avoid", diag)
+                return Decision(self.law.command(obs, centre_cov, diag), "avoid", diag)
             cmd, err = self._goal_command(obs, d_h)
             diag["heading_error"] = err
             return Decision(cmd, "goal", diag)

@@ -460,8 +460,8 @@ def test_radial_terms_equal_the_full_quadratic_form(loss_over):
     for _ in range(3):
         mask = random_frame(rng, INTR)[0]
         inv = rng.uniform(*INV_DEPTH_RANGE, mask.shape).astype(np.float32)
-        w = p._loss_weights(mask)
-        (A, b, c), (A0, b0, c0) = p.quad.radial_terms(inv, mask, w), ref_radial_terms(INTR, p.R, inv, mask, w)
+        w = p.law._loss_weights(mask)
+        (A, b, c), (A0, b0, c0) = p.law.quad.radial_terms(inv, mask, w), ref_radial_terms(INTR, p.R, inv, mask, w)
         np.testing.assert_allclose(A, A0, rtol=0, atol=1e-6 * np.abs(A0).max())
         np.testing.assert_allclose(b, b0, rtol=0, atol=1e-6 * np.abs(b0).max())
         assert c == pytest.approx(c0, rel=1e-6)
@@ -492,7 +492,7 @@ def test_policy_commands_equal_a_straightforward_reference(intr, monkeypatch):
     rng, seen = np.random.default_rng(13), []
     for cfg in (PolicyConfig(), PolicyConfig(loss_over="mask"), PolicyConfig(loss_over="balanced", lam=10.0)):
         fast, ref = Policy(intr, DT, cfg), Policy(intr, DT, cfg)
-        ref.depth, ref.quad = _RefDepth(intr), _RefQuad(intr, ref.R)
+        ref.depth, ref.law.quad = _RefDepth(intr), _RefQuad(intr, ref.R)
         for k in range(8):
             mask, flow, v, yaw_rate = random_frame(rng, intr)
             yaw = rng.uniform(-3, 3)
