@@ -1,0 +1,151 @@
+"""`python -m deploy.boc_distance`: how well control's estimate of the Building of Concern's
+distance, made from flow depth inside the learned mask (the learned mask carries none), matches the
+sim's truth, on rendered lockstep flights, like for like.
+
+Each frame control saw is rebuilt exactly as control builds it (services/control/inputs.py) and put
+through a Policy, whose `boc_distance_flow` is the estimate (the 75th percentile of inverse depth
+over the mask: the nearer quartile); the truth is the same statistic of the sim's depth image over
+the same mask (p >= 0.5): its 25th percentile.
+Reports the median relative error, and the error near 10, 20 and 40 m (within 25 %), the share
+of frames with an estimate, and a scatter plot. Writes boc_distance.json and .png into --out.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import zenoh
+from tqdm import tqdm
+
+from common import config, keys
+from common.camera import Intrinsics
+from common.messages import Attitude, CameraInfo, DecodeError, DepthImage, FlowField, Goal, GpsFix, Mask, decode
+from deploy.launcher import Stack
+from services.control.inputs import POLICY_DT_S, flow_per_period, observation
+from services.control.policy import Policy, PolicyConfig
+from sim_bridge.scene import load_scene
+
+TOPICS = {"mask": Mask, "flow": FlowField, "gps": GpsFix, "attitude": Attitude, "depth": DepthImage,
+          "camera_info": CameraInfo}
+BINS_M = (10.0, 20.0, 40.0)
+DISTANCE_QUANTILE = 0.75  # masked_distance's quantile of inverse depth: the 25th percentile of depth
+
+
+class Recorder:
+    """Every message of TOPICS by frame number (header.seq), kept for the evaluation afterwards."""
+
+    def __init__(self, session: zenoh.Session, vehicle: str):
+        self.by_seq: dict[str, dict[int, object]] = {t: {} for t in TOPICS}
+        self._subs = [session.declare_subscriber(keys.key(vehicle, t), self._take(t)) for t in TOPICS]
+
+    def _take(self, topic: str):
+        def cb(sample):
+            try:
+                msg = decode(sample.payload.to_bytes(), TOPICS[topic])
+            except DecodeError:
+                return
+            self.by_seq[topic][msg.header.seq] = msg
+        return cb
+
+
+def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None]]:
+    """(truth m, estimate m or None) per frame with a visible learned mask."""
+    info = next(iter(rec.by_seq["camera_info"].values()))
+    intr = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy)
+    policy = Policy(intr, POLICY_DT_S, PolicyConfig(**cfg["control"]["policy"]))
+    o = scene.origin
+    from common.geometry import enu_to_geodetic
+    lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
+    goal = Goal(lat_deg=lat, lon_deg=lon, alt_amsl=alt, radius_m=scene.goal.radius)
+    origin, out = None, []
+    for seq in sorted(rec.by_seq["mask"]):
+        parts = {t: rec.by_seq[t].get(seq) for t in TOPICS if t != "camera_info"}
+        if any(v is None for v in parts.values()):
+            continue
+        gps, att, mask, flow = parts["gps"], parts["attitude"], parts["mask"], parts["flow"]
+        origin = origin or (gps.lat_deg, gps.lon_deg)
+        rates = [(a.header.stamp_ns, a.yaw_rate_frd) for a in rec.by_seq["attitude"].values()]
+        flow_px, flow_yaw = flow_per_period(flow, rates, POLICY_DT_S, (intr.h, intr.w))
+        obs = observation(mask, flow_px, flow_yaw, gps, att, goal, origin, last_command=None)
+        d = policy.step(obs)
+        m = obs.mask >= 0.5
+        if m.mean() < policy.cfg.near_min_area:
+            continue
+        depth = parts["depth"].data.astype(np.float32)[m]
+        depth = depth[np.isfinite(depth)]
+        if depth.size:  # the statistic control's estimate is: the nearer quartile (masked_distance)
+            truth = float(np.percentile(depth, 100 * (1 - DISTANCE_QUANTILE)))
+            out.append((truth, d.diagnostics.get("boc_distance_flow")))
+    return out
+
+
+def summarise(pairs: list[tuple[float, float | None]]) -> dict:
+    got = [(t, e) for t, e in pairs if e is not None]
+    rel = np.array([abs(e - t) / t for t, e in got]) if got else np.array([])
+    near = {}
+    for b in BINS_M:
+        sel = [abs(e - t) / t for t, e in got if abs(t - b) <= 0.25 * b]
+        near[f"{b:g}m"] = {"median_rel_error": round(float(np.median(sel)), 3) if sel else None, "n": len(sel)}
+    return {"frames": len(pairs), "with_estimate": len(got),
+            "coverage": round(len(got) / len(pairs), 3) if pairs else None,
+            "median_rel_error": round(float(np.median(rel)), 3) if rel.size else None,
+            "p90_rel_error": round(float(np.percentile(rel, 90)), 3) if rel.size else None, "near": near}
+
+
+def plot(pairs, rep: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    got = np.array([(t, e) for t, e in pairs if e is not None])
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    if got.size:
+        ax.loglog(got[:, 0], got[:, 1], ".", ms=3, alpha=0.5)
+    lim = [2, 200]
+    ax.plot(lim, lim, "k-", lw=0.8)
+    ax.set(xlim=lim, ylim=lim, xlabel="truth: 25th percentile of depth over the mask [m]",
+           ylabel="estimate from flow [m]")
+    ax.set_title(f"BoC distance from flow (learned mask): median rel. error {rep['median_rel_error']}, "
+                 f"coverage {rep['coverage']}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m deploy.boc_distance", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenes", nargs="+", default=["scenes/head_on.yaml", "scenes/default.yaml"])
+    ap.add_argument("--out", default="deploy/benchmark")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = config.load(env={})
+    cfg["perception"]["mask_backend"] = "learned"
+    cfg["sim"]["truth"] = True  # the depth image is the truth here; the mask stays the learned one
+    cfg["sim"]["lockstep_timeout_s"] = 30.0
+    per_scene, pairs = {}, []
+    with tempfile.TemporaryDirectory(prefix="skyservo-bocd-") as tmp:
+        for k, path in enumerate(tqdm(args.scenes, desc="boc distance", unit="scene")):
+            scene = load_scene(path)
+            with Stack(cfg, path, Path(tmp) / str(k)) as stack:
+                rec = Recorder(stack.session, cfg["vehicle"])
+                result = stack.fly(scene, on_done_timeout_s=scene.time_limit_s * 20)
+            got = evaluate(rec, scene, cfg)
+            per_scene[scene.name] = {"success": result.get("success"), **summarise(got)}
+            pairs += got
+    rep = {"command": "python -m deploy.boc_distance " + " ".join(argv or sys.argv[1:]), **summarise(pairs),
+           "scenes": per_scene}
+    (out / "boc_distance.json").write_text(json.dumps(rep, indent=2) + "\n")
+    plot(pairs, rep, out / "boc_distance.png")
+    print(json.dumps({k: v for k, v in rep.items() if k != "scenes"}, indent=1))
+    for name, s in per_scene.items():
+        print(f"  {name}: success {s['success']}, frames {s['frames']}, coverage {s['coverage']}, "
+              f"median rel. error {s['median_rel_error']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
