@@ -46,7 +46,8 @@ class Service:
         self.bus = Bus(cfg, name, self.counters)
         self.running = True
         self._parent = os.getppid()  # a launcher that dies, even by SIGKILL, must not leave us flying
-        self._events = self.bus.queue("launcher_event", SimEvent, 16)
+        self._events = self.bus.queue("launcher_event", SimEvent, 16)  # the one subscription to them
+        self._pending: set[str] = set()  # launcher events other than reset, until the node takes them
         self._stats_q = self.bus.session.declare_queryable(keys.stats(cfg["vehicle"], name), self._answer_stats)
         signal.signal(signal.SIGTERM, self._stop)
         signal.signal(signal.SIGINT, self._stop)
@@ -67,6 +68,15 @@ class Service:
         for ev in self._events.drain():
             if ev.event == "reset":
                 self._apply_reset(reset, ev.result)
+            else:
+                self._pending.add(ev.event)
+
+    def took(self, event: str) -> bool:
+        """Has the launcher sent `event` (e.g. the sim's start) since it was last taken?"""
+        if event in self._pending:
+            self._pending.discard(event)
+            return True
+        return False
 
     def _apply_reset(self, reset, payload: dict) -> None:
         targets, episode = payload.get("targets", [self.name]), payload.get("episode", 0)

@@ -59,11 +59,6 @@ def add_parsers(sub, positive) -> None:
 
 # --- traffic ----------------------------------------------------------------------------------------------
 
-# received.<topic> counts per subscription: the sim hears launcher events in its service shell (resets)
-# and in its own loop (start)
-SUBSCRIPTIONS = {("sim_bridge", "launcher_event"): 2}
-
-
 def traffic(stats: dict, operator_sent: dict) -> dict:
     """Every topic: what each subscriber received against what its putters (the services, and the
     operator) sent, from the services' sent.<topic> / received.<topic> counters. More received than
@@ -79,9 +74,9 @@ def traffic(stats: dict, operator_sent: dict) -> dict:
         for s in rights.get("sub", ()):
             if s not in stats or s in putters:
                 continue
-            got, want = stats[s]["counters"].get(f"received.{topic}", 0), sent * SUBSCRIPTIONS.get((s, topic), 1)
-            if got != want:
-                out["injected" if got > want else "lost"].append(
+            got = stats[s]["counters"].get(f"received.{topic}", 0)
+            if got != sent:
+                out["injected" if got > sent else "lost"].append(
                     f"{topic}: {'+'.join(putters) or 'nobody'} sent {sent}, {s} received {got}")
     return out
 

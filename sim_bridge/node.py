@@ -109,7 +109,6 @@ class Sim:
         self.event_pub = bus.command("sim_event")
         # MAVLink mode: setpoints come from the autopilot link only
         self.setpoints = bus.queue("setpoint", VelocityCommand, 64) if self.autopilot is None else None
-        self.launcher = bus.queue("launcher_event", SimEvent, 8)
         self._queryable = None
         if self.truth:
             self._queryable = bus.serve("scene", lambda q: q.reply(q.key_expr, self._scene_info))
@@ -307,7 +306,7 @@ class Sim:
         if self.finished:
             return False
         if not self.started:
-            self.started = self.autostart or any(ev.event == "start" for ev in self.launcher.drain())
+            self.started = self.autostart or self.svc.took("start")
             if not self.started:
                 return False
             self._wall_start = time.monotonic()
