@@ -39,12 +39,11 @@ def role_rights(role: str, vehicle: str) -> dict[str, list[str]]:
     return {v: ks for v, ks in out.items() if ks}
 
 
-def access_control(subjects: dict[str, dict[str, list[str]]], vehicles: list[str]) -> dict:
-    """The `access_control` section of a router config. subjects: identity name -> {"role": [role],
-    "cert_common_names": [...], "usernames": [...]} (both given: a client must match both)."""
-    rules, policies, subj = [], [], []
-    roles = sorted({s["role"][0] for s in subjects.values()})
-    for role in roles:
+def access_control(identities: dict[str, str], vehicles: list[str]) -> dict:
+    """The `access_control` section of a router config. identities: name -> role; a client is that
+    identity when its certificate's common name and its user name are both the name."""
+    rules, policies = [], []
+    for role in sorted(set(identities.values())):
         ids = []
         for vehicle in vehicles:
             for verb, exprs in role_rights(role, vehicle).items():
@@ -55,11 +54,9 @@ def access_control(subjects: dict[str, dict[str, list[str]]], vehicles: list[str
                     rules.append({"id": rid, "messages": list(messages), "flows": [flow],
                                   "permission": "allow", "key_exprs": exprs})
                     ids.append(rid)
-        members = [n for n, s in subjects.items() if s["role"][0] == role]
         if ids:  # a role with no rights (monitor) is a subject without a policy: authenticated, allowed nothing
-            policies.append({"id": role, "rules": ids, "subjects": members})
-    for name, s in subjects.items():
-        subj.append({"id": name} | {k: v for k, v in s.items() if k in ("cert_common_names", "usernames") and v})
+            policies.append({"id": role, "rules": ids, "subjects": [n for n, r in identities.items() if r == role]})
+    subj = [{"id": n, "cert_common_names": [n], "usernames": [n]} for n in identities]
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subj, "policies": policies}
 
 

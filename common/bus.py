@@ -19,22 +19,22 @@ import time
 import zenoh
 
 from common import keys
+from common.config import DEFAULT_ROUTER
 from common.log import Counters
 from common.messages import DecodeError, decode, encode
 
 
-def router_config(endpoint: str | None, config_file: str | None = None,
-                  default_listen: str = "tcp/127.0.0.1:7447") -> zenoh.Config:
+def router_config(endpoint: str | None, config_file: str | None = None) -> zenoh.Config:
     """Mode router, multicast scouting off, listening on `endpoint`; with a config file (a Zenoh
     JSON5 router config: TLS, authentication, access control), its own listen endpoints unless
-    `endpoint` is given, and `default_listen` when it has none."""
+    `endpoint` is given, and config.DEFAULT_ROUTER when it has none."""
     c = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     c.insert_json5("mode", '"router"')
     if endpoint is None:
         listed = json.loads(c.get_json("listen/endpoints")) if config_file else None
         # a router config may list endpoints per mode: {"router": [...]}
         listed = listed.get("router") if isinstance(listed, dict) else listed
-        endpoint = None if listed else default_listen
+        endpoint = None if listed else DEFAULT_ROUTER
     if endpoint is not None:
         c.insert_json5("listen/endpoints", json.dumps([endpoint]))
     c.insert_json5("scouting/multicast/enabled", "false")

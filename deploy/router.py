@@ -12,8 +12,8 @@ import threading
 import zenoh
 
 from common.bus import router_config
+from common.config import DEFAULT_ROUTER
 
-DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 ENDPOINT = re.compile(r"^[a-z][a-z0-9+-]*/\S+$")  # Zenoh's <protocol>/<address>[?metadata][#config]
 
 
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
                                  "multicast scouting off) that every skyservo service connects to.")
     ap.add_argument("--listen", default=None, metavar="ENDPOINT",
                     help=f"endpoint to listen on, PROTOCOL/ADDRESS (default: the --config file's listen/endpoints, "
-                    f"else {DEFAULT_LISTEN})")
+                    f"else {DEFAULT_ROUTER})")
     ap.add_argument("--config", metavar="FILE", help="a Zenoh JSON5 router config (listen endpoints, TLS, "
                     "authentication, access control: `skyservo secrets init` makes one); mode router and multicast "
                     "scouting off are always applied")
@@ -60,10 +60,10 @@ def main(argv=None) -> int:
                     "or access control anyway (anyone who reaches the port can then fly the vehicle)")
     args = ap.parse_args(argv)
     if args.listen is not None and not ENDPOINT.match(args.listen):
-        print(f"router: --listen {args.listen}: expected PROTOCOL/ADDRESS, e.g. {DEFAULT_LISTEN}", file=sys.stderr)
+        print(f"router: --listen {args.listen}: expected PROTOCOL/ADDRESS, e.g. {DEFAULT_ROUTER}", file=sys.stderr)
         return 2
     try:
-        conf = router_config(args.listen, args.config, default_listen=DEFAULT_LISTEN)
+        conf = router_config(args.listen, args.config)
     except (OSError, zenoh.ZError, ValueError) as e:
         print(f"router: --config {args.config}: {zenoh_reason(e)}", file=sys.stderr)
         return 2

@@ -134,7 +134,6 @@ def _passwords(path: Path, names: list[str], force: bool) -> dict[str, str]:
 
 
 def router_config(lay: Layout, listen: str, identities: dict[str, str], vehicles: list[str]) -> dict:
-    subjects = {n: {"role": [r], "cert_common_names": [n], "usernames": [n]} for n, r in identities.items()}
     return {
         "mode": "router",
         "listen": {"endpoints": [listen]},
@@ -145,7 +144,7 @@ def router_config(lay: Layout, listen: str, identities: dict[str, str], vehicles
                              "close_link_on_expiration": True}},
             "auth": {"usrpwd": {"dictionary_file": lay.path("passwords.txt")}},
         },
-        "access_control": acl.access_control(subjects, vehicles),
+        "access_control": acl.access_control(identities, vehicles),
     }
 
 

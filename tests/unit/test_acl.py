@@ -39,9 +39,7 @@ def test_least_privilege_where_it_matters():
 
 
 def test_access_control_is_default_deny_with_one_policy_per_role():
-    subjects = {r: {"role": [r], "cert_common_names": [r], "usernames": [r]} for r in keys.ROLES}
-    subjects["alice"] = {"role": ["operator"], "cert_common_names": ["alice"], "usernames": ["alice"]}
-    ac = acl.access_control(subjects, ["uav7"])
+    ac = acl.access_control({r: r for r in keys.ROLES} | {"alice": "operator"}, ["uav7"])
     assert ac["enabled"] and ac["default_permission"] == "deny"
     assert all(r["permission"] == "allow" for r in ac["rules"])
     ids = [r["id"] for r in ac["rules"]]
