@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from common import config, keys
 from common.camera import Intrinsics
+from common.geometry import enu_to_geodetic
 from common.messages import Attitude, CameraInfo, DecodeError, DepthImage, FlowField, Goal, GpsFix, Mask, decode
 from deploy.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
@@ -58,9 +59,9 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None]
     intr = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy)
     policy = Policy(intr, POLICY_DT_S, PolicyConfig(**cfg["control"]["policy"]))
     o = scene.origin
-    from common.geometry import enu_to_geodetic
     lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
     goal = Goal(lat_deg=lat, lon_deg=lon, alt_amsl=alt, radius_m=scene.goal.radius)
+    rates = [(a.header.stamp_ns, a.yaw_rate_frd) for a in rec.by_seq["attitude"].values()]  # once, not per frame
     origin, out = None, []
     for seq in sorted(rec.by_seq["mask"]):
         parts = {t: rec.by_seq[t].get(seq) for t in TOPICS if t != "camera_info"}
@@ -68,7 +69,6 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None]
             continue
         gps, att, mask, flow = parts["gps"], parts["attitude"], parts["mask"], parts["flow"]
         origin = origin or (gps.lat_deg, gps.lon_deg)
-        rates = [(a.header.stamp_ns, a.yaw_rate_frd) for a in rec.by_seq["attitude"].values()]
         flow_px, flow_yaw = flow_per_period(flow, rates, POLICY_DT_S, (intr.h, intr.w))
         obs = observation(mask, flow_px, flow_yaw, gps, att, goal, origin, last_command=None)
         d = policy.step(obs)
