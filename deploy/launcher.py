@@ -313,8 +313,6 @@ class Stack(Operator):
         self.sim_out = Path(sim_out) if sim_out is not None else self.out  # the sim's --out: runs go under it
         self._fixed_port = port is not None
         self.port = port or free_port()
-        self._scheme = "tls" if self.secrets else "tcp"
-        self.endpoint = f"{self._scheme}/127.0.0.1:{self.port}"
         self.extra_args = extra_args or {}
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs = []
@@ -325,6 +323,11 @@ class Stack(Operator):
         self._echo = echo
         self._t0 = time.monotonic()
         self._reengage_after_restart = reengage
+
+    @property
+    def endpoint(self) -> str:
+        """The router's, on loopback: tls/ with secrets (their certificate names 127.0.0.1), else tcp/."""
+        return f"{'tls' if self.secrets else 'tcp'}/127.0.0.1:{self.port}"
 
     def _env(self, name: str) -> dict:
         """Children read the launcher's resolved config, so a --set given here reaches every process;
@@ -375,7 +378,6 @@ class Stack(Operator):
             if fixed_port:
                 break
             self.port = free_port()
-            self.endpoint = f"{self._scheme}/127.0.0.1:{self.port}"
         raise RuntimeError(f"router did not come up on {self.endpoint}; see {self.out / 'logs' / 'router.log'}")
 
     def start(self, token_timeout_s: float = 60.0) -> Stack:
