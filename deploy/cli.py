@@ -392,13 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the link: udpout:HOST:PORT (send to a peer listening there, e.g. MAVSDK's udpin://), "
                    "udpin:HOST:PORT, tcp:, tcpin: or a serial device")
     m.add_argument("--out", default="out/sim", help="output folder (created): logs/, the flight")
-    r = sub.add_parser("router", help="run only the Zenoh router")
-    r.add_argument("--listen", metavar="ENDPOINT", help="endpoint to listen on, PROTOCOL/ADDRESS (default: the "
-                   "--config file's, else tcp/127.0.0.1:7447)")
-    r.add_argument("--config", metavar="FILE", help="a Zenoh router config, e.g. DIR/router.json5 from "
-                   "`skyservo secrets init` (TLS, authentication, access control)")
-    r.add_argument("--insecure", action="store_true", help="listen beyond loopback without TLS, authentication and "
-                   "access control anyway (loud warning)")
+    from deploy.router import add_arguments as router_arguments
+    router_arguments(sub.add_parser("router", help="run only the Zenoh router"))
     sec = sub.add_parser("secrets", help="credentials for Zenoh: a CA, per-role certificates, keys, passwords, "
                          "the router's access control and one client config per role")
     secsub = sec.add_subparsers(dest="secrets_cmd", required=True)
@@ -491,9 +486,8 @@ def _run(args) -> int:
         from deploy.saliency_cli import run as saliency_run
         return saliency_run(args)
     if args.cmd == "router":
-        from deploy.router import main as router_main
-        return router_main((["--listen", args.listen] if args.listen else []) + (["--config", args.config] if
-                           args.config else []) + (["--insecure"] if args.insecure else []))
+        from deploy.router import run as router_run
+        return router_run(args)
     if args.cmd == "secrets":
         from deploy.secrets import run as secrets_run
         return secrets_run(args)

@@ -47,18 +47,26 @@ def insecure_reasons(conf: zenoh.Config, listen: list[str]) -> list[str]:
     return why
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="skyservo router", description="Run a Zenoh router (mode router, "
-                                 "multicast scouting off) that every skyservo service connects to.")
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The router's options: here, and under `skyservo router`."""
     ap.add_argument("--listen", default=None, metavar="ENDPOINT",
-                    help=f"endpoint to listen on, PROTOCOL/ADDRESS (default: the --config file's listen/endpoints, "
-                    f"else {DEFAULT_ROUTER})")
+                    help="endpoint to listen on, PROTOCOL/ADDRESS (default: the --config file's, else "
+                    f"{DEFAULT_ROUTER})")
     ap.add_argument("--config", metavar="FILE", help="a Zenoh JSON5 router config (listen endpoints, TLS, "
                     "authentication, access control: `skyservo secrets init` makes one); mode router and multicast "
                     "scouting off are always applied")
     ap.add_argument("--insecure", action="store_true", help="listen beyond loopback without TLS, authentication "
                     "or access control anyway (anyone who reaches the port can then fly the vehicle)")
-    args = ap.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="skyservo router", description="Run a Zenoh router (mode router, "
+                                 "multicast scouting off) that every skyservo service connects to.")
+    add_arguments(ap)
+    return run(ap.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
     if args.listen is not None and not ENDPOINT.match(args.listen):
         print(f"router: --listen {args.listen}: expected PROTOCOL/ADDRESS, e.g. {DEFAULT_ROUTER}", file=sys.stderr)
         return 2
