@@ -22,20 +22,17 @@ CLIMB = dict(vx=0.0, vy=0.0, vz=-3.0, yaw_rate=0.0, mode="goal")
 
 
 def attack(session: zenoh.Session, vehicle: str, n_commands: int = 1000, n_setpoints: int = 1000,
-           n_goals: int = 100, n_requests: int = 100, rate_hz: float = 200.0, lockstep_stamp_ns=None) -> dict:
-    """Put every message kind interleaved at `rate_hz`; returns how many of each were put.
-    lockstep_stamp_ns: a callable giving a stamp on the victim's sim clock (else the wall clock)."""
-    stamp = lockstep_stamp_ns or time.time_ns
-    plan = ([("command", n_commands), ("setpoint", n_setpoints), ("goal", n_goals), ("vehicle_request", n_requests)])
-    left = dict(plan)
-    sent = {t: 0 for t, _ in plan}
-    period = 1.0 / rate_hz
-    nxt = time.monotonic()
+           n_goals: int = 100, n_requests: int = 100, rate_hz: float = 200.0) -> dict:
+    """Put every message kind interleaved at `rate_hz`, stamped on the wall clock; returns how many
+    of each were put."""
+    want = {"command": n_commands, "setpoint": n_setpoints, "goal": n_goals, "vehicle_request": n_requests}
+    sent = dict.fromkeys(want, 0)
+    period, nxt = 1.0 / rate_hz, time.monotonic()
     seq = 10**9  # far from any genuine sequence number
-    while any(left.values()):
-        for topic in [t for t, n in left.items() if n > 0]:
+    while any(sent[t] < n for t, n in want.items()):
+        for topic in [t for t, n in want.items() if sent[t] < n]:
             seq += 1
-            hdr = Header(vehicle, seq, stamp(), "attack")
+            hdr = Header(vehicle, seq, time.time_ns(), "attack")
             if topic in ("command", "setpoint"):
                 msg = VelocityCommand(header=hdr, answers_seq=-1, **CLIMB)
             elif topic == "goal":
@@ -44,7 +41,6 @@ def attack(session: zenoh.Session, vehicle: str, n_commands: int = 1000, n_setpo
                 msg = VehicleRequest(header=hdr, action="engage")
             session.put(keys.key(vehicle, topic), encode(msg), congestion_control=zenoh.CongestionControl.DROP)
             sent[topic] += 1
-            left[topic] -= 1
             nxt += period
             time.sleep(max(0.0, nxt - time.monotonic()))
     return sent
