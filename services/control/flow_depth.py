@@ -78,6 +78,22 @@ class FlowDepth:
         out = np.divide(ru, g2, out=out)
         return np.sqrt(out, out=out)
 
+    def along(self, flow_px, velocity_body, yaw_rate: float, min_perp_speed: float = MIN_PERP_SPEED) -> np.ndarray:
+        """Signed inverse depth (m^-1): the derotated flow's component along the translation's
+        direction g, over |g|. metric() takes the flow's magnitude, which noise only ever makes
+        larger, so a distant building, whose flow is a fraction of a pixel, reads much too near;
+        the projection's noise is zero-mean (it can go negative) and a median over the mask
+        averages it away. NaN where |g| < min_perp_speed."""
+        vx, vy, vz = (np.float32(c) for c in np.asarray(velocity_body, dtype=np.float64)[:3])
+        flow = np.asarray(flow_px, dtype=np.float32)
+        r = np.float32(yaw_rate)
+        ru = flow[..., 0] * self.su + r * self.yaw_u
+        rv = flow[..., 1] * self.sv + r * self.yaw_v
+        gx, gy = self.xr * vx - vy, self.yc * vx - vz
+        g2 = gx * gx + gy * gy
+        g2 = np.where(g2 < np.float32(min_perp_speed**2), np.float32(np.nan), g2)
+        return (ru * gx + rv * gy) / g2
+
 
 def metric_inverse_depth(flow_px, intr: Intrinsics, dt: float, velocity_body, yaw_rate: float,
                          min_perp_speed: float = MIN_PERP_SPEED, grid=None) -> np.ndarray:
@@ -115,33 +131,3 @@ def inverse_depth_from_flow(flow_px, intr: Intrinsics, dt: float, speed: float, 
         v = v * (speed / n) if n > 1e-9 else np.array([speed, 0.0, 0.0])
     inv = metric_inverse_depth(flow_px, intr, dt, v, yaw_rate, min_perp_speed, grid)
     return with_prior(inv, prior, inv_range, out=inv)
-
-
-def masked_distance(inv, mask, quantile: float = 0.75, min_pixels: int = 50) -> float | None:
-    """distance_from_flow on an already computed metric_inverse_depth."""
-    vals = inv[np.asarray(mask) >= 0.5]
-    n = int(np.count_nonzero(np.isfinite(vals)))
-    if n < min_pixels:
-        return None
-    # np.quantile's linear rule on the finite values; a partition leaves NaN and inf at the end
-    pos = quantile * (n - 1)
-    lo = int(pos)
-    hi = min(lo + 1, n - 1)
-    vals.partition(hi)  # one kth: numpy's partition at two is ~10x slower
-    b = vals[hi]
-    a = vals[:hi].max() if hi > lo else b
-    t = vals.dtype.type(pos - lo)  # in the values' precision, as np.quantile
-    q = float(b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t)
-    return 1.0 / min(max(q, INV_DEPTH_RANGE[0]), INV_DEPTH_RANGE[1])
-
-
-def distance_from_flow(flow_px, mask, intr: Intrinsics, dt: float, velocity_body, yaw_rate: float,
-                       quantile: float = 0.75, min_pixels: int = 50, grid=None) -> float | None:
-    """Distance (m) to the masked building from flow, for masks that carry none (the learned one).
-
-    The `quantile` of the masked pixels' inverse depth: the nearer part of the building is what
-    the vehicle would hit, and a high quantile is still robust to a few noisy pixels. None when
-    fewer than min_pixels masked pixels have informative flow (FOE, hover, empty mask).
-    """
-    inv = metric_inverse_depth(flow_px, intr, dt, velocity_body, yaw_rate, grid=grid)
-    return masked_distance(inv, mask, quantile, min_pixels)

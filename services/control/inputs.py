@@ -76,4 +76,5 @@ def observation(mask: Mask, flow_px, flow_yaw, gps: GpsFix, att: Attitude, goal:
                        position_enu=enu(gps.lat_deg, gps.lon_deg, gps.alt_amsl), yaw_enu=att.yaw_enu_rad,
                        velocity_enu=ned_to_enu(gps.vel_ned),
                        goal_enu=None if goal is None else enu(goal.lat_deg, goal.lon_deg, goal.alt_amsl),
-                       goal_radius=goal.radius_m if goal else DEFAULT_GOAL_RADIUS_M, last_command=last_command)
+                       goal_radius=goal.radius_m if goal else DEFAULT_GOAL_RADIUS_M, last_command=last_command,
+                       time_s=mask.header.stamp_ns * 1e-9)

@@ -8,8 +8,14 @@ closed-loop study, *when* to avoid decides success more than *how*, hence three 
      `release_area`, per track -- the engaged track id is remembered and a different
      track must pass the engage test on its own to take over (a new building is not
      given the low release threshold it has not earned);
-  3. a BoC closer than `near_engage_m` engages (and holds) even as a small sliver, else
-     the vehicle clips corners when it turns back toward the goal.
+  3. a BoC closer than `near_engage_s` of flight at cruise speed engages (and holds) even as a
+     small sliver, else the vehicle clips corners when it turns back toward the goal.
+Distances that are really times (near engage, far release, the mu damping) are set in seconds
+or at a reference speed and scaled by the cruise speed, so 2, 4 and 6 m/s share one
+configuration. A learned mask carries no distance: services/control/boc_range.py estimates one
+from the flow inside it, filtered along the track, and every rule reads that estimate as it reads
+the oracle's. A wide facade is passed round the end nearer the goal's bearing
+(services/control/side.py).
 
 `PolicyConfig.method` selects the avoidance law only, one file each in services/control/laws/:
 'fsvs' (ours: CEM on the flow-synthesis loss), 'flow_balance' (the paper's naive flow balancing
@@ -30,8 +36,10 @@ import numpy as np
 from common.camera import Intrinsics
 from common.geometry import enu_to_body_frd, wrap_pi
 from common.messages import DEFAULT_GOAL_RADIUS_M
-from services.control.flow_depth import INV_DEPTH_PRIOR, FlowDepth, masked_distance
+from services.control.boc_range import BocRange, RangeSettings, measure
+from services.control.flow_depth import INV_DEPTH_PRIOR, FlowDepth
 from services.control.radial import radial_flow
+from services.control.side import SideChoice
 
 MODES = ("idle", "goal", "avoid", "arrived")
 METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
@@ -47,6 +55,8 @@ class PolicyConfig:
     # term outweighs a small mask and the push comes late (sweep in README, "The method as built")
     lam: float = 20.0
     mu: float = 0.1  # forward-speed damping when the centre patch is covered
+    # mu was tuned at this cruise speed; above it the damped speed stays mu x mu_ref_speed
+    mu_ref_speed: float = 2.0
     centre_patch: float = 0.1  # patch side as a fraction of image width / height
     centre_cov_threshold: float = 0.5  # mean mask over the patch that counts as covered
     # 'all': every pixel alike (background penalises rotation flow); 'mask': the paper's masked
@@ -66,14 +76,21 @@ class PolicyConfig:
     # --- mode switching ---
     engage_area: float = 0.30  # fraction of the image covered by the mask
     release_area: float = 0.08
-    near_engage_m: float = 15.0
+    near_engage_s: float = 7.5  # of flight at cruise speed: 15 m at 2 m/s, 45 m at 6 m/s
     near_min_area: float = 0.002  # a "near" BoC must still be visible to be avoided
     # a mask without a distance (the learned one): estimate it from flow depth over the mask,
     # so rules 1 and 3 still work
     distance_from_flow: bool = True
-    # a flow-estimated BoC (no distance from perception) farther than this is let go even above
-    # release_area: a distant tower in the middle of the view held the mu damping on forever
-    far_release_m: float = 30.0
+    # a flow-estimated BoC (no distance from perception) farther than this (s at cruise speed) is let
+    # go even above release_area: a distant tower in the middle of the view held the mu damping on forever
+    far_release_s: float = 15.0
+    range_quantile: float = 0.5  # of the masked pixels' inverse depth, for the flow-estimated distance
+    # a BoC is ignored when the goal is nearer by this much plus the estimate's sigma
+    goal_margin_m: float = 2.0
+    # side choice on a wide facade (services/control/side.py); 0 = off
+    side_wide_frac: float = 0.6  # of the image width the mask must span
+    side_hysteresis_rad: float = 0.2
+    side_hold_frames: int = 5
     # and while its distance is unknown (hovering: no flow depth) the vehicle keeps this much
     # forward speed, so the flow can measure it at all
     probe_speed: float = 0.5
@@ -119,6 +136,7 @@ class Observation:
     last_command: np.ndarray | None = None  # (4,) FRD [vx, vy, vz, yaw_rate]
     flow_yaw_rate: float | None = None  # measured mean yaw rate (FRD) over the flow interval, if known
     depth_m: np.ndarray | None = None  # short-range stereo depth (m), for depth_reactive only
+    time_s: float | None = None  # the frame's stamp; None: one Policy dt per step
 
 
 @dataclass
@@ -155,6 +173,8 @@ class Policy:
         r0, c0 = (intr.h - ph) // 2, (intr.w - pw) // 2
         self.patch = (slice(r0, r0 + ph), slice(c0, c0 + pw))
         self.max_speed = np.asarray(cfg.max_speed, dtype=np.float64)
+        self.range = BocRange(RangeSettings(quantile=cfg.range_quantile))
+        self.side = SideChoice(intr, cfg.side_wide_frac, cfg.side_hysteresis_rad, cfg.side_hold_frames)
         self.law = LAWS[cfg.method](self)
         self.reset()
 
@@ -162,6 +182,9 @@ class Policy:
         self.engaged = False
         self.engaged_track: int | None = None
         self.prev_yaw: float | None = None
+        self.steps = 0
+        self.range.reset()
+        self.side.reset()
         self.law.reset()
 
     # ------------------------------------------------------------------ helpers
@@ -185,6 +208,7 @@ class Policy:
             now = engage  # another building: it has to earn engagement by itself
         if now and not self.engaged:
             self.law.reset()  # a new encounter
+            self.side.reset()
         self.engaged = now
         self.engaged_track = track if now else None
 
@@ -210,14 +234,20 @@ class Policy:
             return np.asarray(obs.last_command[:3], dtype=np.float64)
         return np.zeros(3)
 
-    def _distance_from_flow(self, obs: Observation, area: float) -> float | None:
-        """The masked building's distance from flow when the mask brings none (learned masks)."""
-        if obs.mask is None or obs.flow is None or area < self.cfg.near_min_area:
-            return None
+    def _distance_from_flow(self, obs: Observation, area: float) -> tuple[float, float] | None:
+        """The masked building's (distance, sigma) from flow when the mask brings none (learned
+        masks), filtered along its track (boc_range.py)."""
         v = self.velocity_body(obs)
-        if float(np.linalg.norm(v)) < 0.3:  # hovering: flow carries no depth
-            return None
-        return masked_distance(self.flow_inverse_depth(obs), obs.mask)
+        meas = None
+        usable = obs.mask is not None and obs.flow is not None and area >= self.cfg.near_min_area
+        if usable and float(np.linalg.norm(v)) >= 0.3:  # hovering: flow carries no depth
+            meas = measure(self.depth.along(obs.flow, v, self.yaw_rate_seen(obs)), obs.mask, self.range.s)
+        t = obs.time_s if obs.time_s is not None else self.steps * self.dt
+        return self.range.update(t, obs.track_id, float(v[0]), meas)
+
+    def at_speed(self, seconds: float) -> float:
+        """A time threshold as a distance at the cruise speed (m)."""
+        return seconds * self.cfg.cruise_speed
 
     def flow_inverse_depth(self, obs: Observation) -> np.ndarray:
         """This frame's metric inverse depth (NaN where flow cannot tell): computed once, read twice."""
@@ -267,25 +297,33 @@ class Policy:
 
             if self.law.own_trigger:
                 return self._own_trigger_step(obs, d_h, diag)
-            boc = obs.boc_distance_m
-            if boc is None and self.cfg.distance_from_flow:
-                boc = self._distance_from_flow(obs, area)
-                diag["boc_distance_flow"] = boc
-            ignored = boc is not None and boc > d_h
+            c = self.cfg
+            boc, sigma = obs.boc_distance_m, 0.0
+            if boc is None and c.distance_from_flow:
+                est = self._distance_from_flow(obs, area)
+                boc, sigma = est if est is not None else (None, 0.0)
+                diag["boc_distance_flow"], diag["boc_sigma"] = boc, sigma if est is not None else None
+            ignored = boc is not None and boc > d_h + c.goal_margin_m + sigma
             diag["boc_ignored"] = ignored
             if ignored or obs.mask is None:
                 area_eff, near = 0.0, False
             else:
-                area_eff, near = area, boc is not None and boc < self.cfg.near_engage_m
-            far = obs.boc_distance_m is None and boc is not None and boc > self.cfg.far_release_m
+                area_eff, near = area, boc is not None and boc < self.at_speed(c.near_engage_s)
+            far = obs.boc_distance_m is None and boc is not None and boc > self.at_speed(c.far_release_s)
             diag["boc_far"] = far
-            self._update_engagement(0.0 if far and area_eff < self.cfg.engage_area else area_eff, near, obs.track_id)
+            self._update_engagement(0.0 if far and area_eff < c.engage_area else area_eff, near, obs.track_id)
             diag["engaged_track"] = self.engaged_track
 
-            if self.engaged:
-                return Decision(self.law.command(obs, centre_cov, diag), "avoid", diag)
             cmd, err = self._goal_command(obs, d_h)
             diag["heading_error"] = err
-            return Decision(cmd, "goal", diag)
+            if not self.engaged:
+                return Decision(cmd, "goal", diag)
+            cmd = self.law.command(obs, centre_cov, diag)
+            side = self.side.update(obs.mask, -err)  # the goal's bearing, + = to the right (FRD)
+            diag["side"] = side
+            if side:
+                cmd = self.side.mirror(cmd, side)
+            return Decision(cmd, "avoid", diag)
         finally:
             self.prev_yaw = float(obs.yaw_enu)
+            self.steps += 1

@@ -329,15 +329,51 @@ def test_policy_view_cone_keeps_the_sidestep_in_view():
     np.testing.assert_allclose(d.command[[0, 3]], free[[0, 3]])  # only the sidestep is limited
 
 
-def test_distance_from_flow_finds_the_masked_building():
-    from services.control.flow_depth import distance_from_flow
+def test_flow_along_the_translation_measures_the_masked_building():
+    from services.control.boc_range import RangeSettings, measure
+    from services.control.flow_depth import FlowDepth
     m, inv = building_scene(SMALL, "right")  # building at 20 m, background at 200 m
-    v = np.array([2.0, 0.3, 0.0])
-    flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, 0.0])
-    assert distance_from_flow(flow, m, SMALL, DT, v, 0.0) == pytest.approx(20.0, rel=0.02)
-    assert distance_from_flow(flow, 1 - m, SMALL, DT, v, 0.0) == pytest.approx(200.0, rel=0.02)
-    assert distance_from_flow(flow, m, SMALL, DT, np.zeros(3), 0.0) is None  # hovering: no depth in flow
-    assert distance_from_flow(flow, np.zeros_like(m), SMALL, DT, v, 0.0) is None
+    v, yaw_rate, s = np.array([2.0, 0.3, 0.0]), 0.3, RangeSettings()
+    flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, yaw_rate])
+    fd = FlowDepth(SMALL, DT)
+    assert 1 / measure(fd.along(flow, v, yaw_rate), m, s)[0] == pytest.approx(20.0, rel=0.02)
+    assert 1 / measure(fd.along(flow, v, yaw_rate), 1 - m, s)[0] == pytest.approx(200.0, rel=0.02)
+    assert measure(fd.along(flow, np.zeros(3), yaw_rate), m, s) is None  # hovering: no depth in flow
+    assert measure(fd.along(flow, v, yaw_rate), np.zeros_like(m), s) is None
+
+
+def test_flow_noise_makes_the_magnitude_read_near_but_not_the_projection():
+    """A building at 60 m moves its pixels a fraction of a pixel per frame: flow noise of the same
+    size makes |flow| (metric) read it far too near, the signed projection (along) does not."""
+    from services.control.boc_range import RangeSettings, measure
+    from services.control.flow_depth import FlowDepth
+    rng = np.random.default_rng(3)
+    m = np.ones((SMALL.h, SMALL.w), np.float32)
+    v = np.array([2.0, 0.0, 0.0])
+    flow = interaction_matrix(SMALL, np.full(m.shape, 1 / 60, np.float32), DT) @ np.array([*v, 0.0])
+    flow = (flow + rng.normal(0, 0.3, flow.shape)).astype(np.float32)
+    fd = FlowDepth(SMALL, DT)
+    rho, sigma = measure(fd.along(flow, v, 0.0), m, RangeSettings())
+    assert 1 / rho == pytest.approx(60.0, rel=0.15) and 0 < sigma < 0.3 * rho
+    magnitude = np.nanmedian(fd.metric(flow, v, 0.0))
+    assert 1 / magnitude < 40.0  # what the magnitude said: a third too near, or worse
+
+
+def test_boc_range_follows_an_approach_gates_outliers_and_restarts_per_track():
+    from services.control.boc_range import BocRange
+    r, dist, t = BocRange(), 40.0, 0.0
+    for k in range(30):  # 2 m/s toward it, noisy measurements of 1/dist
+        noisy = 1 / dist * (1 + 0.1 * (-1) ** k)
+        est = r.update(t, 1, 2.0, (noisy, 0.1 / dist))
+        t, dist = t + 0.1, dist - 0.2
+    assert est[0] == pytest.approx(dist + 0.2, rel=0.05) and est[1] < 0.1 * est[0]
+    before = est[0]
+    est = r.update(t, 1, 2.0, (1 / 5.0, 0.1 / 5.0))  # one frame of bad flow says 5 m
+    assert r.rejected == 1 and est[0] > 0.8 * before
+    assert r.update(t + 0.1, 2, 2.0, None) is None  # another building: nothing known about it yet
+    assert r.update(t + 0.2, 2, 2.0, (1 / 50.0, 0.005))[0] == pytest.approx(50.0)
+    assert r.update(t + 0.3, 2, 2.0, None) is not None  # coasting on the prediction
+    assert r.update(t + 2.6, 2, 2.0, None) is None  # too long without a measurement
 
 
 def test_policy_estimates_a_missing_boc_distance_from_flow():
@@ -400,11 +436,17 @@ def ref_metric_inverse_depth(flow, intr, dt, v, yaw_rate, min_perp_speed=0.2, gr
         return np.where(g2 >= np.float32(min_perp_speed**2), np.sqrt((ru * ru + rv * rv) / g2), np.nan)
 
 
-def ref_masked_distance(inv, mask, quantile=0.75, min_pixels=50):
-    vals = inv[(mask >= 0.5) & np.isfinite(inv)]
-    if vals.size < min_pixels:
-        return None
-    return 1 / float(np.clip(np.quantile(vals, quantile), *INV_DEPTH_RANGE))
+def ref_along(flow, intr, dt, v, yaw_rate, min_perp_speed=0.2):
+    """The derotated flow projected on g = (x vx - vy, y vx - vz), over |g|^2, on full planes."""
+    x, y = intr.normalized_grid()
+    f = np.asarray(flow, np.float32)
+    r, (vx, vy, vz) = np.float32(yaw_rate), (np.float32(c) for c in v[:3])
+    ru = f[..., 0] * np.float32(1 / (intr.fx * dt)) + r * (1 + x * x)
+    rv = f[..., 1] * np.float32(1 / (intr.fy * dt)) + r * (x * y)
+    gx, gy = x * vx - vy, y * vx - vz
+    g2 = gx * gx + gy * gy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(g2 >= np.float32(min_perp_speed**2), (ru * gx + rv * gy) / g2, np.nan)
 
 
 def ref_radial_terms(intr, R, inv, mask, weights):
@@ -433,8 +475,8 @@ def random_frame(rng, intr):
 
 
 @pytest.mark.parametrize("intr", [INTR, Intrinsics.from_hfov(161, 121, 70.0)], ids=["320x240", "161x121"])
-def test_flow_depth_and_distance_fast_paths_equal_references(intr):
-    from services.control.flow_depth import FlowDepth, masked_distance
+def test_flow_depth_fast_paths_equal_references(intr):
+    from services.control.flow_depth import FlowDepth
     rng = np.random.default_rng(11)
     fd = FlowDepth(intr, DT)
     bent = tuple(g + 1e-3 * np.eye(*g.shape, dtype=np.float32) for g in intr.normalized_grid())
@@ -445,8 +487,8 @@ def test_flow_depth_and_distance_fast_paths_equal_references(intr):
         ref = ref_metric_inverse_depth(flow, intr, DT, v, yaw_rate)
         np.testing.assert_array_equal(fd.metric(flow, v, yaw_rate), ref)
         np.testing.assert_array_equal(metric_inverse_depth(flow, intr, DT, v, yaw_rate), ref)
-        for m, n_min in ((mask, 50), (mask, 10**6), (mask[::-1], 50), (np.ones_like(mask), 50)):
-            assert masked_distance(ref.copy(), m, min_pixels=n_min) == ref_masked_distance(ref, m, min_pixels=n_min)
+        np.testing.assert_allclose(fd.along(flow, v, yaw_rate), ref_along(flow, intr, DT, v, yaw_rate),
+                                   rtol=1e-5, atol=1e-7)
     np.testing.assert_array_equal(full.metric(flow, v, yaw_rate),
                                   ref_metric_inverse_depth(flow, intr, DT, v, yaw_rate, grid=bent))
     with pytest.raises(ValueError):  # its row-moment sums need a pinhole grid
@@ -474,6 +516,9 @@ class _RefDepth:
     def metric(self, flow, v, yaw_rate, out=None):
         return ref_metric_inverse_depth(flow, self.intr, DT, v, yaw_rate)
 
+    def along(self, flow, v, yaw_rate):
+        return ref_along(flow, self.intr, DT, v, yaw_rate)
+
 
 class _RefQuad:
     def __init__(self, intr, R):
@@ -484,11 +529,10 @@ class _RefQuad:
 
 
 @pytest.mark.parametrize("intr", [INTR, SMALL], ids=["320x240", "160x120"])
-def test_policy_commands_equal_a_straightforward_reference(intr, monkeypatch):
+def test_policy_commands_equal_a_straightforward_reference(intr):
     """Policy.step on varied frames against the same policy with its per-frame kernels (flow depth,
     BoC distance, quadratic terms) swapped for the plain formulas above: modes, distances and
     commands must agree, across warm-started sequences and every loss."""
-    import services.control.policy as policy_mod
     rng, seen = np.random.default_rng(13), []
     for cfg in (PolicyConfig(), PolicyConfig(loss_over="mask"), PolicyConfig(loss_over="balanced", lam=10.0)):
         fast, ref = Policy(intr, DT, cfg), Policy(intr, DT, cfg)
@@ -500,11 +544,7 @@ def test_policy_commands_equal_a_straightforward_reference(intr, monkeypatch):
                     boc_distance_m=rng.uniform(6, 40) if k % 3 == 2 else None,
                     velocity_enu=body_frd_to_enu(*v, yaw) if k != 5 else None, last_command=np.array([*v, yaw_rate]),
                     flow_yaw_rate=yaw_rate if k % 2 else None, goal_enu=np.array([150.0, 20.0, 30.0]))
-            d = fast.step(o)
-            # the policy module's own name, so only the reference step sees the np.quantile version
-            monkeypatch.setattr(policy_mod, "masked_distance", ref_masked_distance)
-            d0 = ref.step(o)
-            monkeypatch.undo()
+            d, d0 = fast.step(o), ref.step(o)
             assert d.mode == d0.mode
             assert d.diagnostics.get("boc_distance_flow") == d0.diagnostics.get("boc_distance_flow")
             np.testing.assert_allclose(d.command, d0.command, rtol=0, atol=1e-4)

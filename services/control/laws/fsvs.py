@@ -22,6 +22,8 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class FsvsSettings:
     mu: float
+    mu_ref_speed: float
+    cruise_speed: float
     centre_cov_threshold: float
     inv_depth_prior: float
     probe_speed: float
@@ -94,7 +96,7 @@ class Fsvs:
         v = v.copy()
         if centre_cov >= c.centre_cov_threshold:
             # the radial flow always asks for full speed at the building: only this holds it back
-            v[0] *= c.mu
+            v[0] *= c.mu * min(1.0, c.mu_ref_speed / max(c.cruise_speed, 1e-6))  # the same damped speed above it
             unmeasured = c.distance_from_flow and diag.get("boc_distance_flow") is None
             if obs.boc_distance_m is None and unmeasured and speed < c.probe_speed:
                 v[0] = max(float(v[0]), min(c.probe_speed, float(p.max_speed[0])))  # move to see depth

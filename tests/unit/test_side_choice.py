@@ -1,0 +1,79 @@
+"""Goal-aware rules of the policy: the side round a wide facade, the goal margin, time thresholds."""
+import numpy as np
+import pytest
+
+from common.camera import Intrinsics
+from services.control.policy import Observation, Policy, PolicyConfig
+from services.control.side import SideChoice
+
+INTR = Intrinsics.from_hfov(160, 120, 90.0)
+DT = 0.1
+
+
+def facade(left: int, right: int) -> np.ndarray:
+    m = np.zeros((INTR.h, INTR.w), np.float32)
+    m[20:100, left:right] = 1.0
+    return m
+
+
+def test_the_end_nearer_the_goal_bearing_wins_and_holds():
+    s = SideChoice(INTR, hold_frames=3)
+    wide = facade(0, 130)  # runs off the left border, ends at about +35 deg on the right
+    assert s.update(wide, goal_bearing=0.5) == 1  # goal to the right: round the right end
+    s.reset()
+    assert s.update(wide, goal_bearing=-0.3) == -1  # goal a little left: the left end is still unknown,
+    s.reset()                                        # but nearer than the right one
+    assert s.update(wide, goal_bearing=0.2) == 1
+    # the other end looks better for two frames, then for three: only then does it switch
+    for _ in range(2):
+        assert s.update(wide, goal_bearing=-0.9) == 1
+    assert s.update(wide, goal_bearing=0.2) == 1  # the count starts again
+    assert [s.update(wide, goal_bearing=-0.9) for _ in range(3)] == [1, 1, -1]
+
+
+def test_a_narrow_mask_leaves_the_side_free_or_keeps_the_chosen_one():
+    s = SideChoice(INTR)
+    assert s.update(facade(60, 100), goal_bearing=0.8) == 0
+    s.update(facade(0, 130), goal_bearing=0.8)
+    assert s.update(facade(60, 100), goal_bearing=-0.8) == 1
+    assert SideChoice(INTR, wide_frac=0.0).update(facade(0, 160), 0.5) == 0  # off
+
+
+def test_mirror_turns_the_lateral_command_only():
+    out = SideChoice.mirror(np.array([1.0, 0.4, -0.2, 0.3]), -1)
+    np.testing.assert_allclose(out, [1.0, -0.4, -0.2, -0.3])
+
+
+def obs(mask, boc, goal_x, **kw) -> Observation:
+    return Observation(mask=mask, flow=None, boc_distance_m=boc, track_id=1, position_enu=np.array([0.0, 0.0, 30.0]),
+                       yaw_enu=0.0, velocity_enu=np.array([2.0, 0.0, 0.0]), goal_enu=np.array([goal_x, 0.0, 30.0]),
+                       last_command=np.array([2.0, 0.0, 0.0, 0.0]), **kw)
+
+
+def test_a_wide_facade_is_passed_toward_the_goal_side():
+    """The facade fills the view and runs off the left border; the goal lies 30 deg right. Whatever
+    the law would do, the policy turns right."""
+    goal = np.array([60.0, -35.0, 30.0])  # ENU: y negative is to the right of an east-facing vehicle
+    o = obs(facade(0, 150), 12.0, 0.0)
+    o.goal_enu = goal
+    d = Policy(INTR, DT).step(o)
+    assert d.mode == "avoid" and d.diagnostics["side"] == 1
+    assert d.command[3] >= 0 and d.command[1] >= 0
+
+
+def test_a_boc_beyond_the_goal_by_the_margin_is_ignored():
+    big = facade(20, 140)
+    cfg = PolicyConfig()
+    assert Policy(INTR, DT, cfg).step(obs(big, 25.0, 20.0)).mode == "goal"  # 5 m beyond the goal
+    assert Policy(INTR, DT, cfg).step(obs(big, 21.0, 20.0)).mode == "avoid"  # within the margin
+    assert Policy(INTR, DT, PolicyConfig(goal_margin_m=0.0)).step(obs(big, 21.0, 20.0)).mode == "goal"
+
+
+@pytest.mark.parametrize("speed", [2.0, 6.0])
+def test_near_engage_is_a_time_at_cruise_speed(speed):
+    sliver = np.zeros((INTR.h, INTR.w), np.float32)
+    sliver[:, -6:] = 1.0  # a few per cent: only the near rule engages it
+    cfg = PolicyConfig(cruise_speed=speed, max_speed=(speed, 2.0, 1.0, 0.5))
+    near = cfg.near_engage_s * speed
+    assert Policy(INTR, DT, cfg).step(obs(sliver, 0.9 * near, 200.0)).mode == "avoid"
+    assert Policy(INTR, DT, cfg).step(obs(sliver, 1.1 * near, 200.0)).mode == "goal"
