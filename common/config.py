@@ -49,7 +49,7 @@ DEFAULTS: dict = {
     "perception": {"mask_backend": "learned", "corridor_half_width_m": 4.0, "corridor_half_height_m": 3.0,
                    "corridor_range_m": 80.0,
                    # buildings nearer than this join the BoC's mask while it is engaged (0 = BoC only)
-                   "flank_m": 8.0, "flow_preset": "medium",
+                   "flank_m": 8.0, "hold_area": 0.01, "flow_preset": "medium",
                    # DIS on an image this much smaller, the field upsampled to the camera's size
                    "flow_scale": 1.0,
                    # the flow field goes out averaged over k x k blocks (k^2 times smaller); 2 gives the same

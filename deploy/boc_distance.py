@@ -3,11 +3,13 @@ distance, made from flow depth inside the learned mask (the learned mask carries
 sim's truth, on rendered lockstep flights, like for like.
 
 Each frame control saw is rebuilt exactly as control builds it (services/control/inputs.py) and put
-through a Policy, whose `boc_distance_flow` is the estimate (the 75th percentile of inverse depth
-over the mask: the nearer quartile); the truth is the same statistic of the sim's depth image over
-the same mask (p >= 0.5): its 25th percentile.
-Reports the median relative error, and the error near 10, 20 and 40 m (within 25 %), the share
-of frames with an estimate, and a scatter plot. Writes boc_distance.json and .png into --out.
+through a Policy, frame after frame, whose `boc_distance_flow` is the estimate (services/control/
+boc_range.py: the `range_quantile` of the masked pixels' inverse depth, filtered along the track)
+and `boc_sigma` its uncertainty; the truth is the same statistic of the sim's depth image over the
+same mask (p >= 0.5): with the default quantile 0.5, the median depth.
+Reports the median relative error, the error near 10, 20 and 40 m (within 25 %), the share of
+frames with an estimate, how often the truth lies within 2 sigma, and a scatter plot. Writes
+boc_distance.json and .png into --out.
 """
 from __future__ import annotations
 
@@ -33,7 +35,6 @@ from sim_bridge.scene import load_scene
 TOPICS = {"mask": Mask, "flow": FlowField, "gps": GpsFix, "attitude": Attitude, "depth": DepthImage,
           "camera_info": CameraInfo}
 BINS_M = (10.0, 20.0, 40.0)
-DISTANCE_QUANTILE = 0.75  # masked_distance's quantile of inverse depth: the 25th percentile of depth
 
 
 class Recorder:
@@ -53,8 +54,8 @@ class Recorder:
         return cb
 
 
-def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None]]:
-    """(truth m, estimate m or None) per frame with a visible learned mask."""
+def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None, float | None]]:
+    """(truth m, estimate m or None, its sigma m) per frame with a visible learned mask."""
     info = next(iter(rec.by_seq["camera_info"].values()))
     intr = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy)
     policy = Policy(intr, POLICY_DT_S, PolicyConfig(**cfg["control"]["policy"]))
@@ -77,36 +78,43 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None]
             continue
         depth = parts["depth"].data.astype(np.float32)[m]
         depth = depth[np.isfinite(depth)]
-        if depth.size:  # the statistic control's estimate is: the nearer quartile (masked_distance)
-            truth = float(np.percentile(depth, 100 * (1 - DISTANCE_QUANTILE)))
-            out.append((truth, d.diagnostics.get("boc_distance_flow")))
+        if depth.size:  # the statistic the estimate is, over the same mask
+            truth = float(np.percentile(depth, 100 * (1 - policy.cfg.range_quantile)))
+            out.append((truth, d.diagnostics.get("boc_distance_flow"), d.diagnostics.get("boc_sigma")))
     return out
 
 
-def summarise(pairs: list[tuple[float, float | None]]) -> dict:
-    got = [(t, e) for t, e in pairs if e is not None]
-    rel = np.array([abs(e - t) / t for t, e in got]) if got else np.array([])
+def summarise(pairs: list[tuple[float, float | None, float | None]]) -> dict:
+    got = [(t, e, s) for t, e, s in pairs if e is not None]
+    rel = np.array([abs(e - t) / t for t, e, _ in got]) if got else np.array([])
+    signed = np.array([(e - t) / t for t, e, _ in got]) if got else np.array([])
     near = {}
     for b in BINS_M:
-        sel = [abs(e - t) / t for t, e in got if abs(t - b) <= 0.25 * b]
+        sel = [abs(e - t) / t for t, e, _ in got if abs(t - b) <= 0.25 * b]
         near[f"{b:g}m"] = {"median_rel_error": round(float(np.median(sel)), 3) if sel else None, "n": len(sel)}
+
+    def r3(x):
+        return round(float(x), 3)
     return {"frames": len(pairs), "with_estimate": len(got),
             "coverage": round(len(got) / len(pairs), 3) if pairs else None,
-            "median_rel_error": round(float(np.median(rel)), 3) if rel.size else None,
-            "p90_rel_error": round(float(np.percentile(rel, 90)), 3) if rel.size else None, "near": near}
+            "median_rel_error": r3(np.median(rel)) if rel.size else None,
+            "p90_rel_error": r3(np.percentile(rel, 90)) if rel.size else None,
+            "median_signed_rel_error": r3(np.median(signed)) if rel.size else None,  # < 0: too near
+            "within_2_sigma": r3(np.mean([abs(e - t) <= 2 * s for t, e, s in got])) if rel.size else None,
+            "near": near}
 
 
 def plot(pairs, rep: dict, path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    got = np.array([(t, e) for t, e in pairs if e is not None])
+    got = np.array([(t, e) for t, e, _ in pairs if e is not None])
     fig, ax = plt.subplots(figsize=(5.5, 5))
     if got.size:
         ax.loglog(got[:, 0], got[:, 1], ".", ms=3, alpha=0.5)
     lim = [2, 200]
     ax.plot(lim, lim, "k-", lw=0.8)
-    ax.set(xlim=lim, ylim=lim, xlabel="truth: 25th percentile of depth over the mask [m]",
+    ax.set(xlim=lim, ylim=lim, xlabel="truth: the same quantile of depth over the mask [m]",
            ylabel="estimate from flow [m]")
     ax.set_title(f"BoC distance from flow (learned mask): median rel. error {rep['median_rel_error']}, "
                  f"coverage {rep['coverage']}", fontsize=9)

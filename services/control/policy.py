@@ -42,6 +42,8 @@ from services.control.radial import radial_flow
 from services.control.side import SideChoice
 
 MODES = ("idle", "goal", "avoid", "arrived")
+SWITCHING = ("ours", "paper")
+PAPER_AREA = 0.35  # the authors' trigger: mask sum above ~35 % of the image (shared/notes/method-facts.md)
 METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
 
 
@@ -74,6 +76,10 @@ class PolicyConfig:
     inv_depth_prior: float = INV_DEPTH_PRIOR  # m^-1 where flow cannot tell depth
     derotate_from: str = "command"  # or 'attitude' (yaw difference between steps)
     # --- mode switching ---
+    # 'ours': the rules above; 'paper': the authors' area trigger alone (avoid while the mask covers
+    # PAPER_AREA), no hysteresis, no near or beyond-the-goal rule, no side choice -- the like-for-like
+    # baseline (with perception.flank_m=0 and perception.hold_area=0 for the oracle's mask)
+    switching: str = "ours"
     engage_area: float = 0.30  # fraction of the image covered by the mask
     release_area: float = 0.08
     near_engage_s: float = 7.5  # of flight at cruise speed: 15 m at 2 m/s, 45 m at 6 m/s
@@ -160,6 +166,8 @@ class Policy:
             raise ValueError(f"loss_over must be 'all', 'mask' or 'balanced', got {cfg.loss_over!r}")
         if cfg.derotate_from not in ("command", "attitude"):
             raise ValueError(f"derotate_from must be 'command' or 'attitude', got {cfg.derotate_from!r}")
+        if cfg.switching not in SWITCHING:
+            raise ValueError(f"switching must be one of {SWITCHING}, got {cfg.switching!r}")
         if not 0.0 <= cfg.release_area <= cfg.engage_area:
             raise ValueError("need 0 <= release_area <= engage_area (hysteresis)")
         # Per-frame invariants, shared by the mode rules and the laws.
@@ -279,6 +287,16 @@ class Policy:
         self.engaged = cmd is not None
         return Decision(goal_cmd, "goal", diag) if cmd is None else Decision(cmd, "avoid", diag)
 
+    def _paper_step(self, obs: Observation, d_h: float, area: float, centre_cov: float, diag: dict) -> Decision:
+        now = obs.mask is not None and area >= PAPER_AREA
+        if now and not self.engaged:
+            self.law.reset()
+        self.engaged = now
+        if now:
+            return Decision(self.law.command(obs, centre_cov, diag), "avoid", diag)
+        cmd, diag["heading_error"] = self._goal_command(obs, d_h)
+        return Decision(cmd, "goal", diag)
+
     # ------------------------------------------------------------------ step
     def step(self, obs: Observation) -> Decision:
         self._frame_inv = None
@@ -297,6 +315,8 @@ class Policy:
 
             if self.law.own_trigger:
                 return self._own_trigger_step(obs, d_h, diag)
+            if self.cfg.switching == "paper":
+                return self._paper_step(obs, d_h, area, centre_cov, diag)
             c = self.cfg
             boc, sigma = obs.boc_distance_m, 0.0
             if boc is None and c.distance_from_flow:

@@ -97,7 +97,7 @@ class Perception:
         scene = fetch_scene(self.svc)
         self.svc.log.info("oracle mask on scene %r (%d buildings)", scene.name, len(scene.buildings))
         self.masker = OracleMask(scene.buildings, pc["corridor_half_width_m"], pc["corridor_half_height_m"],
-                                 pc["corridor_range_m"], flank_m=pc["flank_m"])
+                                 pc["corridor_range_m"], hold_area=pc["hold_area"], flank_m=pc["flank_m"])
 
     def reset(self, payload: dict) -> None:
         for sub in (self.images, self.odometry, self.labels):

@@ -77,3 +77,19 @@ def test_near_engage_is_a_time_at_cruise_speed(speed):
     near = cfg.near_engage_s * speed
     assert Policy(INTR, DT, cfg).step(obs(sliver, 0.9 * near, 200.0)).mode == "avoid"
     assert Policy(INTR, DT, cfg).step(obs(sliver, 1.1 * near, 200.0)).mode == "goal"
+
+
+def test_the_papers_switching_is_the_area_trigger_alone():
+    def area(frac):
+        m = np.zeros((INTR.h, INTR.w), np.float32)
+        m[:, : int(frac * INTR.w)] = 1.0
+        return m
+    ours, paper = Policy(INTR, DT), Policy(INTR, DT, PolicyConfig(switching="paper"))
+    for p in (ours, paper):
+        assert p.step(obs(area(0.4), 30.0, 200.0)).mode == "avoid"
+    assert ours.step(obs(area(0.2), 30.0, 200.0)).mode == "avoid"  # ours holds down to release_area
+    assert paper.step(obs(area(0.2), 30.0, 200.0)).mode == "goal"  # the paper's lets go at once
+    assert paper.step(obs(area(0.05), 5.0, 200.0)).mode == "goal"  # no near rule
+    assert paper.step(obs(area(0.4), 80.0, 20.0)).mode == "avoid"  # nor a goal it knows is nearer
+    with pytest.raises(ValueError):
+        Policy(INTR, DT, PolicyConfig(switching="fast"))
