@@ -19,7 +19,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+import msgpack
 import numpy as np
+import yaml
 import zenoh
 from tqdm import tqdm
 
@@ -38,20 +40,38 @@ BINS_M = (10.0, 20.0, 40.0)
 
 
 class Recorder:
-    """Every message of TOPICS by frame number (header.seq), kept for the evaluation afterwards."""
+    """Every message of TOPICS by frame number (header.seq), kept for the evaluation afterwards,
+    with its wire bytes, so `--keep` can store the flight and `--from` evaluate it again later."""
 
-    def __init__(self, session: zenoh.Session, vehicle: str):
+    def __init__(self, session: zenoh.Session | None, vehicle: str):
         self.by_seq: dict[str, dict[int, object]] = {t: {} for t in TOPICS}
-        self._subs = [session.declare_subscriber(keys.key(vehicle, t), self._take(t)) for t in TOPICS]
+        self.raw: dict[str, list[bytes]] = {t: [] for t in TOPICS}
+        self._subs = [] if session is None else [
+            session.declare_subscriber(keys.key(vehicle, t), self._take(t)) for t in TOPICS]
 
     def _take(self, topic: str):
         def cb(sample):
-            try:
-                msg = decode(sample.payload.to_bytes(), TOPICS[topic])
-            except DecodeError:
-                return
-            self.by_seq[topic][msg.header.seq] = msg
+            self.add(topic, sample.payload.to_bytes())
         return cb
+
+    def add(self, topic: str, payload: bytes) -> None:
+        try:
+            msg = decode(payload, TOPICS[topic])
+        except DecodeError:
+            return
+        self.by_seq[topic][msg.header.seq] = msg
+        self.raw[topic].append(payload)
+
+    def save(self, path: Path) -> None:
+        path.write_bytes(msgpack.packb(self.raw))
+
+    @classmethod
+    def load(cls, path: Path) -> Recorder:
+        rec = cls(None, "")
+        for topic, payloads in msgpack.unpackb(path.read_bytes()).items():
+            for p in payloads:
+                rec.add(topic, p)
+        return rec
 
 
 def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None, float | None]]:
@@ -127,6 +147,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m deploy.boc_distance", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", nargs="+", default=["scenes/head_on.yaml", "scenes/default.yaml"])
     ap.add_argument("--out", default="deploy/benchmark")
+    ap.add_argument("--keep", metavar="DIR", help="also store each flight's messages as DIR/<scene>.msgpack")
+    ap.add_argument("--from", dest="recorded", metavar="DIR",
+                    help="evaluate the flights stored by --keep in DIR again (the scenes' files still needed), "
+                         "flying nothing: for trying control.policy settings with --set")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a control.policy setting for the evaluation, e.g. range_quantile=0.75")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -134,13 +160,23 @@ def main(argv=None) -> int:
     cfg["perception"]["mask_backend"] = "learned"
     cfg["sim"]["truth"] = True  # the depth image is the truth here; the mask stays the learned one
     cfg["sim"]["lockstep_timeout_s"] = 30.0
+    for item in args.set:
+        k, _, v = item.partition("=")
+        cfg["control"]["policy"][k] = yaml.safe_load(v)
     per_scene, pairs = {}, []
     with tempfile.TemporaryDirectory(prefix="skyservo-bocd-") as tmp:
         for k, path in enumerate(tqdm(args.scenes, desc="boc distance", unit="scene")):
             scene = load_scene(path)
-            with Stack(cfg, path, Path(tmp) / str(k)) as stack:
-                rec = Recorder(stack.session, cfg["vehicle"])
-                result = stack.fly(scene, on_done_timeout_s=scene.time_limit_s * 20)
+            result = {}
+            if args.recorded:
+                rec = Recorder.load(Path(args.recorded) / f"{scene.name}.msgpack")
+            else:
+                with Stack(cfg, path, Path(tmp) / str(k)) as stack:
+                    rec = Recorder(stack.session, cfg["vehicle"])
+                    result = stack.fly(scene, on_done_timeout_s=scene.time_limit_s * 20)
+                if args.keep:
+                    Path(args.keep).mkdir(parents=True, exist_ok=True)
+                    rec.save(Path(args.keep) / f"{scene.name}.msgpack")
             got = evaluate(rec, scene, cfg)
             per_scene[scene.name] = {"success": result.get("success"), **summarise(got)}
             pairs += got
