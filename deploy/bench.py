@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import queue
+import re
 import signal
 import statistics
 import sys
@@ -25,6 +26,7 @@ from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_traje
 from deploy.scenes_cli import scene_files  # noqa: F401  (re-exported: the bench takes files or folders)
 from deploy.speed import with_speed
 from sim_bridge.episode import run_problem
+from sim_bridge.families import FAMILIES
 from sim_bridge.scene import load_scene
 
 METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
@@ -136,8 +138,15 @@ SUITES = ("campus", "urban")  # scene-name prefixes of the public suite, like th
 
 
 def suite_of(scene_name: str) -> str:
+    """campus / urban (the public suite), a generated family's name (<family>_<seed>_<k>),
+    generated (gen_<seed>_<k>), else other."""
     prefix = scene_name.split("_")[0]
-    return prefix if prefix in SUITES else "other"
+    if prefix in SUITES:
+        return prefix
+    family = re.fullmatch(r"(.+)_\d+_\d+", scene_name)
+    if family and family[1] in FAMILIES:
+        return family[1]
+    return "generated" if family and family[1] == "gen" else "other"
 
 
 def interrupted_md(intr: dict) -> list[str]:
