@@ -1,0 +1,128 @@
+"""`python -m deploy.family_bench`: success per scene family, cruise speed and mask, in one table.
+
+Generates `--n` scenes of every family at `--seed` (sim_bridge/families.py; the reporting seed by
+default, never the tuning one), adds `--extra` scene files or folders (the public suite, a
+`scenes generate` folder), and runs the bench (deploy/bench.py) once per (mask, speed) into
+`--out/<mask>_<speed>/`. A combination whose results.json is already complete is read, not flown
+again, so a stopped run goes on where it stopped. Writes families.md, families.json and
+families.png (success rate per family, one bar per mask and speed) into `--report`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+from common import config
+from deploy.bench import run_bench, suite_of
+from deploy.scenes_cli import scene_files
+from sim_bridge.families import FAMILIES, REPORTING_SEED
+from sim_bridge.scenegen import generate, write
+
+
+def combos(masks: list[str], speeds: list[float]) -> list[tuple[str, float]]:
+    return [(m, v) for m in masks for v in speeds]
+
+
+def table(results: dict, method: str) -> dict:
+    """{suite: {combo: (success, total, median min dist)}} from {combo: results.json}."""
+    out: dict = {}
+    for combo, doc in results.items():
+        for r in doc["runs"]:
+            if r["method"] != method:
+                continue
+            clear = [r["min_dist_m"]] if r["success"] and r["min_dist_m"] is not None else []
+            for suite in (suite_of(r["scene"]), "total"):
+                ok, n, dists = out.setdefault(suite, {}).setdefault(combo, [0, 0, []])
+                out[suite][combo] = [ok + bool(r["success"]), n + 1, dists + clear]
+    return out
+
+
+def markdown(tab: dict, names: list[str], command: str) -> str:
+    def cell(v):
+        if v is None:
+            return "–"
+        ok, n, d = v
+        return f"{ok}/{n}" + (f" ({statistics.median(d):.1f} m)" if d else "")
+    suites = sorted(s for s in tab if s != "total") + ["total"]
+    lines = [f"`{command}`", "", "Success per family (median clearance of the successful runs)", "",
+             "| family | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for s in suites:
+        lines.append(f"| {s} | " + " | ".join(cell(tab[s].get(c)) for c in names) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(tab: dict, names: list[str], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    suites = sorted(s for s in tab if s != "total") + ["total"]
+    fig, ax = plt.subplots(figsize=(max(7, 1.1 * len(suites)), 3.8))
+    width = 0.8 / max(1, len(names))
+    for k, c in enumerate(names):
+        rate = [tab[s][c][0] / tab[s][c][1] if c in tab[s] else np.nan for s in suites]
+        ax.bar(np.arange(len(suites)) + (k - (len(names) - 1) / 2) * width, rate, width, label=c)
+    ax.set_xticks(range(len(suites)), suites, rotation=30, ha="right", fontsize=8)
+    ax.set(ylim=(0, 1.05), ylabel="success rate")
+    ax.axhline(0.9, color="k", lw=0.6, ls=":")
+    ax.legend(fontsize=7, ncol=min(4, len(names)))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def complete(path: Path) -> dict | None:
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return None if doc.get("interrupted") else doc
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m deploy.family_bench", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--families", default=",".join(FAMILIES), help="comma-separated (default: all)")
+    ap.add_argument("--n", type=int, default=10, help="scenes per family")
+    ap.add_argument("--seed", type=int, default=REPORTING_SEED, help="the families' seed")
+    ap.add_argument("--extra", nargs="*", default=[], help="more scene files or folders")
+    ap.add_argument("--speeds", default="2,4,6", help="cruise speeds, m/s, comma-separated")
+    ap.add_argument("--masks", default="learned,oracle", help="comma-separated: learned, oracle")
+    ap.add_argument("--method", default="fsvs")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="a config override")
+    ap.add_argument("--out", default="out/families")
+    ap.add_argument("--report", default="deploy/benchmark", help="where families.{md,json,png} go")
+    ap.add_argument("--name", default="families", help="the report files' name")
+    args = ap.parse_args(argv)
+    out, report = Path(args.out), Path(args.report)
+    cfg = config.load(overrides=args.set)
+    files = []
+    for fam in args.families.split(","):
+        files += write(generate(args.n, args.seed, fam), out / "scenes" / fam)
+    files += scene_files(args.extra)
+    results, names = {}, []
+    for mask, speed in combos(args.masks.split(","), [float(v) for v in args.speeds.split(",")]):
+        name = f"{mask} {speed:g} m/s"
+        names.append(name)
+        where = out / f"{mask}_{speed:g}"
+        doc = complete(where / "results.json")
+        if doc is None or len(doc["runs"]) < len(files):
+            print(f"family_bench: {name}: {len(files)} scenes into {where}", file=sys.stderr, flush=True)
+            run_bench(cfg, files, [args.method], mask, speed, 0, args.jobs, where)
+            doc = complete(where / "results.json")
+        results[name] = doc
+    tab = table(results, args.method)
+    command = "python -m deploy.family_bench " + " ".join(argv if argv is not None else sys.argv[1:])
+    report.mkdir(parents=True, exist_ok=True)
+    (report / f"{args.name}.md").write_text(markdown(tab, names, command))
+    (report / f"{args.name}.json").write_text(json.dumps({"command": command, "table": tab}, indent=1) + "\n")
+    plot(tab, names, report / f"{args.name}.png")
+    print(markdown(tab, names, command))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
