@@ -33,7 +33,9 @@ class RangeSettings:
     rel_floor: float = 0.05  # least measurement sigma, relative
     process_rel_per_s: float = 0.15  # process noise: relative sigma per sqrt(s)
     gate: float = 3.0
-    max_coast_s: float = 2.0
+    # without a measurement (crawling along a facade at mu x cruise shows too little flow) the
+    # prediction goes on, its sigma growing, for at most this long
+    max_coast_s: float = 10.0
 
 
 def measure(inv_along: np.ndarray, mask: np.ndarray, s: RangeSettings) -> tuple[float, float] | None:

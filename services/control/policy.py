@@ -97,6 +97,7 @@ class PolicyConfig:
     side_wide_frac: float = 0.6  # of the image width the mask must span
     side_hysteresis_rad: float = 0.2
     side_hold_frames: int = 5
+    side_min_yaw_rate: float = 0.25  # rad/s toward the side while the mask is wide
     # and while its distance is unknown (hovering: no flow depth) the vehicle keeps this much
     # forward speed, so the flow can measure it at all
     probe_speed: float = 0.5
@@ -182,7 +183,8 @@ class Policy:
         self.patch = (slice(r0, r0 + ph), slice(c0, c0 + pw))
         self.max_speed = np.asarray(cfg.max_speed, dtype=np.float64)
         self.range = BocRange(RangeSettings(quantile=cfg.range_quantile))
-        self.side = SideChoice(intr, cfg.side_wide_frac, cfg.side_hysteresis_rad, cfg.side_hold_frames)
+        self.side = SideChoice(intr, cfg.side_wide_frac, cfg.side_hysteresis_rad, cfg.side_hold_frames,
+                               min(cfg.side_min_yaw_rate, float(cfg.max_speed[3])))
         self.law = LAWS[cfg.method](self)
         self.reset()
 
@@ -342,7 +344,7 @@ class Policy:
             side = self.side.update(obs.mask, -err)  # the goal's bearing, + = to the right (FRD)
             diag["side"] = side
             if side:
-                cmd = self.side.mirror(cmd, side)
+                cmd = self.side.apply(cmd, side)
             return Decision(cmd, "avoid", diag)
         finally:
             self.prev_yaw = float(obs.yaw_enu)

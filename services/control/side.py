@@ -12,7 +12,10 @@ the short one. Rule, while avoiding:
   mask noise; a narrow mask keeps the side already chosen (a tower seen end-on stays passed on
   the side the vehicle began) and leaves the choice free if none was made;
 - the avoidance law's lateral command (sidestep vy and yaw rate) is mirrored onto that side
-  when it points the other way: a facade is passed either way the same.
+  when it points the other way: a facade is passed either way the same;
+- while the mask is wide, the yaw rate toward that side is at least `min_yaw_rate`: a facade
+  that fills the view gives the radial flow no asymmetry to push on, and fsvs then crept into
+  it at mu x cruise speed (two wall scenes of the tuning set); turning brings its end into view.
 A new encounter (engage) starts with no side.
 """
 from __future__ import annotations
@@ -26,14 +29,16 @@ MIN_COLUMN_FILL = 0.05  # of a column's rows masked for it to count as occupied
 
 
 class SideChoice:
-    def __init__(self, intr: Intrinsics, wide_frac: float = 0.5, hysteresis_rad: float = 0.2, hold_frames: int = 5):
-        self.intr, self.wide_frac = intr, float(wide_frac)
+    def __init__(self, intr: Intrinsics, wide_frac: float = 0.5, hysteresis_rad: float = 0.2, hold_frames: int = 5,
+                 min_yaw_rate: float = 0.0):
+        self.intr, self.wide_frac, self.min_yaw_rate = intr, float(wide_frac), float(min_yaw_rate)
         self.hysteresis_rad, self.hold_frames = float(hysteresis_rad), int(hold_frames)
         self.bearing = np.arctan((np.arange(intr.w) + 0.5 - intr.cx) / intr.fx)  # + = right of the axis
         self.reset()
 
     def reset(self) -> None:
         self.side = 0  # -1 left, +1 right, 0 not chosen
+        self.wide = False  # this frame's mask
         self._against = 0
 
     def ends(self, mask: np.ndarray) -> tuple[float, float] | None:
@@ -50,11 +55,13 @@ class SideChoice:
 
     def update(self, mask: np.ndarray | None, goal_bearing: float) -> int:
         """This frame's side (-1, 0, +1) from the mask and the goal's bearing (rad, + right)."""
+        self.wide = False
         if self.wide_frac <= 0 or mask is None:
             return self.side
         ends = self.ends(mask)
         if ends is None:
             return self.side
+        self.wide = True
         cost_left, cost_right = abs(goal_bearing - ends[0]), abs(goal_bearing - ends[1])
         best = -1 if cost_left <= cost_right else 1
         if self.side == 0:
@@ -67,10 +74,10 @@ class SideChoice:
             self._against = 0
         return self.side
 
-    @staticmethod
-    def mirror(cmd: np.ndarray, side: int) -> np.ndarray:
-        """cmd [vx, vy, vz, yaw_rate] (FRD: + right) with its lateral parts turned toward `side`."""
+    def apply(self, cmd: np.ndarray, side: int) -> np.ndarray:
+        """cmd [vx, vy, vz, yaw_rate] (FRD: + right) with its lateral parts turned toward `side`,
+        and turning at least min_yaw_rate while the mask is wide."""
         out = np.array(cmd, dtype=np.float64)
         out[1] = side * abs(out[1])
-        out[3] = side * abs(out[3])
+        out[3] = side * max(abs(out[3]), self.min_yaw_rate if self.wide else 0.0)
         return out

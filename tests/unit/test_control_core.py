@@ -373,7 +373,7 @@ def test_boc_range_follows_an_approach_gates_outliers_and_restarts_per_track():
     assert r.update(t + 0.1, 2, 2.0, None) is None  # another building: nothing known about it yet
     assert r.update(t + 0.2, 2, 2.0, (1 / 50.0, 0.005))[0] == pytest.approx(50.0)
     assert r.update(t + 0.3, 2, 2.0, None) is not None  # coasting on the prediction
-    assert r.update(t + 2.6, 2, 2.0, None) is None  # too long without a measurement
+    assert r.update(t + 10.5, 2, 0.2, None) is None  # too long without a measurement
 
 
 def test_policy_estimates_a_missing_boc_distance_from_flow():

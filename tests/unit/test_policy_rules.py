@@ -39,9 +39,13 @@ def test_a_narrow_mask_leaves_the_side_free_or_keeps_the_chosen_one():
     assert SideChoice(INTR, wide_frac=0.0).update(facade(0, 160), 0.5) == 0  # off
 
 
-def test_mirror_turns_the_lateral_command_only():
-    out = SideChoice.mirror(np.array([1.0, 0.4, -0.2, 0.3]), -1)
-    np.testing.assert_allclose(out, [1.0, -0.4, -0.2, -0.3])
+def test_apply_turns_the_lateral_command_only_and_turns_at_least_the_minimum_on_a_wide_mask():
+    s = SideChoice(INTR, min_yaw_rate=0.25)
+    np.testing.assert_allclose(s.apply(np.array([1.0, 0.4, -0.2, 0.3]), -1), [1.0, -0.4, -0.2, -0.3])
+    s.update(facade(0, 160), 0.0)  # a facade across the whole view: no asymmetry for the law
+    np.testing.assert_allclose(s.apply(np.array([0.2, 0.0, 0.0, 0.0]), 1), [0.2, 0.0, 0.0, 0.25])
+    s.update(facade(60, 100), 0.0)
+    np.testing.assert_allclose(s.apply(np.array([0.2, 0.0, 0.0, 0.0]), 1), [0.2, 0.0, 0.0, 0.0])
 
 
 def obs(mask, boc, goal_x, **kw) -> Observation:
