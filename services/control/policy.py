@@ -98,6 +98,7 @@ class PolicyConfig:
     side_hysteresis_rad: float = 0.2
     side_hold_frames: int = 5
     side_min_yaw_rate: float = 0.25  # rad/s toward the side while the mask is wide
+    side_forget_s: float = 5.0  # free for longer than this, the next engagement is a new encounter
     # and while its distance is unknown (hovering: no flow depth) the vehicle keeps this much
     # forward speed, so the flow can measure it at all
     probe_speed: float = 0.5
@@ -193,6 +194,7 @@ class Policy:
         self.engaged_track: int | None = None
         self.prev_yaw: float | None = None
         self.steps = 0
+        self.now_s, self.last_engaged_s = 0.0, -math.inf
         self.range.reset()
         self.side.reset()
         self.law.reset()
@@ -218,7 +220,10 @@ class Policy:
             now = engage  # another building: it has to earn engagement by itself
         if now and not self.engaged:
             self.law.reset()  # a new encounter
-            self.side.reset()
+            if self.now_s - self.last_engaged_s > c.side_forget_s:  # not the same facade released a moment
+                self.side.reset()
+        if now:
+            self.last_engaged_s = self.now_s
         self.engaged = now
         self.engaged_track = track if now else None
 
@@ -252,8 +257,7 @@ class Policy:
         usable = obs.mask is not None and obs.flow is not None and area >= self.cfg.near_min_area
         if usable and float(np.linalg.norm(v)) >= 0.3:  # hovering: flow carries no depth
             meas = measure(self.depth.along(obs.flow, v, self.yaw_rate_seen(obs)), obs.mask, self.range.s)
-        t = obs.time_s if obs.time_s is not None else self.steps * self.dt
-        return self.range.update(t, obs.track_id, float(v[0]), meas)
+        return self.range.update(self.now_s, obs.track_id, float(v[0]), meas)
 
     def at_speed(self, seconds: float) -> float:
         """A time threshold as a distance at the cruise speed (m)."""
@@ -302,6 +306,7 @@ class Policy:
     # ------------------------------------------------------------------ step
     def step(self, obs: Observation) -> Decision:
         self._frame_inv = None
+        self.now_s = obs.time_s if obs.time_s is not None else self.steps * self.dt
         area, centre_cov = self._mask_stats(obs.mask)
         diag = {"method": self.cfg.method, "mask_area": area, "centre_cov": centre_cov, "loss": None, "cem_ms": 0.0}
         try:
@@ -331,7 +336,8 @@ class Policy:
                 area_eff, near = 0.0, False
             else:
                 area_eff, near = area, boc is not None and boc < self.at_speed(c.near_engage_s)
-            far = obs.boc_distance_m is None and boc is not None and boc > self.at_speed(c.far_release_s)
+            # far only when sure: a facade seen at a slant gave estimates jumping from 24 to 55 m
+            far = obs.boc_distance_m is None and boc is not None and boc - 2 * sigma > self.at_speed(c.far_release_s)
             diag["boc_far"] = far
             self._update_engagement(0.0 if far and area_eff < c.engage_area else area_eff, near, obs.track_id)
             diag["engaged_track"] = self.engaged_track
@@ -341,7 +347,7 @@ class Policy:
             if not self.engaged:
                 return Decision(cmd, "goal", diag)
             cmd = self.law.command(obs, centre_cov, diag)
-            side = self.side.update(obs.mask, -err)  # the goal's bearing, + = to the right (FRD)
+            side = self.side.update(obs.mask, obs.yaw_enu, obs.yaw_enu + err)
             diag["side"] = side
             if side:
                 cmd = self.side.apply(cmd, side)

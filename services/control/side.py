@@ -1,28 +1,33 @@
-"""Which way round a wide facade: toward the end nearer the goal's bearing, with hysteresis.
+"""Which way round a wide facade: toward the end nearer the goal's direction, with hysteresis.
 
 The radial flow pushes away from the mask's heavier side, which on a wide facade offset from the
 line to the goal is often its far, long end: the learned loop went round that end and never came
 back to the goal in time, where the oracle (whose mask ends where the building does) went round
 the short one. Rule, while avoiding:
 - the mask is *wide* when its occupied columns span at least `wide_frac` of the image;
-- each end's bearing is the angle of its outermost occupied column; an end that touches the image
-  border lies somewhere beyond it, so it counts `BORDER_PENALTY_RAD` farther out than the border;
-- the side is the end whose bearing is nearer the goal's bearing; the other side takes over only
-  when it is nearer by `hysteresis_rad` on `hold_frames` frames in a row, so it does not flip on
-  mask noise; a narrow mask keeps the side already chosen (a tower seen end-on stays passed on
-  the side the vehicle began) and leaves the choice free if none was made;
+- its ends are kept as world azimuths (the camera's yaw minus the bearing of the outermost
+  occupied column), and over an encounter the facade's extent only grows: the learned mask
+  covers a varying part of a facade, and both the mask's ends and the goal's bearing in the image
+  move with the vehicle's own turn, so an image-frame rule flipped the side back and forth (every
+  3 s, in front of a wall of the tuning set); an end only ever seen at the image border lies
+  somewhere beyond it and costs `BORDER_PENALTY_RAD` more;
+- the side is the end whose azimuth is nearer the goal's (signed: a goal beyond an end makes that
+  end's cost negative); the other side takes over only when it is nearer by `hysteresis_rad` on
+  `hold_frames` frames in a row; a narrow mask keeps the side already chosen (a tower seen
+  end-on stays passed on the side the vehicle began) and leaves the choice free if none was made;
 - the avoidance law's lateral command (sidestep vy and yaw rate) is mirrored onto that side
   when it points the other way: a facade is passed either way the same;
 - while the mask is wide, the yaw rate toward that side is at least `min_yaw_rate`: a facade
   that fills the view gives the radial flow no asymmetry to push on, and fsvs then crept into
   it at mu x cruise speed (two wall scenes of the tuning set); turning brings its end into view.
-A new encounter (engage) starts with no side.
+The Policy starts a new encounter (reset) when it engages after more than a few seconds free.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from common.camera import Intrinsics
+from common.geometry import wrap_pi
 
 BORDER_PENALTY_RAD = 0.35  # an end beyond the image border is at least this much beyond it
 MIN_COLUMN_FILL = 0.05  # of a column's rows masked for it to count as occupied
@@ -39,22 +44,32 @@ class SideChoice:
     def reset(self) -> None:
         self.side = 0  # -1 left, +1 right, 0 not chosen
         self.wide = False  # this frame's mask
+        self.left_az: float | None = None  # the facade's extent so far, ENU azimuths (CCW: left is larger)
+        self.right_az: float | None = None
+        self.left_seen = self.right_seen = False  # an end inside the image, not at its border
         self._against = 0
 
-    def ends(self, mask: np.ndarray) -> tuple[float, float] | None:
-        """(left end, right end) bearings (rad, + right) of a wide mask, else None."""
+    def ends(self, mask: np.ndarray) -> tuple[float, float, bool, bool] | None:
+        """(left end, right end) bearings (rad, + right) of a wide mask and whether each is in view
+        (not at the border), else None."""
         cols = np.flatnonzero((np.asarray(mask) >= 0.5).mean(axis=0) >= MIN_COLUMN_FILL)
         if cols.size == 0 or (cols[-1] - cols[0] + 1) < self.wide_frac * self.intr.w:
             return None
-        left, right = float(self.bearing[cols[0]]), float(self.bearing[cols[-1]])
-        if cols[0] == 0:
-            left -= BORDER_PENALTY_RAD
-        if cols[-1] == self.intr.w - 1:
-            right += BORDER_PENALTY_RAD
-        return left, right
+        return (float(self.bearing[cols[0]]), float(self.bearing[cols[-1]]),
+                bool(cols[0] > 0), bool(cols[-1] < self.intr.w - 1))
 
-    def update(self, mask: np.ndarray | None, goal_bearing: float) -> int:
-        """This frame's side (-1, 0, +1) from the mask and the goal's bearing (rad, + right)."""
+    def _grow(self, ends, yaw_enu: float) -> None:
+        left, right = wrap_pi(yaw_enu - ends[0]), wrap_pi(yaw_enu - ends[1])
+        if self.left_az is None:
+            self.left_az, self.right_az = left, right
+        else:  # relative to the extent so far, so the wrap at +-pi does not matter
+            self.left_az = wrap_pi(self.left_az + max(0.0, wrap_pi(left - self.left_az)))
+            self.right_az = wrap_pi(self.right_az + min(0.0, wrap_pi(right - self.right_az)))
+        self.left_seen |= ends[2]
+        self.right_seen |= ends[3]
+
+    def update(self, mask: np.ndarray | None, yaw_enu: float, goal_az: float) -> int:
+        """This frame's side (-1, 0, +1) from the mask, the camera's yaw and the goal's azimuth (ENU rad)."""
         self.wide = False
         if self.wide_frac <= 0 or mask is None:
             return self.side
@@ -62,7 +77,9 @@ class SideChoice:
         if ends is None:
             return self.side
         self.wide = True
-        cost_left, cost_right = abs(goal_bearing - ends[0]), abs(goal_bearing - ends[1])
+        self._grow(ends, yaw_enu)
+        cost_left = wrap_pi(self.left_az - goal_az) + (0.0 if self.left_seen else BORDER_PENALTY_RAD)
+        cost_right = wrap_pi(goal_az - self.right_az) + (0.0 if self.right_seen else BORDER_PENALTY_RAD)
         best = -1 if cost_left <= cost_right else 1
         if self.side == 0:
             self.side = best

@@ -16,35 +16,46 @@ def facade(left: int, right: int) -> np.ndarray:
     return m
 
 
-def test_the_end_nearer_the_goal_bearing_wins_and_holds():
+def test_the_end_nearer_the_goal_wins_and_holds():
+    """Camera looking east (yaw 0); ENU azimuths: + is left, so a goal to the right is negative."""
     s = SideChoice(INTR, hold_frames=3)
-    wide = facade(0, 130)  # runs off the left border, ends at about +35 deg on the right
-    assert s.update(wide, goal_bearing=0.5) == 1  # goal to the right: round the right end
+    wide = facade(0, 130)  # runs off the left border, ends at about 35 deg right
+    assert s.update(wide, 0.0, goal_az=-0.5) == 1  # goal to the right: round the right end
     s.reset()
-    assert s.update(wide, goal_bearing=-0.3) == -1  # goal a little left: the left end is still unknown,
-    s.reset()                                        # but nearer than the right one
-    assert s.update(wide, goal_bearing=0.2) == 1
+    assert s.update(wide, 0.0, goal_az=0.3) == -1  # goal a little left: the unseen left end is nearer
+    s.reset()
+    assert s.update(wide, 0.0, goal_az=-0.2) == 1
     # the other end looks better for two frames, then for three: only then does it switch
     for _ in range(2):
-        assert s.update(wide, goal_bearing=-0.9) == 1
-    assert s.update(wide, goal_bearing=0.2) == 1  # the count starts again
-    assert [s.update(wide, goal_bearing=-0.9) for _ in range(3)] == [1, 1, -1]
+        assert s.update(wide, 0.0, goal_az=0.9) == 1
+    assert s.update(wide, 0.0, goal_az=-0.2) == 1  # the count starts again
+    assert [s.update(wide, 0.0, goal_az=0.9) for _ in range(3)] == [1, 1, -1]
+
+
+def test_turning_does_not_flip_the_side():
+    """The vehicle turns right while the facade, filling the view, stays the same in the world:
+    the goal's azimuth and the facade's extent do not change, so neither does the side."""
+    s = SideChoice(INTR, hold_frames=2)
+    full = facade(0, 160)
+    assert s.update(full, 0.0, goal_az=-0.2) == 1
+    assert [s.update(full, -0.05 * k, goal_az=-0.2) for k in range(1, 11)] == [1] * 10
+    assert s.right_az < -0.78 - 0.4  # the extent grew with what the turn showed
 
 
 def test_a_narrow_mask_leaves_the_side_free_or_keeps_the_chosen_one():
     s = SideChoice(INTR)
-    assert s.update(facade(60, 100), goal_bearing=0.8) == 0
-    s.update(facade(0, 130), goal_bearing=0.8)
-    assert s.update(facade(60, 100), goal_bearing=-0.8) == 1
-    assert SideChoice(INTR, wide_frac=0.0).update(facade(0, 160), 0.5) == 0  # off
+    assert s.update(facade(60, 100), 0.0, goal_az=-0.8) == 0
+    s.update(facade(0, 130), 0.0, goal_az=-0.8)
+    assert s.update(facade(60, 100), 0.0, goal_az=0.8) == 1
+    assert SideChoice(INTR, wide_frac=0.0).update(facade(0, 160), 0.0, 0.5) == 0  # off
 
 
 def test_apply_turns_the_lateral_command_only_and_turns_at_least_the_minimum_on_a_wide_mask():
     s = SideChoice(INTR, min_yaw_rate=0.25)
     np.testing.assert_allclose(s.apply(np.array([1.0, 0.4, -0.2, 0.3]), -1), [1.0, -0.4, -0.2, -0.3])
-    s.update(facade(0, 160), 0.0)  # a facade across the whole view: no asymmetry for the law
+    s.update(facade(0, 160), 0.0, 0.0)  # a facade across the whole view: no asymmetry for the law
     np.testing.assert_allclose(s.apply(np.array([0.2, 0.0, 0.0, 0.0]), 1), [0.2, 0.0, 0.0, 0.25])
-    s.update(facade(60, 100), 0.0)
+    s.update(facade(60, 100), 0.0, 0.0)
     np.testing.assert_allclose(s.apply(np.array([0.2, 0.0, 0.0, 0.0]), 1), [0.2, 0.0, 0.0, 0.0])
 
 
