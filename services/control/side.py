@@ -4,7 +4,9 @@ The radial flow pushes away from the mask's heavier side, which on a wide facade
 line to the goal is often its far, long end: the learned loop went round that end and never came
 back to the goal in time, where the oracle (whose mask ends where the building does) went round
 the short one. Rule, while avoiding:
-- the mask is *wide* when its occupied columns span at least `wide_frac` of the image;
+- the mask is *wide* when one run of occupied columns (gaps up to `MAX_GAP` of the width bridged)
+  spans at least `wide_frac` of the image: a facade, not a row of towers with streets between
+  them (in a grid, a side chosen on a "wide" row of blocks sent the vehicle into the next one);
 - its ends are kept as world azimuths (the camera's yaw minus the bearing of the outermost
   occupied column), and over an encounter the facade's extent only grows: the learned mask
   covers a varying part of a facade, and both the mask's ends and the goal's bearing in the image
@@ -13,10 +15,10 @@ the short one. Rule, while avoiding:
   somewhere beyond it and costs `BORDER_PENALTY_RAD` more;
 - the side is the end whose azimuth is nearer the goal's (signed: a goal beyond an end makes that
   end's cost negative); the other side takes over only when it is nearer by `hysteresis_rad` on
-  `hold_frames` frames in a row; a narrow mask keeps the side already chosen (a tower seen
-  end-on stays passed on the side the vehicle began) and leaves the choice free if none was made;
-- the avoidance law's lateral command (sidestep vy and yaw rate) is mirrored onto that side
-  when it points the other way: a facade is passed either way the same;
+  `hold_frames` frames in a row; a narrow mask keeps the side already chosen;
+- while the mask is wide, the avoidance law's lateral command (sidestep vy and yaw rate) is
+  mirrored onto that side when it points the other way: a facade is passed either way the same;
+  on a narrow mask the law is left alone;
 - while the mask is wide, the yaw rate toward that side is at least `min_yaw_rate`: a facade
   that fills the view gives the radial flow no asymmetry to push on, and fsvs then crept into
   it at mu x cruise speed (two wall scenes of the tuning set); turning brings its end into view.
@@ -31,6 +33,7 @@ from common.geometry import wrap_pi
 
 BORDER_PENALTY_RAD = 0.35  # an end beyond the image border is at least this much beyond it
 MIN_COLUMN_FILL = 0.05  # of a column's rows masked for it to count as occupied
+MAX_GAP = 0.03  # of the image width: a narrower gap in the occupied columns is mask noise, not a street
 
 
 class SideChoice:
@@ -53,10 +56,15 @@ class SideChoice:
         """(left end, right end) bearings (rad, + right) of a wide mask and whether each is in view
         (not at the border), else None."""
         cols = np.flatnonzero((np.asarray(mask) >= 0.5).mean(axis=0) >= MIN_COLUMN_FILL)
-        if cols.size == 0 or (cols[-1] - cols[0] + 1) < self.wide_frac * self.intr.w:
+        if cols.size == 0:
             return None
-        return (float(self.bearing[cols[0]]), float(self.bearing[cols[-1]]),
-                bool(cols[0] > 0), bool(cols[-1] < self.intr.w - 1))
+        breaks = np.flatnonzero(np.diff(cols) > max(1, round(MAX_GAP * self.intr.w)))
+        starts, stops = np.r_[cols[0], cols[breaks + 1]], np.r_[cols[breaks], cols[-1]]
+        k = int(np.argmax(stops - starts))
+        lo, hi = int(starts[k]), int(stops[k])
+        if hi - lo + 1 < self.wide_frac * self.intr.w:
+            return None
+        return float(self.bearing[lo]), float(self.bearing[hi]), lo > 0, hi < self.intr.w - 1
 
     def _grow(self, ends, yaw_enu: float) -> None:
         left, right = wrap_pi(yaw_enu - ends[0]), wrap_pi(yaw_enu - ends[1])
@@ -95,6 +103,7 @@ class SideChoice:
         """cmd [vx, vy, vz, yaw_rate] (FRD: + right) with its lateral parts turned toward `side`,
         and turning at least min_yaw_rate while the mask is wide."""
         out = np.array(cmd, dtype=np.float64)
-        out[1] = side * abs(out[1])
-        out[3] = side * max(abs(out[3]), self.min_yaw_rate if self.wide else 0.0)
+        if self.wide:
+            out[1] = side * abs(out[1])
+            out[3] = side * max(abs(out[3]), self.min_yaw_rate)
         return out

@@ -50,13 +50,23 @@ def test_a_narrow_mask_leaves_the_side_free_or_keeps_the_chosen_one():
     assert SideChoice(INTR, wide_frac=0.0).update(facade(0, 160), 0.0, 0.5) == 0  # off
 
 
-def test_apply_turns_the_lateral_command_only_and_turns_at_least_the_minimum_on_a_wide_mask():
+def test_apply_turns_the_lateral_command_only_and_only_on_a_wide_mask():
     s = SideChoice(INTR, min_yaw_rate=0.25)
+    s.update(facade(0, 120), 0.0, 0.0)
     np.testing.assert_allclose(s.apply(np.array([1.0, 0.4, -0.2, 0.3]), -1), [1.0, -0.4, -0.2, -0.3])
     s.update(facade(0, 160), 0.0, 0.0)  # a facade across the whole view: no asymmetry for the law
     np.testing.assert_allclose(s.apply(np.array([0.2, 0.0, 0.0, 0.0]), 1), [0.2, 0.0, 0.0, 0.25])
-    s.update(facade(60, 100), 0.0, 0.0)
-    np.testing.assert_allclose(s.apply(np.array([0.2, 0.0, 0.0, 0.0]), 1), [0.2, 0.0, 0.0, 0.0])
+    s.update(facade(60, 100), 0.0, 0.0)  # narrow: the law decides
+    np.testing.assert_allclose(s.apply(np.array([0.2, -0.1, 0.0, -0.1]), 1), [0.2, -0.1, 0.0, -0.1])
+
+
+def test_towers_with_streets_between_them_are_not_a_facade():
+    row = facade(0, 40) + facade(60, 100) + facade(120, 160)  # three blocks, 20 px streets
+    s = SideChoice(INTR)
+    assert s.ends(row) is None and s.update(row, 0.0, 0.5) == 0
+    noisy = facade(0, 160)
+    noisy[:, 70:72] = 0  # a 2 px hole in one facade is not a street
+    assert s.ends(noisy) is not None
 
 
 def obs(mask, boc, goal_x, **kw) -> Observation:
