@@ -59,6 +59,8 @@ class PolicyConfig:
     mu: float = 0.1  # forward-speed damping when the centre patch is covered
     # mu was tuned at this cruise speed; above it the damped speed stays mu x mu_ref_speed
     mu_ref_speed: float = 2.0
+    # but never slower than reaching the BoC (its distance, or the estimate's near end) in this long
+    cover_ttc_s: float = 15.0
     centre_patch: float = 0.1  # patch side as a fraction of image width / height
     centre_cov_threshold: float = 0.5  # mean mask over the patch that counts as covered
     # 'all': every pixel alike (background penalises rotation flow); 'mask': the paper's masked

@@ -417,10 +417,14 @@ def test_policy_lets_a_distant_unmeasured_tower_go_and_probes_when_it_cannot_tel
     still = dict(velocity_enu=np.zeros(3), last_command=np.zeros(4), boc_distance_m=None, track_id=None)
     d = p.step(obs(area_mask(0.5, centre=True), flow=np.zeros((SMALL.h, SMALL.w, 2), np.float32), **still))
     assert d.mode == "avoid" and d.command[0] == pytest.approx(cfg.probe_speed)
-    known = p.step(obs(area_mask(0.5, centre=True), boc_distance_m=20.0, flow=np.zeros((SMALL.h, SMALL.w, 2),
-                                                                                       np.float32),
-                       **{k: v for k, v in still.items() if k != "boc_distance_m"}))
-    assert known.command[0] < cfg.probe_speed  # with a distance, mu damping as in the paper
+    for dist in (20.0, 3.0):
+        known = p.step(obs(area_mask(0.5, centre=True), boc_distance_m=dist, flow=np.zeros((SMALL.h, SMALL.w, 2),
+                                                                                            np.float32),
+                           **{k: v for k, v in still.items() if k != "boc_distance_m"}))
+        if dist == 20.0:  # seconds away: approached no faster than reaching it in cover_ttc_s
+            assert known.command[0] == pytest.approx(dist / cfg.cover_ttc_s, rel=0.02)
+        else:  # near: mu damping as in the paper
+            assert known.command[0] < cfg.probe_speed
 
 
 # ---------------------------------------------------------------- per-frame fast paths vs straightforward references
