@@ -136,8 +136,8 @@ def plot(pairs, rep: dict, path: Path) -> None:
     ax.plot(lim, lim, "k-", lw=0.8)
     ax.set(xlim=lim, ylim=lim, xlabel="truth: the same quantile of depth over the mask [m]",
            ylabel="estimate from flow [m]")
-    ax.set_title(f"BoC distance from flow (learned mask): median rel. error {rep['median_rel_error']}, "
-                 f"coverage {rep['coverage']}", fontsize=9)
+    ax.set_title(f"BoC distance from flow (learned mask)\nmedian rel. error {rep['median_rel_error']}, "
+                 f"coverage {rep['coverage']}, truth within 2 sigma {rep['within_2_sigma']}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
