@@ -55,20 +55,27 @@ def markdown(tab: dict, names: list[str], command: str) -> str:
 
 
 def plot(tab: dict, names: list[str], path: Path) -> None:
+    """Success rate and median clearance per family, one bar per mask and speed."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
     suites = sorted(s for s in tab if s != "total") + ["total"]
-    fig, ax = plt.subplots(figsize=(max(7, 1.1 * len(suites)), 3.8))
+    fig, axes = plt.subplots(2, 1, figsize=(max(7, 1.1 * len(suites)), 6.4), sharex=True)
     width = 0.8 / max(1, len(names))
+    x = np.arange(len(suites))
     for k, c in enumerate(names):
-        rate = [tab[s][c][0] / tab[s][c][1] if c in tab[s] else np.nan for s in suites]
-        ax.bar(np.arange(len(suites)) + (k - (len(names) - 1) / 2) * width, rate, width, label=c)
-    ax.set_xticks(range(len(suites)), suites, rotation=30, ha="right", fontsize=8)
-    ax.set(ylim=(0, 1.05), ylabel="success rate")
-    ax.axhline(0.9, color="k", lw=0.6, ls=":")
-    ax.legend(fontsize=7, ncol=min(4, len(names)))
+        cells = [tab[s].get(c) for s in suites]
+        rate = [v[0] / v[1] if v else np.nan for v in cells]
+        clear = [statistics.median(v[2]) if v and v[2] else np.nan for v in cells]
+        off = (k - (len(names) - 1) / 2) * width
+        axes[0].bar(x + off, rate, width, label=c)
+        axes[1].bar(x + off, clear, width)
+    axes[0].set(ylim=(0, 1.05), ylabel="success rate")
+    axes[0].axhline(0.9, color="k", lw=0.6, ls=":")
+    axes[1].set(ylabel="median clearance [m]")
+    axes[1].set_xticks(x, suites, rotation=30, ha="right", fontsize=8)
+    axes[0].legend(fontsize=7, ncol=min(4, len(names)), loc="lower center", bbox_to_anchor=(0.5, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
