@@ -55,44 +55,50 @@ class FlowDepth:
         self._ru, self._rv, self._g2 = (np.empty(self.shape, np.float32) for _ in range(3))
         self._bad = np.empty(self.shape, bool)
 
-    def metric(self, flow_px, velocity_body, yaw_rate: float, min_perp_speed: float = MIN_PERP_SPEED,
-               out: np.ndarray | None = None) -> np.ndarray:
-        """metric_inverse_depth into out (a new array if None)."""
-        vx, vy, vz = (np.float32(c) for c in np.asarray(velocity_body, dtype=np.float64)[:3])
+    def _derotated(self, flow_px, yaw_rate: float) -> tuple[np.ndarray, np.ndarray]:
+        """The flow without the yaw's, in normalised units (flow / (f dt)): derotating is then one add
+        per component and fx != fy needs no special case. Into scratch buffers (g2's is borrowed)."""
         flow = np.asarray(flow_px, dtype=np.float32)
-        ru, rv, g2, bad = self._ru, self._rv, self._g2, self._bad
-        # Normalised units (flow / (f dt)): derotating is then one add per component and
-        # fx != fy needs no special case.
-        r = np.float32(yaw_rate)
+        ru, rv, r = self._ru, self._rv, np.float32(yaw_rate)
         np.multiply(flow[..., 0], self.su, out=ru)
         ru += r * self.yaw_u
         np.multiply(flow[..., 1], self.sv, out=rv)
-        rv += np.multiply(self.yaw_v, r, out=g2)
+        rv += np.multiply(self.yaw_v, r, out=self._g2)
+        return ru, rv
+
+    def _motion(self, velocity_body, min_perp_speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """g = (x vx - vy, y vx - vz) as its two broadcastable parts, and |g|^2, NaN where below
+        min_perp_speed^2 (the NaN flows through: no division by ~0)."""
+        vx, vy, vz = (np.float32(c) for c in np.asarray(velocity_body, dtype=np.float64)[:3])
+        gx, gy = self.xr * vx - vy, self.yc * vx - vz
+        g2 = np.add(gx * gx, gy * gy, out=self._g2)
+        np.less(g2, np.float32(min_perp_speed**2), out=self._bad)
+        np.copyto(g2, np.float32(np.nan), where=self._bad)
+        return gx, gy, g2
+
+    def metric(self, flow_px, velocity_body, yaw_rate: float, min_perp_speed: float = MIN_PERP_SPEED,
+               out: np.ndarray | None = None) -> np.ndarray:
+        """metric_inverse_depth into out (a new array if None)."""
+        ru, rv = self._derotated(flow_px, yaw_rate)
         ru *= ru
         rv *= rv
         ru += rv
-        gx, gy = self.xr * vx - vy, self.yc * vx - vz
-        np.add(gx * gx, gy * gy, out=g2)
-        np.less(g2, np.float32(min_perp_speed**2), out=bad)
-        np.copyto(g2, np.float32(np.nan), where=bad)  # the NaN flows through: no division by ~0
+        g2 = self._motion(velocity_body, min_perp_speed)[2]
         out = np.divide(ru, g2, out=out)
         return np.sqrt(out, out=out)
 
     def along(self, flow_px, velocity_body, yaw_rate: float, min_perp_speed: float = MIN_PERP_SPEED) -> np.ndarray:
         """Signed inverse depth (m^-1): the derotated flow's component along the translation's
         direction g, over |g|. metric() takes the flow's magnitude, which noise only ever makes
-        larger, so a distant building, whose flow is a fraction of a pixel, reads much too near;
-        the projection's noise is zero-mean (it can go negative) and a median over the mask
-        averages it away. NaN where |g| < min_perp_speed."""
-        vx, vy, vz = (np.float32(c) for c in np.asarray(velocity_body, dtype=np.float64)[:3])
-        flow = np.asarray(flow_px, dtype=np.float32)
-        r = np.float32(yaw_rate)
-        ru = flow[..., 0] * self.su + r * self.yaw_u
-        rv = flow[..., 1] * self.sv + r * self.yaw_v
-        gx, gy = self.xr * vx - vy, self.yc * vx - vz
-        g2 = gx * gx + gy * gy
-        g2 = np.where(g2 < np.float32(min_perp_speed**2), np.float32(np.nan), g2)
-        return (ru * gx + rv * gy) / g2
+        larger, so a distant building, whose flow is a fraction of a pixel, reads too near; the
+        projection's noise is zero-mean (it can go negative) and a median over the mask averages it
+        away. NaN where |g| < min_perp_speed. A new array; the scratch buffers are reused."""
+        ru, rv = self._derotated(flow_px, yaw_rate)
+        gx, gy, g2 = self._motion(velocity_body, min_perp_speed)
+        ru *= gx
+        rv *= gy
+        ru += rv
+        return np.divide(ru, g2)
 
 
 def metric_inverse_depth(flow_px, intr: Intrinsics, dt: float, velocity_body, yaw_rate: float,
