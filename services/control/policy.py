@@ -197,6 +197,7 @@ class Policy:
         self.prev_yaw: float | None = None
         self.steps = 0
         self.now_s, self.last_engaged_s = 0.0, -math.inf
+        self.boc: tuple[float, float] | None = None
         self.range.reset()
         self.side.reset()
         self.law.reset()
@@ -309,6 +310,9 @@ class Policy:
     def step(self, obs: Observation) -> Decision:
         self._frame_inv = None
         self.now_s = obs.time_s if obs.time_s is not None else self.steps * self.dt
+        # this frame's (distance m, sigma m) of the BoC, for the rules and the law: the mask's own, else
+        # (below) the flow estimate; None while unknown
+        self.boc = None if obs.boc_distance_m is None else (obs.boc_distance_m, 0.0)
         area, centre_cov = self._mask_stats(obs.mask)
         diag = {"method": self.cfg.method, "mask_area": area, "centre_cov": centre_cov, "loss": None, "cem_ms": 0.0}
         try:
@@ -327,11 +331,10 @@ class Policy:
             if self.cfg.switching == "paper":
                 return self._paper_step(obs, d_h, area, centre_cov, diag)
             c = self.cfg
-            boc, sigma = obs.boc_distance_m, 0.0
-            if boc is None and c.distance_from_flow:
-                est = self._distance_from_flow(obs, area)
-                boc, sigma = est if est is not None else (None, 0.0)
-                diag["boc_distance_flow"], diag["boc_sigma"] = boc, sigma if est is not None else None
+            if self.boc is None and c.distance_from_flow:
+                self.boc = self._distance_from_flow(obs, area)
+                diag["boc_distance_flow"], diag["boc_sigma"] = self.boc or (None, None)
+            boc, sigma = self.boc or (None, 0.0)
             ignored = boc is not None and boc > d_h + c.goal_margin_m + sigma
             diag["boc_ignored"] = ignored
             if ignored or obs.mask is None:

@@ -99,14 +99,11 @@ class Fsvs:
             # the radial flow always asks for full speed at the building: only this holds it back
             vmax = float(v[0])
             v[0] *= c.mu * min(1.0, c.mu_ref_speed / max(c.cruise_speed, 1e-6))  # the same damped speed above it
-            near = obs.boc_distance_m
-            if near is None and diag.get("boc_distance_flow") is not None:
-                near = diag["boc_distance_flow"] - 2.0 * (diag.get("boc_sigma") or 0.0)  # the near end of the estimate
-            if near is not None and c.cover_ttc_s > 0:
-                # a covered centre far away is still seconds off: approach it no faster than reaching it in
-                # cover_ttc_s (at 4 m/s, mu alone crawled 0.1 m/s toward towers 20-30 m away until time ran out)
-                v[0] = max(float(v[0]), min(vmax, near / c.cover_ttc_s))
-            unmeasured = c.distance_from_flow and diag.get("boc_distance_flow") is None
+            if p.boc is not None and c.cover_ttc_s > 0:
+                # a covered centre far away is still seconds off: approach its near end (distance - 2 sigma) no
+                # slower than reaching it in cover_ttc_s (at 4 m/s, mu alone timed out at a median 0.1 m/s)
+                v[0] = max(float(v[0]), min(vmax, (p.boc[0] - 2.0 * p.boc[1]) / c.cover_ttc_s))
+            unmeasured = c.distance_from_flow and p.boc is None
             if obs.boc_distance_m is None and unmeasured and speed < c.probe_speed:
                 v[0] = max(float(v[0]), min(c.probe_speed, float(p.max_speed[0])))  # move to see depth
         if c.view_cone_deg > 0:
