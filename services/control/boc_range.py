@@ -26,7 +26,7 @@ from services.control.flow_depth import INV_DEPTH_RANGE
 
 @dataclass(frozen=True)
 class RangeSettings:
-    quantile: float = 0.5  # of the masked pixels' inverse depth (0.75: the nearer quartile)
+    quantile: float  # of the masked pixels' inverse depth: control.policy.range_quantile
     min_pixels: int = 50  # masked pixels with usable flow for a measurement
     # the pixels' errors are correlated over the flow's window: this many count as one
     pixels_per_sample: int = 256
@@ -54,8 +54,8 @@ def measure(inv_along: np.ndarray, mask: np.ndarray, s: RangeSettings) -> tuple[
 class BocRange:
     """Filtered distance to the masked building, per track id."""
 
-    def __init__(self, settings: RangeSettings | None = None):
-        self.s = settings or RangeSettings()
+    def __init__(self, settings: RangeSettings):
+        self.s = settings
         self.reset()
 
     def reset(self) -> None:

@@ -186,8 +186,9 @@ class Policy:
         self.patch = (slice(r0, r0 + ph), slice(c0, c0 + pw))
         self.max_speed = np.asarray(cfg.max_speed, dtype=np.float64)
         self.range = BocRange(RangeSettings(quantile=cfg.range_quantile))
-        self.side = SideChoice(intr, cfg.side_wide_frac, cfg.side_hysteresis_rad, cfg.side_hold_frames,
-                               min(cfg.side_min_yaw_rate, float(cfg.max_speed[3])))
+        self.side = SideChoice(intr, wide_frac=cfg.side_wide_frac, hysteresis_rad=cfg.side_hysteresis_rad,
+                               hold_frames=cfg.side_hold_frames,
+                               min_yaw_rate=min(cfg.side_min_yaw_rate, float(cfg.max_speed[3])))
         self.law = LAWS[cfg.method](self)
         self.reset()
 

@@ -37,8 +37,10 @@ MAX_GAP = 0.03  # of the image width: a narrower gap in the occupied columns is 
 
 
 class SideChoice:
-    def __init__(self, intr: Intrinsics, wide_frac: float = 0.5, hysteresis_rad: float = 0.2, hold_frames: int = 5,
-                 min_yaw_rate: float = 0.0):
+    """Its settings are control.policy's side_* (services/control/policy.py PolicyConfig holds the defaults)."""
+
+    def __init__(self, intr: Intrinsics, *, wide_frac: float, hysteresis_rad: float, hold_frames: int,
+                 min_yaw_rate: float):
         self.intr, self.wide_frac, self.min_yaw_rate = intr, float(wide_frac), float(min_yaw_rate)
         self.hysteresis_rad, self.hold_frames = float(hysteresis_rad), int(hold_frames)
         self.bearing = np.arctan((np.arange(intr.w) + 0.5 - intr.cx) / intr.fx)  # + = right of the axis

@@ -333,7 +333,7 @@ def test_flow_along_the_translation_measures_the_masked_building():
     from services.control.boc_range import RangeSettings, measure
     from services.control.flow_depth import FlowDepth
     m, inv = building_scene(SMALL, "right")  # building at 20 m, background at 200 m
-    v, yaw_rate, s = np.array([2.0, 0.3, 0.0]), 0.3, RangeSettings()
+    v, yaw_rate, s = np.array([2.0, 0.3, 0.0]), 0.3, RangeSettings(PolicyConfig.range_quantile)
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, yaw_rate])
     fd = FlowDepth(SMALL, DT)
     assert 1 / measure(fd.along(flow, v, yaw_rate), m, s)[0] == pytest.approx(20.0, rel=0.02)
@@ -353,15 +353,15 @@ def test_flow_noise_makes_the_magnitude_read_near_but_not_the_projection():
     flow = interaction_matrix(SMALL, np.full(m.shape, 1 / 60, np.float32), DT) @ np.array([*v, 0.0])
     flow = (flow + rng.normal(0, 0.3, flow.shape)).astype(np.float32)
     fd = FlowDepth(SMALL, DT)
-    rho, sigma = measure(fd.along(flow, v, 0.0), m, RangeSettings())
+    rho, sigma = measure(fd.along(flow, v, 0.0), m, RangeSettings(PolicyConfig.range_quantile))
     assert 1 / rho == pytest.approx(60.0, rel=0.15) and 0 < sigma < 0.3 * rho
     magnitude = np.nanmedian(fd.metric(flow, v, 0.0))
     assert 1 / magnitude < 40.0  # what the magnitude said: a third too near, or worse
 
 
 def test_boc_range_follows_an_approach_gates_outliers_and_restarts_per_track():
-    from services.control.boc_range import BocRange
-    r, dist, t = BocRange(), 40.0, 0.0
+    from services.control.boc_range import BocRange, RangeSettings
+    r, dist, t = BocRange(RangeSettings(PolicyConfig.range_quantile)), 40.0, 0.0
     for k in range(30):  # 2 m/s toward it, noisy measurements of 1/dist
         noisy = 1 / dist * (1 + 0.1 * (-1) ** k)
         est = r.update(t, 1, 2.0, (noisy, 0.1 / dist))

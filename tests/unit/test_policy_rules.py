@@ -10,6 +10,13 @@ INTR = Intrinsics.from_hfov(160, 120, 90.0)
 DT = 0.1
 
 
+def side(**kw) -> SideChoice:
+    """A SideChoice with control.policy's defaults, kw overriding them."""
+    c = PolicyConfig()
+    return SideChoice(INTR, **({"wide_frac": c.side_wide_frac, "hysteresis_rad": c.side_hysteresis_rad,
+                                "hold_frames": c.side_hold_frames, "min_yaw_rate": c.side_min_yaw_rate} | kw))
+
+
 def facade(left: int, right: int) -> np.ndarray:
     m = np.zeros((INTR.h, INTR.w), np.float32)
     m[20:100, left:right] = 1.0
@@ -18,7 +25,7 @@ def facade(left: int, right: int) -> np.ndarray:
 
 def test_the_end_nearer_the_goal_wins_and_holds():
     """Camera looking east (yaw 0); ENU azimuths: + is left, so a goal to the right is negative."""
-    s = SideChoice(INTR, hold_frames=3)
+    s = side(hold_frames=3)
     wide = facade(0, 130)  # runs off the left border, ends at about 35 deg right
     assert s.update(wide, 0.0, goal_az=-0.5) == 1  # goal to the right: round the right end
     s.reset()
@@ -35,7 +42,7 @@ def test_the_end_nearer_the_goal_wins_and_holds():
 def test_turning_does_not_flip_the_side():
     """The vehicle turns right while the facade, filling the view, stays the same in the world:
     the goal's azimuth and the facade's extent do not change, so neither does the side."""
-    s = SideChoice(INTR, hold_frames=2)
+    s = side(hold_frames=2)
     full = facade(0, 160)
     assert s.update(full, 0.0, goal_az=-0.2) == 1
     assert [s.update(full, -0.05 * k, goal_az=-0.2) for k in range(1, 11)] == [1] * 10
@@ -43,15 +50,15 @@ def test_turning_does_not_flip_the_side():
 
 
 def test_a_narrow_mask_leaves_the_side_free_or_keeps_the_chosen_one():
-    s = SideChoice(INTR)
+    s = side()
     assert s.update(facade(60, 100), 0.0, goal_az=-0.8) == 0
     s.update(facade(0, 130), 0.0, goal_az=-0.8)
     assert s.update(facade(60, 100), 0.0, goal_az=0.8) == 1
-    assert SideChoice(INTR, wide_frac=0.0).update(facade(0, 160), 0.0, 0.5) == 0  # off
+    assert side(wide_frac=0.0).update(facade(0, 160), 0.0, 0.5) == 0  # off
 
 
 def test_apply_turns_the_lateral_command_only_and_only_on_a_wide_mask():
-    s = SideChoice(INTR, min_yaw_rate=0.25)
+    s = side(min_yaw_rate=0.25)
     s.update(facade(0, 120), 0.0, 0.0)
     np.testing.assert_allclose(s.apply(np.array([1.0, 0.4, -0.2, 0.3]), -1), [1.0, -0.4, -0.2, -0.3])
     s.update(facade(0, 160), 0.0, 0.0)  # a facade across the whole view: no asymmetry for the law
@@ -62,7 +69,7 @@ def test_apply_turns_the_lateral_command_only_and_only_on_a_wide_mask():
 
 def test_towers_with_streets_between_them_are_not_a_facade():
     row = facade(0, 40) + facade(60, 100) + facade(120, 160)  # three blocks, 20 px streets
-    s = SideChoice(INTR)
+    s = side()
     assert s.ends(row) is None and s.update(row, 0.0, 0.5) == 0
     noisy = facade(0, 160)
     noisy[:, 70:72] = 0  # a 2 px hole in one facade is not a street
