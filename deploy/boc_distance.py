@@ -21,14 +21,13 @@ from pathlib import Path
 
 import msgpack
 import numpy as np
-import yaml
 import zenoh
 from tqdm import tqdm
 
 from common import config, keys
 from common.camera import Intrinsics
 from common.geometry import enu_to_geodetic
-from common.messages import Attitude, CameraInfo, DecodeError, DepthImage, FlowField, Goal, GpsFix, Mask, decode
+from common.messages import Attitude, CameraInfo, DecodeError, DepthImage, FlowField, Goal, GpsFix, Mask, decode, encode
 from deploy.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
 from services.control.policy import Policy, PolicyConfig
@@ -40,12 +39,11 @@ BINS_M = (10.0, 20.0, 40.0)
 
 
 class Recorder:
-    """Every message of TOPICS by frame number (header.seq), kept for the evaluation afterwards,
-    with its wire bytes, so `--keep` can store the flight and `--from` evaluate it again later."""
+    """Every message of TOPICS by frame number (header.seq), kept for the evaluation afterwards;
+    `--keep` stores them (in the one codec) and `--from` reads them back."""
 
     def __init__(self, session: zenoh.Session | None, vehicle: str):
         self.by_seq: dict[str, dict[int, object]] = {t: {} for t in TOPICS}
-        self.raw: dict[str, list[bytes]] = {t: [] for t in TOPICS}
         self._subs = [] if session is None else [
             session.declare_subscriber(keys.key(vehicle, t), self._take(t)) for t in TOPICS]
 
@@ -60,10 +58,9 @@ class Recorder:
         except DecodeError:
             return
         self.by_seq[topic][msg.header.seq] = msg
-        self.raw[topic].append(payload)
 
     def save(self, path: Path) -> None:
-        path.write_bytes(msgpack.packb(self.raw))
+        path.write_bytes(msgpack.packb({t: [encode(m) for m in ms.values()] for t, ms in self.by_seq.items()}))
 
     @classmethod
     def load(cls, path: Path) -> Recorder:
@@ -106,22 +103,21 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None,
 
 def summarise(pairs: list[tuple[float, float | None, float | None]]) -> dict:
     got = [(t, e, s) for t, e, s in pairs if e is not None]
-    rel = np.array([abs(e - t) / t for t, e, _ in got]) if got else np.array([])
-    signed = np.array([(e - t) / t for t, e, _ in got]) if got else np.array([])
+    signed = np.array([(e - t) / t for t, e, _ in got])
+    rel = np.abs(signed)
     near = {}
     for b in BINS_M:
         sel = [abs(e - t) / t for t, e, _ in got if abs(t - b) <= 0.25 * b]
         near[f"{b:g}m"] = {"median_rel_error": round(float(np.median(sel)), 3) if sel else None, "n": len(sel)}
 
-    def r3(x):
-        return round(float(x), 3)
+    stats = dict.fromkeys(("median_rel_error", "p90_rel_error", "median_signed_rel_error", "within_2_sigma"))
+    if got:
+        stats = {k: round(float(v), 3) for k, v in (
+            ("median_rel_error", np.median(rel)), ("p90_rel_error", np.percentile(rel, 90)),
+            ("median_signed_rel_error", np.median(signed)),  # < 0: too near
+            ("within_2_sigma", np.mean([abs(e - t) <= 2 * s for t, e, s in got])))}
     return {"frames": len(pairs), "with_estimate": len(got),
-            "coverage": round(len(got) / len(pairs), 3) if pairs else None,
-            "median_rel_error": r3(np.median(rel)) if rel.size else None,
-            "p90_rel_error": r3(np.percentile(rel, 90)) if rel.size else None,
-            "median_signed_rel_error": r3(np.median(signed)) if rel.size else None,  # < 0: too near
-            "within_2_sigma": r3(np.mean([abs(e - t) <= 2 * s for t, e, s in got])) if rel.size else None,
-            "near": near}
+            "coverage": round(len(got) / len(pairs), 3) if pairs else None, **stats, "near": near}
 
 
 def plot(pairs, rep: dict, path: Path) -> None:
@@ -151,18 +147,15 @@ def main(argv=None) -> int:
     ap.add_argument("--from", dest="recorded", metavar="DIR",
                     help="evaluate the flights stored by --keep in DIR again (the scenes' files still needed), "
                          "flying nothing: for trying control.policy settings with --set")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="a control.policy setting for the evaluation, e.g. range_quantile=0.75")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="a config override, e.g. control.policy.range_quantile=0.75")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = config.load(env={})
+    cfg = config.load(overrides=args.set, env={})
     cfg["perception"]["mask_backend"] = "learned"
     cfg["sim"]["truth"] = True  # the depth image is the truth here; the mask stays the learned one
     cfg["sim"]["lockstep_timeout_s"] = 30.0
-    for item in args.set:
-        k, _, v = item.partition("=")
-        cfg["control"]["policy"][k] = yaml.safe_load(v)
     per_scene, pairs = {}, []
     with tempfile.TemporaryDirectory(prefix="skyservo-bocd-") as tmp:
         for k, path in enumerate(tqdm(args.scenes, desc="boc distance", unit="scene")):
