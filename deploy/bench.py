@@ -31,7 +31,7 @@ from sim_bridge.scene import load_scene
 
 METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
 RUN_KEYS = ("scene", "method", "success", "reached_goal", "collided", "timeout", "min_dist_m", "traj_length_m",
-            "ground_speed_median_mps", "ground_speed_max_mps",
+            "ground_speed_median_mps", "ground_speed_p90_mps", "ground_speed_max_mps",
             "sim_time_s", "wall_time_s", "steps")
 COLOURS = {"fsvs": "tab:blue", "flow_balance": "tab:orange", "radial_flow_balance": "tab:green",
            "depth_reactive": "tab:purple"}

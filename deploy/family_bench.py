@@ -10,6 +10,7 @@ families.png (success rate per family, one bar per mask and speed) into `--repor
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import sys
@@ -22,12 +23,8 @@ from sim_bridge.families import FAMILIES, REPORTING_SEED
 from sim_bridge.scenegen import generate, write
 
 
-def combos(masks: list[str], speeds: list[float]) -> list[tuple[str, float]]:
-    return [(m, v) for m in masks for v in speeds]
-
-
 def table(results: dict, method: str) -> dict:
-    """{suite: {combo: (success, total, median min dist)}} from {combo: results.json}."""
+    """{suite: {combo: [successes, runs, clearances of the successful runs]}} from {combo: results.json}."""
     out: dict = {}
     for combo, doc in results.items():
         for r in doc["runs"]:
@@ -40,7 +37,21 @@ def table(results: dict, method: str) -> dict:
     return out
 
 
-def markdown(tab: dict, names: list[str], command: str) -> str:
+def flown(results: dict, method: str) -> dict:
+    """{combo: what was flown}: over the runs, the median of each run's median and p90 ground speed,
+    the fastest moment, and the narrowest pass of a successful run."""
+    out = {}
+    for combo, doc in results.items():
+        runs = [r for r in doc["runs"] if r["method"] == method]
+        passes = [r["min_dist_m"] for r in runs if r["success"] and r["min_dist_m"] is not None]
+        out[combo] = {"ground_speed_median_mps": statistics.median(r["ground_speed_median_mps"] for r in runs),
+                      "ground_speed_p90_mps": statistics.median(r["ground_speed_p90_mps"] for r in runs),
+                      "ground_speed_max_mps": max(r["ground_speed_max_mps"] for r in runs),
+                      "narrowest_pass_m": min(passes) if passes else None}
+    return out
+
+
+def markdown(tab: dict, names: list[str], command: str, speeds: dict | None = None) -> str:
     def cell(v):
         if v is None:
             return "–"
@@ -51,6 +62,15 @@ def markdown(tab: dict, names: list[str], command: str) -> str:
              "| family | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for s in suites:
         lines.append(f"| {s} | " + " | ".join(cell(tab[s].get(c)) for c in names) + " |")
+    if speeds:
+        lines += ["", "Flown: ground speed over the runs (median of the runs' medians and p90s, the fastest "
+                  "moment), narrowest pass", "", "| | median m/s | p90 m/s | max m/s | narrowest pass m |",
+                  "|---|---|---|---|---|"]
+        for c in names:
+            f = speeds[c]
+            narrow = "–" if f["narrowest_pass_m"] is None else f"{f['narrowest_pass_m']:.1f}"
+            lines.append(f"| {c} | {f['ground_speed_median_mps']:.1f} | {f['ground_speed_p90_mps']:.1f} | "
+                         f"{f['ground_speed_max_mps']:.1f} | {narrow} |")
     return "\n".join(lines) + "\n"
 
 
@@ -111,7 +131,7 @@ def main(argv=None) -> int:
         files += write(generate(args.n, args.seed, fam), out / "scenes" / fam)
     files += scene_files(args.extra)
     results, names = {}, []
-    for mask, speed in combos(args.masks.split(","), [float(v) for v in args.speeds.split(",")]):
+    for mask, speed in itertools.product(args.masks.split(","), [float(v) for v in args.speeds.split(",")]):
         name = f"{mask} {speed:g} m/s"
         names.append(name)
         where = out / f"{mask}_{speed:g}"
@@ -121,13 +141,15 @@ def main(argv=None) -> int:
             run_bench(cfg, files, [args.method], mask, speed, 0, args.jobs, where)
             doc = complete(where / "results.json")
         results[name] = doc
-    tab = table(results, args.method)
+    tab, speeds = table(results, args.method), flown(results, args.method)
     command = "python -m deploy.family_bench " + " ".join(argv if argv is not None else sys.argv[1:])
     report.mkdir(parents=True, exist_ok=True)
-    (report / f"{args.name}.md").write_text(markdown(tab, names, command))
-    (report / f"{args.name}.json").write_text(json.dumps({"command": command, "table": tab}, indent=1) + "\n")
+    md = markdown(tab, names, command, speeds)
+    (report / f"{args.name}.md").write_text(md)
+    (report / f"{args.name}.json").write_text(json.dumps({"command": command, "table": tab, "flown": speeds},
+                                                         indent=1) + "\n")
     plot(tab, names, report / f"{args.name}.png")
-    print(markdown(tab, names, command))
+    print(md)
     return 0
 
 

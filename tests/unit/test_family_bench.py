@@ -1,5 +1,5 @@
 """The family table's arithmetic (the flights: python -m deploy.family_bench)."""
-from deploy.family_bench import markdown, table
+from deploy.family_bench import flown, markdown, table
 
 
 def test_table_counts_success_and_clearance_per_family_and_combination():
@@ -12,3 +12,15 @@ def test_table_counts_success_and_clearance_per_family_and_combination():
     assert tab["total"]["learned 2 m/s"][:2] == [2, 3] and tab["total"]["oracle 2 m/s"][:2] == [1, 1]
     md = markdown(tab, ["learned 2 m/s", "oracle 2 m/s"], "cmd")
     assert "| slot | 1/1 (2.0 m) | – |" in md and "| total | 2/3 (3.0 m) | 1/1 (4.0 m) |" in md
+
+
+def test_flown_takes_medians_over_runs_and_the_narrowest_successful_pass():
+    def run(ok, dist, med, p90, top):
+        return {"scene": "wall_2000_0", "method": "fsvs", "success": ok, "min_dist_m": dist,
+                "ground_speed_median_mps": med, "ground_speed_p90_mps": p90, "ground_speed_max_mps": top}
+    runs = [run(True, 3.0, 3.5, 4.0, 4.4), run(True, 1.5, 3.9, 4.0, 4.2), run(False, 0.2, 1.0, 2.0, 5.0)]
+    f = flown({"learned 4 m/s": {"runs": runs}}, "fsvs")["learned 4 m/s"]
+    assert f == {"ground_speed_median_mps": 3.5, "ground_speed_p90_mps": 4.0, "ground_speed_max_mps": 5.0,
+                 "narrowest_pass_m": 1.5}
+    assert "| learned 4 m/s | 3.5 | 4.0 | 5.0 | 1.5 |" in markdown({"total": {}}, ["learned 4 m/s"], "c",
+                                                                  {"learned 4 m/s": f})
