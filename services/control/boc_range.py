@@ -10,9 +10,9 @@ measurement far outside the prediction (more than `gate` sigmas) is down-weighte
 trusted: one frame of bad flow (a yaw the derotation missed) cannot swing the rules. A new track
 id, or `max_coast_s` without a measurement, starts again.
 
-Why the filter: a single frame's estimate decides "is this building beyond the goal?"; on the
-families it flickered by +-40 % frame to frame, so the rule fired and released from one frame to
-the next, and the vehicle swerved on the final approach.
+Why the filter: a single frame's estimate decides "is this building beyond the goal?", and a rule
+that fires and releases with one frame's noise swerves the vehicle; the filter also gives the rules
+the sigma they add as a margin.
 """
 from __future__ import annotations
 
