@@ -22,6 +22,7 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q tests/unit
 	$(PY) -m pytest -q tests/integration
+	$(PY) -m pytest -q tests/tools
 
 clean:
 	rm -rf out .pytest_cache

@@ -48,7 +48,7 @@ services:
     build: {context: ., dockerfile: deploy/docker/Dockerfile, target: router,
             args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
     # refuses to listen beyond loopback without TLS, authentication and a default-deny ACL
-    command: ["python", "-m", "deploy.router", "--config", "/run/secrets/router.json5"]
+    command: ["python", "-m", "deploy.stack.router", "--config", "/run/secrets/router.json5"]
     volumes:
       - ./deploy/compose/skyservo.yaml:/etc/skyservo/skyservo.yaml:ro   # for its healthcheck
     secrets: [ca.crt, router.crt, router.key, router.json5, passwords.txt,
@@ -157,7 +157,7 @@ services:
     profiles: [vehicle]
     image: localhost/skyservo/perception:latest     # OpenCV is in the perception image
     command: ["python", "-m", "services.vehicle_io.camera", "--source", "${CAMERA_SOURCE:-0}",
-              "--calibration", "${CAMERA_CALIBRATION:-deploy/calibration/sim_320x240.yaml}"]
+              "--calibration", "${CAMERA_CALIBRATION:-services/vehicle_io/calibration/sim_320x240.yaml}"]
     environment:
       <<: *environment
       ZENOH_CONFIG: /run/secrets/camera.json5

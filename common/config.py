@@ -53,7 +53,7 @@ DEFAULTS: dict = {
                    # DIS on an image this much smaller, the field upsampled to the camera's size
                    "flow_scale": 1.0,
                    # the flow field goes out averaged over k x k blocks (k^2 times smaller); 2 gives the same
-                   # commands within 1 % on 99.4-100 % of frames (python -m deploy.flow_decimation)
+                   # commands within 1 % on 99.4-100 % of frames (python -m deploy.studies.flow_decimation)
                    "flow_decimate": 2,
                    # OpenCV threads: the services share the cores, and a second DIS thread costs
                    # 50 % more CPU for 20 % less latency (measured: 11.4 vs 7.5 ms CPU per frame)

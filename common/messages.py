@@ -244,7 +244,7 @@ MESSAGE_TYPES = {cls.__name__: cls for cls in (
 
 
 # What each topic of common/keys.py carries: a payload is decoded as its topic's type, never as the
-# type it claims (tests/unit/test_messages.py checks every topic has one).
+# type it claims (tests/unit/common/test_messages.py checks every topic has one).
 TOPIC_TYPES = {"image": Image, "camera_info": CameraInfo, "gps": GpsFix, "attitude": Attitude,
                "stereo_depth": DepthImage, "clock": Header, "vehicle_state": VehicleState, "odometry": Odometry,
                "depth": DepthImage, "labels": LabelImage, "scene": SceneInfo, "sim_event": SimEvent, "mask": Mask,

@@ -1,7 +1,7 @@
 """Forward camera: TinyRenderer RGB, metric depth and building labels from a World.
 
 The camera is level and looks along the heading (common.geometry.camera_rotation_world),
-so pixels follow common.camera.Intrinsics.project exactly: tests/unit/test_sim_core.py checks
+so pixels follow common.camera.Intrinsics.project exactly: tests/unit/sim_bridge/test_sim_core.py checks
 marker positions to ~1 px and depth against a wall.
 """
 from __future__ import annotations

@@ -330,3 +330,18 @@ def scene_info(scene: Scene, vehicle: str) -> SceneInfo:
     rows = [[*b.center, *b.size, math.radians(b.yaw_deg)] for b in scene.buildings]
     return SceneInfo(header=Header(vehicle, 0, 0, "enu"), name=scene.name,
                      buildings=np.asarray(rows, np.float64).reshape(-1, 6))
+
+
+SCENE_SUFFIXES = (".yaml", ".yml", ".json")
+
+
+def scene_files(paths) -> list[Path]:
+    """Files as given, plus every .yaml/.yml/.json directly in each folder (sorted); a missing path stays in
+    the list so that the check reports it."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out.extend(sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in SCENE_SUFFIXES))
+        else:
+            out.append(p)
+    return out

@@ -1,5 +1,6 @@
-"""tests/unit: one process, no router, fast. tests/integration: real processes, Zenoh, pybullet flights.
-The marker follows the folder (`pytest -m unit`), and a run of both takes the unit tests first."""
+"""tests/unit/<package>: one process, no router, fast. tests/integration: the product in real processes,
+Zenoh, pybullet flights. tests/tools: the bench, the measurement tools and training. The marker follows
+the folder (`pytest -m unit`), and a run of several takes the unit tests first."""
 import pathlib
 
 import pytest
@@ -7,7 +8,7 @@ import pytest
 from tests.helpers import Tap
 
 HERE = pathlib.Path(__file__).resolve().parent
-KINDS = ("unit", "integration")
+KINDS = ("unit", "integration", "tools")
 
 
 def _kind(item) -> str | None:

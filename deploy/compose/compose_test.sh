@@ -118,7 +118,7 @@ rogue_mounts=()
 for f in ca.crt camera.crt camera.key camera.json5; do rogue_mounts+=(-v "$SECRETS/$f:/run/secrets/$f:ro"); done
 podman run -d --name "$ROGUE" --network "${COMPOSE_PROJECT_NAME}_default" "${rogue_mounts[@]}" \
   -e SKYSERVO_VEHICLE="${SKYSERVO_VEHICLE:-uav1}" localhost/skyservo/mission:latest \
-  python -m deploy.attack --zenoh-config /run/secrets/camera.json5 --rate 100 >/dev/null
+  python -m deploy.security.attack --zenoh-config /run/secrets/camera.json5 --rate 100 >/dev/null
 podman logs -f "$MISSION" 2>&1 | tee "$OUT/logs/mission.log"
 mission_rc=$(podman wait "$MISSION")
 podman rm -f "$MISSION" >/dev/null 2>&1 || true

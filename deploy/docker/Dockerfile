@@ -50,9 +50,9 @@ RUN if [ -f /tmp/certs/ca.crt ]; then export PIP_CERT=/tmp/certs/ca.crt; fi \
 # --- runtime: what every role shares ------------------------------------------------------------------
 FROM python AS runtime
 WORKDIR /app
-# relative paths in the config (perception.model_path, the camera calibration) resolve from /app;
+# relative paths in the config (perception.model_path) resolve from /app (the camera's example calibration
+# comes with the wheel, in services/vehicle_io/calibration/);
 # the compose stack mounts scenes/ and its settings; out/ is where a flight's files go
-COPY deploy/calibration /app/deploy/calibration
 COPY scenes /app/scenes
 # Credentials (the next issue: Zenoh TLS / user-password): mounted at run time, never built in,
 # e.g. /etc/skyservo/zenoh/{ca.crt,<role>.crt,<role>.key} and ZENOH_CONFIG=/etc/skyservo/zenoh/client.json5.
@@ -63,7 +63,7 @@ COPY --from=deps /opt/venv /opt/venv
 COPY --from=wheel /wheels /tmp/wheels
 RUN pip install -q --no-deps /tmp/wheels/*.whl && rm -rf /tmp/wheels
 EXPOSE 7447
-CMD ["python", "-m", "deploy.router", "--listen", "tcp/0.0.0.0:7447"]
+CMD ["python", "-m", "deploy.stack.router", "--listen", "tcp/0.0.0.0:7447"]
 
 FROM runtime AS control
 COPY --from=deps /opt/venv /opt/venv

@@ -121,7 +121,7 @@ run install -d -m 0755 "$SHARE/models" "$SHARE/calibration"
 for f in "$SRC"/models/*.onnx; do
   if [[ -e "$f" ]]; then run install -m 0644 "$f" "$SHARE/models/"; fi
 done
-run install -m 0644 "$SRC/deploy/calibration/sim_320x240.yaml" "$SHARE/calibration/"
+run install -m 0644 "$SRC/services/vehicle_io/calibration/sim_320x240.yaml" "$SHARE/calibration/"
 run install -m 0644 "$SRC/README.md" "$SHARE/README.md"
 
 # 4. config: copied only when absent (yours is never overwritten); readable by the service user only
@@ -139,7 +139,7 @@ done
 if [[ -e "$ETC/camera.yaml" ]]; then
   note "$ETC/camera.yaml exists: kept"
 else
-  run install -m 0640 -o root -g "$USER_NAME" "$SRC/deploy/calibration/sim_320x240.yaml" "$ETC/camera.yaml"
+  run install -m 0640 -o root -g "$USER_NAME" "$SRC/services/vehicle_io/calibration/sim_320x240.yaml" "$ETC/camera.yaml"
   note "WARNING: $ETC/camera.yaml is the SIMULATOR's camera: replace it with your camera's calibration before flying"
 fi
 # 4b. credentials: every process's certificate, key, password and Zenoh config, readable by the

@@ -100,3 +100,17 @@ class FlightWriter:
         """Finish the last file with `extra` metadata records (name -> {key: value}); returns the files."""
         self._finish(extra)
         return self.files
+
+
+def prune(folder: Path, keep_bytes: float, keep: frozenset = frozenset()) -> list[Path]:
+    """Delete the oldest .mcap files of `folder`, never those in `keep` (the recording under way), until
+    the rest fit in keep_bytes; returns the deleted."""
+    files = sorted(folder.glob("*.mcap"), key=lambda f: f.stat().st_mtime)
+    total, gone = sum(f.stat().st_size for f in files), []
+    for f in [f for f in files if f not in keep]:
+        if total <= keep_bytes:
+            break
+        total -= f.stat().st_size
+        f.unlink()
+        gone.append(f)
+    return gone

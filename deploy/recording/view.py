@@ -1,7 +1,7 @@
 """`skyservo view`: one vehicle's topics live in Foxglove, over foxglove-sdk's WebSocket server.
 
 The same conversion as the recording's view channels (views.py), so a live flight and a recorded
-one look alike (the layout in deploy/foxglove/). Zenoh's callback keeps only the newest message per
+one look alike (the layout in deploy/recording/foxglove/). Zenoh's callback keeps only the newest message per
 topic (a viewer must never hold the flight back, and a slow browser must not grow a backlog); one
 thread converts and logs. What was replaced before it was shown is counted (`replaced.<topic>`).
 """

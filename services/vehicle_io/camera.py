@@ -31,7 +31,7 @@ from common.messages import CameraInfo, Header, Image
 from common.service import Service, StartupError, main
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CALIBRATION = "deploy/calibration/sim_320x240.yaml"
+DEFAULT_CALIBRATION = "services/vehicle_io/calibration/sim_320x240.yaml"
 RETRY_S = 1.0  # between reopen attempts of a live source that stopped
 STALL_S = 2.0  # a live source silent this long is worth a warning
 TO_RGB = {1: cv2.COLOR_GRAY2RGB, 3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGB}  # by channels: OpenCV gives BGR

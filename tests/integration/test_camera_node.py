@@ -15,7 +15,7 @@ import pytest
 
 from common.camera import CalibrationError, Intrinsics, load_calibration
 from common.messages import CameraInfo, FlowField, Header, Image, Mask
-from deploy.launcher import Stack
+from deploy.stack.launcher import Stack
 from services.vehicle_io.camera import Latest
 from sim_bridge.camera import Camera
 from sim_bridge.scene import load_scene

@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 from common import config
-from deploy.launcher import Stack, free_port
+from deploy.stack.launcher import Stack, free_port
 from sim_bridge.scene import SceneError, load_scene
 from tests.helpers import stack_config
 
@@ -286,7 +286,7 @@ def _walk(parser: argparse.ArgumentParser, name: str = "skyservo"):
 
 
 def test_every_option_has_help_and_shows_its_default():
-    from deploy.cli import build_parser
+    from deploy.cli.skyservo import build_parser
     seen = set()
     for name, parser, action in _walk(build_parser()):
         if isinstance(action, argparse._HelpAction):

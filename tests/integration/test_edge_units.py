@@ -34,8 +34,8 @@ from common import config, keys
 from common.bus import wait_for_tokens
 from common.geometry import enu_to_geodetic
 from common.messages import DecodeError, VehicleStatus, decode
-from deploy.launcher import Operator, free_port
-from deploy.secrets import init
+from deploy.security.secrets import init
+from deploy.stack.launcher import Operator, free_port
 from sim_bridge.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]

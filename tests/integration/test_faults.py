@@ -10,9 +10,9 @@ import zenoh
 
 from common import keys
 from common.messages import Header, Stats, encode
-from deploy.faults import SetpointLog, outage
-from deploy.launcher import GaveUp, Stack
-from deploy.supervisor import RestartPolicy
+from deploy.stack.launcher import GaveUp, Stack
+from deploy.stack.supervisor import RestartPolicy
+from deploy.studies.faults import SetpointLog, outage
 from sim_bridge.scene import load_scene
 from tests.helpers import stack_config
 
@@ -230,7 +230,7 @@ def test_a_restarted_mavlink_vehicle_io_waits_for_an_engage(tmp_path):
     """The safety rule survives a restart: vehicle_io comes back disengaged and commands nothing (the
     autopilot holds after its offboard loss) until the operator engages again; then the flight goes on."""
     from common.messages import VehicleStatus
-    from deploy.launcher import with_vehicle
+    from deploy.stack.launcher import with_vehicle
     from tests.helpers import Tap
     scene_path = SCENES / "head_on.yaml"
     cfg = with_vehicle(stack_config("realtime"), "mavlink")

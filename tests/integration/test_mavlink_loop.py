@@ -1,7 +1,7 @@
 """The whole loop over MAVLink: vehicle_io's MAVLink backend flies the sim's PX4 endpoint."""
 from pathlib import Path
 
-from deploy.launcher import Stack, with_vehicle
+from deploy.stack.launcher import Stack, with_vehicle
 from sim_bridge.scene import load_scene
 from tests.helpers import stack_config
 

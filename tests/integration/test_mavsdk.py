@@ -20,7 +20,7 @@ from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 
-from deploy.launcher import free_port  # noqa: E402
+from deploy.stack.launcher import free_port  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENE = ROOT / "scenes" / "empty.yaml"  # origin 47.3769 / 8.5417 / 408 m, start (0, 0, 10) heading east

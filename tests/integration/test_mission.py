@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from deploy.launcher import Stack
+from deploy.stack.launcher import Stack
 from tests.helpers import stack_config
 
 ROOT = Path(__file__).resolve().parents[2]

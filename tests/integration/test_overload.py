@@ -7,8 +7,8 @@ import pytest
 import zenoh
 
 from common.messages import Header, VelocityCommand, encode
-from deploy.latency import start_load, stop_load
-from deploy.launcher import Stack
+from deploy.bench.latency import start_load, stop_load
+from deploy.stack.launcher import Stack
 from sim_bridge.scene import load_scene
 from tests.helpers import Tap, stack_config
 

@@ -11,11 +11,11 @@ import numpy as np
 from websockets.sync.client import connect
 
 from common.messages import FlowField, Mask, VelocityCommand, decode
-from deploy.launcher import Stack
 from deploy.recording.reading import raw_messages, summary
 from deploy.recording.recorder import Recorder
 from deploy.recording.replay import Replayer
 from deploy.recording.view import LiveView
+from deploy.stack.launcher import Stack
 from sim_bridge.scene import load_scene, scene_info
 from tests.helpers import stack_config
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.launcher import Stack
+from deploy.stack.launcher import Stack
 from tests.helpers import stack_config
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -120,7 +120,7 @@ def _fresh_checkpoint(path: Path, seed: int) -> None:
 
 
 def test_export_of_a_fresh_network_round_trips_and_a_stale_one_is_reported(tmp_path, caplog, capsys):
-    from deploy.cli import main
+    from deploy.cli.skyservo import main
     pt = tmp_path / "fresh.pt"
     _fresh_checkpoint(pt, seed=1)
     assert main(["saliency", "export", "--model", str(pt)]) == 0

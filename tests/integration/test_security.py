@@ -13,10 +13,10 @@ import zenoh
 
 from common import keys
 from common.bus import open_session
-from deploy.attack import attack
-from deploy.launcher import Stack, free_port
-from deploy.mission import traffic
-from deploy.secrets import init
+from deploy.security.attack import attack
+from deploy.security.secrets import init
+from deploy.stack.launcher import Stack, free_port
+from deploy.stack.mission import traffic
 from sim_bridge.scene import load_scene
 from tests.helpers import stack_config
 
@@ -32,7 +32,7 @@ def router(tmp_path):
     init(good, vehicles=[cfg["vehicle"]])
     init(tmp_path / "other", vehicles=[cfg["vehicle"]])
     endpoint = f"tls/127.0.0.1:{free_port()}"
-    proc = subprocess.Popen([sys.executable, "-m", "deploy.router", "--config", str(good / "router.json5"),
+    proc = subprocess.Popen([sys.executable, "-m", "deploy.stack.router", "--config", str(good / "router.json5"),
                              "--listen", endpoint], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     assert "listening on" in proc.stdout.readline()
@@ -112,11 +112,11 @@ def test_a_certificate_with_another_identitys_password_is_allowed_nothing(router
 
 def test_the_router_refuses_an_open_listener_without_security(tmp_path):
     port = free_port()
-    bare = subprocess.run([sys.executable, "-m", "deploy.router", "--listen", f"tcp/0.0.0.0:{port}"], cwd=ROOT,
+    bare = subprocess.run([sys.executable, "-m", "deploy.stack.router", "--listen", f"tcp/0.0.0.0:{port}"], cwd=ROOT,
                           capture_output=True, text=True, timeout=30)
     assert bare.returncode == 2 and "refusing" in bare.stderr and "not tls/" in bare.stderr
     assert "no default-deny access control" in bare.stderr
-    insecure = subprocess.Popen([sys.executable, "-m", "deploy.router", "--listen", f"tcp/0.0.0.0:{port}",
+    insecure = subprocess.Popen([sys.executable, "-m", "deploy.stack.router", "--listen", f"tcp/0.0.0.0:{port}",
                                  "--insecure"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert "listening on" in insecure.stdout.readline()

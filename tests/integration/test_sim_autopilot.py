@@ -14,7 +14,7 @@ import pytest
 
 from common.geometry import geodetic_to_enu
 from common.mavlink import connect, mavlink, px4_custom_mode, px4_mode_name, result_name
-from deploy.launcher import Stack, free_port
+from deploy.stack.launcher import Stack, free_port
 from sim_bridge.autopilot import Px4Autopilot
 from sim_bridge.vehicle import Vehicle
 from tests.helpers import Tap, stack_config

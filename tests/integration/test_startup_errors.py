@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.launcher import Stack, free_port
+from deploy.stack.launcher import Stack, free_port
 from tests.helpers import stack_config
 
 ROOT = Path(__file__).resolve().parents[2]

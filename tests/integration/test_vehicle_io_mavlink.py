@@ -10,7 +10,7 @@ import zenoh
 
 from common.mavlink import TYPE_MASK_VELOCITY_YAW_RATE, mavlink
 from common.messages import Attitude, GpsFix, Header, VehicleState, VehicleStatus, VelocityCommand, encode
-from deploy.launcher import Stack, free_port, request_vehicle
+from deploy.stack.launcher import Stack, free_port, request_vehicle
 from services.vehicle_io.limits import Fence
 from tests.helpers import Tap, stack_config
 from tests.mavlink_peer import ScriptedAutopilot
@@ -240,7 +240,7 @@ def test_a_bad_link_or_autopilot_setting_stops_vehicle_io_with_a_message(tmp_pat
     import sys
     ep = f"tcp/127.0.0.1:{free_port()}"
     root = Path(__file__).resolve().parents[2]
-    router = subprocess.Popen([sys.executable, "-m", "deploy.router", "--listen", ep], cwd=root,
+    router = subprocess.Popen([sys.executable, "-m", "deploy.stack.router", "--listen", ep], cwd=root,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.5)
@@ -258,7 +258,7 @@ def test_a_bad_link_or_autopilot_setting_stops_vehicle_io_with_a_message(tmp_pat
 
 
 def test_operator_engage_and_release_from_the_command_line(rig, capsys):
-    from deploy.cli import main
+    from deploy.cli.skyservo import main
     rig.wait_status(lambda m: m.link == "ok")
     common = ["--router", rig.stack.endpoint, "--vehicle-id", rig.cfg["vehicle"], "--timeout", "20"]
     assert main(["engage", *common]) == 0
@@ -280,7 +280,7 @@ def test_mavlink2_signing_flies_only_with_the_autopilots_key(tmp_path):
     engaged, every message it got signed. Without the key vehicle_io hears the autopilot but is not
     obeyed; with another key it does not even believe the autopilot is there."""
     from common.mavlink import read_signing_key
-    from deploy.secrets import init
+    from deploy.security.secrets import init
     init(tmp_path / "s")
     key_file = str(tmp_path / "s" / "mavlink.key")
     key = read_signing_key(key_file)

@@ -11,7 +11,7 @@ import zenoh
 
 from common.geometry import enu_to_geodetic
 from common.messages import Goal, GpsFix, Header, Odometry, SceneInfo, SimEvent, VelocityCommand, decode, encode
-from deploy.launcher import Stack
+from deploy.stack.launcher import Stack
 from sim_bridge.scene import load_scene, scene_from_dict
 from tests.helpers import Tap, speed, stack_config
 

@@ -1,0 +1,91 @@
+"""What every `skyservo` command and every measurement tool shares on its command line: the parser with
+its help formatter, number types, and the two errors a person can fix (exit 2) or that are the
+world's (exit 1).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+DEFAULT_SCENE = Path(__file__).resolve().parents[2] / "scenes" / "default.yaml"
+SCENE_HELP = "scene file (.yaml, .yml or .json)"
+SECURE_HELP = ("fly with the credentials of `skyservo secrets init DIR`: a tls/ router with mutual TLS, "
+               "passwords and its access control, every process with its own role (zenoh.secrets)")
+RECORD_HELP = "record every topic of the vehicle into this .mcap file (docs/recording.md)"
+
+
+class UsageError(Exception):
+    """A bad option value: one line on stderr, exit 2."""
+
+
+class StartupFailed(Exception):
+    """Something the command needs did not come up (the stack, a router): one line on stderr, exit 1."""
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default (or says it is required)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.help is argparse.SUPPRESS or "%(default)" in text or not action.option_strings:
+            return text
+        if action.required:
+            return f"{text} (required)"
+        if action.default is None or action.default is False or action.default == [] \
+                or action.default is argparse.SUPPRESS:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class Parser(argparse.ArgumentParser):
+    """The parser of `skyservo` and all its subcommands: the help formatter above, and a usage error
+    on one line (argparse prints the whole usage block first)."""
+
+    def __init__(self, *a, **kw):
+        kw.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*a, **kw)
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def finite(text: str) -> float:
+    """argparse type: a finite float (float() accepts 'nan' and 'inf')."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return v
+
+
+def positive(text: str) -> float:
+    """argparse type: a finite float > 0."""
+    v = finite(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
+    return v
+
+
+
+
+def out_dir(path: str) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {path}: cannot create it ({e.strerror or e})") from None
+    return out
+

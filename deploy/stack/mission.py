@@ -1,0 +1,181 @@
+"""`skyservo health` and `skyservo mission`: a service's liveliness as an exit code, and one flight
+run against services that are already up elsewhere (a compose stack, other hosts).
+
+health: exits 0 while the service's liveliness token (keys.alive) is up, 1 otherwise, within about
+2 s: the container healthcheck of every service. `router` is healthy when a client session opens.
+
+mission: waits for the services' tokens, publishes the scene's goal and latches it (a control that
+restarts asks for it), starts the episode, waits for the sim's 'done', then writes result.json,
+trajectory.png next to the sim's trajectory.csv and scene.yaml. The sim writes those into its own
+--out: give the mission the same folder (one mounted volume in the compose stack); a sim on another
+host without a shared folder leaves only result.json here. Exit 0 when the flight reached the goal
+without collision, 1 otherwise.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import sys
+import time
+from pathlib import Path
+
+import zenoh
+
+from common import keys
+from deploy.stack.launcher import Operator
+
+ROUTER = "router"
+
+
+# --- traffic ----------------------------------------------------------------------------------------------
+
+def traffic(stats: dict, operator_sent: dict) -> dict:
+    """Every topic: what each subscriber received against what its putters (the services, and the
+    operator) sent, from the services' sent.<topic> / received.<topic> counters. More received than
+    sent is a message injected (by a client the access control should have stopped); fewer is a
+    message lost (an access control that drops a role's own traffic, or a DROP stream under load:
+    only lockstep, where every stream blocks, promises none)."""
+    out = {"injected": [], "lost": []}
+    for topic, rights in keys.RIGHTS.items():
+        putters = [s for s in rights.get("put", ()) if s in stats]
+        sent = sum(stats[s]["counters"].get(f"sent.{topic}", 0) for s in putters) + operator_sent.get(topic, 0)
+        if "operator" in rights.get("put", ()):
+            putters.append("operator")
+        for s in rights.get("sub", ()):
+            if s not in stats or s in putters:
+                continue
+            got = stats[s]["counters"].get(f"received.{topic}", 0)
+            if got != sent:
+                out["injected" if got > sent else "lost"].append(
+                    f"{topic}: {'+'.join(putters) or 'nobody'} sent {sent}, {s} received {got}")
+    return out
+
+
+# --- health -----------------------------------------------------------------------------------------------
+
+def token_alive(session: zenoh.Session, vehicle: str, service: str, timeout_s: float) -> bool:
+    for reply in session.liveliness().get(keys.alive(vehicle, service), timeout=timeout_s):
+        if reply.ok is not None:
+            return True
+    return False
+
+
+def health(args, cfg) -> int:
+    from common.bus import RouterUnreachable, open_session
+    t0 = time.monotonic()
+    cfg = copy.deepcopy(cfg)
+    # half the budget to reach the router, the rest for the token query
+    cfg["zenoh"]["connect_timeout_ms"] = int(min(cfg["zenoh"]["connect_timeout_ms"], args.timeout * 500))
+    vehicle, router = cfg["vehicle"], cfg["zenoh"]["router"]
+    try:
+        session = open_session(cfg)
+    except RouterUnreachable:
+        return _health_says(args, 1, f"{args.service}: no router at {router}")
+    try:
+        if args.service == ROUTER:
+            return _health_says(args, 0, f"router at {router}: up")
+        left = max(1.0, args.timeout - (time.monotonic() - t0))  # a loaded host: still one real query
+        ok = token_alive(session, vehicle, args.service, left)
+    finally:
+        session.close()
+    where = f"{keys.alive(vehicle, args.service)} on {router}"
+    return _health_says(args, 0 if ok else 1, f"{args.service}: {'alive' if ok else 'no liveliness token'} ({where})")
+
+
+def _health_says(args, code: int, text: str) -> int:
+    if not args.quiet:
+        print(text, file=sys.stdout if code == 0 else sys.stderr, flush=True)
+    return code
+
+
+# --- mission ----------------------------------------------------------------------------------------------
+
+class RemoteOperator(Operator):
+    """An Operator whose check_alive() watches the sim's liveliness token instead of its process:
+    the token's DELETE (the sim stopped or died) ends the wait at once."""
+
+    def open(self) -> RemoteOperator:
+        super().open()
+        self._sim_token = self.session.liveliness().declare_subscriber(
+            keys.alive(self.cfg["vehicle"], "sim_bridge"), zenoh.handlers.FifoChannel(16))
+        return self
+
+    def close(self) -> None:
+        if self.session is not None:
+            self._sim_token.undeclare()
+        super().close()
+
+    def check_alive(self) -> None:
+        while "sim_bridge" in self.services and (s := self._sim_token.handler.try_recv()) is not None:
+            if s.kind == zenoh.SampleKind.DELETE:
+                raise RuntimeError("sim_bridge's liveliness token went away before the episode ended "
+                                   "(the sim stopped or died; see its log)")
+
+
+def judge(out: Path, scene, result: dict) -> tuple[bool, str]:
+    """Success from the files, not only from the sim's word: the last trajectory point within the
+    goal radius, and no collision in the result."""
+    import numpy as np
+
+    from deploy.report import read_trajectory
+    traj_csv = out / "trajectory.csv"
+    if not traj_csv.exists():
+        return bool(result.get("success")), f"no {traj_csv} (the sim writes it into its own --out)"
+    traj = read_trajectory(traj_csv)
+    if len(traj) == 0:
+        return False, f"{traj_csv} is empty"
+    last = np.asarray(traj[-1][1:4], float)
+    dist = float(np.linalg.norm(last - np.asarray(scene.goal.position, float)))
+    ok = dist <= scene.goal.radius and not result.get("collided", True) and bool(result.get("success"))
+    return ok, (f"last point {dist:.2f} m from the goal (radius {scene.goal.radius:g} m), "
+                f"collided {result.get('collided')}, success {result.get('success')}")
+
+
+def mission(args, cfg) -> int:
+    from common.bus import wait_for_tokens
+    from deploy.recording.recorder import recording
+    from deploy.report import plot_trajectory, summary_line
+    from sim_bridge.scene import load_scene
+    scene = load_scene(args.scene)  # a bad file: exit 2 before anything else
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    services = [s for s in args.services.split(",") if s]
+    t0 = time.monotonic()
+    op = RemoteOperator(cfg, services).open()  # RouterUnreachable: one line, exit 1
+    try:
+        print(f"mission: waiting for {', '.join(services)} on {cfg['zenoh']['router']} (vehicle {cfg['vehicle']})",
+              flush=True)
+        missing = wait_for_tokens(op.session, cfg["vehicle"], services, args.wait)
+        if missing:
+            print(f"skyservo mission: no liveliness token from {', '.join(sorted(missing))} within {args.wait:g} s",
+                  file=sys.stderr)
+            return 1
+        t_up = time.monotonic()
+        try:
+            with recording(cfg, args.record, op.session, scene, say=lambda text: print(text, flush=True)):
+                op.begin(scene)
+                print(f"mission: goal of {scene.name} accepted, episode started", flush=True)
+                result = op.wait_done(args.timeout)
+                time.sleep(0.5)  # the last commands and states are still on their way to the recorder
+        except (RuntimeError, TimeoutError) as e:
+            print(f"skyservo mission: {e}", file=sys.stderr)
+            (out / "result.json").write_text(json.dumps({"scene": scene.name, "success": False, "error": str(e)},
+                                                        indent=2) + "\n")
+            return 1
+        result["services"] = op.stats()
+    finally:
+        op.close()
+    result["mission"] = {"wait_for_services_s": round(t_up - t0, 2), "flight_wall_s": round(time.monotonic() - t_up, 2),
+                         "router": cfg["zenoh"]["router"], "vehicle": cfg["vehicle"], "sent": dict(op.sent),
+                         "traffic": traffic(result["services"], op.sent)}
+    if result.get("scene") not in (None, scene.name):
+        result["success"] = False
+        result["mission"]["error"] = f"the sim flew scene {result.get('scene')!r}, the mission's is {scene.name!r}"
+    ok, why = judge(out, scene, result)
+    result["mission"]["judged"] = why
+    if (out / "trajectory.csv").exists():
+        plot_trajectory(scene, out / "trajectory.csv", result, out / "trajectory.png")
+    (out / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(summary_line(scene.name, result), flush=True)
+    print(f"mission: {'success' if ok else 'FAILED'}: {why}", flush=True)
+    return 0 if ok else 1

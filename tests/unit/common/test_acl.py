@@ -1,0 +1,109 @@
+"""The rights table, the access control generated from it, and the secrets folder."""
+import json
+import stat
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from common import acl, keys
+from deploy.security.secrets import SecretsError, init
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def putters(topic: str) -> set[str]:
+    return set(keys.RIGHTS[topic].get("put", ()))
+
+
+def test_every_key_has_rights_and_the_rights_name_known_roles():
+    assert set(keys.RIGHTS) == set(keys.TOPICS), "a key without rights (or rights without a key)"
+    for topic, rights in keys.RIGHTS.items():
+        assert set(rights) <= set(keys.VERBS), topic
+        assert rights.get("put") or rights.get("serve"), f"nobody may produce {topic}"
+        for roles in rights.values():
+            assert set(roles) <= set(keys.ROLES), topic
+
+
+def test_least_privilege_where_it_matters():
+    assert putters("command") == {"control"}
+    assert putters("setpoint") == {"vehicle_io"} and putters("vehicle_status") == {"vehicle_io"}
+    assert putters("goal") == {"operator"} and putters("vehicle_request") == {"operator"}
+    assert putters("launcher_event") == {"operator"}
+    camera = {t for t in keys.TOPICS if keys.allowed("camera", "put", t)}
+    assert camera == {"image", "camera_info", "clock"}
+    for role in ("perception", "camera", "sim_bridge", "operator"):
+        assert not keys.allowed(role, "put", "command") and not keys.allowed(role, "put", "setpoint"), role
+    assert not any(keys.allowed(r, "serve", "goal") for r in keys.ROLES if r != "operator")
+    assert keys.allowed("operator", "sub", "image") and not keys.allowed("operator", "put", "command")
+
+
+def test_access_control_is_default_deny_with_one_policy_per_role():
+    ac = acl.access_control({r: r for r in keys.ROLES} | {"alice": "operator"}, ["uav7"])
+    assert ac["enabled"] and ac["default_permission"] == "deny"
+    assert all(r["permission"] == "allow" for r in ac["rules"])
+    ids = [r["id"] for r in ac["rules"]]
+    assert len(ids) == len(set(ids))
+    pol = {p["id"]: p for p in ac["policies"]}
+    assert set(pol) == set(keys.ROLES) - {"monitor"} and pol["operator"]["subjects"] == ["operator", "alice"]
+    assert "monitor" in {s["id"] for s in ac["subjects"]}  # authenticated, allowed nothing
+    subj = {s["id"]: s for s in ac["subjects"]}
+    assert subj["alice"] == {"id": "alice", "cert_common_names": ["alice"], "usernames": ["alice"]}
+    assert "zids" not in json.dumps(ac)
+    rules = {r["id"]: r for r in ac["rules"]}
+    ctl_put = rules["control.uav7.put.ingress"]
+    assert ctl_put["messages"] == ["put"] and ctl_put["key_exprs"] == [keys.key("uav7", "command")]
+    assert rules["vehicle_io.uav7.sub.egress"]["messages"] == ["put"]  # a subscriber must receive the puts
+    everything = {k for r in ac["rules"] for k in r["key_exprs"]}
+    assert all(k.startswith("skyservo/uav7/") for k in everything)
+    puts = {k for r in ac["rules"] if r["id"].startswith("perception.") and "put" in r["messages"]
+            and r["flows"] == ["ingress"] for k in r["key_exprs"]}
+    assert puts == {keys.key("uav7", "mask"), keys.key("uav7", "flow")}
+
+
+def test_readme_table_is_the_generated_one():
+    assert acl.rights_table() in (ROOT / "README.md").read_text(), "README: paste `skyservo secrets table`"
+
+
+def test_secrets_init_writes_private_files_that_zenoh_opens_and_keeps_keys(tmp_path):
+    d = tmp_path / "s"
+    got = init(d, endpoint="tls/router:7447", listen="tls/0.0.0.0:7447", roles=["alice=operator"],
+               vehicles=["uav3"], installed_at=Path("/run/secrets"))
+    assert got["identities"]["alice"] == "operator" and "router" in got["router_sans"]
+    assert stat.S_IMODE(d.stat().st_mode) == 0o700
+    for f in d.iterdir():
+        private = f.suffix in (".key", ".json5") or f.name == "passwords.txt"
+        assert (stat.S_IMODE(f.stat().st_mode) & 0o077 == 0) or not private, f.name
+    for name in list(keys.ROLES) + ["alice", "router"]:
+        text = (d / f"{name}.json5").read_text()
+        zenoh.Config.from_file(str(d / f"{name}.json5"))  # opens as is
+        assert "/run/secrets/ca.crt" in text
+    client = json.loads("\n".join(ln for ln in (d / "control.json5").read_text().splitlines() if ln[:2] != "//"))
+    assert client["connect"]["endpoints"] == ["tls/router:7447"]
+    assert client["transport"]["auth"]["usrpwd"]["user"] == "control"
+    keys_before = {f.name: f.read_bytes() for f in d.glob("*.key")}
+    pw_before = (d / "passwords.txt").read_text()
+    again = init(d, endpoint="tls/router:7447", installed_at=Path("/run/secrets"))
+    assert "alice" in again["identities"] and "uav3" in again["vehicles"]  # earlier extras stay
+    assert {f.name: f.read_bytes() for f in d.glob("*.key")} == keys_before
+    assert (d / "passwords.txt").read_text() == pw_before
+    init(d, endpoint="tls/router:7447", force=True)
+    assert (d / "control.key").read_bytes() != keys_before["control.key"]
+
+
+@pytest.mark.parametrize("kw, why", [
+    ({"endpoint": "tcp/127.0.0.1:7447"}, "must be tls"),
+    ({"roles": ["bob=pilot"]}, "unknown role"),
+    ({"roles": ["router=operator"]}, "not router"),
+    ({"roles": ["../x=operator"]}, "a name is"),
+    ({"vehicles": ["a/b"]}, "vehicle id"),
+])
+def test_secrets_init_refuses(tmp_path, kw, why):
+    with pytest.raises(SecretsError, match=why):
+        init(tmp_path / "s", **kw)
+
+
+def test_the_recorder_reads_every_topic_and_holds_no_other_right():
+    rights = acl.role_rights("recorder", "uav7")
+    assert set(rights) == {"sub"} and len(rights["sub"]) == len(keys.TOPICS)
+    assert not any(keys.allowed("recorder", v, t) for t in keys.TOPICS for v in ("put", "serve", "ask"))
