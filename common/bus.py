@@ -151,7 +151,7 @@ class Bus:
         self.lockstep = cfg["timing"]["mode"] == "lockstep"
         self.session = open_session(cfg)
         self.wake = threading.Event()
-        self._token = None
+        self._token: zenoh.LivelinessToken | None = None
 
     def key(self, topic: str) -> str:
         return keys.key(self.vehicle, topic)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -74,7 +75,7 @@ def load_calibration(path) -> tuple[Intrinsics, np.ndarray, tuple[int, int]]:
     import cv2
     import yaml
 
-    def fail(why: str):
+    def fail(why: str) -> NoReturn:
         raise CalibrationError(f"calibration {path}: {why}")
 
     try:
@@ -86,7 +87,7 @@ def load_calibration(path) -> tuple[Intrinsics, np.ndarray, tuple[int, int]]:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
         except cv2.error as e:
             fail(f"not an OpenCV FileStorage file ({e.err})")
-        cal = {k: _fs_value(fs.getNode(k)) for k in fs.root().keys()}
+        cal: dict[str, Any] = {k: _fs_value(fs.getNode(k)) for k in fs.root().keys()}
         fs.release()
     else:
         try:
@@ -95,13 +96,13 @@ def load_calibration(path) -> tuple[Intrinsics, np.ndarray, tuple[int, int]]:
             fail(f"not YAML ({str(e).splitlines()[0]})")
         if not isinstance(cal, dict):
             fail("top level must be a mapping")
-        for k in ("camera_matrix", "distortion_coefficients"):
-            if isinstance(cal.get(k), dict):  # ROS: {rows, cols, data}
-                m = cal[k]
+        for name in ("camera_matrix", "distortion_coefficients"):
+            if isinstance(cal.get(name), dict):  # ROS: {rows, cols, data}
+                m = cal[name]
                 try:
-                    cal[k] = np.asarray(m["data"], np.float64).reshape(int(m["rows"]), int(m["cols"]))
+                    cal[name] = np.asarray(m["data"], np.float64).reshape(int(m["rows"]), int(m["cols"]))
                 except (KeyError, TypeError, ValueError) as e:
-                    fail(f"{k} must be {{rows, cols, data}} with rows x cols numbers ({e})")
+                    fail(f"{name} must be {{rows, cols, data}} with rows x cols numbers ({e})")
     missing = [k for k in ("image_width", "image_height", "camera_matrix") if cal.get(k) is None]
     if missing:
         fail(f"missing {', '.join(missing)}")
@@ -111,8 +112,8 @@ def load_calibration(path) -> tuple[Intrinsics, np.ndarray, tuple[int, int]]:
     try:
         w, h = int(cal["image_width"]), int(cal["image_height"])
         k = np.asarray(cal["camera_matrix"], np.float64)
-        d = cal.get("distortion_coefficients")
-        d = np.asarray([] if d is None else d, np.float64).ravel()
+        raw = cal.get("distortion_coefficients")
+        d = np.asarray([] if raw is None else raw, np.float64).ravel()
     except (TypeError, ValueError) as e:
         fail(f"unreadable value ({e})")
     if w <= 0 or h <= 0:

@@ -14,6 +14,7 @@ import json
 import math
 import os
 import re
+from typing import IO
 
 import yaml
 
@@ -158,7 +159,7 @@ Yaml12Loader.add_constructor("tag:yaml.org,2002:int", Yaml12Loader._int12)
 Yaml12Loader.add_constructor("tag:yaml.org,2002:float", Yaml12Loader._float12)
 
 
-def yaml_load(text: str):
+def yaml_load(text: str | IO[str]):
     """Parse YAML text with the YAML 1.2 core schema (Yaml12Loader); raises yaml.YAMLError."""
     return yaml.load(text, Loader=Yaml12Loader)  # noqa: S506  (a SafeLoader subclass)
 
@@ -219,7 +220,7 @@ def _merge(base: dict, over: dict, source: str, where: str = "") -> None:
 
 
 def _set_path(cfg: dict, path: tuple[str, ...], value, source: str) -> None:
-    node = {}
+    node: dict = {}
     leaf = node
     for p in path[:-1]:
         leaf[p] = {}

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 EARTH_RADIUS_M = 6378137.0  # WGS84 semi-major axis; local tangent plane is enough at city scale
 
@@ -33,7 +34,7 @@ def enu_to_body_frd(v_enu: np.ndarray, yaw_enu: float) -> np.ndarray:
     return np.array([e * c + n * s, e * s - n * c, -u])
 
 
-def enu_to_ned(v: np.ndarray) -> np.ndarray:
+def enu_to_ned(v: npt.ArrayLike) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     return np.array([v[1], v[0], -v[2]])
 

@@ -18,7 +18,7 @@ class FlowEstimator:
             raise ValueError(f"flow preset must be one of {sorted(PRESETS)}, got {preset!r}")
         if not 0.1 <= float(scale) <= 1.0:
             raise ValueError(f"flow scale must be in [0.1, 1], got {scale!r}")
-        self._dis = cv2.DISOpticalFlow_create(PRESETS[preset])
+        self._dis = cv2.DISOpticalFlow_create(PRESETS[preset])  # type: ignore[attr-defined]  # not in cv2's stubs
         self.scale = float(scale)
         self._prev: np.ndarray | None = None
 

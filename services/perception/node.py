@@ -11,6 +11,7 @@ from __future__ import annotations
 import concurrent.futures
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -64,7 +65,7 @@ class Perception:
         self.flow = FlowEstimator(pc["flow_preset"], float(pc["flow_scale"]))
         if pc["mask_backend"] not in MASK_BACKENDS:
             raise ValueError(f"unknown mask backend {pc['mask_backend']!r} (available: {', '.join(MASK_BACKENDS)})")
-        self.learned = None
+        self.learned: Any = None  # a saliency backend (torch or ONNX), imported only when used
         if pc["mask_backend"] == "learned":
             if pc["inference"] not in INFERENCE:
                 raise StartupError(f"unknown perception.inference {pc['inference']!r} "
@@ -89,6 +90,8 @@ class Perception:
         self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
         self._prev: Image | None = None
         self.flow.reset()
+        self.masker: Any
+        self.tracker: MaskTracker | None
         if self.learned is not None:  # needs no truth, and so no simulator
             self.masker = self.learned
             self.tracker = MaskTracker()
@@ -138,7 +141,7 @@ class Perception:
             return True
         self.svc.clock.observe(img.header.stamp_ns)
         rgb, seq = img.data, img.header.seq
-        truth = (None, None, None)
+        truth: tuple | None = (None, None, None)
         if self.masker.needs_truth:
             odo, lab = self._truth_for(seq)
             if odo is None:
@@ -156,6 +159,7 @@ class Perception:
         if flow is None:
             flow, prev_seq, dt = np.zeros(rgb.shape[:2] + (2,), np.float32), -1, 0.0
         else:
+            assert prev is not None  # a flow needs a previous frame
             prev_seq, dt = prev.header.seq, (img.header.stamp_ns - prev.header.stamp_ns) * 1e-9
         self.svc.counters.time_ms("flow", (time.perf_counter() - t0) * 1e3)
         hdr = Header(self.svc.bus.vehicle, seq, img.header.stamp_ns, "camera")

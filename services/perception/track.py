@@ -69,7 +69,8 @@ class MaskTracker:
             return self.track
         if self._ref is None:
             return self._start(m)
-        back = self._gap and iou(self._seen, m) >= self.keep_iou  # after a gap: where it was last seen
+        # after a gap: where it was last seen
+        back = self._gap and self._seen is not None and iou(self._seen, m) >= self.keep_iou
         if back or iou(self._ref, m) >= self.keep_iou:
             self._ref = self._seen = m
             self._candidate, self._misses, self._gap = None, 0, False

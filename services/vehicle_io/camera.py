@@ -132,7 +132,8 @@ class CameraNode:
     # reader side (live sources)
 
     def _reader(self) -> None:
-        cap, c, log = self.cap, self.svc.counters, self.svc.log
+        cap: cv2.VideoCapture | None = self.cap
+        c, log = self.svc.counters, self.svc.log
         last_warning = 0.0
         while self.svc.running:
             try:
@@ -196,7 +197,8 @@ class CameraNode:
         h, w = frame.shape[:2]
         maps, intr = self._geometry_for(w, h)
         if maps is not None:
-            frame = cv2.remap(frame, *maps, cv2.INTER_LINEAR)
+            map1, map2 = maps
+            frame = cv2.remap(frame, map1, map2, cv2.INTER_LINEAR)
         if (w, h) != self.out_size:
             shrink = w > self.out_size[0]
             frame = cv2.resize(frame, self.out_size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)

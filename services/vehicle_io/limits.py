@@ -69,7 +69,7 @@ class Fence:
     def apply(self, cmd: VelocityCommand, pos_enu, yaw_enu: float) -> tuple[VelocityCommand, list[str]]:
         """-> command inside the fence, and which limits cut it ("min_alt", "geofence")."""
         vx, vy, vz = cmd.vx, cmd.vy, cmd.vz
-        cuts = []
+        cuts: list[str] = []
         max_down = (float(pos_enu[2]) - self.min_alt_m) / self.horizon_s  # FRD: vz > 0 descends
         if vz > max_down:
             vz, cuts = max_down, cuts + ["min_alt"]

@@ -20,6 +20,7 @@ the centre building taken for it.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -49,9 +50,11 @@ class ConvBN(nn.Module):
         if not isinstance(self.bn, nn.BatchNorm2d):
             return
         bn, conv = self.bn, self.conv
+        assert bn.running_var is not None and bn.running_mean is not None  # BatchNorm2d tracks its statistics here
         scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
-        fused = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding,
-                          conv.dilation, bias=True)
+        fused = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size,  # type: ignore[arg-type]
+                          conv.stride, conv.padding, conv.dilation, bias=True)  # type: ignore[arg-type]
+        assert fused.bias is not None
         fused.weight.copy_(conv.weight * scale[:, None, None, None])
         fused.bias.copy_(bn.bias - bn.running_mean * scale)
         self.conv, self.bn = fused, nn.Identity()
@@ -122,13 +125,15 @@ class BASNetLite(nn.Module):
     def __init__(self, width: int = 8, refine_width: int = 8, refine_levels: int = 4,
                  blocks: tuple[int, ...] = (1, 1, 2, 2, 1), coords: bool = False):
         super().__init__()
-        self.config = {"width": width, "refine_width": refine_width, "refine_levels": refine_levels,
+        self.config: dict[str, Any] = {"width": width, "refine_width": refine_width, "refine_levels": refine_levels,
                        "blocks": tuple(blocks), "coords": bool(coords)}
         self.coords = bool(coords)
         self._coord_grids: dict = {}  # (h, w, dtype) -> (1, 2, h, w) column and row channels
         ch = [width * m for m in (1, 2, 4, 8, 8)]
         self.register_buffer("mean", torch.tensor(RGB_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(RGB_STD).view(1, 3, 1, 1), persistent=False)
+        self.mean: torch.Tensor
+        self.std: torch.Tensor
         self.stem = ConvBNReLU(5 if coords else 3, ch[0], stride=2)
         stages, cin = [], ch[0]
         for i, (c, n) in enumerate(zip(ch, blocks, strict=False)):
