@@ -20,6 +20,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/lint-imports
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy common services
 	$(PY) -m pytest -q tests/unit
 	$(PY) -m pytest -q tests/integration
 	$(PY) -m pytest -q tests/tools
