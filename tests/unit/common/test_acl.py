@@ -61,8 +61,9 @@ def test_access_control_is_default_deny_with_one_policy_per_role():
     assert puts == {keys.key("uav7", "mask"), keys.key("uav7", "flow")}
 
 
-def test_readme_table_is_the_generated_one():
-    assert acl.rights_table() in (ROOT / "README.md").read_text(), "README: paste `skyservo secrets table`"
+def test_the_security_page_table_is_the_generated_one():
+    page = ROOT / "docs" / "security.md"
+    assert acl.rights_table() in page.read_text(), "docs/security.md: paste `skyservo secrets table`"
 
 
 def test_secrets_init_writes_private_files_that_zenoh_opens_and_keeps_keys(tmp_path):
