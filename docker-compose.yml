@@ -166,7 +166,7 @@ services:
     # devices: ["/dev/video0:/dev/video0"]          # a USB camera; an rtsp:// source needs none
     healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health camera -q --timeout 4"]}
 
-  # --- profile record: every topic of the vehicle into ${SKYSERVO_OUT}/flights/ (README "Looking at a flight");
+  # --- profile record: every topic of the vehicle into ${SKYSERVO_OUT}/flights/ (docs/recording.md);
   # the recorder role reads and can send nothing. With the sim profile the mission records already.
   recorder:
     <<: *skyservo

@@ -12,7 +12,7 @@ line), as in scenegen; every draw still goes through scenegen's clearance and so
 - rotated_slab: a long thin slab (40-80 x 8-12 m) across the line at 30-60 degrees.
 - side_by_side: two buildings touching, of different heights: one facade to the camera.
 
-Seeds: tune only on TUNING_SEED; report on REPORTING_SEED (README "Scene families").
+Seeds: tune only on TUNING_SEED; report on REPORTING_SEED (docs/benchmarks.md, "Scene families").
 """
 from __future__ import annotations
 

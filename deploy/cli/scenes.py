@@ -31,7 +31,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     g.add_argument("--family", "--kind", dest="family", choices=KINDS, default="mixed",
                    help="campus: 1-4 tall buildings; urban: 6-15 blocks of 20-80 m; mixed: either, by scene; "
                    "wall, slot, slalom, grid, behind_goal, thin_towers, rotated_slab, side_by_side: the harder "
-                   "families (README 'Scene families') (default: %(default)s)")
+                   "families (docs/benchmarks.md) (default: %(default)s)")
     c = sub.add_parser("check", help="check scene files (or folders of them) are solvable; exit 1 if any is not")
     c.add_argument("paths", nargs="+", metavar="PATH", help="scene file (.yaml/.yml/.json) or folder of them")
     c.add_argument("--min-width", type=float, default=10.0, help="corridor width in m (default: %(default)s)")

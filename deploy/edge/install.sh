@@ -16,7 +16,7 @@
 #   --python EXE      the Python 3.11 to make the venv with (default python3.11, else python3)
 #   --extras LIST     pip extras (default perception,camera,secrets: OpenCV + ONNX Runtime, and cryptography
 #                     for `skyservo secrets init`; the base holds common, control and vehicle_io).
-#                     Jetson with JetPack's GStreamer OpenCV: see the README.
+#                     Jetson with JetPack's GStreamer OpenCV: see docs/vehicle.md.
 #   --secrets DIR     a folder made elsewhere by `skyservo secrets init DIR --installed-at /etc/skyservo/secrets`
 #                     (the ground station's CA): copied to ETC/secrets without ca.key. Without it, secrets
 #                     are made here when ETC/secrets has none (tls/127.0.0.1:7447, loopback only).
@@ -116,13 +116,14 @@ SPEC="$SRC"
 if [[ -n "$EXTRAS" ]]; then SPEC="$SRC[$EXTRAS]"; fi
 run "$PREFIX/bin/python" -m pip install --quiet "${CONSTRAINTS[@]}" "$SPEC"
 
-# 3. shared files: the exported network, the example calibration, the README
-run install -d -m 0755 "$SHARE/models" "$SHARE/calibration"
+# 3. shared files: the exported network, the example calibration, the README and the manual (docs/)
+run install -d -m 0755 "$SHARE/models" "$SHARE/calibration" "$SHARE/docs"
 for f in "$SRC"/models/*.onnx; do
   if [[ -e "$f" ]]; then run install -m 0644 "$f" "$SHARE/models/"; fi
 done
 run install -m 0644 "$SRC/services/vehicle_io/calibration/sim_320x240.yaml" "$SHARE/calibration/"
 run install -m 0644 "$SRC/README.md" "$SHARE/README.md"
+for f in "$SRC"/docs/*.md; do run install -m 0644 "$f" "$SHARE/docs/"; done
 
 # 4. config: copied only when absent (yours is never overwritten); readable by the service user only
 run install -d -m 0750 -o root -g "$USER_NAME" "$ETC"

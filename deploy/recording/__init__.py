@@ -1,4 +1,4 @@
-"""Flight recording, replay and live view: MCAP files and Foxglove (README "Looking at a flight").
+"""Flight recording, replay and live view: MCAP files and Foxglove (docs/recording.md).
 
 The wire format stays ours: every Zenoh sample is stored as its msgpack payload, losslessly, so a
 recording replays through the services unchanged. Beside it, Foxglove's own schemas (camera, mask,

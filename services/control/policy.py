@@ -54,7 +54,7 @@ class PolicyConfig:
     max_speed: tuple = (2.0, 2.0, 1.0, 0.5)  # |vx|, |vy|, |vz| m/s, |yaw_rate| rad/s
     # --- avoidance (paper) ---
     # horizontal exaggeration of the radial flow. At the paper's 10 the background's zero-flow
-    # term outweighs a small mask and the push comes late (sweep in README, "The method as built")
+    # term outweighs a small mask and the push comes late (the sweep: docs/method.md)
     lam: float = 20.0
     mu: float = 0.1  # forward-speed damping when the centre patch is covered
     # mu was tuned at this cruise speed; above it the damped speed stays mu x mu_ref_speed

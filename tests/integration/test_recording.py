@@ -35,7 +35,7 @@ def _by_seq(path, pattern: str, cls) -> dict:
 def test_a_recorded_flight_replays_through_fresh_services_to_the_same_masks_and_commands(tmp_path):
     """The learned loop in lockstep, recorded; its sensor topics replayed into a new perception and
     control (no sim) give every frame the same mask and flow, bit for bit, and the same commands up to
-    the first avoidance frame (after it, README "Looking at a flight": an open finding)."""
+    the first avoidance frame (after it, docs/recording.md: an open finding)."""
     cfg = stack_config("lockstep", mask="learned")
     cfg["sim"]["lockstep_timeout_s"] = 30.0  # a missed frame on a loaded machine would make the two differ
     scene = load_scene(HEAD_ON)
@@ -80,7 +80,7 @@ def test_a_recorded_flight_replays_through_fresh_services_to_the_same_masks_and_
         assert (a.mode, a.failsafe) == (b.mode, b.failsafe) and np.array_equal(values(a), values(b)), (seq, a, b)
     assert first_avoid > 20 and sum(c.mode != "hover" for c in cmds0.values()) > frames // 2
     # from the first avoidance frame on, a replay has differed from the recording in some runs (5e-8 to
-    # 1e-4 m/s at that frame, then growing: the CEM amplifies it) with the same inputs: README, open finding
+    # 1e-4 m/s at that frame, then growing: the CEM amplifies it) with the same inputs: docs/recording.md, open finding
     a, b = cmds0[first_avoid], cmds1[first_avoid]
     assert b.mode == "avoid" and np.allclose(values(a), values(b), atol=1e-2), (a, b)
 
