@@ -7,7 +7,7 @@ import zenoh
 
 from common import config, keys
 from common.messages import DecodeError, decode
-from services.control.policy import Observation
+from services.control.observation import Observation
 
 
 def stack_config(timing: str, mask: str = "oracle") -> dict:

@@ -80,7 +80,7 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None,
     """(truth m, estimate m or None, its sigma m) per frame with a visible learned mask."""
     info = next(iter(rec.by_seq["camera_info"].values()))
     intr = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy)
-    policy = Policy(intr, POLICY_DT_S, PolicyConfig(**cfg["control"]["policy"]))
+    policy = Policy(intr, POLICY_DT_S, PolicyConfig.from_keys(**cfg["control"]["policy"]))
     o = scene.origin
     lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
     goal = Goal(lat_deg=lat, lon_deg=lon, alt_amsl=alt, radius_m=scene.goal.radius)

@@ -53,7 +53,10 @@ def synthetic_frames(n: int = N_VARIANTS, seed: int = 0):
 
 def observation(mask, flow):
     from common.geometry import body_frd_to_enu
-    from services.control.policy import Observation
+    try:
+        from services.control.observation import Observation
+    except ImportError:  # --compare-with a revision from before services/control/observation.py
+        from services.control.policy import Observation
     yaw = 0.3
     return Observation(mask=mask, flow=flow, boc_distance_m=None, track_id=None,
                        position_enu=np.array([0.0, 0.0, 30.0]), yaw_enu=yaw,

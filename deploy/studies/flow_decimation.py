@@ -58,8 +58,9 @@ def decimate(flow: FlowField, k: int) -> FlowField:
 def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
     info = next(iter(got["camera_info"].values()))
     intr = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy)
-    hw, limits = (intr.h, intr.w), np.asarray(PolicyConfig(**policy_cfg).max_speed, float)
-    policy = Policy(intr, POLICY_DT_S, PolicyConfig(**policy_cfg))
+    cfg = PolicyConfig.from_keys(**policy_cfg)
+    hw, limits = (intr.h, intr.w), np.asarray(cfg.max_speed, float)
+    policy = Policy(intr, POLICY_DT_S, cfg)
     goal = next(iter(got["goal"].values()), None)
     g0 = got["gps"][min(got["gps"])]
     origin, yaw_rates, last = (g0.lat_deg, g0.lon_deg), collections.deque(maxlen=64), None

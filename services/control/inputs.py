@@ -11,7 +11,7 @@ import numpy as np
 
 from common.geometry import geodetic_to_enu, ned_to_enu
 from common.messages import DEFAULT_GOAL_RADIUS_M, Attitude, FlowField, Goal, GpsFix, Mask
-from services.control.policy import Observation
+from services.control.observation import Observation
 
 # The policy works in pixels per POLICY_DT_S whatever the camera rate: flow is rescaled to it and
 # L(Z) v is scaled by it, so Λ, μ and the CEM's tuning mean the same at 10, 20 and 30 Hz.

@@ -45,7 +45,7 @@ class Control:
         self.dt = POLICY_DT_S
         self.blind_distance_m = float(svc.cfg["control"]["blind_distance_m"])
         self.sensor_wait_s = float(svc.cfg["sim"]["lockstep_timeout_s"])
-        self.policy_cfg = PolicyConfig(**svc.cfg["control"]["policy"])
+        self.policy_cfg = PolicyConfig.from_keys(**svc.cfg["control"]["policy"])
         m = svc.cfg["mission"]
         self.max_goal_distance_m, self.min_altitude_m = float(m["max_goal_distance_m"]), float(m["min_altitude_m"])
         self.masks = bus.queue("mask", Mask, 16)
@@ -91,7 +91,7 @@ class Control:
     def reset(self, payload: dict) -> None:
         """New episode; payload["policy"] overrides policy settings (the bench switches methods so)."""
         cfg = {**self.svc.cfg["control"]["policy"], **payload.get("policy", {})}
-        self.policy_cfg = PolicyConfig(**cfg)
+        self.policy_cfg = PolicyConfig.from_keys(**cfg)
         for sub in (self.masks, self.flows, self.gps_sub, self.att_sub, self.info_sub, self.goal_sub, self.clock_sub,
                     self.stereo_sub):
             sub.drain()

@@ -17,65 +17,52 @@ from the flow inside it, filtered along the track, and every rule reads that est
 the oracle's. A wide facade is passed round the end nearer the goal's bearing
 (services/control/side.py).
 
-`PolicyConfig.method` selects the avoidance law only, one file each in services/control/laws/:
-'fsvs' (ours: CEM on the flow-synthesis loss), 'flow_balance' (the paper's naive flow balancing
-on the observed, derotated flow), 'radial_flow_balance' (the same law on the masked radial flow
-F* = R * M) or 'depth_reactive' (its own short-range sensor decides when). Every method shares
-the goal mode, the mode switching above (the same engage/release logic on the same mask) and
-the altitude hold, so a benchmark
-compares avoidance laws and nothing else. The mu damping is part of fsvs; the baselines fly
-at their own constant forward speed (fb_speed / rfb_speed), as the authors ran them.
+`PolicyConfig.method` selects the avoidance law only, one module each in services/control/laws/
+(their registry, LAWS, is the list of methods): 'fsvs' (ours: CEM on the flow-synthesis loss),
+'flow_balance' (the paper's naive flow balancing on the observed, derotated flow),
+'radial_flow_balance' (the same law on the masked radial flow F* = R * M) or 'depth_reactive'
+(its own short-range sensor decides when). Every method shares the goal mode, the mode switching
+above (the same engage/release logic on the same mask) and the altitude hold, so a benchmark
+compares avoidance laws and nothing else. The mu damping is part of fsvs; the baselines fly at
+their own constant forward speed (fb_speed / rfb_speed), as the authors ran them. A law reads the
+frame through services/control/observation.py (Setup, Frame), never through the Policy.
 """
 from __future__ import annotations
 
+import difflib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from common.camera import Intrinsics
-from common.geometry import enu_to_body_frd, wrap_pi
-from common.messages import DEFAULT_GOAL_RADIUS_M
+from common.geometry import wrap_pi
 from services.control.boc_range import BocRange, RangeSettings, measure
-from services.control.flow_depth import INV_DEPTH_PRIOR, FlowDepth
+from services.control.flow_depth import FlowDepth
+from services.control.laws import LAWS
+from services.control.observation import Frame, Observation, Setup, velocity_body
 from services.control.radial import radial_flow
 from services.control.side import SideChoice
 
 MODES = ("idle", "goal", "avoid", "arrived")
 SWITCHING = ("ours", "paper")
 PAPER_AREA = 0.35  # the authors' trigger: mask sum above ~35 % of the image (shared/notes/method-facts.md)
-METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
 
 
 @dataclass
 class PolicyConfig:
-    method: str = "fsvs"  # avoidance law, one of METHODS; everything else is shared
+    """control.policy: what every method shares. Each law's own settings (fsvs's mu, loss_over,
+    cem_*, ...; flow_balance's fb_*; ...) are its dataclass in services/control/laws/, held in
+    `laws`; from_keys splits a control.policy section, whose keys are flat, between them."""
+    method: str = "fsvs"  # avoidance law, one of services.control.laws.METHODS; everything else is shared
     cruise_speed: float = 2.0  # m/s
     max_speed: tuple = (2.0, 2.0, 1.0, 0.5)  # |vx|, |vy|, |vz| m/s, |yaw_rate| rad/s
     # --- avoidance (paper) ---
     # horizontal exaggeration of the radial flow. At the paper's 10 the background's zero-flow
     # term outweighs a small mask and the push comes late (sweep in README, "The method as built")
     lam: float = 20.0
-    mu: float = 0.1  # forward-speed damping when the centre patch is covered
-    # mu was tuned at this cruise speed; above it the damped speed stays mu x mu_ref_speed
-    mu_ref_speed: float = 2.0
-    # but never slower than reaching the BoC (its distance, or the estimate's near end) in this long
-    cover_ttc_s: float = 15.0
     centre_patch: float = 0.1  # patch side as a fraction of image width / height
-    centre_cov_threshold: float = 0.5  # mean mask over the patch that counts as covered
-    # 'all': every pixel alike (background penalises rotation flow); 'mask': the paper's masked
-    # pixels only; 'balanced': mean error over the mask + background_weight x mean error over
-    # the rest, so a thin sliver of a near building still outweighs the background.
-    loss_over: str = "all"
-    background_weight: float = 1.0
-    avoid_min_vx: float = 0.0  # never back up: the camera cannot see behind
-    # nor sideways: horizontal motion stays within this angle of the optical axis (|vy| <=
-    # tan(cone) * vx + view_slack), so a sidestep never heads for a building out of view; 0 = off
-    view_cone_deg: float = 40.0  # the camera's half field of view is 45 deg
-    view_slack: float = 0.1  # m/s of sidestep always allowed, so a stopped vehicle can still edge away
-    avoid_max_vz: float = 0.5  # vertical mask asymmetry is a weak cue, keep it gentle
     avoid_alt_hold: float = 1.0  # weight of the altitude P-term added in avoid mode
-    inv_depth_prior: float = INV_DEPTH_PRIOR  # m^-1 where flow cannot tell depth
     derotate_from: str = "command"  # or 'attitude' (yaw difference between steps)
     # --- mode switching ---
     # 'ours': the rules above; 'paper': the authors' area trigger alone (avoid while the mask covers
@@ -101,52 +88,58 @@ class PolicyConfig:
     side_hold_frames: int = 5
     side_min_yaw_rate: float = 0.25  # rad/s toward the side while the mask is wide
     side_forget_s: float = 5.0  # free for longer than this, the next engagement is a new encounter
-    # and while its distance is unknown (hovering: no flow depth) the vehicle keeps this much
-    # forward speed, so the flow can measure it at all
-    probe_speed: float = 0.5
     # --- goal mode ---
     k_yaw: float = 1.0  # rad/s per rad of heading error (saturated at max yaw rate)
     k_alt: float = 0.5  # m/s per m of altitude error
     k_approach: float = 0.5  # m/s per m of horizontal distance: slow down at the goal
-    # --- CEM ---
-    cem_samples: int = 256
-    cem_top_k: int = 32
-    cem_iterations: int = 10  # ~1 ms; 5 leaves soft DoFs (vz, vx) unconverged on a cold start
-    cem_horizon: int = 1
-    cem_seed: int | None = 0  # deterministic by default: replays give the same commands
-    # --- baselines (authors' values, shared/notes/method-facts.md); yaw clipped to max_speed[3] ---
-    fb_gain: float = 5.0  # flow_balance k, rad/s per unit of (wL - wR)/(wL + wR)
-    fb_speed: float = 0.75  # flow_balance forward speed, m/s
-    fb_derotate: bool = True  # subtract the known yaw flow before balancing (else it feeds back)
-    rfb_gain: float = 7.5  # radial_flow_balance k
-    rfb_speed: float = 1.5  # radial_flow_balance forward speed, m/s
-    # depth_reactive: the short-range stereo stand-in; it triggers on its own sensor, not the mask
-    dr_range: float = 10.0  # m, the sensor's range (what it reports for "nothing")
-    dr_stop: float = 2.0  # m, no forward motion with anything nearer
-    dr_speed: float = 1.0  # m/s forward when the way is clear of near returns
-    dr_gain: float = 1.0  # rad/s per unit of closeness asymmetry
+    # method -> that law's settings; a law left out gets its defaults
+    laws: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.cruise_speed > self.max_speed[0]:  # it would be clamped in silence
             raise ValueError(f"control.policy.cruise_speed {self.cruise_speed:g} m/s is above max_speed[0] "
                              f"{self.max_speed[0]:g}: raise it too (skyservo demo|bench --speed does)")
+        if self.method not in LAWS:
+            raise ValueError(f"method must be one of {tuple(LAWS)}, got {self.method!r}")
+        if self.derotate_from not in ("command", "attitude"):
+            raise ValueError(f"derotate_from must be 'command' or 'attitude', got {self.derotate_from!r}")
+        if self.switching not in SWITCHING:
+            raise ValueError(f"switching must be one of {SWITCHING}, got {self.switching!r}")
+        if not 0.0 <= self.release_area <= self.engage_area:
+            raise ValueError("need 0 <= release_area <= engage_area (hysteresis)")
+        for name, settings in self.laws.items():
+            if name not in LAWS:
+                raise ValueError(f"laws: no law {name!r}; the laws are {tuple(LAWS)}")
+            if not isinstance(settings, LAWS[name].Settings):
+                raise ValueError(f"laws[{name!r}] must be a {LAWS[name].Settings.__name__}, got {settings!r}")
+        self.laws = {name: self.laws[name] if name in self.laws else law.Settings() for name, law in LAWS.items()}
+
+    @classmethod
+    def from_keys(cls, **keys) -> PolicyConfig:
+        """From a control.policy section: each law's keys (its settings' fields) to it, the rest to
+        the Policy's own fields; a key that neither owns raises a TypeError naming it."""
+        own = {name: _names(law.Settings) for name, law in LAWS.items()}
+        shared = _names(cls) - {"laws"}
+        unknown = sorted(set(keys) - shared - set().union(*own.values()))
+        if unknown:
+            near = difflib.get_close_matches(unknown[0], setting_defaults(), n=1)
+            raise TypeError(f"no control.policy key {', '.join(unknown)}" + (f" (did you mean {near[0]}?)" if near
+                            else "") + "; python -m services.control --help lists them")
+        laws = {name: LAWS[name].Settings(**{k: v for k, v in keys.items() if k in names})
+                for name, names in own.items()}
+        return cls(**{k: v for k, v in keys.items() if k in shared}, laws=laws)
 
 
-@dataclass
-class Observation:
-    mask: np.ndarray | None  # (h, w) float32 in [0, 1], soft BoC mask
-    flow: np.ndarray | None  # (h, w, 2) px/frame, previous -> this frame
-    boc_distance_m: float | None
-    track_id: int | None
-    position_enu: np.ndarray  # (3,)
-    yaw_enu: float
-    velocity_enu: np.ndarray | None = None
-    goal_enu: np.ndarray | None = None
-    goal_radius: float = DEFAULT_GOAL_RADIUS_M
-    last_command: np.ndarray | None = None  # (4,) FRD [vx, vy, vz, yaw_rate]
-    flow_yaw_rate: float | None = None  # measured mean yaw rate (FRD) over the flow interval, if known
-    depth_m: np.ndarray | None = None  # short-range stereo depth (m), for depth_reactive only
-    time_s: float | None = None  # the frame's stamp; None: one Policy dt per step
+def _names(dataclass_type) -> set[str]:
+    return {f.name for f in fields(dataclass_type)}
+
+
+def setting_defaults() -> dict:
+    """Every control.policy key and its default: the Policy's own, then each law's."""
+    out = {f.name: f.default for f in fields(PolicyConfig) if f.name != "laws"}
+    for law in LAWS.values():
+        out.update({f.name: f.default for f in fields(law.Settings)})
+    return out
 
 
 @dataclass
@@ -158,28 +151,12 @@ class Decision:
 
 class Policy:
     def __init__(self, intr: Intrinsics, dt: float = 0.1, cfg: PolicyConfig | None = None):
-        from services.control.laws import LAWS  # the laws read Observation and PolicyConfig from here
         self.intr, self.dt = intr, float(dt)
         self.cfg = cfg = cfg or PolicyConfig()
-        if cfg.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {cfg.method!r}")
-        for name in ("fb_gain", "fb_speed", "rfb_gain", "rfb_speed"):
-            if not (math.isfinite(getattr(cfg, name)) and getattr(cfg, name) >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {getattr(cfg, name)!r}")
-        if cfg.loss_over not in ("all", "mask", "balanced"):
-            raise ValueError(f"loss_over must be 'all', 'mask' or 'balanced', got {cfg.loss_over!r}")
-        if cfg.derotate_from not in ("command", "attitude"):
-            raise ValueError(f"derotate_from must be 'command' or 'attitude', got {cfg.derotate_from!r}")
-        if cfg.switching not in SWITCHING:
-            raise ValueError(f"switching must be one of {SWITCHING}, got {cfg.switching!r}")
-        if not 0.0 <= cfg.release_area <= cfg.engage_area:
-            raise ValueError("need 0 <= release_area <= engage_area (hysteresis)")
-        # Per-frame invariants, shared by the mode rules and the laws.
+        # Per-flight invariants, shared by the mode rules and the laws.
         self.R = radial_flow(intr.h, intr.w, cfg.lam)
         self.grid = intr.normalized_grid()
         self.depth = FlowDepth(intr, self.dt, grid=self.grid)
-        self._inv_buf = np.empty((intr.h, intr.w), np.float32)
-        self._frame_inv: np.ndarray | None = None
         ph = max(1, round(cfg.centre_patch * intr.h))
         pw = max(1, round(cfg.centre_patch * intr.w))
         r0, c0 = (intr.h - ph) // 2, (intr.w - pw) // 2
@@ -189,7 +166,9 @@ class Policy:
         self.side = SideChoice(intr, wide_frac=cfg.side_wide_frac, hysteresis_rad=cfg.side_hysteresis_rad,
                                hold_frames=cfg.side_hold_frames,
                                min_yaw_rate=min(cfg.side_min_yaw_rate, float(cfg.max_speed[3])))
-        self.law = LAWS[cfg.method](self)
+        setup = Setup(intr, self.dt, self.R, self.grid, self.max_speed, cfg.cruise_speed, cfg.avoid_alt_hold,
+                      cfg.distance_from_flow)
+        self.law = LAWS[cfg.method](setup, cfg.laws[cfg.method])
         self.reset()
 
     def reset(self) -> None:
@@ -198,7 +177,6 @@ class Policy:
         self.prev_yaw: float | None = None
         self.steps = 0
         self.now_s, self.last_engaged_s = 0.0, -math.inf
-        self.boc: tuple[float, float] | None = None
         self.range.reset()
         self.side.reset()
         self.law.reset()
@@ -246,40 +224,26 @@ class Policy:
             return float(obs.last_command[3])
         return 0.0  # no command in force: the vehicle was told to hover
 
-    def velocity_body(self, obs: Observation) -> np.ndarray:
-        if obs.velocity_enu is not None:
-            return enu_to_body_frd(np.asarray(obs.velocity_enu, dtype=np.float64), obs.yaw_enu)
-        if obs.last_command is not None:
-            return np.asarray(obs.last_command[:3], dtype=np.float64)
-        return np.zeros(3)
-
-    def _distance_from_flow(self, obs: Observation, area: float) -> tuple[float, float] | None:
+    def _distance_from_flow(self, frame: Frame, area: float) -> tuple[float, float] | None:
         """The masked building's (distance, sigma) from flow when the mask brings none (learned
         masks), filtered along its track (boc_range.py)."""
-        v = self.velocity_body(obs)
+        obs, v = frame.obs, frame.velocity
         meas = None
         usable = obs.mask is not None and obs.flow is not None and area >= self.cfg.near_min_area
         if usable and float(np.linalg.norm(v)) >= 0.3:  # hovering: flow carries no depth
-            meas = measure(self.depth.along(obs.flow, v, self.yaw_rate_seen(obs)), obs.mask, self.range.s)
+            meas = measure(self.depth.along(obs.flow, v, frame.yaw_rate), obs.mask, self.range.s)
         return self.range.update(self.now_s, obs.track_id, float(v[0]), meas)
 
     def at_speed(self, seconds: float) -> float:
         """A time threshold as a distance at the cruise speed (m)."""
         return seconds * self.cfg.cruise_speed
 
-    def flow_inverse_depth(self, obs: Observation) -> np.ndarray:
-        """This frame's metric inverse depth (NaN where flow cannot tell): computed once, read twice."""
-        if self._frame_inv is None:
-            self._frame_inv = self.depth.metric(obs.flow, self.velocity_body(obs), self.yaw_rate_seen(obs),
-                                                out=self._inv_buf)
-        return self._frame_inv
-
-    def vz_hold(self, obs: Observation) -> float:
+    def _vz_hold(self, obs: Observation) -> float:
         err_up = float(obs.goal_enu[2] - obs.position_enu[2])
         return float(np.clip(-self.cfg.k_alt * err_up, -self.max_speed[2], self.max_speed[2]))
 
     # ------------------------------------------------------------------ modes
-    def _goal_command(self, obs: Observation, d_h: float) -> tuple[np.ndarray, float]:
+    def _goal_command(self, obs: Observation, d_h: float, vz_hold: float) -> tuple[np.ndarray, float]:
         c, m = self.cfg, self.max_speed
         g, p = np.asarray(obs.goal_enu, dtype=np.float64), np.asarray(obs.position_enu, dtype=np.float64)
         err = 0.0
@@ -287,33 +251,56 @@ class Policy:
             err = wrap_pi(math.atan2(g[1] - p[1], g[0] - p[0]) - obs.yaw_enu)  # + = goal to the left
         yaw_rate = float(np.clip(-c.k_yaw * err, -m[3], m[3]))  # FRD: left turn is negative
         vx = min(c.cruise_speed * max(0.0, math.cos(err)), c.k_approach * d_h, m[0])
-        return np.array([vx, 0.0, self.vz_hold(obs), yaw_rate]), err
+        return np.array([vx, 0.0, vz_hold, yaw_rate]), err
 
-    def _own_trigger_step(self, obs: Observation, d_h: float, diag: dict) -> Decision:
+    def _own_trigger_step(self, frame: Frame, goal_cmd: np.ndarray, diag: dict) -> Decision:
         """A law that decides itself when to avoid (depth_reactive): its command, else goal mode."""
-        goal_cmd, err = self._goal_command(obs, d_h)
-        diag["heading_error"] = err
-        cmd = self.law.command(obs, 0.0, diag)
+        diag["heading_error"] = frame.heading_error
+        cmd = self.law.command(frame, diag)
         self.engaged = cmd is not None
         return Decision(goal_cmd, "goal", diag) if cmd is None else Decision(cmd, "avoid", diag)
 
-    def _paper_step(self, obs: Observation, d_h: float, area: float, centre_cov: float, diag: dict) -> Decision:
-        now = obs.mask is not None and area >= PAPER_AREA
+    def _paper_step(self, frame: Frame, goal_cmd: np.ndarray, area: float, diag: dict) -> Decision:
+        now = frame.obs.mask is not None and area >= PAPER_AREA
         if now and not self.engaged:
             self.law.reset()
         self.engaged = now
         if now:
-            return Decision(self.law.command(obs, centre_cov, diag), "avoid", diag)
-        cmd, diag["heading_error"] = self._goal_command(obs, d_h)
-        return Decision(cmd, "goal", diag)
+            return Decision(self.law.command(frame, diag), "avoid", diag)
+        diag["heading_error"] = frame.heading_error
+        return Decision(goal_cmd, "goal", diag)
+
+    def _rules_step(self, frame: Frame, goal_cmd: np.ndarray, d_h: float, area: float, diag: dict) -> Decision:
+        """The mode rules of the module docstring, on the mask."""
+        c, obs = self.cfg, frame.obs
+        if frame.boc is None and c.distance_from_flow:
+            frame.boc = self._distance_from_flow(frame, area)
+            diag["boc_distance_flow"], diag["boc_sigma"] = frame.boc or (None, None)
+        boc, sigma = frame.boc or (None, 0.0)
+        ignored = boc is not None and boc > d_h + c.goal_margin_m + sigma
+        diag["boc_ignored"] = ignored
+        if ignored or obs.mask is None:
+            area_eff, near = 0.0, False
+        else:
+            area_eff, near = area, boc is not None and boc < self.at_speed(c.near_engage_s)
+        # far only when sure: a facade seen at a slant gave estimates jumping from 24 to 55 m
+        far = obs.boc_distance_m is None and boc is not None and boc - 2 * sigma > self.at_speed(c.far_release_s)
+        diag["boc_far"] = far
+        self._update_engagement(0.0 if far and area_eff < c.engage_area else area_eff, near, obs.track_id)
+        diag["engaged_track"] = self.engaged_track
+        diag["heading_error"] = frame.heading_error
+        if not self.engaged:
+            return Decision(goal_cmd, "goal", diag)
+        cmd = self.law.command(frame, diag)
+        side = self.side.update(obs.mask, obs.yaw_enu, obs.yaw_enu + frame.heading_error)
+        diag["side"] = side
+        if side:
+            cmd = self.side.apply(cmd, side)
+        return Decision(cmd, "avoid", diag)
 
     # ------------------------------------------------------------------ step
     def step(self, obs: Observation) -> Decision:
-        self._frame_inv = None
         self.now_s = obs.time_s if obs.time_s is not None else self.steps * self.dt
-        # this frame's (distance m, sigma m) of the BoC, for the rules and the law: the mask's own, else
-        # (below) the flow estimate; None while unknown
-        self.boc = None if obs.boc_distance_m is None else (obs.boc_distance_m, 0.0)
         area, centre_cov = self._mask_stats(obs.mask)
         diag = {"method": self.cfg.method, "mask_area": area, "centre_cov": centre_cov, "loss": None, "cem_ms": 0.0}
         try:
@@ -327,37 +314,16 @@ class Policy:
                 self.engaged, self.engaged_track = False, None
                 return Decision(np.zeros(4), "arrived", diag)
 
+            vz_hold = self._vz_hold(obs)
+            goal_cmd, err = self._goal_command(obs, d_h, vz_hold)
+            # the BoC's (distance m, sigma m): the mask's own, else (the rules) the flow estimate; None while unknown
+            boc = None if obs.boc_distance_m is None else (obs.boc_distance_m, 0.0)
+            frame = Frame(obs, velocity_body(obs), self.yaw_rate_seen(obs), vz_hold, err, centre_cov, boc, self.depth)
             if self.law.own_trigger:
-                return self._own_trigger_step(obs, d_h, diag)
+                return self._own_trigger_step(frame, goal_cmd, diag)
             if self.cfg.switching == "paper":
-                return self._paper_step(obs, d_h, area, centre_cov, diag)
-            c = self.cfg
-            if self.boc is None and c.distance_from_flow:
-                self.boc = self._distance_from_flow(obs, area)
-                diag["boc_distance_flow"], diag["boc_sigma"] = self.boc or (None, None)
-            boc, sigma = self.boc or (None, 0.0)
-            ignored = boc is not None and boc > d_h + c.goal_margin_m + sigma
-            diag["boc_ignored"] = ignored
-            if ignored or obs.mask is None:
-                area_eff, near = 0.0, False
-            else:
-                area_eff, near = area, boc is not None and boc < self.at_speed(c.near_engage_s)
-            # far only when sure: a facade seen at a slant gave estimates jumping from 24 to 55 m
-            far = obs.boc_distance_m is None and boc is not None and boc - 2 * sigma > self.at_speed(c.far_release_s)
-            diag["boc_far"] = far
-            self._update_engagement(0.0 if far and area_eff < c.engage_area else area_eff, near, obs.track_id)
-            diag["engaged_track"] = self.engaged_track
-
-            cmd, err = self._goal_command(obs, d_h)
-            diag["heading_error"] = err
-            if not self.engaged:
-                return Decision(cmd, "goal", diag)
-            cmd = self.law.command(obs, centre_cov, diag)
-            side = self.side.update(obs.mask, obs.yaw_enu, obs.yaw_enu + err)
-            diag["side"] = side
-            if side:
-                cmd = self.side.apply(cmd, side)
-            return Decision(cmd, "avoid", diag)
+                return self._paper_step(frame, goal_cmd, area, diag)
+            return self._rules_step(frame, goal_cmd, d_h, area, diag)
         finally:
             self.prev_yaw = float(obs.yaw_enu)
             self.steps += 1

@@ -1,10 +1,13 @@
-"""Avoidance laws, one per file, each with its own settings dataclass, behind one Protocol
-(base.AvoidanceLaw). The Policy (services/control/policy.py) keeps mode switching and goal
-reaching, and builds the law that `control.policy.method` names."""
-from services.control.laws.base import AvoidanceLaw
+"""The avoidance laws, one per module, each a base.Law with its own settings dataclass. LAWS is
+the one list of methods: control.policy.method names one of them, and the bench and the CLI offer
+these. To add a law: a module here with its Law subclass and its settings (new control.policy keys,
+named for the law as flow_balance's fb_*: every key has one owner, the Policy or one law), and one
+entry below."""
+from services.control.laws.base import Law
 from services.control.laws.depth_reactive import DepthReactive
 from services.control.laws.flow_balance import FlowBalance
 from services.control.laws.fsvs import Fsvs
 from services.control.laws.radial_flow_balance import RadialFlowBalance
 
-LAWS: dict[str, type[AvoidanceLaw]] = {law.name: law for law in (Fsvs, FlowBalance, RadialFlowBalance, DepthReactive)}
+LAWS: dict[str, type[Law]] = {law.name: law for law in (Fsvs, FlowBalance, RadialFlowBalance, DepthReactive)}
+METHODS = tuple(LAWS)

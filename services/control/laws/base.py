@@ -1,44 +1,50 @@
 """What every avoidance law is to the Policy (services/control/policy.py), which keeps the mode
-switching and the goal reaching: a law turns one observation into a body-frame command while the
-vehicle avoids, with the Policy's shared per-frame quantities (velocity, derotation yaw rate, flow
-inverse depth, altitude hold) read through it."""
+switching and the goal reaching: a law is built once from a Setup and its own settings, and turns
+each Frame (services/control/observation.py) into a body-frame command while the vehicle avoids."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, ClassVar, Protocol
+import math
+from typing import ClassVar
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from services.control.policy import Observation, Policy
+from services.control.observation import Frame, Setup
 
 
-class AvoidanceLaw(Protocol):
-    name: ClassVar[str]
+class Law:
+    """The base of every law; a law is a subclass in its own module, listed in laws/__init__.py."""
+
+    name: ClassVar[str]  # its control.policy.method
+    # its settings dataclass: the field names are its control.policy keys, the defaults theirs
+    Settings: ClassVar[type]
     # True: the law decides itself when to avoid (depth_reactive, on its own sensor), and command()
     # returns None when it would not; False: the Policy's mode rules decide, on the mask
-    own_trigger: ClassVar[bool]
+    own_trigger: ClassVar[bool] = False
 
-    def __init__(self, policy: Policy) -> None: ...
+    def __init__(self, setup: Setup, settings) -> None:
+        self.setup, self.s = setup, settings
 
     def reset(self) -> None:
         """A new encounter (or episode): forget what the last one learnt."""
 
-    def command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray | None:
+    def command(self, frame: Frame, diag: dict) -> np.ndarray | None:
         """(4,) [vx, vy, vz, yaw_rate] body FRD while avoiding; diag collects what it saw."""
+        raise NotImplementedError
 
 
-def settings_of(cls, cfg):
-    """A law's settings dataclass filled from the flat PolicyConfig (control.policy.* keys)."""
-    import dataclasses
-    return cls(**{f.name: getattr(cfg, f.metadata.get("key", f.name)) for f in dataclasses.fields(cls)})
-
-
-def balanced_command(policy: Policy, obs: Observation, diag: dict, turn: tuple, speed: float,
-                     alt_hold: float) -> np.ndarray:
+def balanced_command(setup: Setup, frame: Frame, diag: dict, turn: tuple, speed: float) -> np.ndarray:
     """The balancing baselines' command: their own constant forward speed, the yaw rate of the
     balance (turn = (yaw_rate, w_left, w_right)), altitude hold, no sidestep."""
     yaw_rate, w_left, w_right = turn
-    m = policy.max_speed
+    m = setup.max_speed
     diag["wL"], diag["wR"] = w_left, w_right
-    vz = float(np.clip(alt_hold * policy.vz_hold(obs), -m[2], m[2])) if obs.goal_enu is not None else 0.0
+    vz = float(np.clip(setup.avoid_alt_hold * frame.vz_hold, -m[2], m[2]))
     return np.array([min(speed, m[0]), 0.0, vz, yaw_rate])
+
+
+def finite_non_negative(settings, *names: str) -> None:
+    """A settings dataclass's __post_init__: these fields must be finite and >= 0."""
+    for name in names:
+        value = getattr(settings, name)
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")

@@ -5,57 +5,67 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, ClassVar
+from dataclasses import dataclass
 
 import numpy as np
 
 from services.control.cem import CEM, CEMConfig
-from services.control.flow_depth import with_prior
+from services.control.flow_depth import INV_DEPTH_PRIOR, with_prior
 from services.control.interaction import InteractionQuadratic
-from services.control.laws.base import settings_of
+from services.control.laws.base import Law
+from services.control.observation import Frame, Setup
 
-if TYPE_CHECKING:
-    from services.control.policy import Observation, Policy
+LOSS_OVER = ("all", "mask", "balanced")
 
 
 @dataclass(frozen=True)
 class FsvsSettings:
-    mu: float
-    mu_ref_speed: float
-    cruise_speed: float
-    cover_ttc_s: float
-    centre_cov_threshold: float
-    inv_depth_prior: float
-    probe_speed: float
-    distance_from_flow: bool
-    view_cone_deg: float
-    view_slack: float
-    avoid_alt_hold: float
-    avoid_min_vx: float
-    avoid_max_vz: float
-    loss_over: str
-    background_weight: float
-    samples: int = field(metadata={"key": "cem_samples"})
-    top_k: int = field(metadata={"key": "cem_top_k"})
-    iterations: int = field(metadata={"key": "cem_iterations"})
-    horizon: int = field(metadata={"key": "cem_horizon"})
-    seed: int | None = field(metadata={"key": "cem_seed"})
+    mu: float = 0.1  # forward-speed damping when the centre patch is covered
+    # mu was tuned at this cruise speed; above it the damped speed stays mu x mu_ref_speed
+    mu_ref_speed: float = 2.0
+    # but never slower than reaching the BoC (its distance, or the estimate's near end) in this long
+    cover_ttc_s: float = 15.0
+    centre_cov_threshold: float = 0.5  # mean mask over the centre patch that counts as covered
+    # 'all': every pixel alike (background penalises rotation flow); 'mask': the paper's masked
+    # pixels only; 'balanced': mean error over the mask + background_weight x mean error over
+    # the rest, so a thin sliver of a near building still outweighs the background.
+    loss_over: str = "all"
+    background_weight: float = 1.0
+    avoid_min_vx: float = 0.0  # never back up: the camera cannot see behind
+    # nor sideways: horizontal motion stays within this angle of the optical axis (|vy| <=
+    # tan(cone) * vx + view_slack), so a sidestep never heads for a building out of view; 0 = off
+    view_cone_deg: float = 40.0  # the camera's half field of view is 45 deg
+    view_slack: float = 0.1  # m/s of sidestep always allowed, so a stopped vehicle can still edge away
+    avoid_max_vz: float = 0.5  # vertical mask asymmetry is a weak cue, keep it gentle
+    inv_depth_prior: float = INV_DEPTH_PRIOR  # m^-1 where flow cannot tell depth
+    # while the BoC's distance is unknown (hovering: no flow depth) the vehicle keeps this much
+    # forward speed, so the flow can measure it at all
+    probe_speed: float = 0.5
+    cem_samples: int = 256
+    cem_top_k: int = 32
+    cem_iterations: int = 10  # ~1 ms; 5 leaves soft DoFs (vz, vx) unconverged on a cold start
+    cem_horizon: int = 1
+    cem_seed: int | None = 0  # deterministic by default: replays give the same commands
+
+    def __post_init__(self):
+        if self.loss_over not in LOSS_OVER:
+            raise ValueError(f"loss_over must be 'all', 'mask' or 'balanced', got {self.loss_over!r}")
 
 
-class Fsvs:
-    name: ClassVar[str] = "fsvs"
-    own_trigger: ClassVar[bool] = False
+class Fsvs(Law):
+    name = "fsvs"
+    Settings = FsvsSettings
 
-    def __init__(self, policy: Policy):
-        self.p, self.s = policy, settings_of(FsvsSettings, policy.cfg)
-        s, m, intr = self.s, policy.max_speed, policy.intr
-        self.quad = InteractionQuadratic(intr, policy.dt, grid=policy.grid, R=policy.R)
+    def __init__(self, setup: Setup, settings: FsvsSettings):
+        super().__init__(setup, settings)
+        s, m, intr = settings, setup.max_speed, setup.intr
+        self.quad = InteractionQuadratic(intr, setup.dt, grid=setup.grid, R=setup.R)
+        self._inv_buf = np.empty((intr.h, intr.w), np.float32)
         self._inv_z_buf = np.empty((intr.h, intr.w), np.float32)
         self._prior_buf = np.empty((intr.h, intr.w), np.float32)
         self.cem = CEM(CEMConfig(
-            n_samples=s.samples, top_k=s.top_k, iterations=s.iterations, horizon=s.horizon, seed=s.seed,
-            lower=(s.avoid_min_vx, -m[1], -min(m[2], s.avoid_max_vz), -m[3]),
+            n_samples=s.cem_samples, top_k=s.cem_top_k, iterations=s.cem_iterations, horizon=s.cem_horizon,
+            seed=s.cem_seed, lower=(s.avoid_min_vx, -m[1], -min(m[2], s.avoid_max_vz), -m[3]),
             upper=(m[0], m[1], min(m[2], s.avoid_max_vz), m[3])))
 
     def reset(self) -> None:
@@ -69,12 +79,11 @@ class Fsvs:
         bg = 1.0 - mask
         return mask / max(float(mask.sum()), 1.0) + self.s.background_weight * bg / max(float(bg.sum()), 1.0)
 
-    def command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
-        c, p = self.s, self.p
+    def command(self, frame: Frame, diag: dict) -> np.ndarray:
+        c, setup, obs = self.s, self.setup, frame.obs
+        m = setup.max_speed
         mask = obs.mask.astype(np.float32, copy=False)
-        v_body = p.velocity_body(obs)
-        speed = float(np.linalg.norm(v_body))
-        yaw_seen = p.yaw_rate_seen(obs)
+        speed = float(np.linalg.norm(frame.velocity))
         prior = c.inv_depth_prior
         if obs.boc_distance_m is not None and obs.boc_distance_m > 0:
             # what we know about the building beats a generic prior on its own pixels
@@ -83,7 +92,7 @@ class Fsvs:
             np.copyto(prior, np.float32(1.0 / obs.boc_distance_m), where=mask >= 0.5)
         if obs.flow is not None:
             # the velocity's own norm is the speed, so this is the inverse depth the distance used
-            inv_z = with_prior(p.flow_inverse_depth(obs), prior, out=self._inv_z_buf)
+            inv_z = with_prior(frame.inverse_depth(out=self._inv_buf), prior, out=self._inv_z_buf)
         else:
             inv_z = np.broadcast_to(np.asarray(prior, dtype=np.float32), mask.shape)
         # == quadratic_terms(interaction_matrix(...), R * M, w) without materialising L or R * M
@@ -93,26 +102,27 @@ class Fsvs:
         diag["cem_ms"] = 1e3 * (time.perf_counter() - t0)
         diag["loss"] = loss
         diag["speed"] = speed
-        diag["yaw_rate_derot"] = yaw_seen
+        diag["yaw_rate_derot"] = frame.yaw_rate
         v = v.copy()
-        if centre_cov >= c.centre_cov_threshold:
+        if frame.centre_cov >= c.centre_cov_threshold:
             # the radial flow always asks for full speed at the building: only this holds it back
             vmax = float(v[0])
-            v[0] *= c.mu * min(1.0, c.mu_ref_speed / max(c.cruise_speed, 1e-6))  # the same damped speed above it
-            if p.boc is not None and c.cover_ttc_s > 0:
+            v[0] *= c.mu * min(1.0, c.mu_ref_speed / max(setup.cruise_speed, 1e-6))  # the same damped speed above it
+            boc = frame.boc
+            if boc is not None and c.cover_ttc_s > 0:
                 # a covered centre far away is still seconds off: approach its near end (distance - 2 sigma) no
                 # slower than reaching it in cover_ttc_s (at 4 m/s, mu alone timed out at a median 0.1 m/s)
-                v[0] = max(float(v[0]), min(vmax, (p.boc[0] - 2.0 * p.boc[1]) / c.cover_ttc_s))
-            unmeasured = c.distance_from_flow and p.boc is None
+                v[0] = max(float(v[0]), min(vmax, (boc[0] - 2.0 * boc[1]) / c.cover_ttc_s))
+            unmeasured = setup.distance_from_flow and boc is None
             if obs.boc_distance_m is None and unmeasured and speed < c.probe_speed:
-                v[0] = max(float(v[0]), min(c.probe_speed, float(p.max_speed[0])))  # move to see depth
+                v[0] = max(float(v[0]), min(c.probe_speed, float(m[0])))  # move to see depth
         if c.view_cone_deg > 0:
             lim = math.tan(math.radians(c.view_cone_deg)) * max(float(v[0]), 0.0) + c.view_slack
             diag["sidestep_cut"] = float(abs(v[1]) - lim) if abs(v[1]) > lim else 0.0
             v[1] = float(np.clip(v[1], -lim, lim))
-        if obs.goal_enu is not None and c.avoid_alt_hold > 0:
+        if setup.avoid_alt_hold > 0:
             # Added, not replaced: the CEM's vz is bounded to avoid_max_vz, so the P-term wins
             # once the altitude error exceeds ~avoid_max_vz / k_alt and the vehicle cannot
             # drift off the goal altitude on a spurious vertical mask asymmetry.
-            v[2] = np.clip(v[2] + c.avoid_alt_hold * p.vz_hold(obs), -p.max_speed[2], p.max_speed[2])
+            v[2] = np.clip(v[2] + setup.avoid_alt_hold * frame.vz_hold, -m[2], m[2])
         return v

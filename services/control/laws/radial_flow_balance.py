@@ -2,36 +2,32 @@
 flow (the mask says where the building is; no flow noise, no derotation)."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, ClassVar
+from dataclasses import dataclass
 
 import numpy as np
 
 from services.control.baselines import FlowBalancer
-from services.control.laws.base import balanced_command, settings_of
-
-if TYPE_CHECKING:
-    from services.control.policy import Observation, Policy
+from services.control.laws.base import Law, balanced_command, finite_non_negative
+from services.control.observation import Frame, Setup
 
 
 @dataclass(frozen=True)
 class RadialFlowBalanceSettings:
-    gain: float = field(metadata={"key": "rfb_gain"})
-    speed: float = field(metadata={"key": "rfb_speed"})
-    avoid_alt_hold: float = field(metadata={"key": "avoid_alt_hold"})
+    rfb_gain: float = 7.5  # k, as flow_balance's (the authors' value)
+    rfb_speed: float = 1.5  # forward speed, m/s
+
+    def __post_init__(self):
+        finite_non_negative(self, "rfb_gain", "rfb_speed")
 
 
-class RadialFlowBalance:
-    name: ClassVar[str] = "radial_flow_balance"
-    own_trigger: ClassVar[bool] = False
+class RadialFlowBalance(Law):
+    name = "radial_flow_balance"
+    Settings = RadialFlowBalanceSettings
 
-    def __init__(self, policy: Policy):
-        self.p, self.s = policy, settings_of(RadialFlowBalanceSettings, policy.cfg)
-        self.balancer = FlowBalancer(policy.intr, policy.dt, policy.R, grid=policy.grid)
+    def __init__(self, setup: Setup, settings: RadialFlowBalanceSettings):
+        super().__init__(setup, settings)
+        self.balancer = FlowBalancer(setup.intr, setup.dt, setup.R, grid=setup.grid)
 
-    def reset(self) -> None:
-        pass
-
-    def command(self, obs: Observation, centre_cov: float, diag: dict) -> np.ndarray:
-        turn = self.balancer.radial(obs.mask, self.s.gain, self.p.max_speed[3])
-        return balanced_command(self.p, obs, diag, turn, self.s.speed, self.s.avoid_alt_hold)
+    def command(self, frame: Frame, diag: dict) -> np.ndarray:
+        turn = self.balancer.radial(frame.obs.mask, self.s.rfb_gain, self.setup.max_speed[3])
+        return balanced_command(self.setup, frame, diag, turn, self.s.rfb_speed)

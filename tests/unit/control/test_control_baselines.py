@@ -13,7 +13,8 @@ from services.control.baselines import (
     radial_balance_yaw_rate,
 )
 from services.control.interaction import interaction_matrix, yaw_flow
-from services.control.policy import METHODS, Policy, PolicyConfig
+from services.control.laws import METHODS
+from services.control.policy import Policy, PolicyConfig
 from services.control.radial import radial_flow
 from tests.helpers import obs
 
@@ -147,8 +148,8 @@ def test_policy_method_dispatch_speeds_and_diagnostics():
         assert np.all(np.abs(d.command) <= np.array(cfg0.max_speed) + 1e-9)
         out[method] = d
     fb, rfb = out["flow_balance"], out["radial_flow_balance"]
-    assert fb.command[0] == pytest.approx(cfg0.fb_speed)
-    assert rfb.command[0] == pytest.approx(cfg0.rfb_speed)
+    assert fb.command[0] == pytest.approx(cfg0.laws["flow_balance"].fb_speed)
+    assert rfb.command[0] == pytest.approx(cfg0.laws["radial_flow_balance"].rfb_speed)
     assert fb.command[1] == 0.0 and rfb.command[1] == 0.0  # baselines steer by yaw only
     # building (nearer, more flow) on the right: both turn left
     assert fb.command[3] < 0 and rfb.command[3] < 0
@@ -172,7 +173,7 @@ def test_policy_flow_balance_first_frame_and_derotation_source():
     d = p.step(obs(half_mask("right"), flow=flow, flow_yaw_rate=0.4, last_command=np.zeros(4)))
     assert abs(d.command[3]) < 1e-3 and d.diagnostics["yaw_rate_derot"] == pytest.approx(0.4)
     # without derotation the same flow makes it turn further right (feeding back on its own rotation)
-    q = Policy(SMALL, DT, PolicyConfig(method="flow_balance", fb_derotate=False))
+    q = Policy(SMALL, DT, PolicyConfig.from_keys(method="flow_balance", fb_derotate=False))
     d = q.step(obs(half_mask("right"), flow=flow, last_command=np.array([0.75, 0.0, 0.0, 0.4])))
     assert d.command[3] > 0.15  # ~0.26 rad/s of spurious right turn at 0.75 m/s, 0.4 rad/s
 
@@ -192,10 +193,11 @@ def test_policy_baselines_share_goal_mode_and_altitude_hold():
 
 
 def test_policy_baseline_gains_and_speeds_are_settings():
-    cfg = PolicyConfig(method="radial_flow_balance", rfb_gain=0.1, rfb_speed=1.0)
+    cfg = PolicyConfig.from_keys(method="radial_flow_balance", rfb_gain=0.1, rfb_speed=1.0)
     d = Policy(SMALL, DT, cfg).step(obs(half_mask("right")))
     assert d.command[0] == pytest.approx(1.0) and d.command[3] == pytest.approx(-0.1)
-    d = Policy(SMALL, DT, PolicyConfig(method="radial_flow_balance", rfb_speed=5.0)).step(obs(half_mask("right")))
+    fast = PolicyConfig.from_keys(method="radial_flow_balance", rfb_speed=5.0)
+    d = Policy(SMALL, DT, fast).step(obs(half_mask("right")))
     assert d.command[0] == pytest.approx(PolicyConfig().max_speed[0])  # forward speed still bounded
 
 
@@ -204,7 +206,7 @@ def test_policy_invalid_method_raises(bad):
     with pytest.raises(ValueError):
         Policy(SMALL, DT, PolicyConfig(method=bad))
     with pytest.raises(ValueError):
-        Policy(SMALL, DT, PolicyConfig(method="flow_balance", fb_gain=-1.0))
+        Policy(SMALL, DT, PolicyConfig.from_keys(method="flow_balance", fb_gain=-1.0))
 
 
 # ---------------------------------------------------------------- depth_reactive
@@ -225,7 +227,7 @@ def test_depth_reactive_turns_to_the_freer_side_and_slows():
     d_left = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("left")))
     assert d_right.mode == d_left.mode == "avoid"
     assert d_right.command[3] < 0 < d_left.command[3]  # wall on the right: turn left, and mirrored
-    assert 0 < d_right.command[0] < p.dr_speed  # 5 m away: slowed, not stopped
+    assert 0 < d_right.command[0] < p.laws["depth_reactive"].dr_speed  # 5 m away: slowed, not stopped
     stop = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("right", d=1.5)))
     assert stop.command[0] == 0.0
 

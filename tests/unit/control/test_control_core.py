@@ -272,7 +272,7 @@ def test_policy_avoid_goes_away_from_the_building():
         for side in ("right", "left"):
             m, inv = building_scene(SMALL, side)
             flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0, 0, 0])
-            d = Policy(SMALL, DT, PolicyConfig(loss_over=loss_over)).step(obs(m, flow=flow))
+            d = Policy(SMALL, DT, PolicyConfig.from_keys(loss_over=loss_over)).step(obs(m, flow=flow))
             assert d.mode == "avoid"
             assert np.all(np.abs(d.command) <= np.array(PolicyConfig().max_speed) + 1e-9)
             cmds[side] = d.command
@@ -282,7 +282,7 @@ def test_policy_avoid_goes_away_from_the_building():
 
 def test_policy_centre_coverage_damps_forward_speed():
     def vx(mask, mu):
-        d = Policy(SMALL, DT, PolicyConfig(mu=mu)).step(obs(mask))
+        d = Policy(SMALL, DT, PolicyConfig.from_keys(mu=mu)).step(obs(mask))
         assert d.mode == "avoid"
         return d.command[0], d.diagnostics["centre_cov"]
 
@@ -311,7 +311,7 @@ def test_balanced_loss_moves_away_from_a_near_sliver():
     inv = np.where(m > 0.5, 1 / 8, 1 / 60).astype(np.float32)
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([1.0, 0, 0, 0])
     for loss_over in ("all", "mask", "balanced"):
-        d = Policy(SMALL, DT, PolicyConfig(loss_over=loss_over)).step(obs(m, flow=flow, boc_distance_m=8.0))
+        d = Policy(SMALL, DT, PolicyConfig.from_keys(loss_over=loss_over)).step(obs(m, flow=flow, boc_distance_m=8.0))
         assert d.mode == "avoid"
         push = -(d.command[1] / 2.0 + d.command[3] / 0.5)  # leftward effort, in bound units
         assert push > 0.9, (loss_over, d.command)
@@ -321,7 +321,7 @@ def test_policy_view_cone_keeps_the_sidestep_in_view():
     m, inv = building_scene(SMALL, "right")
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0, 0, 0])
     free = Policy(SMALL, DT, PolicyConfig()).step(obs(m, flow=flow)).command
-    cfg = PolicyConfig(view_cone_deg=20.0, view_slack=0.05)
+    cfg = PolicyConfig.from_keys(view_cone_deg=20.0, view_slack=0.05)
     d = Policy(SMALL, DT, cfg).step(obs(m, flow=flow))
     lim = math.tan(math.radians(20.0)) * max(d.command[0], 0.0) + 0.05
     assert free[1] < -(lim + 0.05), free  # unconstrained, it sidesteps wider than the cone allows
@@ -397,6 +397,7 @@ def test_policy_lets_a_distant_unmeasured_tower_go_and_probes_when_it_cannot_tel
     release_area, and a vehicle that hovers in front of a covered centre keeps probe_speed
     forward, so flow can measure the distance at all (it once crept sideways until timeout)."""
     cfg = PolicyConfig()
+    fsvs = cfg.laws["fsvs"]
     tower = area_mask((cfg.engage_area + cfg.release_area) / 2, centre=True)  # held, not enough to engage
     v = np.array([2.0, 0.0, 0.0])
 
@@ -416,15 +417,15 @@ def test_policy_lets_a_distant_unmeasured_tower_go_and_probes_when_it_cannot_tel
     p = Policy(SMALL, DT, cfg)
     still = dict(velocity_enu=np.zeros(3), last_command=np.zeros(4), boc_distance_m=None, track_id=None)
     d = p.step(obs(area_mask(0.5, centre=True), flow=np.zeros((SMALL.h, SMALL.w, 2), np.float32), **still))
-    assert d.mode == "avoid" and d.command[0] == pytest.approx(cfg.probe_speed)
+    assert d.mode == "avoid" and d.command[0] == pytest.approx(fsvs.probe_speed)
     for dist in (20.0, 3.0):
         known = p.step(obs(area_mask(0.5, centre=True), boc_distance_m=dist, flow=np.zeros((SMALL.h, SMALL.w, 2),
                                                                                             np.float32),
                            **{k: v for k, v in still.items() if k != "boc_distance_m"}))
         if dist == 20.0:  # seconds away: approached no faster than reaching it in cover_ttc_s
-            assert known.command[0] == pytest.approx(dist / cfg.cover_ttc_s, rel=0.02)
+            assert known.command[0] == pytest.approx(dist / fsvs.cover_ttc_s, rel=0.02)
         else:  # near: mu damping as in the paper
-            assert known.command[0] < cfg.probe_speed
+            assert known.command[0] < fsvs.probe_speed
 
 
 # ---------------------------------------------------------------- per-frame fast paths vs straightforward references
@@ -502,7 +503,7 @@ def test_flow_depth_fast_paths_equal_references(intr):
 @pytest.mark.parametrize("loss_over", ["all", "mask", "balanced"])
 def test_radial_terms_equal_the_full_quadratic_form(loss_over):
     rng = np.random.default_rng(12)
-    p = Policy(INTR, DT, PolicyConfig(loss_over=loss_over))
+    p = Policy(INTR, DT, PolicyConfig.from_keys(loss_over=loss_over))
     for _ in range(3):
         mask = random_frame(rng, INTR)[0]
         inv = rng.uniform(*INV_DEPTH_RANGE, mask.shape).astype(np.float32)
@@ -538,7 +539,8 @@ def test_policy_commands_equal_a_straightforward_reference(intr):
     BoC distance, quadratic terms) swapped for the plain formulas above: modes, distances and
     commands must agree, across warm-started sequences and every loss."""
     rng, seen = np.random.default_rng(13), []
-    for cfg in (PolicyConfig(), PolicyConfig(loss_over="mask"), PolicyConfig(loss_over="balanced", lam=10.0)):
+    for keys in ({}, {"loss_over": "mask"}, {"loss_over": "balanced", "lam": 10.0}):
+        cfg = PolicyConfig.from_keys(**keys)
         fast, ref = Policy(intr, DT, cfg), Policy(intr, DT, cfg)
         ref.depth, ref.law.quad = _RefDepth(intr), _RefQuad(intr, ref.R)
         for k in range(8):
