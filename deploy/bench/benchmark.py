@@ -24,16 +24,17 @@ from tqdm import tqdm
 from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_trajectory
 from deploy.stack.launcher import Stack, with_vehicle
 from deploy.stack.speed import with_speed
+from services.control.laws import METHODS
 from sim_bridge.episode import run_problem
 from sim_bridge.families import FAMILIES
 from sim_bridge.scene import load_scene
 
-METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
 RUN_KEYS = ("scene", "method", "success", "reached_goal", "collided", "timeout", "min_dist_m", "traj_length_m",
             "ground_speed_median_mps", "ground_speed_p90_mps", "ground_speed_max_mps",
             "sim_time_s", "wall_time_s", "steps")
-COLOURS = {"fsvs": "tab:blue", "flow_balance": "tab:orange", "radial_flow_balance": "tab:green",
-           "depth_reactive": "tab:purple"}
+# in the order of METHODS; a method past the palette, or no longer among them, is drawn black
+COLOURS = dict(zip(METHODS, ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:red", "tab:brown"),
+                   strict=False))
 
 
 def run_config(base: dict, method: str, perception: str, speed: float, seed: int, run_id: int) -> dict:

@@ -6,10 +6,11 @@ from pathlib import Path
 
 from common import config
 from deploy.cli.args import SCENE_HELP, SECURE_HELP, UsageError, finite, out_dir, positive, positive_int
+from services.control.laws import METHODS
 
 
 def _bench(args, cfg) -> int:
-    from deploy.bench.benchmark import METHODS, run_bench
+    from deploy.bench.benchmark import run_bench
     from sim_bridge.scene import load_scene, scene_files
     methods = [m for m in args.methods.split(",") if m]
     unknown = sorted(set(methods) - set(METHODS))
@@ -70,7 +71,7 @@ def add_parsers(sub) -> dict:
     b = sub.add_parser("bench", help="fly every scene with every method; results.json, report.md, plots/")
     b.add_argument("--scenes", nargs="+", required=True, help="scene files or folders of them")
     b.add_argument("--methods", default="fsvs,flow_balance,radial_flow_balance",
-                   help="comma-separated: fsvs, flow_balance, radial_flow_balance, depth_reactive")
+                   help=f"comma-separated, of: {', '.join(METHODS)}")
     b.add_argument("--perception", default="oracle", choices=["oracle", "learned"],
                    help="mask backend: the oracle BoC rule on sim truth, or the trained network "
                         "(perception.model_path)")
