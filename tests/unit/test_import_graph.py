@@ -1,0 +1,55 @@
+"""No import cycle between the project's modules. Every import counts: at the top, inside a
+function (a lazy import hides a cycle, it does not end it) and under TYPE_CHECKING. Cycles between
+sibling packages without a module cycle (deploy.cli <-> deploy.stack, say) are the acyclic_siblings
+contract's, in pyproject.toml (lint-imports)."""
+import grimp
+
+PACKAGES = ("common", "services", "sim_bridge", "deploy")
+# ended by the harness branch: delete the entry once it lands (test_the_known_cycles_still_exist says so)
+KNOWN = {frozenset({"deploy.bench.latency", "deploy.bench.latency_report"})}
+
+
+def cycles(graph) -> list[tuple[str, ...]]:
+    """Each import that leads back to its importer, as the shortest way round, (a, b, ..., a) from
+    its first module; once per set of modules."""
+    found = {}
+    for a in sorted(graph.modules):
+        for b in sorted(graph.find_modules_directly_imported_by(a) - {a}):
+            back = graph.find_shortest_chain(importer=b, imported=a)
+            if back:
+                ring = (a, *back[:-1])
+                i = ring.index(min(ring))
+                found.setdefault(frozenset(ring), ring[i:] + ring[:i] + (ring[i],))
+    return sorted(found.values())
+
+
+def _render(graph, cycle: tuple[str, ...]) -> str:
+    steps = []
+    for a, b in zip(cycle, cycle[1:], strict=False):
+        lines = sorted({d["line_number"] for d in graph.get_import_details(importer=a, imported=b)})
+        steps.append(f"{a} (line {', '.join(map(str, lines))}) -> ")
+    return "".join(steps) + cycle[-1]
+
+
+def _graph():
+    return grimp.build_graph(*PACKAGES, cache_dir=None)
+
+
+def test_no_module_imports_itself_through_others():
+    graph = _graph()
+    found = [c for c in cycles(graph) if frozenset(c) not in KNOWN]
+    assert not found, "import cycles (each module, at the line that imports the next):\n" + "\n".join(
+        _render(graph, c) for c in found)
+
+
+def test_the_known_cycles_still_exist():
+    left = KNOWN - {frozenset(c) for c in cycles(_graph())}
+    assert not left, f"no longer a cycle, delete it from KNOWN: {[sorted(k) for k in left]}"
+
+
+def test_the_search_finds_every_cycle_once():
+    graph = grimp.ImportGraph()
+    for a, b in (("p.a", "p.b"), ("p.b", "p.c"), ("p.c", "p.a"), ("p.b", "p.a"), ("p.c", "p.d"), ("p.e", "p.f"),
+                 ("p.f", "p.e"), ("p.g", "p.g")):
+        graph.add_import(importer=a, imported=b)
+    assert cycles(graph) == [("p.a", "p.b", "p.a"), ("p.a", "p.b", "p.c", "p.a"), ("p.e", "p.f", "p.e")]
