@@ -69,7 +69,8 @@ DEFAULTS: dict = {
     # min_altitude_m above it; home = the ground below the first GPS fix (the fix's altitude minus its
     # height above home when the fix carries one, as the sim's and MAVLink's do)
     "mission": {"max_goal_distance_m": 2000.0, "min_altitude_m": 2.0},
-    # control.policy is open: its keys are the fields of services.control.policy.PolicyConfig
+    # control.policy is open: its keys are those of services.control.policy.PolicyConfig and of each
+    # law's settings in services/control/laws/ (`python -m services.control --help` lists them)
     # blind_distance_m: the forward speed is capped so that speed x measured latency (camera frame
     # -> command) stays below it (services/control/governor.py); in lockstep the latency is 0
     "control": {"policy": {}, "blind_distance_m": 0.3},
