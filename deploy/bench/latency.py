@@ -1,15 +1,14 @@
 """`skyservo latency`: one real-time flight through the whole stack, timed frame by frame.
 
-Every service traces when a frame passed it (common.log.Counters.trace, wall-clock ns); the
-launcher asks for those traces once, at the end, and joins them by frame seq:
-camera -> flow -> mask -> command -> setpoint -> applied.
+The launcher asks the services for their traces once, at the end, and joins them by frame seq
+(deploy/bench/stages.py: camera -> flow -> mask -> command -> setpoint -> applied); beside them the
+CPU and peak RSS of every process and the speed held. Writes latency.json and latency.png into --out.
+`python -m deploy.bench.latency` takes the same options.
 """
 from __future__ import annotations
 
-import copy
 import json
 import os
-import shlex
 import subprocess
 import sys
 import time
@@ -17,98 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-CHAIN = ("camera", "flow", "mask", "command", "setpoint", "applied")
-INCREMENTS = ("perception", "control", "vehicle_io", "sim_apply")
-STAGES = CHAIN[1:] + INCREMENTS
+from deploy.bench import harness, latency_report
+from deploy.bench.stages import analyze
+from deploy.cli.args import SCENE_HELP, SECURE_HELP, Parser, UsageError, positive
+
 SPEED_DT_S = 0.1
-FRAME_DROPS = {"sim_bridge": ("camera_late",), "perception": ("dropped.image",),
-               "control": ("dropped.frames", "unpaired.mask", "unpaired.flow"), "vehicle_io": ("superseded",),
-               "router": ()}
-
-
-def first_events(stats: dict) -> dict[str, dict[int, int]]:
-    """{stage: {seq: t_ns}} from Stack.stats(trace=True). The earliest event per frame wins: the
-    sim flies a setpoint for several frames and vehicle_io may send one twice, but the latency is
-    when it first got there."""
-    ev: dict[str, dict[int, int]] = {s: {} for s in CHAIN}
-    for svc in stats.values():
-        for stage, rows in (svc.get("trace") or {}).items():
-            d = ev.setdefault(stage, {})
-            for seq, t in rows:
-                if seq not in d or t < d[seq]:
-                    d[seq] = int(t)
-    return ev
-
-
-def frames(ev: dict[str, dict[int, int]]) -> dict[int, dict[str, int]]:
-    """Per camera frame, the stages it passed in chain order, up to the first one it missed: a
-    setpoint for a frame whose command nobody traced is not that frame's answer."""
-    out = {}
-    for seq in sorted(ev["camera"]):
-        f = {"camera": ev["camera"][seq]}
-        for stage in CHAIN[1:]:
-            t = ev.get(stage, {}).get(seq)
-            if t is None:
-                break
-            f[stage] = t
-        out[seq] = f
-    return out
-
-
-def latencies_ms(fr: dict[int, dict[str, int]]) -> dict[str, list[float]]:
-    """Cumulative stages (event - camera stamp), the four increments and end_to_end, per frame."""
-    out: dict[str, list[float]] = {k: [] for k in STAGES + ("end_to_end",)}
-    for f in fr.values():
-        cam = f["camera"]
-        for s in CHAIN[1:]:
-            if s in f:
-                out[s].append((f[s] - cam) / 1e6)
-        if "mask" not in f:
-            continue
-        perceived = max(f["flow"], f["mask"])  # control needs both
-        out["perception"].append((perceived - cam) / 1e6)
-        prev = perceived
-        for name, stage in (("control", "command"), ("vehicle_io", "setpoint"), ("sim_apply", "applied")):
-            if stage not in f:
-                break
-            out[name].append((f[stage] - prev) / 1e6)
-            prev = f[stage]
-        if "applied" in f:
-            out["end_to_end"].append((f["applied"] - cam) / 1e6)
-    return out
-
-
-def summary(ms: list[float]) -> dict:
-    if not ms:
-        return {"p50_ms": None, "p95_ms": None, "p99_ms": None, "max_ms": None, "n": 0}
-    p50, p95, p99 = (round(float(v), 3) for v in np.percentile(ms, [50, 95, 99]))
-    return {"p50_ms": p50, "p95_ms": p95, "p99_ms": p99, "max_ms": round(float(max(ms)), 3), "n": len(ms)}
-
-
-def dropped(fr: dict[int, dict[str, int]]) -> dict[str, int]:
-    """Frames that reached the previous stage but not this one. Only frames older than the newest
-    one through the stage count: those still in flight when the trace was read are not lost."""
-    out = {}
-    for prev, stage in zip(CHAIN, CHAIN[1:], strict=False):
-        last = max((s for s, f in fr.items() if stage in f), default=-1)
-        out[stage] = sum(1 for s, f in fr.items() if prev in f and stage not in f and s < last)
-    return out
-
-
-def analyze(stats: dict) -> dict:
-    ev = first_events(stats)
-    fr = frames(ev)
-    lat = latencies_ms(fr)
-    drops = dropped(fr)
-    counters = {f"{svc}.{k}": v for svc, d in sorted(stats.items()) for k, v in d.get("counters", {}).items()
-                if k.startswith("dropped.") or k in FRAME_DROPS.get(svc, ())}
-    # frames the services let go themselves; a sensor inbox keeping only its newest fix is by design
-    drops["counters"] = sum(v for k, v in counters.items()
-                            if k.split(".", 1)[1] in FRAME_DROPS.get(k.split(".")[0], ()))
-    return {"end_to_end": summary(lat["end_to_end"]), "stages": {s: summary(lat[s]) for s in STAGES},
-            "dropped": drops, "dropped_counters": counters,
-            "trace_events": {s: len(ev.get(s, {})) for s in CHAIN},
-            "end_to_end_samples_ms": [round(v, 2) for v in lat["end_to_end"]]}
 
 
 def held_speed(traj_csv: Path, gps_speeds: list[float]) -> dict:
@@ -201,41 +113,59 @@ class GpsSpeeds:
             self.speeds.append(float(np.hypot(g.vel_ned[0], g.vel_ned[1])))
 
 
-def command_line(args) -> str:
-    argv = ["skyservo", "latency", "--scene", str(args.scene), "--rate", f"{args.rate:g}", "--perception",
-            args.perception, "--load", str(args.load), "--out", str(args.out)]
-    argv += ["--duration", f"{args.duration:g}"] if args.duration is not None else []
-    argv += ["--compare", args.compare] if args.compare else []
-    argv += ["--secure", args.secure] if getattr(args, "secure", None) else []
-    argv += ["--record", str(args.record)] if getattr(args, "record", None) else []
-    argv += [a for item in args.set for a in ("--set", item)]
-    return shlex.join(argv)
+def parser(ap: Parser | None = None) -> Parser:
+    """The options of `skyservo latency` (deploy/cli/bench.py adds them to its subcommand)."""
+    ap = ap or harness.parser("skyservo latency", __doc__)
+    ap.add_argument("--scene", required=True, help=SCENE_HELP)
+    ap.add_argument("--secure", metavar="DIR", help=SECURE_HELP)
+    ap.add_argument("--rate", type=positive, help="camera rate [Hz] (timing.frame_period_s = 1/HZ)")
+    ap.add_argument("--perception", choices=["learned", "oracle"],
+                    help="mask backend: the trained network, or the oracle BoC rule on sim truth")
+    ap.add_argument("--load", type=int, help="competing CPU-bound busy processes during the flight")
+    ap.add_argument("--compare", metavar="A.json", help="an earlier latency.json to print this run against")
+    ap.add_argument("--record", metavar="FILE.mcap", help="record the flight meanwhile (what recording costs: "
+                    "python -m deploy.studies.recording_cost)")
+    return harness.add_options(ap, run, duration="stop after this many seconds of flight (default: when the "
+                               "episode ends)")
 
 
-def run(args, cfg) -> int:
-    from deploy.bench.latency_report import compare, plot, table
+def run(*, scene: str, rate: float = 20.0, duration: float | None = None, perception: str = "learned",
+        load: int = 0, compare: str | None = None, record: str | None = None, secure: str | None = None,
+        out: str = "out/latency", seed: int = 0, config: harness.ConfigOptions = harness.REALTIME) -> dict:
+    """One timed flight; latency.json's content (also printed as a table, against --compare's)."""
+    command = harness.command(parser(), locals())
     from deploy.recording.recorder import recording
     from deploy.report import SimProgress
     from deploy.stack.launcher import Stack
     from sim_bridge.scene import load_scene
-    scene = load_scene(args.scene)  # fail before starting anything on a bad file
-    cfg = copy.deepcopy(cfg)
-    if args.rate <= 0:
-        raise SystemExit(f"--rate must be positive, got {args.rate:g}")
-    cfg["timing"].update(mode="realtime", frame_period_s=1.0 / args.rate)
-    cfg["perception"]["mask_backend"] = args.perception
-    other = json.loads(Path(args.compare).read_text()) if args.compare else None
-    out = Path(args.out)
+    if rate <= 0:
+        raise UsageError(f"--rate {rate:g}: expected a positive rate")
+    if load < 0:
+        raise UsageError(f"--load {load}: expected 0 or more busy processes")
+    try:
+        other = json.loads(Path(compare).read_text()) if compare else None
+    except OSError as e:
+        raise UsageError(f"--compare {compare}: cannot read it ({e.strerror or e})") from None
+    except ValueError as e:
+        raise UsageError(f"--compare {compare}: not a latency.json ({e})") from None
+    scene_file = load_scene(scene)  # fail before starting anything on a bad file
+    cfg = config.load(timing="realtime")
+    cfg["timing"]["frame_period_s"] = 1.0 / rate
+    cfg["perception"]["mask_backend"] = perception
+    cfg["sim"]["seed"] = seed
+    if secure:
+        cfg["zenoh"]["secrets"] = secure
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for name in ("trajectory.csv", "result.json"):  # a cut flight writes neither: never read an older run's
         (out / name).unlink(missing_ok=True)
-    limit = scene.time_limit_s if args.duration is None else min(args.duration, scene.time_limit_s)
-    rep = {"command": command_line(args), "load_average": [round(v, 2) for v in os.getloadavg()],
-           "rate_hz": args.rate, "load": args.load, "perception": args.perception, "scene": scene.name}
+    limit = scene_file.time_limit_s if duration is None else min(duration, scene_file.time_limit_s)
+    rep = {"command": command, "load_average": [round(v, 2) for v in os.getloadavg()],
+           "rate_hz": rate, "load": load, "perception": perception, "scene": scene_file.name}
     hogs: list[subprocess.Popen] = []
     try:
-        with Stack(cfg, args.scene, out) as stack, recording(cfg, getattr(args, "record", None), stack.session) as rec:
-            hogs = start_load(args.load, limit + 120.0)
+        with Stack(cfg, scene, out) as stack, recording(cfg, record, stack.session) as rec:
+            hogs = start_load(load, limit + 120.0)
             rep["load_pids"] = [p.pid for p in hogs]
             procs = {n: p.pid for n, p in stack.procs.items()}
             procs.update({f"{n}.child{i}": c for n, pid in list(procs.items()) for i, c in enumerate(children(pid))})
@@ -245,11 +175,11 @@ def run(args, cfg) -> int:
                 def observe():
                     gps.poll()
                     bar.poll()
-                stack.begin(scene)
+                stack.begin(scene_file)
                 t0, cpu0 = time.monotonic(), {n: cpu_seconds(pid) for n, pid in procs.items()}
                 # an episode that outlasts its own time limit by this much is stuck, not slow
-                wait_s = args.duration if args.duration is not None and args.duration < scene.time_limit_s \
-                    else scene.time_limit_s + 30.0
+                wait_s = duration if duration is not None and duration < scene_file.time_limit_s \
+                    else scene_file.time_limit_s + 30.0
                 try:
                     result, rep["partial"] = stack.wait_done(wait_s, observe), False
                 except TimeoutError:
@@ -272,9 +202,16 @@ def run(args, cfg) -> int:
     rep["load_cpu_cores"] = {n: c for n, c in cores.items() if n.startswith("hog")}
     rep.update(rss_mb=rss, flight_wall_s=round(wall, 2), held_speed=held_speed(out / "trajectory.csv", gps.speeds),
                result=result)
-    (out / "latency.json").write_text(json.dumps(rep, indent=2) + "\n")
-    plot(rep, out / "latency.png")
-    print(table(rep))
+    harness.write(out, "latency", rep, latency_report.plot)
+    print(latency_report.table(rep))
     if other is not None:
-        print(compare(rep, other, args.compare))
-    return 0
+        print(latency_report.compare(rep, other, compare))
+    return rep
+
+
+def main(argv=None) -> int:
+    return harness.main(parser(), run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from deploy.bench.latency import CHAIN, INCREMENTS
+from deploy.bench.stages import CHAIN, INCREMENTS
 
 ROWS = CHAIN[1:] + INCREMENTS + ("end_to_end",)
 QUANTILES = ("p50_ms", "p95_ms", "p99_ms")

@@ -1,11 +1,11 @@
 """`skyservo bench | latency`: the benchmark over scene suites, and one real-time flight timed frame by frame."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from common import config
-from deploy.cli.args import SCENE_HELP, SECURE_HELP, UsageError, finite, out_dir, positive, positive_int
+from deploy.bench import harness, latency
+from deploy.cli.args import SECURE_HELP, UsageError, finite, out_dir, positive, positive_int
 
 
 def _bench(args, cfg) -> int:
@@ -49,20 +49,9 @@ def _bench(args, cfg) -> int:
     return 0
 
 
-def _latency(args, cfg) -> int:
-    from deploy.bench.latency import run
-    if args.compare:
-        try:
-            json.loads(Path(args.compare).read_text())
-        except OSError as e:
-            raise UsageError(f"--compare {args.compare}: cannot read it ({e.strerror or e})") from None
-        except ValueError as e:
-            raise UsageError(f"--compare {args.compare}: not a latency.json ({e})") from None
-    if args.load < 0:
-        raise UsageError(f"--load {args.load}: expected 0 or more busy processes")
-    return run(args, cfg)
-
-
+def _latency(args, _cfg) -> int:
+    latency.run(**harness.settings(args, latency.run))  # loads the same config from the same options
+    return 0
 
 
 def add_parsers(sub) -> dict:
@@ -88,20 +77,7 @@ def add_parsers(sub) -> dict:
     b.add_argument("--vehicle", default="sim", choices=["sim", "mavlink"],
                    help="sim: setpoints to the sim over Zenoh; mavlink: vehicle_io flies the sim's PX4 "
                    "endpoint over MAVLink (real time)")
-    lat = sub.add_parser("latency", help="fly one scene in real time and time every frame camera -> flow -> mask -> "
-                         "command -> setpoint -> applied; latency.json, latency.png")
-    lat.add_argument("--scene", required=True, help=SCENE_HELP)
-    lat.add_argument("--secure", metavar="DIR", help=SECURE_HELP)
-    lat.add_argument("--rate", type=positive, default=20.0, help="camera rate [Hz] (timing.frame_period_s = 1/HZ)")
-    lat.add_argument("--duration", type=positive, default=None,
-                     help="stop after this many seconds of flight (default: when the episode ends)")
-    lat.add_argument("--perception", default="learned", choices=["learned", "oracle"],
-                     help="mask backend: the trained network, or the oracle BoC rule on sim truth")
-    lat.add_argument("--load", type=int, default=0, help="competing CPU-bound busy processes during the flight")
-    lat.add_argument("--out", default="out/latency", help="output folder (created)")
-    lat.add_argument("--compare", metavar="A.json", help="an earlier latency.json to print this run against")
-    lat.add_argument("--record", metavar="FILE.mcap", help="record the flight meanwhile (what recording costs: "
-                     "python -m deploy.studies.recording_cost)")
-    for p in (b, lat):
-        config.add_arguments(p, router=False)  # these start their own router on a free port
+    config.add_arguments(b, router=False)  # it starts its own router on a free port
+    latency.parser(sub.add_parser("latency", help="fly one scene in real time and time every frame camera -> flow -> "
+                                  "mask -> command -> setpoint -> applied; latency.json, latency.png"))
     return {"bench": _bench, "latency": _latency}

@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.bench.latency import analyze, dropped, first_events, frames, held_speed, latencies_ms, summary
+from deploy.bench.latency import held_speed
+from deploy.bench.stages import analyze, dropped, first_events, frames, latencies_ms, summary
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 MS = 1_000_000
