@@ -329,22 +329,3 @@ def summary_line(scene_name: str, r: dict) -> str:
     return (f"{scene_name}: success={r['success']} collided={r['collided']} timeout={r['timeout']} "
             f"min_dist={md} m length={r['traj_length_m']:.1f} m sim={r['sim_time_s']:.1f} s "
             f"wall={r['wall_time_s']:.1f} s missed={r.get('missed_setpoints', 0)}")
-
-
-def ratio_bars(ratios: dict, xlabel: str, title: str, path: Path) -> None:
-    """One bar per measurement of a cost ratio (1 = free), red past 1.1: the cost tools' picture."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    names = [n for n, v in ratios.items() if v is not None]
-    vals = [ratios[n] for n in names]
-    fig, ax = plt.subplots(figsize=(7, 3.2))
-    ax.barh(names, vals, color=["#c44" if v > 1.1 else "#4a4" for v in vals])
-    ax.axvline(1.0, color="k", lw=0.8)
-    for i, v in enumerate(vals):
-        ax.text(v, i, f" {v:.3f}", va="center")
-    ax.set_xlabel(xlabel)
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)

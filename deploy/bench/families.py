@@ -6,19 +6,20 @@ default, never the tuning one), adds `--extra` scene files or folders (the publi
 `--out/<mask>_<speed>/`. Scenes already in a complete results.json there are read, not flown again:
 only the missing ones fly (into `part_<k>/`) and are merged in, so a stopped run goes on where it
 stopped and a larger `--n` flies only the new scenes (a lockstep flight is deterministic). Writes
-families.md, families.json and families.png (success rate per family, one bar per mask and speed) into `--report`.
+families.md, families.json and families.png (success rate per family, one bar per mask and speed) into
+`--report` (the shipped ones: `--report docs/results`).
 """
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import statistics
 import sys
 from pathlib import Path
 
-from common import config
+from deploy.bench import harness
 from deploy.bench.benchmark import run_bench, suite_of, summarise
+from deploy.cli.args import Parser, positive_int
 from sim_bridge.families import FAMILIES, REPORTING_SEED
 from sim_bridge.scene import load_scene, scene_files
 from sim_bridge.scenegen import generate, write
@@ -141,44 +142,52 @@ def fly(cfg: dict, files: list[Path], method: str, mask: str, speed: float, jobs
     return complete(where / "results.json")
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m deploy.bench.families", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--families", default=",".join(FAMILIES), help="comma-separated (default: all)")
-    ap.add_argument("--n", type=int, default=10, help="scenes per family")
-    ap.add_argument("--seed", type=int, default=REPORTING_SEED, help="the families' seed")
-    ap.add_argument("--extra", nargs="*", default=[], help="more scene files or folders")
-    ap.add_argument("--speeds", default="2,4,6", help="cruise speeds, m/s, comma-separated")
-    ap.add_argument("--masks", default="learned,oracle", help="comma-separated: learned, oracle")
-    ap.add_argument("--method", default="fsvs")
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="a config override")
-    ap.add_argument("--out", default="out/families")
-    ap.add_argument("--report", default="deploy/benchmark", help="where families.{md,json,png} go")
-    ap.add_argument("--name", default="families", help="the report files' name")
-    args = ap.parse_args(argv)
-    out, report = Path(args.out), Path(args.report)
-    cfg = config.load(overrides=args.set)
+def run(*, families: str = ",".join(FAMILIES), n: int = 10, extra: tuple[str, ...] = (), speeds: str = "2,4,6",
+        masks: str = "learned,oracle", method: str = "fsvs", jobs: int = 2, out: str = "out/families",
+        report: str = "out/families", name: str = "families", seed: int = REPORTING_SEED,
+        config: harness.ConfigOptions = harness.LOCKSTEP) -> dict:
+    """Fly what is missing and table it; <name>.json's content (also written as <name>.md, <name>.png)."""
+    command = harness.command(parser(), locals())
+    out = Path(out)
+    cfg = config.load()
     files = []
-    for fam in args.families.split(","):
-        files += write(generate(args.n, args.seed, fam), out / "scenes" / fam)
-    files += scene_files(args.extra)
+    for fam in families.split(","):
+        files += write(generate(n, seed, fam), out / "scenes" / fam)
+    files += scene_files(list(extra))
     wanted = {load_scene(p).name for p in files}
     results, names = {}, []
-    for mask, speed in itertools.product(args.masks.split(","), [float(v) for v in args.speeds.split(",")]):
-        name = f"{mask} {speed:g} m/s"
-        names.append(name)
-        doc = fly(cfg, files, args.method, mask, speed, args.jobs, out / f"{mask}_{speed:g}")
-        results[name] = {"runs": [r for r in doc["runs"] if r["scene"] in wanted]}
-    tab, speeds = table(results, args.method), flown(results, args.method)
-    command = "python -m deploy.bench.families " + " ".join(argv if argv is not None else sys.argv[1:])
-    report.mkdir(parents=True, exist_ok=True)
-    md = markdown(tab, names, command, speeds)
-    (report / f"{args.name}.md").write_text(md)
-    (report / f"{args.name}.json").write_text(json.dumps({"command": command, "table": tab, "flown": speeds},
-                                                         indent=1) + "\n")
-    plot(tab, names, report / f"{args.name}.png")
+    for mask, speed in itertools.product(masks.split(","), [float(v) for v in speeds.split(",")]):
+        combo = f"{mask} {speed:g} m/s"
+        names.append(combo)
+        doc = fly(cfg, files, method, mask, speed, jobs, out / f"{mask}_{speed:g}")
+        results[combo] = {"runs": [r for r in doc["runs"] if r["scene"] in wanted]}
+    tab, flown_at = table(results, method), flown(results, method)
+    md = markdown(tab, names, command, flown_at)
+    rep = {"command": command, "table": tab, "flown": flown_at}
+    harness.write(report, name, rep, lambda rep, path: plot(tab, names, path))
+    (Path(report) / f"{name}.md").write_text(md)
     print(md)
-    return 0
+    return rep
+
+
+def parser(ap: Parser | None = None) -> Parser:
+    ap = ap or harness.parser("python -m deploy.bench.families", __doc__)
+    ap.add_argument("--families", help="comma-separated")
+    ap.add_argument("--n", type=positive_int, help="scenes per family")
+    ap.add_argument("--extra", nargs="*", help="more scene files or folders")
+    ap.add_argument("--speeds", help="cruise speeds, m/s, comma-separated")
+    ap.add_argument("--masks", help="comma-separated: learned, oracle")
+    ap.add_argument("--method", help="the control method flown")
+    ap.add_argument("--jobs", type=positive_int, help="stacks flying in parallel")
+    ap.add_argument("--report", help="where <name>.{md,json,png} go")
+    ap.add_argument("--name", help="the report files' name")
+    return harness.add_options(ap, run, out="where the generated scenes and the flights go (created)",
+                               seed="the families' seed (sim_bridge/families.py: the reporting seed; the flights' "
+                               "own seed is 0)")
+
+
+def main(argv=None) -> int:
+    return harness.main(parser(), run, argv)
 
 
 if __name__ == "__main__":

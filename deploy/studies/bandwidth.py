@@ -6,22 +6,20 @@
 Without --router it starts a Stack (router + the four services, as `skyservo demo` does), flies the
 scene and counts; with --router it only listens to a stack that runs elsewhere for --duration s.
 A subscriber on skyservo/<vehicle>/** counts each sample's payload (+ attachment) bytes per key
-while the episode runs; bandwidth.json and a Markdown table go to --out. Zenoh's own framing
+while the episode runs; bandwidth.json and a Markdown table, bandwidth.md, go to --out. Zenoh's own framing
 (a few tens of bytes per message) is not counted.
 """
 from __future__ import annotations
 
-import argparse
 import collections
-import json
 import sys
 import threading
 import time
 from pathlib import Path
 
-from common import config, keys
-
-ROOT = Path(__file__).resolve().parents[2]
+from common import keys
+from deploy.bench import harness
+from deploy.cli.args import Parser
 
 
 class Counter:
@@ -68,56 +66,63 @@ def markdown(rows: list[dict], seconds: float, rate_hz: float, what: str) -> str
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m deploy.studies.bandwidth", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scene", default=str(ROOT / "scenes" / "default.yaml"))
-    ap.add_argument("--out", default="out/bandwidth")
-    ap.add_argument("--duration", type=float, default=30.0, help="with --router: seconds to listen")
-    config.add_arguments(ap, router="a running stack's router (default: start a stack and fly --scene)")
-    args = ap.parse_args(argv)
-    if args.timing is None:
-        args.timing = "realtime"
-    cfg = config.from_args(args)
+def run(*, scene: str = str(harness.SCENES / "default.yaml"), duration: float = 30.0, out: str = "out/bandwidth",
+        seed: int = 0, config: harness.ConfigOptions = harness.REALTIME) -> dict:
+    """Count a flight (or, with config.router, a running stack); bandwidth.json's content."""
+    command = harness.command(parser(), locals())
+    cfg = config.load()
+    cfg["sim"]["seed"] = seed
     rate = 1.0 / float(cfg["timing"]["frame_period_s"])
-    out = Path(args.out)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     counter = Counter()
     sel = f"{keys.ROOT}/{cfg['vehicle']}/**"
-    if args.router:
+    if config.router:
         from common.bus import open_session
         with open_session(cfg) as s:
             sub = s.declare_subscriber(sel, counter)
             counter.on = True
             t0 = time.monotonic()
-            time.sleep(args.duration)
+            time.sleep(duration)
             counter.on = False
             seconds = time.monotonic() - t0
             sub.undeclare()
-        what = f"listening on {args.router}"
+        what = f"listening on {config.router}"
         result = None
     else:
         from deploy.stack.launcher import Stack
         from sim_bridge.scene import load_scene
-        scene = load_scene(args.scene)
-        with Stack(cfg, args.scene, out) as stack:
+        scene_file = load_scene(scene)
+        with Stack(cfg, scene, out) as stack:
             sub = stack.session.declare_subscriber(sel, counter)
-            stack.begin(scene)
+            stack.begin(scene_file)
             counter.on = True
             t0 = time.monotonic()
             result = stack.wait_done(900)
             counter.on = False
             seconds = time.monotonic() - t0
             sub.undeclare()
-        what = (f"{scene.name} flown in {cfg['timing']['mode']} at {rate:g} Hz, "
+        what = (f"{scene_file.name} flown in {cfg['timing']['mode']} at {rate:g} Hz, "
                 f"{cfg['perception']['mask_backend']} mask "
                 f"(success {result['success']})")
     rows = table(counter, seconds, cfg["vehicle"], rate)
     md = markdown(rows, seconds, rate, what)
-    (out / "bandwidth.json").write_text(json.dumps({"what": what, "seconds": seconds, "rate_hz": rate, "topics": rows,
-                                                    "result": result}, indent=2) + "\n")
+    rep = {"command": command, "what": what, "seconds": seconds, "rate_hz": rate, "topics": rows, "result": result}
+    harness.write(out, "bandwidth", rep)
     (out / "bandwidth.md").write_text(md)
     print(md)
-    return 0
+    return rep
+
+
+def parser(ap: Parser | None = None) -> Parser:
+    ap = ap or harness.parser("python -m deploy.studies.bandwidth", __doc__)
+    ap.add_argument("--scene", help="scene file (without --router)")
+    return harness.add_options(ap, run, duration="with --router: seconds to listen",
+                               router="a running stack's router (default: start a stack and fly --scene)")
+
+
+def main(argv=None) -> int:
+    return harness.main(parser(), run, argv)
 
 
 if __name__ == "__main__":

@@ -9,11 +9,10 @@ and `boc_sigma` its uncertainty; the truth is the same statistic of the sim's de
 same mask (p >= 0.5): with the default quantile 0.5, the median depth.
 Reports the median relative error, the error near 10, 20 and 40 m (within 25 %), the share of
 frames with an estimate, how often the truth lies within 2 sigma, and a scatter plot. Writes
-boc_distance.json and .png into --out.
+boc_distance.json and .png into --out. Lockstep flights.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -24,7 +23,7 @@ import numpy as np
 import zenoh
 from tqdm import tqdm
 
-from common import config, keys
+from common import keys
 from common.camera import Intrinsics
 from common.geometry import enu_to_geodetic
 from common.messages import (
@@ -34,6 +33,8 @@ from common.messages import (
     decode,
     encode,
 )
+from deploy.bench import harness
+from deploy.cli.args import Parser
 from deploy.stack.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
 from services.control.policy import Policy, PolicyConfig
@@ -144,49 +145,57 @@ def plot(pairs, rep: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m deploy.studies.boc_distance", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenes", nargs="+", default=["scenes/head_on.yaml", "scenes/default.yaml"])
-    ap.add_argument("--out", default="deploy/benchmark")
-    ap.add_argument("--keep", metavar="DIR", help="also store each flight's messages as DIR/<scene>.msgpack")
-    ap.add_argument("--from", dest="recorded", metavar="DIR",
-                    help="evaluate the flights stored by --keep in DIR again (the scenes' files still needed), "
-                         "flying nothing: for trying control.policy settings with --set")
-    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                    help="a config override, e.g. control.policy.range_quantile=0.75")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg = config.load(overrides=args.set, env={})
+DEFAULT_SCENES = (str(harness.SCENES / "head_on.yaml"), str(harness.SCENES / "default.yaml"))
+
+
+def run(*, scenes: tuple[str, ...] = DEFAULT_SCENES, keep: str | None = None, recorded: str | None = None,
+        out: str = "out/boc_distance", seed: int = 0, config: harness.ConfigOptions = harness.LOCKSTEP) -> dict:
+    """Fly (or read back, `recorded`) each scene and compare; boc_distance.json's content."""
+    command = harness.command(parser(), locals())
+    cfg = config.load(timing="lockstep")
     cfg["perception"]["mask_backend"] = "learned"
     cfg["sim"]["truth"] = True  # the depth image is the truth here; the mask stays the learned one
     cfg["sim"]["lockstep_timeout_s"] = 30.0
+    cfg["sim"]["seed"] = seed
     per_scene, pairs = {}, []
     with tempfile.TemporaryDirectory(prefix="skyservo-bocd-") as tmp:
-        for k, path in enumerate(tqdm(args.scenes, desc="boc distance", unit="scene")):
+        for k, path in enumerate(tqdm(scenes, desc="boc distance", unit="scene")):
             scene = load_scene(path)
             result = {}
-            if args.recorded:
-                rec = Recorder.load(Path(args.recorded) / f"{scene.name}.msgpack")
+            if recorded:
+                rec = Recorder.load(Path(recorded) / f"{scene.name}.msgpack")
             else:
                 with Stack(cfg, path, Path(tmp) / str(k)) as stack:
                     rec = Recorder(stack.session, cfg["vehicle"])
                     result = stack.fly(scene, on_done_timeout_s=scene.time_limit_s * 20)
-                if args.keep:
-                    Path(args.keep).mkdir(parents=True, exist_ok=True)
-                    rec.save(Path(args.keep) / f"{scene.name}.msgpack")
+                if keep:
+                    Path(keep).mkdir(parents=True, exist_ok=True)
+                    rec.save(Path(keep) / f"{scene.name}.msgpack")
             got = evaluate(rec, scene, cfg)
             per_scene[scene.name] = {"success": result.get("success"), **summarise(got)}
             pairs += got
-    rep = {"command": "python -m deploy.studies.boc_distance " + " ".join(argv or sys.argv[1:]), **summarise(pairs),
-           "scenes": per_scene}
-    (out / "boc_distance.json").write_text(json.dumps(rep, indent=2) + "\n")
-    plot(pairs, rep, out / "boc_distance.png")
+    rep = {"command": command, **summarise(pairs), "scenes": per_scene}
+    harness.write(out, "boc_distance", rep, lambda rep, path: plot(pairs, rep, path))
     print(json.dumps({k: v for k, v in rep.items() if k != "scenes"}, indent=1))
     for name, s in per_scene.items():
         print(f"  {name}: success {s['success']}, frames {s['frames']}, coverage {s['coverage']}, "
               f"median rel. error {s['median_rel_error']}")
-    return 0
+    return rep
+
+
+def parser(ap: Parser | None = None) -> Parser:
+    ap = ap or harness.parser("python -m deploy.studies.boc_distance", __doc__)
+    ap.add_argument("--scenes", nargs="+", help="scene files")
+    ap.add_argument("--keep", metavar="DIR", help="also store each flight's messages as DIR/<scene>.msgpack")
+    ap.add_argument("--from", dest="recorded", metavar="DIR",
+                    help="evaluate the flights stored by --keep in DIR again (the scenes' files still needed), "
+                         "flying nothing: for trying control.policy settings with --set, e.g. "
+                         "--set control.policy.range_quantile=0.75")
+    return harness.add_options(ap, run)
+
+
+def main(argv=None) -> int:
+    return harness.main(parser(), run, argv)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Kill a service with SIGKILL mid-flight and measure what the supervisor makes of it.
 
     python -m deploy.studies.faults [--scene scenes/head_on.yaml] [--kill perception,control,vehicle_io,router]
-                            [--kill-at 10] [--timing realtime] [--out out/faults]
+                                    [--kill-at 10] [--timing realtime] [--out out/faults]
 
 For each victim: one flight, the victim killed `--kill-at` seconds after the start. From the
 setpoints reaching the sim (the launcher's own subscription): when the vehicle began to hover
@@ -11,22 +11,22 @@ router, also when every service answered a stats query again. faults.json + faul
 """
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import zenoh
 from tqdm import tqdm
 
-from common import config
 from common.messages import DecodeError, VelocityCommand, decode
+from deploy.bench import harness
+from deploy.cli.args import Parser, UsageError, positive
 from deploy.stack.launcher import Stack
 from sim_bridge.scene import load_scene
 
 SETPOINT_LOSS_S = 0.5  # sim_bridge hovers when no setpoint arrived for this long (sim_bridge/node.py)
 VICTIMS = ("perception", "control", "vehicle_io", "router")
-ROOT = Path(__file__).resolve().parents[2]
 
 
 class SetpointLog:
@@ -94,14 +94,14 @@ def fly_with_fault(cfg: dict, scene_path: Path, victim: str, kill_at_s: float, o
         result = stack.wait_done(timeout_s, observer=log.poll)
         log.poll()
         sup = stack.supervision()
-    run = {"victim": victim, "kill_at_s": kill_at_s, **outage(log.items, t_kill),
+    row = {"victim": victim, "kill_at_s": kill_at_s, **outage(log.items, t_kill),
            "restarts": sup["restarts"].get(victim, 0), "gave_up": sup["gave_up"],
            "success": result["success"], "collided": result["collided"], "min_dist_m": result["min_dist_m"],
            "sim_time_s": result["sim_time_s"]}
     if victim == "router":
-        run["all_services_answer_after_restart_s"] = None if reconnect is None else round(reconnect, 3)
-    (out / "fault.json").write_text(json.dumps({**run, "supervisor": sup}, indent=2))
-    return run
+        row["all_services_answer_after_restart_s"] = None if reconnect is None else round(reconnect, 3)
+    (out / "fault.json").write_text(json.dumps({**row, "supervisor": sup}, indent=2))
+    return row
 
 
 def plot(runs: list[dict], path: Path) -> None:
@@ -125,37 +125,48 @@ def plot(runs: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m deploy.studies.faults", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scene", default=str(ROOT / "scenes" / "head_on.yaml"), help="default: %(default)s")
-    ap.add_argument("--kill", default=",".join(VICTIMS), help="comma-separated victims (default: %(default)s)")
-    ap.add_argument("--kill-at", type=float, default=10.0, help="seconds after the start (default: %(default)s)")
-    ap.add_argument("--timing", default="realtime", choices=["realtime", "lockstep"], help="default: %(default)s")
-    ap.add_argument("--perception", default="learned", choices=["learned", "oracle"], help="default: %(default)s")
-    ap.add_argument("--out", default="out/faults", help="default: %(default)s")
-    args = ap.parse_args(argv)
+def run(*, scene: str = str(harness.SCENES / "head_on.yaml"), kill: str = ",".join(VICTIMS), kill_at: float = 10.0,
+        perception: str = "learned", out: str = "out/faults", seed: int = 0,
+        config: harness.ConfigOptions = harness.REALTIME) -> dict:
+    """One flight per victim; faults.json's content (every run's `success` is the verdict)."""
+    command = harness.command(parser(), locals())
+    victims = [v for v in kill.split(",") if v]
+    unknown = [v for v in victims if v not in VICTIMS]
+    if unknown or not victims:
+        raise UsageError(f"--kill {kill}: unknown service {', '.join(unknown) or 'none given'} "
+                         f"(known: {', '.join(VICTIMS)})")
     cfg = config.load()
-    cfg["timing"]["mode"] = args.timing
-    cfg["perception"]["mask_backend"] = args.perception
-    out = Path(args.out)
+    cfg["perception"]["mask_backend"] = perception
+    cfg["sim"]["seed"] = seed
+    out = Path(out)
     runs = []
-    for victim in tqdm([v for v in args.kill.split(",") if v], desc="faults", unit="flight"):
-        if victim not in VICTIMS:
-            raise SystemExit(f"--kill: unknown service {victim!r} (known: {', '.join(VICTIMS)})")
-        run = fly_with_fault(cfg, Path(args.scene), victim, args.kill_at, out / victim)
-        runs.append(run)
-        print(json.dumps(run), flush=True)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "faults.json").write_text(json.dumps({"scene": args.scene, "timing": args.timing,
-                                                 "perception": args.perception, "runs": runs}, indent=2))
-    plot(runs, out / "faults.png")
+    for victim in tqdm(victims, desc="faults", unit="flight"):
+        r = fly_with_fault(cfg, Path(scene), victim, kill_at, out / victim)
+        runs.append(r)
+        print(json.dumps(r), flush=True)
+    rep = {"command": command, "scene": scene, "timing": cfg["timing"]["mode"], "perception": perception,
+           "runs": runs}
+    harness.write(out, "faults", rep, lambda rep, path: plot(rep["runs"], path))
     print("\n| killed | hover after kill [s] | hover [s] | resumed after kill [s] | restarts | goal |")
     print("|---|---|---|---|---|---|")
     for r in runs:
         print(f"| {r['victim']} | {r['hover_after_kill_s']} | {r['hover_s']} | {r['resume_after_kill_s']} | "
               f"{r['restarts']} | {'yes' if r['success'] else 'NO'} |")
-    return 0 if all(r["success"] for r in runs) else 1
+    return rep
+
+
+def parser(ap: Parser | None = None) -> Parser:
+    ap = ap or harness.parser("python -m deploy.studies.faults", __doc__)
+    ap.add_argument("--scene", help="scene file")
+    ap.add_argument("--kill", help="comma-separated victims, one flight each")
+    ap.add_argument("--kill-at", type=positive, help="seconds after the start")
+    ap.add_argument("--perception", choices=["learned", "oracle"], help="mask backend")
+    return harness.add_options(ap, run)
+
+
+def main(argv=None) -> int:
+    return harness.main(parser(), run, argv, passed=lambda rep: all(r["success"] for r in rep["runs"]))
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

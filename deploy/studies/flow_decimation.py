@@ -3,13 +3,14 @@ every frame is replayed through the policy twice from the same state: with the f
 with the field averaged over k x k blocks (perception.flow_decimate), and the commands compared.
 
     python -m deploy.studies.flow_decimation --scene scenes/head_on.yaml --k 2 4 [--perception learned]
+
+Writes flow_decimation.json into --out: per k, the share of frames whose command is within 1 % of
+every axis's limit, the worst axis's difference (median, p95, max) and the frames the mode changed.
 """
 from __future__ import annotations
 
-import argparse
 import collections
 import copy
-import json
 import sys
 from pathlib import Path
 
@@ -18,9 +19,11 @@ import numpy as np
 import zenoh
 from tqdm import tqdm
 
-from common import config, keys
+from common import keys
 from common.camera import Intrinsics
 from common.messages import TOPIC_TYPES, DecodeError, FlowField, decode
+from deploy.bench import harness
+from deploy.cli.args import Parser, positive_int
 from deploy.stack.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
 from services.control.policy import Policy, PolicyConfig
@@ -91,25 +94,34 @@ def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
     return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m deploy.studies.flow_decimation", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scene", default="scenes/head_on.yaml")
-    ap.add_argument("--k", type=int, nargs="+", default=[2, 4])
-    ap.add_argument("--perception", choices=["oracle", "learned"], default="learned")
-    ap.add_argument("--out", default="out/flow_decimation")
-    config.add_arguments(ap)
-    args = ap.parse_args(argv)
-    cfg = config.from_args(args)
-    cfg["timing"]["mode"] = "lockstep"
-    cfg["perception"]["mask_backend"] = args.perception
-    out = Path(args.out)
-    res = compare(record(cfg, Path(args.scene), out), args.k, cfg["control"]["policy"])
-    (out / "flow_decimation.json").write_text(json.dumps(res, indent=2))
-    for k, r in res.items():
-        print(f"k={k} ({r['bytes'] / 1e3:.0f} kB): {r['within_1pct'] * 100:.1f} % of {r['frames']} frames within 1 % "
+def run(*, scene: str = str(harness.SCENES / "head_on.yaml"), k: tuple[int, ...] = (2, 4), perception: str = "learned",
+        out: str = "out/flow_decimation", seed: int = 0, config: harness.ConfigOptions = harness.LOCKSTEP) -> dict:
+    """Record one flight and replay it per k; flow_decimation.json's content."""
+    command = harness.command(parser(), locals())
+    cfg = config.load(timing="lockstep")
+    cfg["perception"]["mask_backend"] = perception
+    cfg["sim"]["seed"] = seed
+    out = Path(out)
+    res = compare(record(cfg, Path(scene), out), list(k), cfg["control"]["policy"])
+    rep = {"command": command, "scene": load_scene(scene).name, "perception": perception, "k": res}
+    harness.write(out, "flow_decimation", rep)
+    for kk, r in res.items():
+        print(f"k={kk} ({r['bytes'] / 1e3:.0f} kB): {r['within_1pct'] * 100:.1f} % of {r['frames']} frames within 1 % "
               f"of every axis's limit; worst axis median {r['median_pct']} %, p95 {r['p95_pct']} %, max "
               f"{r['max_pct']} %; mode changed on {r['mode_changes']} frames")
-    return 0
+    return rep
+
+
+def parser(ap: Parser | None = None) -> Parser:
+    ap = ap or harness.parser("python -m deploy.studies.flow_decimation", __doc__)
+    ap.add_argument("--scene", help="scene file")
+    ap.add_argument("--k", type=positive_int, nargs="+", help="block sizes to compare with the full field")
+    ap.add_argument("--perception", choices=["oracle", "learned"], help="mask backend")
+    return harness.add_options(ap, run)
+
+
+def main(argv=None) -> int:
+    return harness.main(parser(), run, argv)
 
 
 if __name__ == "__main__":

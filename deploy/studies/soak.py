@@ -1,6 +1,6 @@
 """Soak: loop real-time flights of one scene for --duration seconds and watch every process's memory.
 
-    python -m deploy.studies.soak --duration 600 --out out/soak
+    python -m deploy.studies.soak --duration 600
 
 One real-time stack (router, sim_bridge, perception, control, vehicle_io) stays up the whole time;
 the launcher flies the scene, resets, flies it again, ..., each flight with the demo's recorder
@@ -17,11 +17,8 @@ first minute is more than --tolerance above the 1-minute value (the median of th
 """
 from __future__ import annotations
 
-import argparse
-import copy
 import json
 import os
-import shlex
 import sys
 import threading
 import time
@@ -30,10 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.bench import harness
+from deploy.cli.args import Parser, finite, out_dir, positive
 from services.control.policy import PolicyConfig
-
-SCENES = Path(__file__).resolve().parents[2] / "scenes"
-
 
 # --- /proc ------------------------------------------------------------------------------------------
 
@@ -286,26 +282,28 @@ def fly_once(stack, scene, scene_path: Path, flight_dir: Path, lam: float, first
     return result
 
 
-def run(args) -> int:
+def run(*, scene: str = str(harness.SCENES / "head_on.yaml"), duration: float = 600.0, interval: float = 5.0,
+        ref_s: float = 60.0, tolerance: float = 10.0, perception: str | None = None, tracemalloc_frames: int = 0,
+        out: str = "out/soak", seed: int = 0, config: harness.ConfigOptions = harness.REALTIME) -> dict:
+    """The soak; soak.json's content (its summary's `pass` is the verdict)."""
+    command = harness.command(parser(), locals())
     from tqdm import tqdm
 
-    from common import config
     from deploy.stack.launcher import Stack, with_vehicle
     from sim_bridge.scene import load_scene
-    scene_path = Path(args.scene)
+    scene_path = Path(scene)
     scene = load_scene(scene_path)  # fail before starting anything on a bad file
-    cfg = config.load(args.config, args.set)
-    cfg = with_vehicle(copy.deepcopy(cfg), "sim")
-    cfg["timing"]["mode"] = "realtime"
-    if args.perception:
-        cfg["perception"]["mask_backend"] = args.perception
+    cfg = with_vehicle(config.load(timing="realtime"), "sim")
+    cfg["sim"]["seed"] = seed
+    if perception:
+        cfg["perception"]["mask_backend"] = perception
     lam = float(cfg["control"]["policy"].get("lam", PolicyConfig.lam))
-    out = Path(args.out)
+    out = out_dir(out)
     flight_dir = out / "flight"
     flight_dir.mkdir(parents=True, exist_ok=True)
-    ref_s = args.ref_s if args.duration >= 2 * args.ref_s else round(args.duration / 3.0, 1)
-    rep = {"command": command_line(args), "scene": scene.name, "duration_s": args.duration,
-           "interval_s": args.interval, "timing": "realtime", "perception": cfg["perception"]["mask_backend"],
+    ref_s = ref_s if duration >= 2 * ref_s else round(duration / 3.0, 1)
+    rep = {"command": command, "scene": scene.name, "duration_s": duration,
+           "interval_s": interval, "timing": "realtime", "perception": cfg["perception"]["mask_backend"],
            "load_average_start": [round(v, 2) for v in os.getloadavg()], "cpus": os.cpu_count(), "flights": []}
     import matplotlib
     matplotlib.use("Agg")
@@ -316,26 +314,26 @@ def run(args) -> int:
     t_start = time.monotonic()
     with Stack(cfg, str(scene_path), flight_dir) as stack:
         sampler = RssSampler(lambda: {"launcher": os.getpid(), **{n: p.pid for n, p in stack.procs.items()}},
-                             args.interval)
+                             interval)
         sampler.t0 = t_start
-        if args.tracemalloc:
-            tracemalloc.start(args.tracemalloc)
+        if tracemalloc_frames:
+            tracemalloc.start(tracemalloc_frames)
         snap_ref = []
         sampler.start()
-        bar = tqdm(total=round(args.duration), unit="s", desc="soak", mininterval=1.0,
+        bar = tqdm(total=round(duration), unit="s", desc="soak", mininterval=1.0,
                    bar_format="{desc} {n:.0f}/{total} s |{bar}| {elapsed} {postfix}")
         last = [0.0]
 
         def observe():
             now = time.monotonic() - t_start
             if now - last[0] >= 1.0:
-                bar.update(min(now, args.duration) - bar.n)
+                bar.update(min(now, duration) - bar.n)
                 last[0] = now
                 rss = sampler.latest()
                 bar.set_postfix_str(f"flight {len(rep['flights']) + 1}, launcher {rss.get('launcher', 0):.0f} MB, "
                                     f"total {sum(rss.values()):.0f} MB", refresh=False)
         try:
-            while time.monotonic() - t_start < args.duration:
+            while time.monotonic() - t_start < duration:
                 t0 = time.monotonic() - t_start
                 r = fly_once(stack, scene, scene_path, flight_dir, lam, not rep["flights"], observe)
                 t1 = time.monotonic() - t_start
@@ -344,7 +342,7 @@ def run(args) -> int:
                                                                 "sim_time_s", "missed_setpoints", "gif_frames",
                                                                 "commands")}})
                 observe()
-                if args.tracemalloc and not snap_ref and time.monotonic() - t_start >= ref_s:
+                if tracemalloc_frames and not snap_ref and time.monotonic() - t_start >= ref_s:
                     snap_ref.append(tracemalloc.take_snapshot())
         finally:
             sampler.sample()
@@ -355,8 +353,8 @@ def run(args) -> int:
     rep["pids"] = sampler.pids
     rep["samples"] = sampler.samples
     rep["rss_shmem_mb"] = sampler.shmem
-    rep["summary"] = summarize(sampler.samples, ref_s, args.tolerance / 100.0, sampler.shmem)
-    if args.tracemalloc and snap_ref:
+    rep["summary"] = summarize(sampler.samples, ref_s, tolerance / 100.0, sampler.shmem)
+    if tracemalloc_frames and snap_ref:
         rep["tracemalloc_growth"] = tracemalloc_growth(snap_ref[0], tracemalloc.take_snapshot())
         tracemalloc.stop()
         print("launcher's Python allocations that grew most after the first flight past the reference:")
@@ -364,12 +362,11 @@ def run(args) -> int:
             print(f"  {g['kb']:+9.1f} kB {g['count']:+7d}  {g['where']}")
     ok = sum(1 for f in rep["flights"] if f["success"])
     rep["flights_ok"] = ok
-    (out / "soak.json").write_text(json.dumps(rep, indent=1) + "\n")
-    plot(rep, out / "soak.png")
+    harness.write(out, "soak", rep, plot)
     print(f"{len(rep['flights'])} flights of {scene.name} ({ok} reached the goal) in {rep['wall_s']:.0f} s; "
-          f"RSS every {args.interval:g} s; {out / 'soak.json'}, {out / 'soak.png'}")
+          f"RSS every {interval:g} s; {out / 'soak.json'}, {out / 'soak.png'}")
     print(table(rep["summary"], rep["pids"]))
-    return 0 if rep["summary"]["pass"] else 1
+    return rep
 
 
 def tracemalloc_growth(before, after, n: int = 25) -> list[dict]:
@@ -383,35 +380,22 @@ def tracemalloc_growth(before, after, n: int = 25) -> list[dict]:
     return out
 
 
-def command_line(args) -> str:
-    argv = ["python", "-m", "deploy.studies.soak", "--scene", str(args.scene), "--duration", f"{args.duration:g}",
-            "--interval", f"{args.interval:g}", "--out", str(args.out)]
-    argv += ["--perception", args.perception] if args.perception else []
-    argv += [a for item in args.set for a in ("--set", item)]
-    return shlex.join(argv)
+def parser(ap: Parser | None = None) -> Parser:
+    ap = ap or harness.parser("python -m deploy.studies.soak", __doc__)
+    ap.add_argument("--scene", help="scene file")
+    ap.add_argument("--interval", type=positive, help="seconds between RSS samples")
+    ap.add_argument("--ref-s", type=positive, help="the reference sample's time (a third of --duration when that "
+                    "is shorter than twice this)")
+    ap.add_argument("--tolerance", type=finite, help="allowed growth over the reference [%%]")
+    ap.add_argument("--perception", choices=["learned", "oracle"], help="mask backend (default: the config's, learned)")
+    ap.add_argument("--tracemalloc", dest="tracemalloc_frames", type=int, metavar="FRAMES",
+                    help="trace the launcher's Python allocations (FRAMES deep) and print the sites that grew")
+    return harness.add_options(ap, run, duration="seconds of looping flights; the flight under way at the end is "
+                               "finished")
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m deploy.studies.soak", description=__doc__.split("\n")[0])
-    ap.add_argument("--scene", default=str(SCENES / "head_on.yaml"))
-    ap.add_argument("--duration", type=float, default=600.0, help="seconds of looping flights (default: %(default)s); "
-                    "the flight under way at the end is finished")
-    ap.add_argument("--interval", type=float, default=5.0, help="seconds between RSS samples (default: %(default)s)")
-    ap.add_argument("--ref-s", type=float, default=60.0, help="the reference sample's time (default: %(default)s; "
-                    "a third of --duration when that is shorter than twice this)")
-    ap.add_argument("--tolerance", type=float, default=10.0,
-                    help="allowed growth over the reference [%%] (default: %(default)s)")
-    ap.add_argument("--perception", choices=["learned", "oracle"], default=None,
-                    help="mask backend (default: the config's, learned)")
-    ap.add_argument("--tracemalloc", type=int, default=0, metavar="FRAMES",
-                    help="trace the launcher's Python allocations (FRAMES deep) and print the sites that grew")
-    ap.add_argument("--out", default="out/soak")
-    ap.add_argument("--config", default=None)
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    args = ap.parse_args(argv)
-    if args.duration <= 0 or args.interval <= 0:
-        ap.error("--duration and --interval must be positive")
-    return run(args)
+    return harness.main(parser(), run, argv, passed=lambda rep: rep["summary"]["pass"])
 
 
 if __name__ == "__main__":

@@ -229,21 +229,21 @@ def test_write_gif_and_gif_stream_write_valid_gifs(tmp_path):
 
 # --- end to end -------------------------------------------------------------------------------------
 
-def test_a_short_soak_end_to_end(tmp_path):
-    """A real-time stack looping a short flight for 15 s: soak.json has several flights, samples of
+@pytest.mark.timeout(150)
+def test_a_short_soak_end_to_end(tmp_path, capsys):
+    """A real-time stack looping a short flight for 12 s: soak.json has several flights, samples of
     every process including the sim's render process, a summary and a plot; each flight's frames.gif
     and commands.csv were streamed."""
+    from deploy.studies import soak
     scene = tmp_path / "short.yaml"
     scene.write_text((SCENES / "empty.yaml").read_text().replace("position: [40.0, 0.0, 10.0]",
                                                                  "position: [6.0, 0.0, 10.0]")
                      .replace("time_limit_s: 60", "time_limit_s: 20"))
     out = tmp_path / "soak"
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "deploy.studies.soak", "--scene", str(scene), "--duration", "12",
-                        "--interval", "1", "--perception", "oracle", "--out", str(out)], cwd=ROOT,
-                       capture_output=True, text=True, timeout=150)
-    assert r.returncode in (0, 1), r.stderr[-3000:]
-    rep = json.loads((out / "soak.json").read_text())
+    rep = soak.run(scene=str(scene), duration=12, interval=1, perception="oracle", out=str(out))
+    printed = capsys.readouterr().out
+    assert json.loads((out / "soak.json").read_text()) == json.loads(json.dumps(rep))  # what it wrote
     print(f"\nshort soak: {len(rep['flights'])} flights in {time.monotonic() - t0:.0f} s\n" + table(rep["summary"]))
     assert len(rep["flights"]) >= 2 and all(f["success"] for f in rep["flights"]), rep["flights"]
     procs = rep["summary"]["processes"]
@@ -251,6 +251,8 @@ def test_a_short_soak_end_to_end(tmp_path):
         assert name in procs and procs[name]["max_mb"] > 10, (name, sorted(procs))
     assert len(rep["pids"]["sim_bridge.render"]) >= 2  # a new render process per reset, one name
     assert len(rep["samples"]) >= 8 and (out / "soak.png").stat().st_size > 10_000
-    assert "overall:" in r.stdout and "sim_bridge.render" in r.stdout
+    assert "overall:" in printed and "sim_bridge.render" in printed
     assert 1 <= len(_gif_frames(out / "flight" / "frames.gif")) <= 400
     assert len((out / "flight" / "commands.csv").read_text().splitlines()) > 10
+    words = rep["command"].split()  # the command that reproduces it
+    assert words[:3] == ["python", "-m", "deploy.studies.soak"] and words[words.index("--duration") + 1] == "12"
