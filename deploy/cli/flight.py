@@ -10,7 +10,7 @@ import sys
 import time
 
 from common import config
-from deploy.cli.args import (
+from deploy.args import (
     DEFAULT_SCENE,
     RECORD_HELP,
     SCENE_HELP,

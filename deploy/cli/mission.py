@@ -3,7 +3,7 @@ already running elsewhere (deploy/stack/mission.py)."""
 from __future__ import annotations
 
 from common.config import add_arguments as config_arguments
-from deploy.cli.args import positive
+from deploy.args import positive
 
 
 def _health(args, cfg) -> int:

@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 from common import config
-from deploy.cli.args import UsageError, positive
+from deploy.args import UsageError, positive
 
 TOPICS_HELP = "key patterns below the vehicle (fnmatch, * crosses /), e.g. 'sensors/*' 'perception/*'"
 

@@ -13,8 +13,8 @@ import sys
 
 from common import config
 from common.bus import RouterUnreachable
+from deploy.args import Parser, StartupFailed, UsageError
 from deploy.cli import bench, flight, mission, recording, router
-from deploy.cli.args import Parser, StartupFailed, UsageError
 from deploy.recording import RecordingError
 from sim_bridge.scene import SceneError
 

@@ -5,8 +5,6 @@ contract's, in pyproject.toml (lint-imports)."""
 import grimp
 
 PACKAGES = ("common", "services", "sim_bridge", "deploy")
-# ended by the harness branch: delete the entry once it lands (test_the_known_cycles_still_exist says so)
-KNOWN = {frozenset({"deploy.bench.latency", "deploy.bench.latency_report"})}
 
 
 def cycles(graph) -> list[tuple[str, ...]]:
@@ -37,14 +35,9 @@ def _graph():
 
 def test_no_module_imports_itself_through_others():
     graph = _graph()
-    found = [c for c in cycles(graph) if frozenset(c) not in KNOWN]
+    found = cycles(graph)
     assert not found, "import cycles (each module, at the line that imports the next):\n" + "\n".join(
         _render(graph, c) for c in found)
-
-
-def test_the_known_cycles_still_exist():
-    left = KNOWN - {frozenset(c) for c in cycles(_graph())}
-    assert not left, f"no longer a cycle, delete it from KNOWN: {[sorted(k) for k in left]}"
 
 
 def test_the_search_finds_every_cycle_once():

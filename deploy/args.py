@@ -8,7 +8,7 @@ import argparse
 import math
 from pathlib import Path
 
-DEFAULT_SCENE = Path(__file__).resolve().parents[2] / "scenes" / "default.yaml"
+DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "default.yaml"
 SCENE_HELP = "scene file (.yaml, .yml or .json)"
 SECURE_HELP = ("fly with the credentials of `skyservo secrets init DIR`: a tls/ router with mutual TLS, "
                "passwords and its access control, every process with its own role (zenoh.secrets)")
