@@ -1,4 +1,4 @@
-"""The router's access control, generated from the rights in common/keys.py: default deny, one rule
+"""The router's access control, generated from the rights in common/topics.py: default deny, one rule
 set per role allowing exactly its puts, subscriptions, queryables, queries and liveliness.
 
 A role's right becomes Zenoh ACL messages on both sides of the router. Ingress is what the role's
@@ -9,7 +9,7 @@ queries. Subjects are certificate common names and/or user names, never ZIDs (no
 """
 from __future__ import annotations
 
-from common import keys
+from common import keys, topics
 
 # right -> (ingress messages, egress messages)
 MESSAGES = {
@@ -25,16 +25,16 @@ MESSAGES = {
 def role_rights(role: str, vehicle: str) -> dict[str, list[str]]:
     """Right -> the key expressions `role` holds it on, for one vehicle."""
     out: dict[str, list[str]] = {v: [] for v in MESSAGES}
-    for topic in keys.TOPICS:
-        for verb in keys.VERBS:
-            if keys.allowed(role, verb, topic):
+    for topic in topics.TOPICS:
+        for verb in topics.VERBS:
+            if topics.allowed(role, verb, topic):
                 out[verb].append(keys.key(vehicle, topic))
-    if role in keys.SERVICES:
+    if role in topics.SERVICES:
         out["serve"].append(keys.stats(vehicle, role))
         out["token"].append(keys.alive(vehicle, role))
         out["watch"].append(keys.alive(vehicle, role))  # its own only: the container's healthcheck
-    if role == keys.OBSERVER:
-        out["ask"] += [keys.stats(vehicle, s) for s in keys.SERVICES]
+    if role == topics.OBSERVER:
+        out["ask"] += [keys.stats(vehicle, s) for s in topics.SERVICES]
         out["watch"].append(keys.alive_prefix(vehicle))
     return {v: ks for v, ks in out.items() if ks}
 
@@ -62,17 +62,14 @@ def access_control(identities: dict[str, str], vehicles: list[str]) -> dict:
 
 def rights_table() -> str:
     """The roles x keys x rights table of the README, as markdown."""
-    roles = list(keys.ROLES)
+    roles = list(topics.ROLES)
     head = "| key (`skyservo/VEHICLE/...`) | " + " | ".join(roles) + " |"
     lines = [head, "|---" * (len(roles) + 1) + "|"]
-    for topic, path in keys.TOPICS.items():
-        cells = []
-        for role in roles:
-            got = [v for v in keys.VERBS if keys.allowed(role, v, topic)]
-            cells.append(", ".join(got) or "")
-        lines.append(f"| `{path}` | " + " | ".join(cells) + " |")
-    lines.append("| `<service>/stats` | " + " | ".join("serve (own)" if r in keys.SERVICES else
-                                                      "ask" if r == keys.OBSERVER else "" for r in roles) + " |")
-    lines.append("| `alive/<service>` | " + " | ".join("token, watch (own)" if r in keys.SERVICES else
-                                                     "watch" if r == keys.OBSERVER else "" for r in roles) + " |")
+    for name, topic in topics.TOPICS.items():
+        cells = [", ".join(v for v in topics.VERBS if topics.allowed(role, v, name)) for role in roles]
+        lines.append(f"| `{topic.key}` | " + " | ".join(cells) + " |")
+    lines.append("| `<service>/stats` | " + " | ".join("serve (own)" if r in topics.SERVICES else
+                                                      "ask" if r == topics.OBSERVER else "" for r in roles) + " |")
+    lines.append("| `alive/<service>` | " + " | ".join("token, watch (own)" if r in topics.SERVICES else
+                                                     "watch" if r == topics.OBSERVER else "" for r in roles) + " |")
     return "\n".join(lines)

@@ -18,7 +18,7 @@ import time
 
 import zenoh
 
-from common import keys
+from common import keys, topics
 from common.config import DEFAULT_ROUTER
 from common.log import Counters
 from common.messages import DecodeError, decode, encode
@@ -158,10 +158,11 @@ class Bus:
 
     def _may(self, verb: str, topic: str) -> None:
         """A service declares only what its role's rights allow: the router's access control is made
-        from the same table (common/keys.py RIGHTS), so a use missing there fails here, loudly, first."""
-        if self.service in keys.SERVICES and not keys.allowed(self.service, verb, topic):
-            raise PermissionError(f"{self.service} may not {verb} {keys.TOPICS[topic]}: add the right to "
-                                  "common/keys.py RIGHTS (the router's access control is generated from it)")
+        from the same table (common/topics.py TOPICS), so a use missing there fails here, loudly, first."""
+        if self.service in topics.SERVICES and not topics.allowed(self.service, verb, topic):
+            raise PermissionError(f"{self.service} may not {verb} {topics.TOPICS[topic].key}: add the right to "
+                                  "its row in common/topics.py TOPICS (the router's access control is generated "
+                                  "from it)")
 
     def serve(self, topic: str, handler) -> zenoh.Queryable:
         self._may("serve", topic)

@@ -243,16 +243,6 @@ MESSAGE_TYPES = {cls.__name__: cls for cls in (
     VelocityCommand, VehicleStatus, VehicleState, VehicleRequest, Goal, SceneInfo, Stats, SimEvent)}
 
 
-# What each topic of common/keys.py carries: a payload is decoded as its topic's type, never as the
-# type it claims (tests/unit/common/test_messages.py checks every topic has one).
-TOPIC_TYPES = {"image": Image, "camera_info": CameraInfo, "gps": GpsFix, "attitude": Attitude,
-               "stereo_depth": DepthImage, "clock": Header, "vehicle_state": VehicleState, "odometry": Odometry,
-               "depth": DepthImage, "labels": LabelImage, "scene": SceneInfo, "sim_event": SimEvent, "mask": Mask,
-               "flow": FlowField, "command": VelocityCommand, "setpoint": VelocityCommand,
-               "vehicle_status": VehicleStatus, "vehicle_request": VehicleRequest, "goal": Goal,
-               "launcher_event": SimEvent}
-
-
 def _pack_value(v):
     if isinstance(v, np.ndarray):
         a = np.ascontiguousarray(v)

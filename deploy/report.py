@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 import zenoh
 
-from common import keys
-from common.messages import DecodeError, Header, Image, Mask, VelocityCommand, decode
+from common import keys, topics
+from common.messages import DecodeError, decode
 from services.control.policy import PolicyConfig
 from services.control.radial import desired_flow, radial_flow
 
@@ -183,7 +183,7 @@ class FrameRecorder:
         rows = []
         while (s := self._cmd.handler.try_recv()) is not None:
             try:
-                c = decode(s.payload.to_bytes(), VelocityCommand)
+                c = decode(s.payload.to_bytes(), topics.TOPICS["command"].type)
             except DecodeError:
                 continue
             rows.append(COMMANDS_ROW % (c.answers_seq, c.mode, c.failsafe, c.vx, c.vy, c.vz, c.yaw_rate))
@@ -193,7 +193,7 @@ class FrameRecorder:
             self.n_commands += len(rows)
         while (s := self._img.handler.try_recv()) is not None:
             try:
-                m = decode(s.payload.to_bytes(), Image)
+                m = decode(s.payload.to_bytes(), topics.TOPICS["image"].type)
             except DecodeError:
                 continue
             if m.header.seq % self.every == 0:
@@ -202,7 +202,7 @@ class FrameRecorder:
                     del self.images[next(iter(self.images))]
         while (s := self._mask.handler.try_recv()) is not None:
             try:
-                m = decode(s.payload.to_bytes(), Mask)
+                m = decode(s.payload.to_bytes(), topics.TOPICS["mask"].type)
             except DecodeError:
                 continue
             img = self.images.pop(m.header.seq, None)
@@ -232,7 +232,7 @@ class SimProgress:
         if s is None:
             return
         try:
-            h = decode(s.payload.to_bytes(), Header)
+            h = decode(s.payload.to_bytes(), topics.TOPICS["clock"].type)
         except DecodeError:
             return
         if self._t0_ns is None:

@@ -3,7 +3,7 @@
 Zenoh's callback only appends the sample to a queue bounded in bytes and returns; a thread of ours
 writes. When the writer falls behind by more than `queue_bytes`, new samples are dropped and
 counted per topic (`dropped.<topic>` in the file's `recorder` metadata), like any latest-value
-observer: the publishers never wait for us. It subscribes to each of our keys (common/keys.py
+observer: the publishers never wait for us. It subscribes to each of our keys (common/topics.py
 TOPICS) by name, not to a wildcard: the router's access control allows the `recorder` role (and the
 operator) exactly those, and a peer cannot grow the file with names we do not know.
 """
@@ -19,12 +19,11 @@ from pathlib import Path
 
 import msgpack
 
-from common import keys
+from common import keys, topics
 from common.bus import open_session
 from common.messages import (
     MAX_PAYLOAD_BYTES,
     SCHEMA_VERSION,
-    TOPIC_TYPES,
     DecodeError,
     Header,
     SceneInfo,
@@ -34,9 +33,9 @@ from common.messages import (
 from deploy.recording.mcap_file import FlightWriter
 from deploy.recording.views import Views
 
-BY_SUFFIX = {suffix: topic for topic, suffix in keys.TOPICS.items()}
+# subscribed to: what is published (the one topic only served, the scene, is asked once per recording)
+PUBLISHED = {name: t.key for name, t in topics.TOPICS.items() if t.put}
 MAX_STAMP_NS = 2**63  # MCAP times are unsigned 64-bit: a stamp outside is stored as 0, and counted
-QUERYABLES = ("scene",)  # asked, not published: the recorder asks it once
 
 
 def header_of(raw) -> tuple[str, int, int]:
@@ -78,9 +77,9 @@ class Recorder:
         return any(fnmatch.fnmatchcase(suffix, p) for p in self.patterns)
 
     def start(self) -> Recorder:
-        chosen = [(t, sfx) for t, sfx in keys.TOPICS.items() if t not in QUERYABLES and self.wanted(sfx)]
+        chosen = [(name, sfx) for name, sfx in PUBLISHED.items() if self.wanted(sfx)]
         if not chosen:
-            raise ValueError(f"no topic matches {' '.join(self.patterns)} (topics: {' '.join(keys.TOPICS.values())})")
+            raise ValueError(f"no topic matches {' '.join(self.patterns)} (topics: {' '.join(PUBLISHED.values())})")
         if self._session is None:
             self._session = open_session(self.cfg)
         self.writer = FlightWriter(self.out, {"vehicle": self.vehicle, "schema_version": str(SCHEMA_VERSION),
@@ -113,7 +112,7 @@ class Recorder:
         recorded as a sim_bridge/truth/scene message and drawn."""
         self.scene_meta = {"name": info.name, "lat": origin[0], "lon": origin[1], "alt": origin[2]}
         with self._cv:
-            self._q.append(("scene", keys.TOPICS["scene"], (info, origin), time.time_ns()))
+            self._q.append(("scene", topics.TOPICS["scene"].key, (info, origin), time.time_ns()))
             self._cv.notify()
 
     def _ask_scene(self) -> None:
@@ -162,8 +161,9 @@ class Recorder:
             if origin is not None and self.views is not None:
                 self.views.origin = tuple(float(v) for v in origin)
             return
-        self.writer.raw(keys.TOPICS["scene"], "SceneInfo", SCHEMA_VERSION, self.prefix + keys.TOPICS["scene"],
-                        encode(info), received, info.header.stamp_ns)
+        sfx = topics.TOPICS["scene"].key
+        self.writer.raw(sfx, type(info).__name__, SCHEMA_VERSION, self.prefix + sfx, encode(info), received,
+                        info.header.stamp_ns)
         if self.views is not None:
             for ch, msg in self.views.scene(info, origin):
                 self.writer.view(ch, msg, received, info.header.stamp_ns)
@@ -173,7 +173,7 @@ class Recorder:
         msg = None
         if self.views is not None:  # one decode serves the header and the views
             try:
-                msg = decode(payload, TOPIC_TYPES[topic])
+                msg = decode(payload, topics.TOPICS[topic].type)
             except DecodeError:
                 self.counts[f"invalid.{topic}"] += 1
         if msg is not None:

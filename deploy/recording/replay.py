@@ -25,12 +25,11 @@ from pathlib import Path
 import msgpack
 import zenoh
 
-from common import keys
+from common import keys, topics
 from common.messages import DecodeError, VelocityCommand, decode
 from deploy.recording.reading import raw_messages
-from deploy.recording.recorder import BY_SUFFIX
 
-IMAGE = keys.TOPICS["image"]
+IMAGE = topics.TOPICS["image"].key
 REPLAYABLE = ("image", "camera_info", "gps", "attitude", "stereo_depth", "clock", "vehicle_state", "odometry",
               "depth", "labels", "mask", "flow", "goal")
 
@@ -103,7 +102,7 @@ class Replayer:
             for m in raw_messages(self.path, self.patterns):
                 if self.stop.is_set():
                     break
-                topic = BY_SUFFIX.get(m.suffix)
+                topic = topics.BY_KEY.get(m.suffix)
                 if topic not in REPLAYABLE:
                     self.counts[f"skipped.{topic or 'foreign'}"] += 1
                     continue

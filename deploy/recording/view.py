@@ -14,9 +14,9 @@ import threading
 import foxglove
 from foxglove.websocket import ServerListener
 
-from common import keys
+from common import keys, topics
 from common.bus import open_session
-from common.messages import TOPIC_TYPES, DecodeError, SceneInfo, decode
+from common.messages import DecodeError, SceneInfo, decode
 from deploy.recording.views import Views, schema_of
 
 SHOWN = ("image", "mask", "flow", "gps", "attitude", "odometry", "vehicle_state", "command", "vehicle_status",
@@ -104,7 +104,7 @@ class LiveView:
                 topic = self._order.popleft()
                 payload = self._latest.pop(topic)
             try:
-                msg = decode(payload, TOPIC_TYPES[topic])
+                msg = decode(payload, topics.TOPICS[topic].type)
             except DecodeError:
                 self.counts[f"invalid.{topic}"] += 1
                 continue

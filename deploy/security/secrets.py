@@ -2,7 +2,7 @@
 Zenoh config (TLS listener with mutual TLS, user/password dictionary, generated access control) and
 one client config per identity, each a complete Zenoh config that zenoh.Config.from_file opens.
 
-Every identity has a role (common/keys.py ROLES); by default one identity per role, named after it.
+Every identity has a role (common/topics.py ROLES); by default one identity per role, named after it.
 A client must present a certificate signed by this CA whose common name is its identity *and* that
 identity's password: a stolen key alone, or a stolen password alone, opens nothing. Keys and
 passwords are written 0600 and never overwritten without --force; re-running adds identities and
@@ -25,7 +25,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from common import acl, keys
+from common import acl, topics
 from common.config import DEFAULTS
 
 DEFAULT_ENDPOINT = "tls/127.0.0.1:7447"
@@ -52,14 +52,14 @@ class Layout:
 
 def parse_identities(specs: list[str]) -> dict[str, str]:
     """Identity name -> role: every role under its own name, plus `NAME=ROLE` extras (`alice=operator`)."""
-    out = {r: r for r in keys.ROLES}
+    out = {r: r for r in topics.ROLES}
     for spec in specs:
         name, _, role = spec.partition("=")
         role = role or name
         if not NAME.match(name) or name in (ROUTER, "ca", "passwords", "manifest"):
             raise SecretsError(f"--roles {spec}: a name is [a-z][a-z0-9_-]*, not router, ca, passwords, manifest")
-        if role not in keys.ROLES:
-            raise SecretsError(f"--roles {spec}: unknown role {role!r}; roles: {', '.join(keys.ROLES)}")
+        if role not in topics.ROLES:
+            raise SecretsError(f"--roles {spec}: unknown role {role!r}; roles: {', '.join(topics.ROLES)}")
         out[name] = role
     return out
 

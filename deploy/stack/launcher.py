@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 import zenoh
 
-from common import keys
+from common import keys, topics
 from common.bus import open_session, wait_for_tokens
 from common.config import ConfigError
 from common.geometry import enu_to_geodetic
@@ -51,7 +51,7 @@ def secrets_dir(cfg: dict) -> Path | None:
     if not d:
         return None
     d = Path(d).resolve()
-    missing = [f"{r}.json5" for r in ("router",) + keys.ROLES if not (d / f"{r}.json5").is_file()]
+    missing = [f"{r}.json5" for r in ("router",) + topics.ROLES if not (d / f"{r}.json5").is_file()]
     if missing:
         raise ConfigError(f"zenoh.secrets {d}: no {', '.join(missing)}; make it with `skyservo secrets init {d}`")
     try:
@@ -245,7 +245,7 @@ class Operator:
         # one query per service, not one on */stats: the router's access control lets each service
         # answer on its own key only, and a wildcard query is not within it
         pending = [self.session.get(keys.stats(self.cfg["vehicle"], s) + ("?trace" if trace else ""),
-                                    timeout=timeout_s) for s in keys.SERVICES]
+                                    timeout=timeout_s) for s in topics.SERVICES]
         for reply in (r for replies in pending for r in replies):
             if reply.ok is not None:
                 try:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import zenoh
 
-from common import keys
+from common import keys, topics
 from deploy.stack.launcher import Operator
 
 ROUTER = "router"
@@ -36,12 +36,12 @@ def traffic(stats: dict, operator_sent: dict) -> dict:
     message lost (an access control that drops a role's own traffic, or a DROP stream under load:
     only lockstep, where every stream blocks, promises none)."""
     out = {"injected": [], "lost": []}
-    for topic, rights in keys.RIGHTS.items():
-        putters = [s for s in rights.get("put", ()) if s in stats]
+    for topic, row in topics.TOPICS.items():
+        putters = [s for s in row.put if s in stats]
         sent = sum(stats[s]["counters"].get(f"sent.{topic}", 0) for s in putters) + operator_sent.get(topic, 0)
-        if "operator" in rights.get("put", ()):
+        if "operator" in row.put:
             putters.append("operator")
-        for s in rights.get("sub", ()):
+        for s in row.sub:
             if s not in stats or s in putters:
                 continue
             got = stats[s]["counters"].get(f"received.{topic}", 0)

@@ -19,7 +19,7 @@ import threading
 import time
 from pathlib import Path
 
-from common import config, keys
+from common import config, keys, topics
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -43,8 +43,7 @@ class Counter:
 
 def topic_of(key: str, vehicle: str) -> str:
     rest = key.removeprefix(f"{keys.ROOT}/{vehicle}/")
-    names = {v: k for k, v in keys.TOPICS.items()}
-    return names.get(rest, rest)
+    return topics.BY_KEY.get(rest, rest)
 
 
 def table(counter: Counter, seconds: float, vehicle: str, rate_hz: float) -> list[dict]:

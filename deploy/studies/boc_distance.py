@@ -24,11 +24,10 @@ import numpy as np
 import zenoh
 from tqdm import tqdm
 
-from common import config, keys
+from common import config, keys, topics
 from common.camera import Intrinsics
 from common.geometry import enu_to_geodetic
 from common.messages import (
-    TOPIC_TYPES,
     DecodeError,
     Goal,
     decode,
@@ -39,7 +38,7 @@ from services.control.inputs import POLICY_DT_S, flow_per_period, observation
 from services.control.policy import Policy, PolicyConfig
 from sim_bridge.scene import load_scene
 
-TOPICS = {t: TOPIC_TYPES[t] for t in ("mask", "flow", "gps", "attitude", "depth", "camera_info")}
+TOPICS = {t: topics.TOPICS[t].type for t in ("mask", "flow", "gps", "attitude", "depth", "camera_info")}
 BINS_M = (10.0, 20.0, 40.0)
 
 

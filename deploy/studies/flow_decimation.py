@@ -18,15 +18,15 @@ import numpy as np
 import zenoh
 from tqdm import tqdm
 
-from common import config, keys
+from common import config, keys, topics
 from common.camera import Intrinsics
-from common.messages import TOPIC_TYPES, DecodeError, FlowField, decode
+from common.messages import DecodeError, FlowField, decode
 from deploy.stack.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
 from services.control.policy import Policy, PolicyConfig
 from sim_bridge.scene import load_scene
 
-TOPICS = {t: TOPIC_TYPES[t] for t in ("mask", "flow", "gps", "attitude", "camera_info", "goal")}
+TOPICS = {t: topics.TOPICS[t].type for t in ("mask", "flow", "gps", "attitude", "camera_info", "goal")}
 
 
 def record(cfg: dict, scene_path: Path, out: Path) -> dict:

@@ -162,7 +162,7 @@ def test_unprivileged_identity_injects_nothing_into_a_secure_flight(tmp_path):
 
 
 def test_a_service_cannot_declare_what_its_role_may_not(router):
-    """The Bus checks the rights table before the router would: a stray use fails loudly at start-up."""
+    """The Bus checks the topic table before the router would: a stray use fails loudly at start-up."""
     from common import config
     from common.bus import Bus
     from common.log import Counters
@@ -173,7 +173,7 @@ def test_a_service_cannot_declare_what_its_role_may_not(router):
         bus.stream("mask")  # its own
         for make in (lambda: bus.command("command"), lambda: bus.stream("image"), lambda: bus.serve("goal", print),
                      lambda: bus.ask("goal", 0.1)):
-            with pytest.raises(PermissionError, match="common/keys.py RIGHTS"):
+            with pytest.raises(PermissionError, match="common/topics.py TOPICS"):
                 make()
     finally:
         bus.close()

@@ -1,4 +1,4 @@
-"""The rights table, the access control generated from it, and the secrets folder."""
+"""The access control generated from the topic table, the rights table, and the secrets folder."""
 import json
 import stat
 from pathlib import Path
@@ -6,46 +6,20 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from common import acl, keys
+from common import acl, keys, topics
 from deploy.security.secrets import SecretsError, init
 
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def putters(topic: str) -> set[str]:
-    return set(keys.RIGHTS[topic].get("put", ()))
-
-
-def test_every_key_has_rights_and_the_rights_name_known_roles():
-    assert set(keys.RIGHTS) == set(keys.TOPICS), "a key without rights (or rights without a key)"
-    for topic, rights in keys.RIGHTS.items():
-        assert set(rights) <= set(keys.VERBS), topic
-        assert rights.get("put") or rights.get("serve"), f"nobody may produce {topic}"
-        for roles in rights.values():
-            assert set(roles) <= set(keys.ROLES), topic
-
-
-def test_least_privilege_where_it_matters():
-    assert putters("command") == {"control"}
-    assert putters("setpoint") == {"vehicle_io"} and putters("vehicle_status") == {"vehicle_io"}
-    assert putters("goal") == {"operator"} and putters("vehicle_request") == {"operator"}
-    assert putters("launcher_event") == {"operator"}
-    camera = {t for t in keys.TOPICS if keys.allowed("camera", "put", t)}
-    assert camera == {"image", "camera_info", "clock"}
-    for role in ("perception", "camera", "sim_bridge", "operator"):
-        assert not keys.allowed(role, "put", "command") and not keys.allowed(role, "put", "setpoint"), role
-    assert not any(keys.allowed(r, "serve", "goal") for r in keys.ROLES if r != "operator")
-    assert keys.allowed("operator", "sub", "image") and not keys.allowed("operator", "put", "command")
-
-
 def test_access_control_is_default_deny_with_one_policy_per_role():
-    ac = acl.access_control({r: r for r in keys.ROLES} | {"alice": "operator"}, ["uav7"])
+    ac = acl.access_control({r: r for r in topics.ROLES} | {"alice": "operator"}, ["uav7"])
     assert ac["enabled"] and ac["default_permission"] == "deny"
     assert all(r["permission"] == "allow" for r in ac["rules"])
     ids = [r["id"] for r in ac["rules"]]
     assert len(ids) == len(set(ids))
     pol = {p["id"]: p for p in ac["policies"]}
-    assert set(pol) == set(keys.ROLES) - {"monitor"} and pol["operator"]["subjects"] == ["operator", "alice"]
+    assert set(pol) == set(topics.ROLES) - {"monitor"} and pol["operator"]["subjects"] == ["operator", "alice"]
     assert "monitor" in {s["id"] for s in ac["subjects"]}  # authenticated, allowed nothing
     subj = {s["id"]: s for s in ac["subjects"]}
     assert subj["alice"] == {"id": "alice", "cert_common_names": ["alice"], "usernames": ["alice"]}
@@ -74,7 +48,7 @@ def test_secrets_init_writes_private_files_that_zenoh_opens_and_keeps_keys(tmp_p
     for f in d.iterdir():
         private = f.suffix in (".key", ".json5") or f.name == "passwords.txt"
         assert (stat.S_IMODE(f.stat().st_mode) & 0o077 == 0) or not private, f.name
-    for name in list(keys.ROLES) + ["alice", "router"]:
+    for name in list(topics.ROLES) + ["alice", "router"]:
         text = (d / f"{name}.json5").read_text()
         zenoh.Config.from_file(str(d / f"{name}.json5"))  # opens as is
         assert "/run/secrets/ca.crt" in text
@@ -105,5 +79,5 @@ def test_secrets_init_refuses(tmp_path, kw, why):
 
 def test_the_recorder_reads_every_topic_and_holds_no_other_right():
     rights = acl.role_rights("recorder", "uav7")
-    assert set(rights) == {"sub"} and len(rights["sub"]) == len(keys.TOPICS)
-    assert not any(keys.allowed("recorder", v, t) for t in keys.TOPICS for v in ("put", "serve", "ask"))
+    assert set(rights) == {"sub"} and len(rights["sub"]) == len(topics.TOPICS)
+    assert not any(topics.allowed("recorder", v, t) for t in topics.TOPICS for v in ("put", "serve", "ask"))

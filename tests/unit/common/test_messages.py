@@ -130,9 +130,3 @@ def test_half_flushes_subnormals_and_keeps_the_rest():
     assert np.array_equal(h[:, :2], np.array([[0, 0], [-2.25, 1e-3]], np.float16))
     assert h[0, 2] == 0.5 and h[1, 2] == np.float16(6e4)
     assert x[0, 0] == np.float32(1e-7)  # the input is not modified
-
-
-def test_every_topic_has_the_type_it_carries():
-    from common import keys
-    from common.messages import TOPIC_TYPES
-    assert set(TOPIC_TYPES) == set(keys.TOPICS)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from common import keys
+from common import topics
 from common.messages import (
     GpsFix,
     Header,
@@ -31,7 +31,8 @@ from deploy.recording.views import Views
 def _write(w: FlightWriter, views: Views, topic: str, msg, log_ns: int) -> None:
     payload = encode(msg)
     kind, version, stamp = header_of(msgpack.unpackb(payload))
-    w.raw(keys.TOPICS[topic], kind, version, "skyservo/v/" + keys.TOPICS[topic], payload, log_ns, stamp)
+    sfx = topics.TOPICS[topic].key
+    w.raw(sfx, kind, version, "skyservo/v/" + sfx, payload, log_ns, stamp)
     for ch, view in views.feed(topic, msg):
         w.view(ch, view, log_ns, stamp)
 
