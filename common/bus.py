@@ -198,6 +198,9 @@ class Bus:
 
     def _subscribe(self, topic: str, cls: type, size: int) -> Subscription:
         self._may("sub", topic)
+        if cls is not topics.TOPICS[topic].type:  # every sample would be rejected: say so at start-up instead
+            raise TypeError(f"{topic} carries {topics.TOPICS[topic].type.__name__}, not {cls.__name__} "
+                            "(common/topics.py TOPICS)")
         inbox = Inbox(size, self.wake, self.counters, topic, cls)
         return Subscription(self.session.declare_subscriber(self.key(topic), inbox), inbox)
 

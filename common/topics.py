@@ -3,7 +3,7 @@ carries, and the roles that may put, sub, serve or ask it.
 
 The rest is read from these rows, so a new topic, use or type is one edit here and cannot drift:
 the router's access control (common/acl.py, `skyservo secrets table`); the Bus, which refuses to
-declare what its role may not (common/bus.py); and every
+declare what its role may not, or to subscribe expecting another type (common/bus.py); and every
 reader, which decodes a payload as its topic's type, never as the type the payload claims (the
 recorder and live view, the studies, the flight report; replay names what it reads by key).
 

@@ -162,10 +162,12 @@ def test_unprivileged_identity_injects_nothing_into_a_secure_flight(tmp_path):
 
 
 def test_a_service_cannot_declare_what_its_role_may_not(router):
-    """The Bus checks the topic table before the router would: a stray use fails loudly at start-up."""
+    """The Bus checks the topic table before the router would: a stray use, or a subscription expecting
+    another type than the topic carries, fails loudly at start-up."""
     from common import config
     from common.bus import Bus
     from common.log import Counters
+    from common.messages import Image
     cfg = config.load(env={"ZENOH_CONFIG": str(router["dir"] / "perception.json5"), "SKYSERVO_ROUTER":
                            router["endpoint"], "SKYSERVO_VEHICLE": router["vehicle"]})
     bus = Bus(cfg, "perception", Counters(logging.getLogger("test")))
@@ -175,6 +177,8 @@ def test_a_service_cannot_declare_what_its_role_may_not(router):
                      lambda: bus.ask("goal", 0.1)):
             with pytest.raises(PermissionError, match="common/topics.py TOPICS"):
                 make()
+        with pytest.raises(TypeError, match="odometry carries Odometry, not Image"):
+            bus.latest("odometry", Image)  # its own right, another topic's type
     finally:
         bus.close()
 
