@@ -87,6 +87,7 @@ class BocRange:
     def _predict(self, dt: float, vx: float) -> None:
         if dt <= 0:
             return
+        assert self.rho is not None  # predicted only once measured
         den = max(1.0 - self.rho * vx * dt, 0.2)  # a building does not come nearer than 5x in one step
         self.rho /= den
         self.P = self.P / den**4 + (self.s.process_rel_per_s * self.rho) ** 2 * dt

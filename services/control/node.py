@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import collections
 import time
+from typing import Any
 
 import numpy as np
 
@@ -72,18 +73,23 @@ class Control:
                 self.svc.counters.reject("goal", str(e))
 
     def _new_episode(self) -> None:
-        self.gps = self.att = self.goal = self.stereo = self.info = None
+        self.gps: GpsFix | None = None
+        self.att: Attitude | None = None
+        self.goal: Goal | None = None
+        self.stereo: DepthImage | None = None
+        self.info: CameraInfo | None = None
         self._next_goal_ask = 0.0
-        self.origin = None  # (lat, lon): local ENU frame anchored at the first fix, z = metres AMSL
-        self.home = None  # (lat, lon, alt AMSL) of the ground below the first fix: the goal's bounds
+        self.origin: tuple[float, float] | None = None  # local ENU frame anchored at the first fix, z = metres AMSL
+        self.home: tuple[float, float, float] | None = None  # the ground below the first fix: the goal's bounds
         self.policy: Policy | None = None
         self.intr: Intrinsics | None = None
-        self.pending: dict[str, dict[int, object]] = {"mask": {}, "flow": {}}
-        self.last_mask_ns = self.last_flow_ns = None
-        self.first_tick_ns = None
+        self.pending: dict[str, dict[int, Any]] = {"mask": {}, "flow": {}}  # Mask / FlowField by frame seq
+        self.last_mask_ns: int | None = None
+        self.last_flow_ns: int | None = None
+        self.first_tick_ns: int | None = None
         self.frame_seq = -1
         self.answered = -1
-        self.last_cmd = None
+        self.last_cmd: np.ndarray | None = None
         self._last_failsafe = 0.0
         self.yaw_rates: collections.deque = collections.deque(maxlen=64)  # (stamp_ns, measured yaw rate)
         self.governor = SpeedGovernor(self.blind_distance_m)
@@ -163,8 +169,8 @@ class Control:
         # GPS to us, and calling that stale would hover frame 0 on a busy machine only
         grace = self.first_tick_ns
         for name, stamp in (("mask", self.last_mask_ns), ("flow", self.last_flow_ns),
-                            ("gps", self.gps and self.gps.header.stamp_ns),
-                            ("attitude", self.att and self.att.header.stamp_ns)):
+                            ("gps", self.gps.header.stamp_ns if self.gps is not None else None),
+                            ("attitude", self.att.header.stamp_ns if self.att is not None else None)):
             ref = stamp if stamp is not None else grace
             if ref is None or (now_ns - ref) * 1e-9 > self.stale_s:
                 return name
@@ -215,7 +221,8 @@ class Control:
     def _answer(self, mask: Mask, flow: FlowField) -> None:
         seq, stamp = mask.header.seq, mask.header.stamp_ns
         stale = self._stale(self.svc.clock.now_ns())
-        if stale or self.policy is None or self.origin is None or self.att is None:
+        if stale or self.policy is None or self.intr is None or self.origin is None or self.gps is None \
+                or self.att is None:
             self.svc.counters.reject("stale_input", f"frame {seq}: {stale or 'camera_info/gps/attitude'} missing "
                                      "or stale")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)

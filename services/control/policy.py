@@ -231,6 +231,7 @@ class Policy:
         meas = None
         usable = obs.mask is not None and obs.flow is not None and area >= self.cfg.near_min_area
         if usable and float(np.linalg.norm(v)) >= 0.3:  # hovering: flow carries no depth
+            assert obs.mask is not None and obs.flow is not None
             meas = measure(self.depth.along(obs.flow, v, frame.yaw_rate), obs.mask, self.range.s)
         return self.range.update(self.now_s, obs.track_id, float(v[0]), meas)
 
@@ -239,6 +240,7 @@ class Policy:
         return seconds * self.cfg.cruise_speed
 
     def _vz_hold(self, obs: Observation) -> float:
+        assert obs.goal_enu is not None  # a goal is flown to
         err_up = float(obs.goal_enu[2] - obs.position_enu[2])
         return float(np.clip(-self.cfg.k_alt * err_up, -self.max_speed[2], self.max_speed[2]))
 
@@ -260,13 +262,18 @@ class Policy:
         self.engaged = cmd is not None
         return Decision(goal_cmd, "goal", diag) if cmd is None else Decision(cmd, "avoid", diag)
 
+    def _avoid(self, frame: Frame, diag: dict) -> np.ndarray:
+        cmd = self.law.command(frame, diag)
+        assert cmd is not None  # only a law with its own trigger declines, and it is not asked here
+        return cmd
+
     def _paper_step(self, frame: Frame, goal_cmd: np.ndarray, area: float, diag: dict) -> Decision:
         now = frame.obs.mask is not None and area >= PAPER_AREA
         if now and not self.engaged:
             self.law.reset()
         self.engaged = now
         if now:
-            return Decision(self.law.command(frame, diag), "avoid", diag)
+            return Decision(self._avoid(frame, diag), "avoid", diag)
         diag["heading_error"] = frame.heading_error
         return Decision(goal_cmd, "goal", diag)
 
@@ -291,7 +298,7 @@ class Policy:
         diag["heading_error"] = frame.heading_error
         if not self.engaged:
             return Decision(goal_cmd, "goal", diag)
-        cmd = self.law.command(frame, diag)
+        cmd = self._avoid(frame, diag)
         side = self.side.update(obs.mask, obs.yaw_enu, obs.yaw_enu + frame.heading_error)
         diag["side"] = side
         if side:
@@ -309,8 +316,9 @@ class Policy:
                 return Decision(np.zeros(4), "idle", diag)
             delta = np.asarray(obs.goal_enu, dtype=np.float64) - np.asarray(obs.position_enu, dtype=np.float64)
             d_h = float(np.hypot(delta[0], delta[1]))
-            diag["goal_distance"] = float(np.linalg.norm(delta))
-            if diag["goal_distance"] < obs.goal_radius:
+            goal_distance = float(np.linalg.norm(delta))
+            diag["goal_distance"] = goal_distance
+            if goal_distance < obs.goal_radius:
                 self.engaged, self.engaged_track = False, None
                 return Decision(np.zeros(4), "arrived", diag)
 

@@ -70,7 +70,7 @@ class SideChoice:
 
     def _grow(self, ends, yaw_enu: float) -> None:
         left, right = wrap_pi(yaw_enu - ends[0]), wrap_pi(yaw_enu - ends[1])
-        if self.left_az is None:
+        if self.left_az is None or self.right_az is None:
             self.left_az, self.right_az = left, right
         else:  # relative to the extent so far, so the wrap at +-pi does not matter
             self.left_az = wrap_pi(self.left_az + max(0.0, wrap_pi(left - self.left_az)))
@@ -88,6 +88,7 @@ class SideChoice:
             return self.side
         self.wide = True
         self._grow(ends, yaw_enu)
+        assert self.left_az is not None and self.right_az is not None  # grown just now
         cost_left = wrap_pi(self.left_az - goal_az) + (0.0 if self.left_seen else BORDER_PENALTY_RAD)
         cost_right = wrap_pi(goal_az - self.right_az) + (0.0 if self.right_seen else BORDER_PENALTY_RAD)
         best = -1 if cost_left <= cost_right else 1

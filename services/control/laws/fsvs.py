@@ -82,6 +82,7 @@ class Fsvs(Law):
     def command(self, frame: Frame, diag: dict) -> np.ndarray:
         c, setup, obs = self.s, self.setup, frame.obs
         m = setup.max_speed
+        assert obs.mask is not None  # a law is asked only with a mask
         mask = obs.mask.astype(np.float32, copy=False)
         speed = float(np.linalg.norm(frame.velocity))
         prior = c.inv_depth_prior

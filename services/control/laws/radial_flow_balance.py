@@ -29,5 +29,6 @@ class RadialFlowBalance(Law):
         self.balancer = FlowBalancer(setup.intr, setup.dt, setup.R, grid=setup.grid)
 
     def command(self, frame: Frame, diag: dict) -> np.ndarray:
+        assert frame.obs.mask is not None  # a law is asked only with a mask
         turn = self.balancer.radial(frame.obs.mask, self.s.rfb_gain, self.setup.max_speed[3])
         return balanced_command(self.setup, frame, diag, turn, self.s.rfb_speed)
