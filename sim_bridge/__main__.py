@@ -1,3 +1,4 @@
+"""`python -m sim_bridge`: the simulator standing in for the world."""
 from common.service import main
 from sim_bridge.node import Sim
 

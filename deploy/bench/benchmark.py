@@ -301,7 +301,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
             say(f"\nbench: {signal.Signals(signum).name}, stopping "
                 "(abandoning flights under way; again to kill at once)")
         else:
-            for st in list(stacks):
+            for st in list(stacks):  # noqa: PERF101  (a copy: the bench's threads change it meanwhile)
                 st.kill_all()
             say("bench: killed every child")
 

@@ -62,8 +62,7 @@ def markdown(tab: dict, names: list[str], command: str, speeds: dict | None = No
     suites = sorted(s for s in tab if s != "total") + ["total"]
     lines = [f"`{command}`", "", "Success per family (median clearance of the successful runs)", "",
              "| family | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for s in suites:
-        lines.append(f"| {s} | " + " | ".join(cell(tab[s].get(c)) for c in names) + " |")
+    lines += [f"| {s} | " + " | ".join(cell(tab[s].get(c)) for c in names) + " |" for s in suites]
     if speeds:
         lines += ["", "Flown: ground speed over the runs (median of the runs' medians and p90s, the fastest "
                   "moment), narrowest pass", "", "| | median m/s | p90 m/s | max m/s | narrowest pass m |",

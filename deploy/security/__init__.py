@@ -1,0 +1,1 @@
+"""Credentials for Zenoh (`skyservo secrets`) and the rogue client the tests attack the router with."""

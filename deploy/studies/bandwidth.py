@@ -57,9 +57,8 @@ def table(counter: Counter, seconds: float, vehicle: str, rate_hz: float) -> lis
 def markdown(rows: list[dict], seconds: float, rate_hz: float, what: str) -> str:
     lines = [f"Per-topic payload bandwidth, {what}, {seconds:.1f} s counted", "",
              "| topic | msgs/s | bytes/msg | bytes/s | kB/s |", "|---|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(f"| {r['topic']} | {r['msgs_per_s']:g} | {r['bytes_per_msg']} | {r['bytes_per_s']} | "
-                     f"{r['bytes_per_s'] / 1000:.1f} |")
+    lines += [f"| {r['topic']} | {r['msgs_per_s']:g} | {r['bytes_per_msg']} | {r['bytes_per_s']} | "
+              f"{r['bytes_per_s'] / 1000:.1f} |" for r in rows]
     total = sum(r["bytes_per_s"] for r in rows)
     lines.append(f"| **total** | | | {total} | {total / 1000:.1f} |")
     return "\n".join(lines) + "\n"

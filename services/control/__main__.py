@@ -1,3 +1,4 @@
+"""`python -m services.control`: the control service."""
 from common.service import main
 from services.control.node import Control
 from services.control.policy import setting_defaults

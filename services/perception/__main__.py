@@ -1,3 +1,4 @@
+"""`python -m services.perception`: the perception service."""
 from common.service import main
 from services.perception.node import Perception
 

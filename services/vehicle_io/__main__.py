@@ -1,3 +1,4 @@
+"""`python -m services.vehicle_io`: the only process that talks to the vehicle."""
 from common.service import main
 from services.vehicle_io.node import VehicleIO
 

@@ -1,0 +1,1 @@
+"""The Foxglove layout for a recording or `skyservo view`, and the code that writes it."""

@@ -12,7 +12,7 @@ from common.messages import DecodeError, decode, encode
 def samples():
     h = m.Header("uav1", 7, 123456789, "camera")
     return [
-        m.Image(header=h, data=np.random.randint(0, 255, (6, 8, 3), np.uint8)),
+        m.Image(header=h, data=np.random.default_rng(0).integers(0, 255, (6, 8, 3), np.uint8)),
         m.CameraInfo(header=h, width=8, height=6, fx=4.0, fy=4.0, cx=4.0, cy=3.0),
         m.GpsFix(header=h, lat_deg=47.1, lon_deg=8.5, alt_amsl=420.0, vel_ned=np.array([1.0, 2.0, -0.5])),
         m.Attitude(header=h, roll_rad=0.01, pitch_rad=-0.02, yaw_enu_rad=1.2, yaw_rate_frd=0.1),

@@ -1,3 +1,4 @@
+"""Control's inputs: messages turned into the Observation a law sees."""
 import numpy as np
 import pytest
 

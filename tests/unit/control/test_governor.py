@@ -1,3 +1,4 @@
+"""The speed governor: forward speed within the blind distance over the latency."""
 import math
 
 import pytest

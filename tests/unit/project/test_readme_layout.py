@@ -120,9 +120,7 @@ def test_every_repository_path_and_module_named_exists(page):
                 continue
             if not (word.endswith("/") or "." in word.rpartition("/")[2]):
                 continue  # a key expression (sim_bridge/event), not a file or folder
-            for path in expand(word):
-                if not glob.glob(str(ROOT / path)):
-                    bad.append(path)
+            bad += [path for path in expand(word) if not glob.glob(str(ROOT / path))]
         for module in re.findall(r"python -m (\S+)", snippet):
             module = module.strip("()[],;:'\"")
             if not re.fullmatch(r"\w+(\.\w+)*", module):
