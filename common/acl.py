@@ -61,7 +61,7 @@ def access_control(identities: dict[str, str], vehicles: list[str]) -> dict:
 
 
 def rights_table() -> str:
-    """The roles x keys x rights table of the README, as markdown."""
+    """The roles x keys x rights table of docs/security.md, as markdown."""
     roles = list(topics.ROLES)
     head = "| key (`skyservo/VEHICLE/...`) | " + " | ".join(roles) + " |"
     lines = [head, "|---" * (len(roles) + 1) + "|"]
