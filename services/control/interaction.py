@@ -62,15 +62,18 @@ class InteractionQuadratic:
 
     L has two structural zeros and a depth-free yaw column, so every entry of A = sum w L^T L
     is a weighted pixel sum of (1/Z)^k times a polynomial in x and y, k = 0, 1, 2. On a pinhole
-    grid x depends on the column and y on the row alone, so those sums are row moments
-    (weights @ [1, x, x^2, ...], one small matrix product) summed against powers of y. With
-    the radial flow R given, F* = R M needs no forming either: b and c are the mask against
-    products of R and the grid, built once. Same result as the generic path (tested).
+    grid x depends on the column and y on the row alone, so those sums are the image's column
+    sums against powers of x and its row sums against powers of y. With the radial flow R given,
+    F* = R M needs no forming either: b and c are the mask against products of R and the grid,
+    built once. Same result as the generic path (tested).
 
-    b is summed in float64: its terms cancel (R is odd about the centre), and a float32 dot left
-    it ~2e-7 off, enough to reorder CEM samples that differ only along the nearly flat vz and
-    vy-yaw directions and so to move a command by ~1e-3. A's float32 row moments (w terms each,
-    then float64 over rows) are ~1e-8 off, which has not been seen to matter.
+    Every sum is float64 and np.sum's, never BLAS's (@, dot). CEM ranks samples along the nearly
+    flat vz and vy-yaw directions on loss differences so small that float32 sums (~1e-7 of A and
+    c) moved commands by up to 8e-3 m/s, and a BLAS dot groups its terms as the kernel it picked
+    for the CPU does: OpenBLAS's Haswell and SkylakeX kernels gave commands up to 8e-3 m/s apart.
+    np.sum over an array numpy allocated (every sum here: scratch planes, products) adds in an
+    order set by its shape alone, whatever the SIMD width, so the same frame gives the same A, b, c
+    to the last bit on every machine (tests/unit/control/test_control_numerics.py).
     Holds scratch buffers: one instance per caller, not shared between threads.
     """
 
@@ -80,93 +83,91 @@ class InteractionQuadratic:
         ku, kv = intr.fx * dt, intr.fy * dt
         self.ku, self.kv = ku, kv
         self.shape = x.shape
-        xr, yc = xr.astype(np.float64), yc[:, 0].astype(np.float64)
-        self.xpow = np.stack([xr**k for k in range(4)] + [(1 + xr * xr) ** 2], 1).astype(np.float32)  # (w, 5)
-        self.ypow = np.stack([yc**k for k in range(3)])  # (3, h)
-        x, y = (a.reshape(-1) for a in np.broadcast_arrays(xr[None, :], yc[:, None]))
-        self.x, self.y = x, y
-        self.ru, self.rv = -ku * (1.0 + x * x), -kv * x * y  # yaw column
-        self.g0_sum = float(self.ru @ self.ru + self.rv @ self.rv)
-        self._buf = np.empty((2,) + self.shape, np.float32)
-        self._buf64 = np.empty((2, x.size))
+        x, y = xr.astype(np.float64), yc[:, 0].astype(np.float64)  # of each column (w,), of each row (h,)
+        self.x, self.y, self.y2 = x, y, y * y
+        self.xpow = {k: x**k for k in (1, 2)} | {"1+x2": 1 + x * x, "x+x3": x + x**3, "(1+x2)^2": (1 + x * x) ** 2}
+        self._buf = np.empty((6,) + self.shape)  # float64 scratch planes
+        self.g0_sum = self._yaw_sq(np.ones(self.shape))
         self.R = None
         if R is not None:
             if R.shape != self.shape + (2,):
                 raise ValueError(f"radial flow {R.shape} does not match camera {self.shape}")
-            Ru, Rv = (np.asarray(R[..., k], dtype=np.float64).reshape(-1) for k in (0, 1))
-            self.R_depth = (ku * x * Ru + kv * y * Rv, -ku * Ru, -kv * Rv)  # b[:3] = these @ (w M / Z)
-            self.R_yaw = Ru * self.ru + Rv * self.rv  # b[3] = this @ (w M)
-            self.R_sq = (Ru * Ru + Rv * Rv).astype(np.float32)  # c = this @ (w M^2): no cancellation
+            self.Ru, self.Rv = (np.asarray(R[..., k], dtype=np.float64) for k in (0, 1))
+            ru, rv = -ku * (1.0 + x * x), -kv * x * y[:, None]  # the yaw column
+            self.R_yaw = self.Ru * ru + self.Rv * rv  # b[3] = this . (w M)
+            self.R_sq = self.Ru * self.Ru + self.Rv * self.Rv  # c = this . (w M^2)
             self.R = R
 
-    def _row_sums(self, a: np.ndarray) -> np.ndarray:
-        """(5, h) row sums of a times 1, x, x^2, x^3, (1 + x^2)^2."""
-        return (a.reshape(self.shape) @ self.xpow).T.astype(np.float64)
+    def _dot(self, a: np.ndarray, b: np.ndarray) -> float:
+        """sum a * b over the image, the product in a scratch plane."""
+        return float(np.multiply(a, b, out=self._buf[5]).sum())
 
     def _yaw_sq(self, w: np.ndarray) -> float:
         """sum w |yaw column|^2 = sum w (ku^2 (1 + x^2)^2 + kv^2 x^2 y^2)."""
-        r = self._row_sums(w)
-        return float(self.ku * self.ku * r[4].sum() + self.kv * self.kv * (r[2] @ self.ypow[2]))
+        rows = np.multiply(w, self.xpow[2], out=self._buf[5]).sum(axis=1)  # rows of w x^2
+        return float(self.ku**2 * (w.sum(axis=0) * self.xpow["(1+x2)^2"]).sum() + self.kv**2 * (rows * self.y2).sum())
 
     def _A(self, P: np.ndarray, Q: np.ndarray, s0: float) -> np.ndarray:
-        """A from P = w/Z^2, Q = w/Z (h, w) and s0 = sum w |yaw column|^2."""
+        """A from P = w/Z^2, Q = w/Z (h, w) float64 and s0 = sum w |yaw column|^2."""
         ku2, kv2 = self.ku * self.ku, self.kv * self.kv
-        p, q = self._row_sums(P), self._row_sums(Q)
-        _, y1, y2 = self.ypow
-        p3 = p[0].sum()
+        x, y, y2, xp = self.x, self.y, self.y2, self.xpow
+        pc, pr, qc = P.sum(axis=0), P.sum(axis=1), Q.sum(axis=0)  # column sums (w,), row sums (h,)
+        qx = np.multiply(Q, x, out=self._buf[5]).sum(axis=1)  # rows of Q x
+        p0 = float(pc.sum())
         A = np.empty((4, 4))
-        A[0, 0] = ku2 * p[2].sum() + kv2 * (p[0] @ y2)  # sum w a^2 (ku^2 x^2 + kv^2 y^2)
-        A[0, 1] = A[1, 0] = -ku2 * p[1].sum()
-        A[0, 2] = A[2, 0] = -kv2 * (p[0] @ y1)
-        A[0, 3] = A[3, 0] = -ku2 * (q[1].sum() + q[3].sum()) - kv2 * (q[1] @ y2)
-        A[1, 1], A[2, 2] = ku2 * p3, kv2 * p3
+        A[0, 0] = ku2 * (pc * xp[2]).sum() + kv2 * (pr * y2).sum()  # sum w a^2 (ku^2 x^2 + kv^2 y^2)
+        A[0, 1] = A[1, 0] = -ku2 * (pc * x).sum()
+        A[0, 2] = A[2, 0] = -kv2 * (pr * y).sum()
+        A[0, 3] = A[3, 0] = -ku2 * (qc * xp["x+x3"]).sum() - kv2 * (qx * y2).sum()
+        A[1, 1], A[2, 2] = ku2 * p0, kv2 * p0
         A[1, 2] = A[2, 1] = 0.0
-        A[1, 3] = A[3, 1] = ku2 * (q[0].sum() + q[2].sum())
-        A[2, 3] = A[3, 2] = kv2 * (q[1] @ y1)
+        A[1, 3] = A[3, 1] = ku2 * (qc * xp["1+x2"]).sum()
+        A[2, 3] = A[3, 2] = kv2 * (qx * y).sum()
         A[3, 3] = s0
         return A
 
     def _weighted(self, inv_depth, weights):
-        """(w or None, Q = w a, P = w a^2, s0 = sum w |yaw column|^2); P, and Q if weighted, are scratch."""
-        a = np.broadcast_to(np.asarray(inv_depth, dtype=np.float32), self.shape)
-        P, Q = self._buf
+        """(w or None, Q = w a, P = w a^2, s0 = sum w |yaw column|^2), float64 in scratch planes 0-3."""
+        a, w, Q, P = self._buf[:4]
+        np.copyto(a, np.broadcast_to(np.asarray(inv_depth, dtype=np.float32), self.shape))
         if weights is None:
             w, Q, s0 = None, a, self.g0_sum
         else:
-            w = np.asarray(weights, dtype=np.float32).reshape(self.shape)
-            Q, s0 = np.multiply(w, a, out=Q), self._yaw_sq(w)
+            np.copyto(w, np.asarray(weights, dtype=np.float32).reshape(self.shape))
+            np.multiply(w, a, out=Q)
+            s0 = self._yaw_sq(w)
         return w, Q, np.multiply(Q, a, out=P), s0
 
     def terms(self, inv_depth, F_star, weights=None) -> tuple[np.ndarray, np.ndarray, float]:
         """F_star: (h, w, 2) array or a (fu, fv) pair of (h, w) arrays; weights as in quadratic_terms."""
         ku, kv = self.ku, self.kv
         if isinstance(F_star, tuple):
-            fu, fv = (np.asarray(f, dtype=np.float64).reshape(-1) for f in F_star)
+            fu, fv = (np.asarray(f, dtype=np.float64).reshape(self.shape) for f in F_star)
         else:
-            fu, fv = (np.asarray(F_star[..., k], dtype=np.float64).reshape(-1) for k in (0, 1))
+            fu, fv = (np.asarray(F_star[..., k], dtype=np.float64) for k in (0, 1))
         w, Q, P, s0 = self._weighted(inv_depth, weights)
         A = self._A(P, Q, s0)
-        qu, qv = (fu, fv) if w is None else (w.reshape(-1) * fu, w.reshape(-1) * fv)
-        pu, pv = Q.reshape(-1) * fu, Q.reshape(-1) * fv
-        b = np.array([ku * (pu @ self.x) + kv * (pv @ self.y), -ku * pu.sum(), -kv * pv.sum(),
-                      qu @ self.ru + qv @ self.rv])
-        return A, b, float(qu @ fu + qv @ fv)
+        qu, qv = (fu, fv) if w is None else (w * fu, w * fv)
+        pu, pv = Q * fu, Q * fv
+        x, y = self.x, self.y[:, None]
+        b = np.array([ku * (pu * x).sum() + kv * (pv * y).sum(), -ku * pu.sum(), -kv * pv.sum(),
+                      -ku * (qu * (1 + x * x)).sum() - kv * (qv * x * y).sum()])
+        return A, b, float((qu * fu).sum() + (qv * fv).sum())
 
     def radial_terms(self, inv_depth, mask, weights=None) -> tuple[np.ndarray, np.ndarray, float]:
         """terms(inv_depth, R * mask[..., None], weights) for the R given at construction."""
         if self.R is None:
             raise ValueError("radial_terms needs the radial flow R at construction")
-        m = np.asarray(mask, dtype=np.float32).reshape(self.shape)
         w, Q, P, s0 = self._weighted(inv_depth, weights)
         A = self._A(P, Q, s0)
-        # products in float32 (their rounding is per pixel and averages out), sums in float64;
-        # separate dots: numpy's (3, N) @ (N,) is slower than three
-        qm, wm = (a.reshape(self.shape) for a in self._buf64)
-        np.multiply(Q, m, out=qm)
-        np.copyto(wm, m if w is None else np.multiply(w, m, out=P))  # P is free once A is built
-        qm, wm = qm.reshape(-1), wm.reshape(-1)
-        b = np.array([r @ qm for r in self.R_depth] + [self.R_yaw @ wm])
-        wm2 = np.multiply(m, m, out=P)
-        if w is not None:
-            wm2 *= w
-        return A, b, float(wm2.reshape(-1) @ self.R_sq)
+        m, tu, tv = self._buf[3], self._buf[4], self._buf[5]  # P is free once A is built
+        np.copyto(m, np.asarray(mask, dtype=np.float32).reshape(self.shape))
+        qm = np.multiply(Q, m, out=Q)  # w M / Z
+        # b[:3] = sum (ku x Ru + kv y Rv, -ku Ru, -kv Rv) w M / Z: x is the column's, y the row's
+        cu = np.multiply(self.Ru, qm, out=tu).sum(axis=0)
+        rv = np.multiply(self.Rv, qm, out=tv).sum(axis=1)
+        ku, kv = self.ku, self.kv
+        b = np.array([ku * (cu * self.x).sum() + kv * (rv * self.y).sum(), -ku * cu.sum(), -kv * rv.sum(), 0.0])
+        wm = m if w is None else np.multiply(w, m, out=w)
+        b[3] = self._dot(self.R_yaw, wm)
+        return A, b, self._dot(self.R_sq, np.multiply(wm, m, out=tu))
