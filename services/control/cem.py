@@ -3,9 +3,18 @@
 The flow loss ||T L v - F*||^2_W is quadratic in v, so the per-pixel work is done once
 per frame (quadratic_terms: A = sum w L^T L, b = sum w L^T F*, c = sum w |F*|^2) and
 every CEM sample then costs a 4x4 quadratic form instead of a pass over all pixels.
+
+Its arithmetic is numpy's elementwise products and np.sum, whose order of additions is set by
+the arrays' shapes, and a Cholesky of its own; never BLAS or LAPACK (@, linalg), whose kernels
+are picked per CPU and round a 4-term dot differently (fused multiply-adds, another grouping).
+A last-bit difference between two samples' losses can swap them, and that moved commands by up
+to 1e-2 m/s. The elite are the samples sorted stably by loss (ties by index): argpartition's
+order, and so the elite's mean, depended on the SIMD sort numpy picked. A fixed seed and the
+same A, b, c thus give the same command on every machine (tests/unit/control/test_control_numerics.py).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,8 +24,9 @@ def quadratic_terms(L: np.ndarray, F_star: np.ndarray, weights=None) -> tuple[np
     """A (4, 4), b (4,), c for loss(v) = sum_p w_p |L_p v - F*_p|^2 = v'Av - 2b'v + c.
 
     weights: (h, w) per-pixel weights: the mask = masked pixels only, all ones (or None,
-    which skips the multiply) = every pixel. float32 BLAS throughout: relative error ~1e-6,
-    3-4x faster than float64 at 320x240, far below the loss differences CEM ranks on.
+    which skips the multiply) = every pixel. The generic form, for tests: float32 BLAS throughout
+    (relative error ~1e-6, rounded as the CPU's BLAS kernel rounds). The policy's path is
+    InteractionQuadratic, float64 and the same on every CPU.
     """
     M = L.reshape(-1, L.shape[-1])  # rows alternate u, v of each pixel
     f = np.asarray(F_star, dtype=np.float32).reshape(-1)
@@ -29,6 +39,29 @@ def quadratic_terms(L: np.ndarray, F_star: np.ndarray, weights=None) -> tuple[np
     A = (Mw.T @ M).astype(np.float64)
     b = (Mw.T @ f).astype(np.float64)
     return A, b, float(np.dot(fw, f))
+
+
+def times(M: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """M @ X for a small M (m, k) and X (k, n): the (m, k, n) products summed along k by np.sum, an
+    outer axis, so element by element in index order. X C-contiguous is faster."""
+    return (M[:, :, None] * X).sum(axis=1)
+
+
+def cholesky(C: np.ndarray) -> np.ndarray:
+    """Lower L with L L^T = C for a small symmetric positive definite C, in Python floats."""
+    c, n = C.tolist(), len(C)
+    L = [[0.0] * n for _ in range(n)]
+    for j in range(n):
+        s = c[j][j]
+        for k in range(j):
+            s -= L[j][k] * L[j][k]
+        L[j][j] = d = math.sqrt(s)
+        for i in range(j + 1, n):
+            t = c[i][j]
+            for k in range(j):
+                t -= L[i][k] * L[j][k]
+            L[i][j] = t / d
+    return np.array(L)
 
 
 @dataclass
@@ -66,16 +99,18 @@ class CEM:
         self.last = None
 
     def loss(self, V: np.ndarray, A, b, c=0.0) -> np.ndarray:
-        """Loss of each row of V (n, 4) for T L v against F*."""
+        """Loss of each column of V (4, n) for T L v against F*: sum_i v_i (T^2 (A v)_i - 2 T b_i) + c."""
         T = float(self.cfg.horizon)
-        # one matmul, then a row-wise dot: 5x faster than the three-operand einsum
-        return (T * T) * np.einsum("ni,ni->n", V @ A, V) - (2.0 * T) * (V @ b) + c
+        G = times((T * T) * A, V)
+        G -= (2.0 * T) * b[:, None]
+        G *= V
+        return G.sum(axis=0) + c
 
     def _refit(self, d: np.ndarray) -> np.ndarray:
         # Full covariance: vy and yaw move the mask almost the same way, so the loss valley
         # is diagonal in (vy, yaw) and an axis-aligned Gaussian crawls along it.
-        cov = d.T @ d / len(d) + self.jitter
-        return np.linalg.cholesky(cov)
+        cov = (d[:, None, :] * d[None, :, :]).sum(axis=2) / d.shape[1] + self.jitter  # d @ d.T, np.sum's order
+        return cholesky(cov)
 
     def solve(self, A, b, c: float = 0.0) -> tuple[np.ndarray, float]:
         """Best command (4,) within the bounds and its loss."""
@@ -85,24 +120,28 @@ class CEM:
         start = self.last if (cfg.warm_start and self.last is not None) else np.zeros(4)
         mean = np.clip(start, self.lower, self.upper)
         chol = np.diag(self.init_std)
+        lower, upper = self.lower[:, None], self.upper[:, None]
         best_v = mean.copy()
-        best_l = float(self.loss(mean[None], A, b, c)[0])
+        best_l = float(self.loss(mean[:, None], A, b, c)[0])
         for _ in range(cfg.iterations):
-            V = mean + self.rng.standard_normal((cfg.n_samples, 4)) @ chol.T
-            np.minimum(np.maximum(V, self.lower, out=V), self.upper, out=V)  # np.clip, minus its overhead
-            V[0] = mean  # keep the incumbent in the pool: the result never gets worse
+            # one sample per column; the draws are the (n, 4) of a plain CEM, transposed
+            V = times(chol, np.ascontiguousarray(self.rng.standard_normal((cfg.n_samples, 4)).T))
+            V += mean[:, None]
+            np.minimum(np.maximum(V, lower, out=V), upper, out=V)  # np.clip, minus its overhead
+            V[:, 0] = mean  # keep the incumbent in the pool: the result never gets worse
             losses = self.loss(V, A, b, c)
-            elite = V[np.argpartition(losses, cfg.top_k - 1)[: cfg.top_k]]
-            i = int(np.argmin(losses))
+            order = np.argsort(losses, kind="stable")
+            elite = V[:, order[: cfg.top_k]]
+            i = int(order[0])
             if losses[i] < best_l:
-                best_l, best_v = float(losses[i]), V[i].copy()
+                best_l, best_v = float(losses[i]), V[:, i].copy()
             # Spread measured about the *old* mean (as CMA-ES does): the covariance then
             # stretches along the direction the mean is moving instead of collapsing
             # before it arrives -- plain CEM stalls on the soft translation directions.
-            chol = self._refit(elite - mean)
-            mean = elite.mean(axis=0)
+            chol = self._refit(elite - mean[:, None])
+            mean = elite.mean(axis=1)
         # the final refit mean is often better than any single sample once converged
-        l_mean = float(self.loss(mean[None], A, b, c)[0])
+        l_mean = float(self.loss(mean[:, None], A, b, c)[0])
         if l_mean < best_l:
             best_l, best_v = l_mean, mean
         self.last = best_v.copy()
