@@ -108,9 +108,8 @@ class FlowBalancer:
         self.yaw1 = yaw_flow(intr, self.dt, 1.0, grid=grid)  # linear in the rate: scale per frame
         if R.shape != self.shape + (2,):
             raise ValueError(f"radial flow {R.shape} does not match camera {self.shape}")
-        absR = np.abs(R).sum(axis=2, dtype=np.float32)  # |Ru| + |Rv|; |R M| = |R| M for M >= 0
-        self.absR_left = np.ascontiguousarray(absR[:, self.left])
-        self.absR_right = np.ascontiguousarray(absR[:, self.right])
+        absR = np.abs(R).sum(axis=2, dtype=np.float64)  # |Ru| + |Rv|; |R M| = |R| M for M >= 0
+        self.absR_left, self.absR_right = absR[:, self.left], absR[:, self.right]
 
     def observed(self, flow_px: np.ndarray, yaw_rate_seen: float, gain: float, max_rate: float):
         """(yaw_rate, wL, wR) of flow balancing on the observed flow, derotated by yaw_rate_seen."""
@@ -127,8 +126,9 @@ class FlowBalancer:
         m = np.asarray(mask, dtype=np.float32)
         if m.shape != self.shape:
             raise ValueError(f"mask {m.shape} != camera {self.shape}")
-        w_left = float(np.vdot(self.absR_left, np.ascontiguousarray(m[:, self.left])))
-        w_right = float(np.vdot(self.absR_right, np.ascontiguousarray(m[:, self.right])))
+        # float64 and np.sum, not a BLAS dot, whose rounding depends on the kernel picked for the CPU
+        w_left = float((self.absR_left * m[:, self.left]).sum())
+        w_right = float((self.absR_right * m[:, self.right]).sum())
         return balance_law(w_left, w_right, gain, max_rate, self.eps), w_left, w_right
 
 

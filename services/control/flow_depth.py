@@ -24,6 +24,8 @@ carries no speed normalisation. We do not use it.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common.camera import Intrinsics
@@ -133,7 +135,7 @@ def inverse_depth_from_flow(flow_px, intr: Intrinsics, dt: float, speed: float, 
         v = np.array([speed, 0.0, 0.0])
     else:
         v = np.asarray(velocity_body, dtype=np.float64)[:3]
-        n = np.linalg.norm(v)
+        n = math.hypot(*v)  # not np.linalg.norm: a BLAS dot, rounded as the CPU's kernel rounds
         v = v * (speed / n) if n > 1e-9 else np.array([speed, 0.0, 0.0])
     inv = metric_inverse_depth(flow_px, intr, dt, v, yaw_rate, min_perp_speed, grid)
     return with_prior(inv, prior, inv_range, out=inv)

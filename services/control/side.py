@@ -26,6 +26,8 @@ The Policy starts a new encounter (reset) when it engages after more than a few 
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common.camera import Intrinsics
@@ -43,7 +45,8 @@ class SideChoice:
                  min_yaw_rate: float):
         self.intr, self.wide_frac, self.min_yaw_rate = intr, float(wide_frac), float(min_yaw_rate)
         self.hysteresis_rad, self.hold_frames = float(hysteresis_rad), int(hold_frames)
-        self.bearing = np.arctan((np.arange(intr.w) + 0.5 - intr.cx) / intr.fx)  # + = right of the axis
+        # + = right of the axis; math.atan, as np.arctan's result depends on the SIMD code numpy picks for the CPU
+        self.bearing = np.array([math.atan((j + 0.5 - intr.cx) / intr.fx) for j in range(intr.w)])
         self.reset()
 
     def reset(self) -> None:
