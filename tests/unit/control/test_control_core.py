@@ -468,7 +468,9 @@ def random_frame(rng, intr):
     x, y = intr.normalized_grid()
     cx, cy, sx, sy = rng.uniform(-0.5, 0.5), rng.uniform(-0.4, 0.4), rng.uniform(0.3, 0.9), rng.uniform(0.3, 0.9)
     r = np.hypot((x - cx) / sx, (y - cy) / sy)  # a soft elliptic blob anywhere in the view
-    mask = (0.5 + 0.5 * np.tanh((1 - r) / rng.uniform(0.02, 0.2))).astype(np.float32)
+    t = (1 - r) / rng.uniform(0.02, 0.2)
+    # a sigmoid of + - * / sqrt, rounded alike on every CPU (np.tanh is not): the same frames everywhere
+    mask = (0.5 + 0.5 * t / np.sqrt(1 + t * t)).astype(np.float32)
     inv = np.where(mask > 0.5, 1 / rng.uniform(6, 40), 1 / rng.uniform(40, 150)).astype(np.float32)
     v = np.array([rng.uniform(0, 2), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3)]) * (rng.uniform() > 0.15)
     yaw_rate = rng.uniform(-0.4, 0.4)
@@ -508,9 +510,11 @@ def test_radial_terms_equal_the_full_quadratic_form(loss_over):
         inv = rng.uniform(*INV_DEPTH_RANGE, mask.shape).astype(np.float32)
         w = p.law._loss_weights(mask)
         (A, b, c), (A0, b0, c0) = p.law.quad.radial_terms(inv, mask, w), ref_radial_terms(INTR, p.R, inv, mask, w)
-        np.testing.assert_allclose(A, A0, rtol=0, atol=1e-6 * np.abs(A0).max())
-        np.testing.assert_allclose(b, b0, rtol=0, atol=1e-6 * np.abs(b0).max())
-        assert c == pytest.approx(c0, rel=1e-6)
+        # float64 sums: what is left (~3e-9) is the reference's L, float32 as interaction_matrix makes it;
+        # a float32 sum over the image is ~1e-7 off and fails
+        np.testing.assert_allclose(A, A0, rtol=0, atol=1e-8 * np.abs(A0).max())
+        np.testing.assert_allclose(b, b0, rtol=0, atol=1e-8 * np.abs(b0).max())
+        assert c == pytest.approx(c0, rel=1e-12)
 
 
 class _RefDepth:
@@ -551,6 +555,12 @@ def test_policy_commands_equal_a_straightforward_reference(intr):
             d, d0 = fast.step(o), ref.step(o)
             assert d.mode == d0.mode
             assert d.diagnostics.get("boc_distance_flow") == d0.diagnostics.get("boc_distance_flow")
+            # Not ==: the kernels sum in another order and multiply in float64 where the formulas' L is
+            # float32, so A and b differ by ~3e-9; 1e-4 m/s is room for that rounding (on these frames the
+            # commands agree exactly), not for a swap of two CEM samples, which moves a command by ~1e-3:
+            # float32 sums (~1e-7) did swap them, and that is what this catches. The frames and the policy
+            # round alike on every CPU (test_control_numerics.py) and the formulas use no BLAS, so the
+            # verdict does not depend on the machine.
             np.testing.assert_allclose(d.command, d0.command, rtol=0, atol=1e-4)
             seen.append((d.mode, d.diagnostics.get("boc_distance_flow") is not None))
     assert seen.count(("avoid", True)) >= 10 and ("avoid", False) in seen  # both distance cases were flown
