@@ -187,7 +187,7 @@ class Policy:
             return 0.0, 0.0
         if mask.shape != (self.intr.h, self.intr.w):
             raise ValueError(f"mask {mask.shape} != camera {(self.intr.h, self.intr.w)}")
-        return float(mask.mean()), float(mask[self.patch].mean())
+        return float(mask.mean(dtype=np.float64)), float(mask[self.patch].mean(dtype=np.float64))
 
     def _update_engagement(self, area: float, near: bool, track) -> None:
         c = self.cfg

@@ -77,7 +77,9 @@ class Fsvs(Law):
         if self.s.loss_over == "mask":
             return mask
         bg = 1.0 - mask
-        return mask / max(float(mask.sum()), 1.0) + self.s.background_weight * bg / max(float(bg.sum()), 1.0)
+        # float64 sums: numpy sums float32 in chunks whose grouping follows the buffer (the loss feeds the CEM)
+        m_sum, bg_sum = float(mask.sum(dtype=np.float64)), float(bg.sum(dtype=np.float64))
+        return mask / max(m_sum, 1.0) + self.s.background_weight * bg / max(bg_sum, 1.0)
 
     def command(self, frame: Frame, diag: dict) -> np.ndarray:
         c, setup, obs = self.s, self.setup, frame.obs

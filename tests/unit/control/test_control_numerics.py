@@ -24,7 +24,8 @@ from tests.helpers import obs
 ROOT = Path(__file__).resolve().parents[3]
 INTR = Intrinsics.from_hfov(320, 240, 90.0)  # the default camera
 DT = 0.1
-CONFIGS = (PolicyConfig(), PolicyConfig(loss_over="mask"), PolicyConfig(loss_over="balanced", lam=10.0),
+CONFIGS = (PolicyConfig(), PolicyConfig.from_keys(loss_over="mask"),
+           PolicyConfig.from_keys(loss_over="balanced", lam=10.0),
            PolicyConfig(method="flow_balance"), PolicyConfig(method="radial_flow_balance"))
 
 
