@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "default.yaml"
@@ -89,3 +92,35 @@ def out_dir(path: str) -> Path:
         raise UsageError(f"--out {path}: cannot create it ({e.strerror or e})") from None
     return out
 
+
+
+def _terminate(*_):
+    raise SystemExit(143)  # unwinds through the Stack context manager, which stops every child
+
+
+def reported(prog: str, run: Callable[[], int]) -> int:
+    """run()'s exit code, with the errors a person can fix as one line `PROG: what is wrong` on stderr
+    and exit 2 (an option, a config file or value, a scene file, a recording), the world's failures
+    exit 1 (no router, a stack that did not come up), Ctrl-C 130, SIGTERM 143. Any other exception
+    is a bug and keeps its traceback."""
+    from common import config
+    from common.bus import RouterUnreachable
+    from deploy.recording import RecordingError
+    from sim_bridge.scene import SceneError
+    signal.signal(signal.SIGTERM, _terminate)
+    # a shell starts background jobs with SIGINT ignored, and Python keeps it so: Ctrl-C must stop us anyway
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def fail(what, code: int) -> int:
+        print(f"{prog}: {' '.join(str(what).split())}", file=sys.stderr, flush=True)
+        return code
+    try:
+        return run()
+    except config.ConfigError as e:
+        return fail(f"bad config: {e}", 2)
+    except (SceneError, UsageError, RecordingError) as e:
+        return fail(e, 2)
+    except (RouterUnreachable, StartupFailed) as e:
+        return fail(e, 1)
+    except KeyboardInterrupt:
+        return fail("interrupted", 130)

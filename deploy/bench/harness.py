@@ -24,14 +24,12 @@ import inspect
 import json
 import os
 import shlex
-import signal
 import statistics
-import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from common import config as config_module
-from deploy.args import Parser, StartupFailed, UsageError, positive, positive_int
+from deploy.args import Parser, UsageError, positive, positive_int, reported
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENES = ROOT / "scenes"
@@ -166,35 +164,15 @@ def command(ap: argparse.ArgumentParser, values: dict) -> str:
     return shlex.join(environment() + ap.prog.split() + argv)
 
 
-def _fail(prog: str, what, code: int) -> int:
-    print(f"{prog}: {' '.join(str(what).split())}", file=sys.stderr, flush=True)
-    return code
-
-
-def _terminate(*_):
-    raise SystemExit(143)  # unwinds through the Stack context manager, which stops every child
-
-
 def main(ap: argparse.ArgumentParser, run: Callable, argv=None, passed: Callable[[dict], bool] | None = None) -> int:
     """Parse, run, and the exit code: 0, or 1 when passed(result) is false; a mistake a person can fix
     is one line on stderr and exit 2, a failure of the world's exit 1, as in `skyservo`."""
-    from common.bus import RouterUnreachable
-    from deploy.recording import RecordingError
-    from sim_bridge.scene import SceneError
-    signal.signal(signal.SIGTERM, _terminate)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
     args = ap.parse_args(argv)
-    try:
+
+    def run_it() -> int:
         rep = run(**settings(args, run))
-    except config_module.ConfigError as e:
-        return _fail(ap.prog, f"bad config: {e}", 2)
-    except (SceneError, UsageError, RecordingError) as e:
-        return _fail(ap.prog, e, 2)
-    except (RouterUnreachable, StartupFailed) as e:
-        return _fail(ap.prog, e, 1)
-    except KeyboardInterrupt:
-        return _fail(ap.prog, "interrupted", 130)
-    return 0 if passed is None or passed(rep) else 1
+        return 0 if passed is None or passed(rep) else 1
+    return reported(ap.prog, run_it)
 
 
 def write(out: str | Path, name: str, rep: dict, plot: Callable[[dict, Path], None] | None = None) -> Path:

@@ -8,21 +8,13 @@ Any other exception is a bug and keeps its traceback.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 
 from common import config
-from common.bus import RouterUnreachable
-from deploy.args import Parser, StartupFailed, UsageError
+from deploy.args import Parser, reported
 from deploy.cli import bench, flight, mission, recording, router
-from deploy.recording import RecordingError
-from sim_bridge.scene import SceneError
 
 NO_CONFIG = frozenset({"scenes", "saliency", "router", "secrets"})  # read their own, or none
-
-
-def _terminate(*_):
-    raise SystemExit(143)  # unwinds through the Stack context manager, which stops every child
 
 
 def commands_and_parser() -> tuple[argparse.ArgumentParser, dict]:
@@ -48,27 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
     return commands_and_parser()[0]
 
 
-def _fail(cmd: str, what, code: int) -> int:
-    print(f"skyservo {cmd}: {' '.join(str(what).split())}", file=sys.stderr, flush=True)
-    return code
-
-
 def main(argv=None) -> int:
-    signal.signal(signal.SIGTERM, _terminate)
-    # a shell starts background jobs with SIGINT ignored, and Python keeps it so: Ctrl-C must stop us anyway
-    signal.signal(signal.SIGINT, signal.default_int_handler)
     ap, commands = commands_and_parser()
     args = ap.parse_args(argv)
-    try:
-        return commands[args.cmd](args, None if args.cmd in NO_CONFIG else config.from_args(args))
-    except config.ConfigError as e:
-        return _fail(args.cmd, f"bad config: {e}", 2)
-    except (SceneError, UsageError, RecordingError) as e:
-        return _fail(args.cmd, e, 2)
-    except (RouterUnreachable, StartupFailed) as e:
-        return _fail(args.cmd, e, 1)
-    except KeyboardInterrupt:
-        return _fail(args.cmd, "interrupted", 130)
+    return reported(f"skyservo {args.cmd}",
+                    lambda: commands[args.cmd](args, None if args.cmd in NO_CONFIG else config.from_args(args)))
 
 
 if __name__ == "__main__":
