@@ -23,7 +23,7 @@ from sim_bridge.world import World
 from tests.helpers import Tap, stack_config
 
 ROOT = Path(__file__).resolve().parents[2]
-SIM_CALIBRATION = ROOT / "deploy" / "calibration" / "sim_320x240.yaml"
+SIM_CALIBRATION = ROOT / "services" / "vehicle_io" / "calibration" / "sim_320x240.yaml"
 FRAMES = 30
 LOSS = 3  # real-time streams drop under congestion (common.bus), here as with the sim's camera
 

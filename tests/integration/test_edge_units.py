@@ -169,8 +169,8 @@ def test_the_recorder_unit_reads_as_the_recorder_role_and_install_adds_it_only_w
     plain, rec = (subprocess.run(argv + extra, capture_output=True, text=True, timeout=60)
                   for extra in ([], ["--record"]))
     assert plain.returncode == rec.returncode == 0, plain.stderr + rec.stderr
-    assert "skyservo-recorder.service" not in plain.stdout and "recording" not in plain.stdout
-    assert f"{tmp_path / 'u'}/skyservo-recorder.service" in rec.stdout and "recording" in rec.stdout
+    assert "skyservo-recorder.service" not in plain.stdout and "secrets,recording" not in plain.stdout  # the extra
+    assert f"{tmp_path / 'u'}/skyservo-recorder.service" in rec.stdout and "secrets,recording" in rec.stdout
     enable = next(ln for ln in rec.stdout.splitlines() if "systemctl enable" in ln)
     assert enable.endswith("skyservo-recorder.service")
 
@@ -243,7 +243,7 @@ class Edge:
                       "/etc/skyservo/secrets": str(self.secrets),
                       "/etc/skyservo/skyservo.yaml": str(tmp / "skyservo.yaml"),
                       "/etc/skyservo/skyservo.env": str(tmp / "skyservo.env"),
-                      "/etc/skyservo/camera.yaml": str(ROOT / "deploy" / "calibration" / "sim_320x240.yaml"),
+                      "/etc/skyservo/camera.yaml": str(ROOT / "services/vehicle_io/calibration/sim_320x240.yaml"),
                       "/opt/skyservo/share/skyservo": str(ROOT),
                       "/var/lib/skyservo": str(tmp / "state")}
         cfg = yaml.safe_load((EDGE / "skyservo.yaml").read_text())
