@@ -266,4 +266,6 @@ def test_a_live_stream_publishes_the_newest_frame_and_reopens_when_it_ends(stack
         server.shutdown()
     assert proc.returncode == 0 and "Traceback" not in err, err
     seqs = [m.header.seq for m in _msgs(taps["image"])]
-    assert seqs == list(range(len(seqs))) and len(seqs) >= 2
+    # numbered without gaps; the tap may miss frame 0 (published before the new session saw the
+    # tap's subscription: seen once as [1, 2] in a full `make test`)
+    assert len(seqs) >= 2 and seqs == list(range(seqs[0], seqs[0] + len(seqs))) and seqs[0] <= 1, seqs
