@@ -20,6 +20,7 @@ from pathlib import Path
 from deploy.args import Parser, positive_int
 from deploy.bench import harness
 from deploy.bench.benchmark import run_bench, suite_of, summarise
+from services.control.laws import METHODS
 from sim_bridge.families import FAMILIES, REPORTING_SEED
 from sim_bridge.scene import load_scene, scene_files
 from sim_bridge.scenegen import generate, write
@@ -176,7 +177,7 @@ def parser(ap: Parser | None = None) -> Parser:
     ap.add_argument("--extra", nargs="*", help="more scene files or folders")
     ap.add_argument("--speeds", help="cruise speeds, m/s, comma-separated")
     ap.add_argument("--masks", help="comma-separated: learned, oracle")
-    ap.add_argument("--method", help="the control method flown")
+    ap.add_argument("--method", choices=METHODS, help="the control method flown")
     ap.add_argument("--jobs", type=positive_int, help="stacks flying in parallel")
     ap.add_argument("--report", help="where <name>.{md,json,png} go")
     ap.add_argument("--name", help="the report files' name")
