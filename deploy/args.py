@@ -11,11 +11,15 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "default.yaml"
+ROOT = Path(__file__).resolve().parents[1]
+SCENES = ROOT / "scenes"
+DEFAULT_SCENE = SCENES / "default.yaml"
 SCENE_HELP = "scene file (.yaml, .yml or .json)"
 SECURE_HELP = ("fly with the credentials of `skyservo secrets init DIR`: a tls/ router with mutual TLS, "
                "passwords and its access control, every process with its own role (zenoh.secrets)")
 RECORD_HELP = "record every topic of the vehicle into this .mcap file (docs/recording.md)"
+VEHICLE_HELP = ("sim: setpoints to the sim over Zenoh; mavlink: vehicle_io flies the sim's PX4 endpoint over "
+                "MAVLink (real time)")
 
 
 class UsageError(Exception):

@@ -11,6 +11,7 @@ families.md, families.json and families.png (success rate per family, one bar pe
 """
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import statistics
@@ -111,15 +112,21 @@ def complete(path: Path) -> dict | None:
     return None if doc.get("interrupted") else doc
 
 
+@functools.cache
+def scene_name(path: Path) -> str:
+    """A scene file's name, parsed once: every (mask, speed) asks for every file's."""
+    return load_scene(path).name
+
+
 def missing(doc: dict | None, files: list[Path], method: str) -> list[Path]:
     """The scene files that `doc` holds no run of `method` for."""
     done = {r["scene"] for r in doc["runs"] if r["method"] == method} if doc else set()
-    return [p for p in files if load_scene(p).name not in done]
+    return [p for p in files if scene_name(p) not in done]
 
 
 def merged(doc: dict | None, part: dict, files: list[Path], method: str) -> dict:
     """doc's runs plus part's, only those of `files`, with the summary over them."""
-    names = {load_scene(p).name for p in files}
+    names = {scene_name(p) for p in files}
     runs = [r for r in (doc["runs"] if doc else []) + part["runs"] if r["scene"] in names and r["method"] == method]
     parts = (doc or {}).get("parts", [doc["config"]] if doc else []) + [part["config"]]
     return {"runs": runs, "summary": summarise(runs, [method]), "config": part["config"], "parts": parts}
@@ -154,7 +161,7 @@ def run(*, families: str = ",".join(FAMILIES), n: int = 10, extra: tuple[str, ..
     for fam in families.split(","):
         files += write(generate(n, seed, fam), out / "scenes" / fam)
     files += scene_files(list(extra))
-    wanted = {load_scene(p).name for p in files}
+    wanted = {scene_name(p) for p in files}
     results, names = {}, []
     for mask, speed in itertools.product(masks.split(","), [float(v) for v in speeds.split(",")]):
         combo = f"{mask} {speed:g} m/s"

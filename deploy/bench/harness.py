@@ -31,8 +31,6 @@ from pathlib import Path
 from common import config as config_module
 from deploy.args import Parser, UsageError, positive, positive_int, reported
 
-ROOT = Path(__file__).resolve().parents[2]
-SCENES = ROOT / "scenes"
 SEED_HELP = "seed of every flight (sim.seed: sensor noise, the CEM)"
 
 
@@ -55,6 +53,12 @@ class ConfigOptions:
         d["config"] = d.pop("file")
         d["set"] = list(self.set)
         return d
+
+    @classmethod
+    def from_dests(cls, d: dict) -> ConfigOptions:
+        """The inverse of dests(), from parsed arguments."""
+        return cls(**{f.name: d.get("config" if f.name == "file" else f.name) for f in dataclasses.fields(cls)
+                      if f.name != "set"}, set=tuple(d.get("set") or ()))
 
     def load(self, timing: str | None = None) -> dict:
         """The config (defaults <- file <- environment <- these options). timing: the one mode the tool
@@ -109,9 +113,7 @@ def settings(args: argparse.Namespace, run: Callable) -> dict:
     params = inspect.signature(run).parameters
     out = {k: v for k, v in d.items() if k in params and k not in CONFIG_DESTS}
     if "config" in params:
-        out["config"] = ConfigOptions(file=d.get("config"), vehicle_id=d.get("vehicle_id"), router=d.get("router"),
-                                      zenoh_config=d.get("zenoh_config"), timing=d.get("timing"),
-                                      set=tuple(d.get("set") or ()))
+        out["config"] = ConfigOptions.from_dests(d)
     return out
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.args import SCENE_HELP, SECURE_HELP, Parser, UsageError, positive
+from deploy.args import SCENE_HELP, SECURE_HELP, Parser, UsageError, out_dir, positive
 from deploy.bench import harness, latency_report
 from deploy.bench.stages import analyze
 
@@ -155,8 +155,7 @@ def run(*, scene: str, rate: float = 20.0, duration: float | None = None, percep
     cfg["sim"]["seed"] = seed
     if secure:
         cfg["zenoh"]["secrets"] = secure
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = out_dir(out)
     for name in ("trajectory.csv", "result.json"):  # a cut flight writes neither: never read an older run's
         (out / name).unlink(missing_ok=True)
     limit = scene_file.time_limit_s if duration is None else min(duration, scene_file.time_limit_s)

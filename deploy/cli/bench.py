@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from common import config
-from deploy.args import SECURE_HELP, UsageError, finite, out_dir, positive, positive_int
+from deploy.args import SECURE_HELP, VEHICLE_HELP, UsageError, finite, out_dir, positive, positive_int
 from deploy.bench import harness, latency
 from services.control.laws import METHODS
 
@@ -51,7 +51,7 @@ def _bench(args, cfg) -> int:
 
 
 def _latency(args, _cfg) -> int:
-    latency.run(**harness.settings(args, latency.run))  # loads the same config from the same options
+    latency.run(**harness.settings(args, latency.run))  # loads its config from the options itself
     return 0
 
 
@@ -75,9 +75,7 @@ def add_parsers(sub) -> dict:
     b.add_argument("--report-only", action="store_true", help="rebuild results.json, report.md and plots from the "
                    "runs already in --out (e.g. after an interrupted bench), flying nothing")
     b.add_argument("--report-wall-s", type=finite, default=0.0, help="with --report-only: the wall time to report [s]")
-    b.add_argument("--vehicle", default="sim", choices=["sim", "mavlink"],
-                   help="sim: setpoints to the sim over Zenoh; mavlink: vehicle_io flies the sim's PX4 "
-                   "endpoint over MAVLink (real time)")
+    b.add_argument("--vehicle", default="sim", choices=["sim", "mavlink"], help=VEHICLE_HELP)
     config.add_arguments(b, router=False)  # it starts its own router on a free port
     latency.parser(sub.add_parser("latency", help="fly one scene in real time and time every frame camera -> flow -> "
                                   "mask -> command -> setpoint -> applied; latency.json, latency.png"))

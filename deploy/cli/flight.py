@@ -15,6 +15,7 @@ from deploy.args import (
     RECORD_HELP,
     SCENE_HELP,
     SECURE_HELP,
+    VEHICLE_HELP,
     StartupFailed,
     UsageError,
     finite,
@@ -290,9 +291,7 @@ def add_parsers(sub) -> dict:
     for p in e:
         p.add_argument("--timeout", type=positive, default=30.0, help="how long to wait for vehicle_io's answer [s]")
     for p in (d, s):
-        p.add_argument("--vehicle", default="sim", choices=["sim", "mavlink"],
-                       help="sim: setpoints to the sim over Zenoh; mavlink: vehicle_io flies the sim's PX4 "
-                       "endpoint over MAVLink (real time)")
+        p.add_argument("--vehicle", default="sim", choices=["sim", "mavlink"], help=VEHICLE_HELP)
     for p in (d, s):
         config.add_arguments(p, router=False)  # these start their own router on a free port
     config.add_arguments(m, router="an existing Zenoh router to join, e.g. tcp/127.0.0.1:7447 (default: start one)")

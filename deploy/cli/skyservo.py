@@ -14,7 +14,7 @@ from common import config
 from deploy.args import Parser, reported
 from deploy.cli import bench, flight, mission, recording, router
 
-NO_CONFIG = frozenset({"scenes", "saliency", "router", "secrets"})  # read their own, or none
+NO_CONFIG = frozenset({"scenes", "saliency", "router", "secrets", "latency"})  # read their own, or none
 
 
 def commands_and_parser() -> tuple[argparse.ArgumentParser, dict]:

@@ -15,10 +15,9 @@ import collections
 import sys
 import threading
 import time
-from pathlib import Path
 
 from common import keys, topics
-from deploy.args import Parser
+from deploy.args import DEFAULT_SCENE, Parser, out_dir
 from deploy.bench import harness
 
 
@@ -64,15 +63,14 @@ def markdown(rows: list[dict], seconds: float, rate_hz: float, what: str) -> str
     return "\n".join(lines) + "\n"
 
 
-def run(*, scene: str = str(harness.SCENES / "default.yaml"), duration: float = 30.0, out: str = "out/bandwidth",
+def run(*, scene: str = str(DEFAULT_SCENE), duration: float = 30.0, out: str = "out/bandwidth",
         seed: int = 0, config: harness.ConfigOptions = harness.REALTIME) -> dict:
     """Count a flight (or, with config.router, a running stack); bandwidth.json's content."""
     command = harness.command(parser(), locals())
     cfg = config.load()
     cfg["sim"]["seed"] = seed
     rate = 1.0 / float(cfg["timing"]["frame_period_s"])
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = out_dir(out)
     counter = Counter()
     sel = f"{keys.ROOT}/{cfg['vehicle']}/**"
     if config.router:

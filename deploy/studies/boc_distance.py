@@ -32,7 +32,7 @@ from common.messages import (
     decode,
     encode,
 )
-from deploy.args import Parser
+from deploy.args import SCENES, Parser
 from deploy.bench import harness
 from deploy.stack.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
@@ -144,7 +144,7 @@ def plot(pairs, rep: dict, path: Path) -> None:
     plt.close(fig)
 
 
-DEFAULT_SCENES = (str(harness.SCENES / "head_on.yaml"), str(harness.SCENES / "default.yaml"))
+DEFAULT_SCENES = (str(SCENES / "head_on.yaml"), str(SCENES / "default.yaml"))
 
 
 def run(*, scenes: tuple[str, ...] = DEFAULT_SCENES, keep: str | None = None, recorded: str | None = None,

@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.args import Parser, positive_int
+from deploy.args import ROOT, Parser, positive_int
 from deploy.bench import harness
 
-ROOT = harness.ROOT
 WORKER = Path(__file__).resolve().with_name("policy_worker.py")
 
 

@@ -20,7 +20,7 @@ import zenoh
 from tqdm import tqdm
 
 from common.messages import DecodeError, VelocityCommand, decode
-from deploy.args import Parser, UsageError, positive
+from deploy.args import SCENES, Parser, UsageError, positive
 from deploy.bench import harness
 from deploy.stack.launcher import Stack
 from sim_bridge.scene import load_scene
@@ -125,7 +125,7 @@ def plot(runs: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def run(*, scene: str = str(harness.SCENES / "head_on.yaml"), kill: str = ",".join(VICTIMS), kill_at: float = 10.0,
+def run(*, scene: str = str(SCENES / "head_on.yaml"), kill: str = ",".join(VICTIMS), kill_at: float = 10.0,
         perception: str = "learned", out: str = "out/faults", seed: int = 0,
         config: harness.ConfigOptions = harness.REALTIME) -> dict:
     """One flight per victim; faults.json's content (every run's `success` is the verdict)."""

@@ -22,7 +22,7 @@ from tqdm import tqdm
 from common import keys, topics
 from common.camera import Intrinsics
 from common.messages import DecodeError, FlowField, decode
-from deploy.args import Parser, positive_int
+from deploy.args import SCENES, Parser, positive_int
 from deploy.bench import harness
 from deploy.stack.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
@@ -95,7 +95,7 @@ def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
     return out
 
 
-def run(*, scene: str = str(harness.SCENES / "head_on.yaml"), k: tuple[int, ...] = (2, 4), perception: str = "learned",
+def run(*, scene: str = str(SCENES / "head_on.yaml"), k: tuple[int, ...] = (2, 4), perception: str = "learned",
         out: str = "out/flow_decimation", seed: int = 0, config: harness.ConfigOptions = harness.LOCKSTEP) -> dict:
     """Record one flight and replay it per k; flow_decimation.json's content."""
     command = harness.command(parser(), locals())

@@ -13,7 +13,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from deploy.args import Parser
+from deploy.args import SCENES, Parser
 from deploy.bench import harness, latency
 from sim_bridge.scene import load_scene
 
@@ -38,7 +38,7 @@ def flight(scene: str, out: Path, duration_s: float, record: Path | None, seed: 
     return row
 
 
-def run(*, scene: str = str(harness.SCENES / "head_on.yaml"), rounds: int = 2, duration: float = 30.0,
+def run(*, scene: str = str(SCENES / "head_on.yaml"), rounds: int = 2, duration: float = 30.0,
         out: str = "out/recording_cost", seed: int = 0, config: harness.ConfigOptions = harness.REALTIME) -> dict:
     """The rounds; recording_cost.json's content."""
     command = harness.command(parser(), locals())

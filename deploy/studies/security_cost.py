@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from deploy.args import Parser, UsageError
+from deploy.args import SCENES, Parser, UsageError
 from deploy.bench import harness, latency
 from deploy.security.secrets import init
 from deploy.stack.launcher import Stack
@@ -38,7 +38,7 @@ def _cell(v, width: int) -> str:
     return f"{'-':>{width}}" if v is None else f"{v:>{width}.3f}"
 
 
-def run(*, scene: str = str(harness.SCENES / "head_on.yaml"), rounds: int = 2, duration: float = 30.0,
+def run(*, scene: str = str(SCENES / "head_on.yaml"), rounds: int = 2, duration: float = 30.0,
         out: str = "out/security_cost", seed: int = 0,
         config: harness.ConfigOptions = harness.DEFAULT_CONFIG) -> dict:
     """The rounds; security_cost.json's content."""

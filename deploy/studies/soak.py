@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.args import Parser, finite, out_dir, positive
+from deploy.args import SCENES, Parser, finite, out_dir, positive
 from deploy.bench import harness
 from services.control.policy import PolicyConfig
 
@@ -282,7 +282,7 @@ def fly_once(stack, scene, scene_path: Path, flight_dir: Path, lam: float, first
     return result
 
 
-def run(*, scene: str = str(harness.SCENES / "head_on.yaml"), duration: float = 600.0, interval: float = 5.0,
+def run(*, scene: str = str(SCENES / "head_on.yaml"), duration: float = 600.0, interval: float = 5.0,
         ref_s: float = 60.0, tolerance: float = 10.0, perception: str | None = None, tracemalloc_frames: int = 0,
         out: str = "out/soak", seed: int = 0, config: harness.ConfigOptions = harness.REALTIME) -> dict:
     """The soak; soak.json's content (its summary's `pass` is the verdict)."""
