@@ -101,8 +101,13 @@ class CEM:
     def loss(self, V: np.ndarray, A, b, c=0.0) -> np.ndarray:
         """Loss of each column of V (4, n) for T L v against F*: sum_i v_i (T^2 (A v)_i - 2 T b_i) + c."""
         T = float(self.cfg.horizon)
-        G = times((T * T) * A, V)
-        G -= (2.0 * T) * b[:, None]
+        return self._loss(V, (T * T) * A, (2.0 * T) * b[:, None], c)
+
+    @staticmethod
+    def _loss(V: np.ndarray, A_T2: np.ndarray, b_2T: np.ndarray, c) -> np.ndarray:
+        """loss() with A and b already scaled by the horizon (once per solve, not per iteration)."""
+        G = times(A_T2, V)
+        G -= b_2T
         G *= V
         return G.sum(axis=0) + c
 
@@ -117,19 +122,21 @@ class CEM:
         A = np.asarray(A, dtype=np.float64)
         b = np.asarray(b, dtype=np.float64)
         cfg = self.cfg
+        T = float(cfg.horizon)
+        A_T2, b_2T = (T * T) * A, (2.0 * T) * b[:, None]
         start = self.last if (cfg.warm_start and self.last is not None) else np.zeros(4)
         mean = np.clip(start, self.lower, self.upper)
         chol = np.diag(self.init_std)
         lower, upper = self.lower[:, None], self.upper[:, None]
         best_v = mean.copy()
-        best_l = float(self.loss(mean[:, None], A, b, c)[0])
+        best_l = float(self._loss(mean[:, None], A_T2, b_2T, c)[0])
         for _ in range(cfg.iterations):
             # one sample per column; the draws are the (n, 4) of a plain CEM, transposed
             V = times(chol, np.ascontiguousarray(self.rng.standard_normal((cfg.n_samples, 4)).T))
             V += mean[:, None]
             np.minimum(np.maximum(V, lower, out=V), upper, out=V)  # np.clip, minus its overhead
             V[:, 0] = mean  # keep the incumbent in the pool: the result never gets worse
-            losses = self.loss(V, A, b, c)
+            losses = self._loss(V, A_T2, b_2T, c)
             order = np.argsort(losses, kind="stable")
             elite = V[:, order[: cfg.top_k]]
             i = int(order[0])
@@ -141,7 +148,7 @@ class CEM:
             chol = self._refit(elite - mean[:, None])
             mean = elite.mean(axis=1)
         # the final refit mean is often better than any single sample once converged
-        l_mean = float(self.loss(mean[:, None], A, b, c)[0])
+        l_mean = float(self._loss(mean[:, None], A_T2, b_2T, c)[0])
         if l_mean < best_l:
             best_l, best_v = l_mean, mean
         self.last = best_v.copy()

@@ -67,6 +67,9 @@ class Fsvs(Law):
             n_samples=s.cem_samples, top_k=s.cem_top_k, iterations=s.cem_iterations, horizon=s.cem_horizon,
             seed=s.cem_seed, lower=(s.avoid_min_vx, -m[1], -min(m[2], s.avoid_max_vz), -m[3]),
             upper=(m[0], m[1], min(m[2], s.avoid_max_vz), m[3])))
+        # settings-only factors, worked out once: mu's damping at this cruise speed, the view cone's slope
+        self._damp = s.mu * min(1.0, s.mu_ref_speed / max(setup.cruise_speed, 1e-6))
+        self._cone_slope = math.tan(math.radians(s.view_cone_deg))
 
     def reset(self) -> None:
         self.cem.reset()  # the last encounter's solution says nothing about this one
@@ -106,11 +109,10 @@ class Fsvs(Law):
         diag["loss"] = loss
         diag["speed"] = speed
         diag["yaw_rate_derot"] = frame.yaw_rate
-        v = v.copy()
         if frame.centre_cov >= c.centre_cov_threshold:
             # the radial flow always asks for full speed at the building: only this holds it back
             vmax = float(v[0])
-            v[0] *= c.mu * min(1.0, c.mu_ref_speed / max(setup.cruise_speed, 1e-6))  # the same damped speed above it
+            v[0] *= self._damp  # the same damped speed above it
             boc = frame.boc
             if boc is not None and c.cover_ttc_s > 0:
                 # a covered centre far away is still seconds off: approach its near end (distance - 2 sigma) no
@@ -120,7 +122,7 @@ class Fsvs(Law):
             if obs.boc_distance_m is None and unmeasured and speed < c.probe_speed:
                 v[0] = max(float(v[0]), min(c.probe_speed, float(m[0])))  # move to see depth
         if c.view_cone_deg > 0:
-            lim = math.tan(math.radians(c.view_cone_deg)) * max(float(v[0]), 0.0) + c.view_slack
+            lim = self._cone_slope * max(float(v[0]), 0.0) + c.view_slack
             diag["sidestep_cut"] = float(abs(v[1]) - lim) if abs(v[1]) > lim else 0.0
             v[1] = float(np.clip(v[1], -lim, lim))
         if setup.avoid_alt_hold > 0:
