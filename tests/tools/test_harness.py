@@ -64,6 +64,8 @@ def test_the_parsers_defaults_are_runs_and_go_unsaid(tool):
     required = ["--scene", "s.yaml"] if tool is latency else []
     got = _settings(tool, required)
     params = inspect.signature(tool.run).parameters
+    # add_options gives run()'s defaults to the options it knows: this catches an option a tool adds
+    # after it with a default of its own, and a type= that turns a default into something else
     for k, v in got.items():
         default = params[k].default
         if default is inspect.Parameter.empty:  # a required option

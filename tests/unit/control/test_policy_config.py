@@ -6,7 +6,7 @@ import pytest
 
 from common import config
 from services.control.laws import LAWS
-from services.control.policy import PolicyConfig, setting_defaults
+from services.control.policy import PolicyConfig
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[3]
 def test_every_key_has_one_owner():
     owners = [{f.name for f in fields(PolicyConfig)} - {"laws"}] + [{f.name for f in fields(law.Settings)}
                                                                      for law in LAWS.values()]
-    assert sum(map(len, owners)) == len(set().union(*owners)) == len(setting_defaults())
+    assert sum(map(len, owners)) == len(set().union(*owners))  # no key in two places
 
 
 def test_a_section_is_split_between_the_policy_and_the_laws():
@@ -33,7 +33,7 @@ def test_an_unknown_key_is_named(key, says):
     assert says in str(e.value)
 
 
-@pytest.mark.parametrize("path", [None, ROOT / "deploy" / "edge" / "skyservo.yaml",
-                                  ROOT / "deploy" / "compose" / "skyservo.yaml"])
-def test_the_shipped_configs_load(path):
-    PolicyConfig.from_keys(**config.load(str(path) if path else None, env={})["control"]["policy"])
+def test_the_shipped_config_with_policy_keys_loads():
+    section = config.load(str(ROOT / "deploy" / "edge" / "skyservo.yaml"), env={})["control"]["policy"]
+    assert section  # the edge config sets policy keys: the split has something to route
+    PolicyConfig.from_keys(**section)

@@ -1,7 +1,8 @@
 """No import cycle between the project's modules. Every import counts: at the top, inside a
-function (a lazy import hides a cycle, it does not end it) and under TYPE_CHECKING. Cycles between
-sibling packages without a module cycle (deploy.cli <-> deploy.stack, say) are the acyclic_siblings
-contract's, in pyproject.toml (lint-imports)."""
+function (a lazy import hides a cycle, it does not end it) and under TYPE_CHECKING. The
+acyclic_siblings contract in pyproject.toml (lint-imports) already catches cycles between child
+packages; this adds the ones through a package's own module or `__init__` (services.control ->
+services.control.policy -> services.control) and names the line of every import on the way round."""
 import grimp
 
 PACKAGES = ("common", "services", "sim_bridge", "deploy")

@@ -45,8 +45,10 @@ def test_the_layout_names_every_folder():
 
 def test_every_folder_the_layout_names_exists():
     named = layout_folders()
+    assert named, "no `folder/` rows found in the README's layout"
     assert len(named) == len(set(named)), "a folder has two rows in the README's layout"
-    gone = [f for f in named if not (ROOT / f).is_dir()]
+    tracked = tracked_folders()  # a folder only this checkout has is gone in a fresh clone
+    gone = [f for f in named if f not in tracked and not (f.startswith(".") and (ROOT / f).is_dir())]
     assert not gone, f"README.md '## Layout' names folders that do not exist: {gone}"
 
 
