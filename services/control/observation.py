@@ -55,6 +55,7 @@ class Setup:
     cruise_speed: float  # m/s
     avoid_alt_hold: float  # weight of the altitude hold added to an avoidance command
     distance_from_flow: bool  # the Policy estimates an unknown BoC distance from flow (then Frame.boc)
+    depth: FlowDepth  # the Policy's: metric inverse depth from a frame's flow
 
 
 @dataclass
@@ -70,8 +71,3 @@ class Frame:
     # (distance, sigma) m of the BoC: the mask's own distance, else (mask rules only) the flow estimate;
     # None while unknown
     boc: tuple[float, float] | None
-    depth: FlowDepth  # the Policy's, for inverse_depth()
-
-    def inverse_depth(self, out: np.ndarray | None = None) -> np.ndarray:
-        """(h, w) float32 metric inverse depth from this frame's flow, NaN where the flow cannot tell."""
-        return self.depth.metric(self.obs.flow, self.velocity, self.yaw_rate, out=out)

@@ -167,7 +167,7 @@ class Policy:
                                hold_frames=cfg.side_hold_frames,
                                min_yaw_rate=min(cfg.side_min_yaw_rate, float(cfg.max_speed[3])))
         setup = Setup(intr, self.dt, self.R, self.grid, self.max_speed, cfg.cruise_speed, cfg.avoid_alt_hold,
-                      cfg.distance_from_flow)
+                      cfg.distance_from_flow, self.depth)
         self.law = LAWS[cfg.method](setup, cfg.laws[cfg.method])
         self.reset()
 
@@ -326,7 +326,7 @@ class Policy:
             goal_cmd, err = self._goal_command(obs, d_h, vz_hold)
             # the BoC's (distance m, sigma m): the mask's own, else (the rules) the flow estimate; None while unknown
             boc = None if obs.boc_distance_m is None else (obs.boc_distance_m, 0.0)
-            frame = Frame(obs, velocity_body(obs), self.yaw_rate_seen(obs), vz_hold, err, centre_cov, boc, self.depth)
+            frame = Frame(obs, velocity_body(obs), self.yaw_rate_seen(obs), vz_hold, err, centre_cov, boc)
             if self.law.own_trigger:
                 return self._own_trigger_step(frame, goal_cmd, diag)
             if self.cfg.switching == "paper":

@@ -98,7 +98,9 @@ class Fsvs(Law):
             np.copyto(prior, np.float32(1.0 / obs.boc_distance_m), where=mask >= 0.5)
         if obs.flow is not None:
             # the velocity's own norm is the speed, so this is the inverse depth the distance used
-            inv_z = with_prior(frame.inverse_depth(out=self._inv_buf), prior, out=self._inv_z_buf)
+            # (h, w) float32 metric inverse depth, NaN where the flow cannot tell
+            inv_z = with_prior(setup.depth.metric(obs.flow, frame.velocity, frame.yaw_rate, out=self._inv_buf), prior,
+                               out=self._inv_z_buf)
         else:
             inv_z = np.broadcast_to(np.asarray(prior, dtype=np.float32), mask.shape)
         # == quadratic_terms(interaction_matrix(...), R * M, w) without materialising L or R * M
