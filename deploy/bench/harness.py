@@ -60,14 +60,17 @@ class ConfigOptions:
         return cls(**{f.name: d.get("config" if f.name == "file" else f.name) for f in dataclasses.fields(cls)
                       if f.name != "set"}, set=tuple(d.get("set") or ()))
 
-    def load(self, timing: str | None = None) -> dict:
+    def load(self, timing: str | None = None, seed: int | None = None) -> dict:
         """The config (defaults <- file <- environment <- these options). timing: the one mode the tool
-        flies in; a --timing that says otherwise is a usage error, not ignored."""
+        flies in; a --timing that says otherwise is a usage error, not ignored. seed: sim.seed (the
+        tool's --seed, when it seeds its flights)."""
         if timing and self.timing and self.timing != timing:
             raise UsageError(f"--timing {self.timing}: this tool flies in {timing} only")
         cfg = config_module.from_args(argparse.Namespace(**self.dests()))
         if timing:
             cfg["timing"]["mode"] = timing
+        if seed is not None:
+            cfg["sim"]["seed"] = seed
         return cfg
 
 

@@ -149,10 +149,9 @@ def run(*, scene: str, rate: float = 20.0, duration: float | None = None, percep
     except ValueError as e:
         raise UsageError(f"--compare {compare}: not a latency.json ({e})") from None
     scene_file = load_scene(scene)  # fail before starting anything on a bad file
-    cfg = config.load(timing="realtime")
+    cfg = config.load(timing="realtime", seed=seed)
     cfg["timing"]["frame_period_s"] = 1.0 / rate
     cfg["perception"]["mask_backend"] = perception
-    cfg["sim"]["seed"] = seed
     if secure:
         cfg["zenoh"]["secrets"] = secure
     out = out_dir(out)

@@ -67,8 +67,7 @@ def run(*, scene: str = str(DEFAULT_SCENE), duration: float = 30.0, out: str = "
         seed: int = 0, config: harness.ConfigOptions = harness.REALTIME) -> dict:
     """Count a flight (or, with config.router, a running stack); bandwidth.json's content."""
     command = harness.command(parser(), locals())
-    cfg = config.load()
-    cfg["sim"]["seed"] = seed
+    cfg = config.load(seed=seed)
     rate = 1.0 / float(cfg["timing"]["frame_period_s"])
     out = out_dir(out)
     counter = Counter()

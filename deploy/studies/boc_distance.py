@@ -151,11 +151,10 @@ def run(*, scenes: tuple[str, ...] = DEFAULT_SCENES, keep: str | None = None, re
         out: str = "out/boc_distance", seed: int = 0, config: harness.ConfigOptions = harness.LOCKSTEP) -> dict:
     """Fly (or read back, `recorded`) each scene and compare; boc_distance.json's content."""
     command = harness.command(parser(), locals())
-    cfg = config.load(timing="lockstep")
+    cfg = config.load(timing="lockstep", seed=seed)
     cfg["perception"]["mask_backend"] = "learned"
     cfg["sim"]["truth"] = True  # the depth image is the truth here; the mask stays the learned one
     cfg["sim"]["lockstep_timeout_s"] = 30.0
-    cfg["sim"]["seed"] = seed
     per_scene, pairs = {}, []
     with tempfile.TemporaryDirectory(prefix="skyservo-bocd-") as tmp:
         for k, path in enumerate(tqdm(scenes, desc="boc distance", unit="scene")):

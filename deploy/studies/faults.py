@@ -135,9 +135,8 @@ def run(*, scene: str = str(SCENES / "head_on.yaml"), kill: str = ",".join(VICTI
     if unknown or not victims:
         raise UsageError(f"--kill {kill}: unknown service {', '.join(unknown) or 'none given'} "
                          f"(known: {', '.join(VICTIMS)})")
-    cfg = config.load()
+    cfg = config.load(seed=seed)
     cfg["perception"]["mask_backend"] = perception
-    cfg["sim"]["seed"] = seed
     out = Path(out)
     runs = []
     for victim in tqdm(victims, desc="faults", unit="flight"):

@@ -99,9 +99,8 @@ def run(*, scene: str = str(SCENES / "head_on.yaml"), k: tuple[int, ...] = (2, 4
         out: str = "out/flow_decimation", seed: int = 0, config: harness.ConfigOptions = harness.LOCKSTEP) -> dict:
     """Record one flight and replay it per k; flow_decimation.json's content."""
     command = harness.command(parser(), locals())
-    cfg = config.load(timing="lockstep")
+    cfg = config.load(timing="lockstep", seed=seed)
     cfg["perception"]["mask_backend"] = perception
-    cfg["sim"]["seed"] = seed
     out = Path(out)
     res = compare(record(cfg, Path(scene), out), list(k), cfg["control"]["policy"])
     rep = {"command": command, "scene": load_scene(scene).name, "perception": perception, "k": res}

@@ -45,9 +45,8 @@ def run(*, scene: str = str(SCENES / "head_on.yaml"), rounds: int = 2, duration:
     command = harness.command(parser(), locals())
     if config.timing:
         raise UsageError(f"--timing {config.timing}: security_cost flies both, lockstep and real time")
-    base = config.load()
+    base = config.load(seed=seed)
     base["perception"]["mask_backend"] = "learned"
-    base["sim"]["seed"] = seed
     name = load_scene(scene).name  # and fail before the first flight on a bad file
     with tempfile.TemporaryDirectory(prefix="skyservo-cost-") as tmp:
         secrets = Path(tmp) / "secrets"

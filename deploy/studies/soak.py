@@ -293,8 +293,7 @@ def run(*, scene: str = str(SCENES / "head_on.yaml"), duration: float = 600.0, i
     from sim_bridge.scene import load_scene
     scene_path = Path(scene)
     scene = load_scene(scene_path)  # fail before starting anything on a bad file
-    cfg = with_vehicle(config.load(timing="realtime"), "sim")
-    cfg["sim"]["seed"] = seed
+    cfg = with_vehicle(config.load(timing="realtime", seed=seed), "sim")
     if perception:
         cfg["perception"]["mask_backend"] = perception
     lam = float(cfg["control"]["policy"].get("lam", PolicyConfig.lam))
