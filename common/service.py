@@ -20,9 +20,9 @@ class StartupError(Exception):
 
 def _settings_help(section: str | None) -> str:
     shared = ", ".join(f"{s}.{k}={v}" for s in ("timing", "camera") for k, v in config.DEFAULTS[s].items())
-    items = [f"{k}={v}" for k, v in config.DEFAULTS.get(section or "", {}).items() if v != {}]
+    items = [f"{k}={v}" for k, v in config.DEFAULTS.get(section or "", {}).items() if not isinstance(v, dict)]
     own = f"Settings (--set {section}.KEY=VALUE): {', '.join(items)}. " if items else ""
-    return own + f"Shared: {shared}."
+    return own + f"Shared: {shared}. Every setting with its unit and range: skyservo config show."
 
 
 def parse(name: str, description: str, argv=None, extra=None, section: str | None = None
@@ -161,7 +161,9 @@ def main(name: str, module: str, description: str, make_node, argv=None, extra=N
     try:
         cfg, args = parse(module, description, argv, extra, section={"sim_bridge": "sim"}.get(name, name))
     except config.ConfigError as e:
-        _fail(name, f"bad config: {e}", 2)
+        for line in e.lines[:-1]:
+            print(f"{name}: bad config: {line}", file=sys.stderr)
+        _fail(name, f"bad config: {e.lines[-1]}", 2)
     try:
         svc = Service(name, cfg)
     except RouterUnreachable as e:

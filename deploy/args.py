@@ -121,7 +121,9 @@ def reported(prog: str, run: Callable[[], int]) -> int:
     try:
         return run()
     except config.ConfigError as e:
-        return fail(f"bad config: {e}", 2)
+        for line in e.lines:  # one line per bad setting
+            fail(f"bad config: {line}", 2)
+        return 2
     except (SceneError, UsageError, RecordingError) as e:
         return fail(e, 2)
     except (RouterUnreachable, StartupFailed) as e:

@@ -12,10 +12,11 @@ import numpy as np
 import zenoh
 
 from common import keys, topics
+from common.config import DEFAULTS
 from common.messages import DecodeError, decode
-from services.control.policy import PolicyConfig
 from services.control.radial import desired_flow, radial_flow
 
+LAM = float(DEFAULTS["control"]["policy"]["lam"])  # control's radial flow gain, for pictures of F*
 _MALLOC_BOUNDED = False
 
 
@@ -99,7 +100,7 @@ class FrameRecorder:
     IMAGE_BACKLOG = 8  # frames waiting for their mask; masks come a few frames late at most
 
     def __init__(self, session: zenoh.Session, vehicle: str, every: int = 3, max_frames: int = 400,
-                 gif_path: Path | None = None, commands_path: Path | None = None, lam: float = PolicyConfig.lam,
+                 gif_path: Path | None = None, commands_path: Path | None = None, lam: float = LAM,
                  fps: float = 5.0, keep_pairs: int | None = None):
         bound_malloc()  # frames come and go at 10 Hz: see bound_malloc
         self.every, self.max_frames, self.lam = every, max_frames, lam
@@ -247,7 +248,7 @@ class SimProgress:
         self._bar.close()
 
 
-def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, lam: float = PolicyConfig.lam,
+def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, lam: float = LAM,
                     step: int = 16) -> np.ndarray:
     """Camera with the mask tinted red | desired flow F* = R * M as arrows (u and v on one scale)."""
     h, w = mask.shape
@@ -268,7 +269,7 @@ def filmstrip_frame(rgb: np.ndarray, mask: np.ndarray, seq: int, lam: float = Po
     return np.concatenate([left, right], axis=1)
 
 
-def write_gif(pairs, path: Path, lam: float = PolicyConfig.lam, fps: float = 5.0) -> None:
+def write_gif(pairs, path: Path, lam: float = LAM, fps: float = 5.0) -> None:
     """frames.gif from (seq, rgb, mask) pairs, one frame at a time (see GifStream)."""
     gif = GifStream(path, fps)
     try:

@@ -48,7 +48,6 @@ def recording(cfg: dict, path, session=None, scene=None):
 def _demo(args, cfg) -> int:
     from deploy.stack.launcher import GaveUp, Stack, with_vehicle
     from deploy.stack.speed import SpeedError, with_speed
-    from services.control.policy import PolicyConfig
     cfg = with_vehicle(cfg, args.vehicle)
     if args.speed is not None:
         try:
@@ -63,7 +62,7 @@ def _demo(args, cfg) -> int:
     with running(Stack(cfg, args.scene, out, echo=True)) as stack, \
             recording(cfg, out / "flight.mcap" if args.record else None, stack.session, scene):
         # frames.gif and commands.csv stream to disk as the flight goes: memory stays bounded
-        lam = float(cfg["control"]["policy"].get("lam", PolicyConfig.lam))  # the GIF labels what control flies
+        lam = float(cfg["control"]["policy"]["lam"])  # the GIF labels what control flies
         rec = FrameRecorder(stack.session, cfg["vehicle"], gif_path=out / "frames.gif",
                             commands_path=out / "commands.csv", lam=lam)
         try:

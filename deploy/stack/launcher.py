@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 import zenoh
 
-from common import keys, topics
+from common import config, keys, topics
 from common.bus import open_session, wait_for_tokens
 from common.config import ConfigError
 from common.geometry import enu_to_geodetic
@@ -389,10 +389,7 @@ class Stack(Operator):
             raise
 
     def _start(self, token_timeout_s: float) -> Stack:
-        from deploy.stack.speed import speed_problems  # the policy's defaults: not for a mere operator
-        if problems := speed_problems(self.cfg):
-            raise ConfigError("; ".join(problems) + ": it would be clamped in silence (skyservo demo|bench --speed "
-                              "raises the default limits)")
+        self.cfg = config.validate(self.cfg)  # as given, or as a tool changed it: checked before anything starts
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
         self._start_router(self._fixed_port)
         # the endpoint really used: the port may have changed since the config was written

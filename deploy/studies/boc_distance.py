@@ -32,11 +32,12 @@ from common.messages import (
     decode,
     encode,
 )
+from common.settings import PolicySettings
 from deploy.args import SCENES, Parser
 from deploy.bench import harness
 from deploy.stack.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
-from services.control.policy import Policy, PolicyConfig
+from services.control.policy import Policy
 from sim_bridge.scene import load_scene
 
 TOPICS = {t: topics.TOPICS[t].type for t in ("mask", "flow", "gps", "attitude", "depth", "camera_info")}
@@ -80,7 +81,7 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None,
     """(truth m, estimate m or None, its sigma m) per frame with a visible learned mask."""
     info = next(iter(rec.by_seq["camera_info"].values()))
     intr = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy)
-    policy = Policy(intr, POLICY_DT_S, PolicyConfig.from_keys(**cfg["control"]["policy"]))
+    policy = Policy(intr, POLICY_DT_S, PolicySettings.model_validate(cfg["control"]["policy"]))
     o = scene.origin
     lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
     goal = Goal(lat_deg=lat, lon_deg=lon, alt_amsl=alt, radius_m=scene.goal.radius)

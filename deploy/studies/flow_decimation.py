@@ -22,11 +22,12 @@ from tqdm import tqdm
 from common import keys, topics
 from common.camera import Intrinsics
 from common.messages import DecodeError, FlowField, decode
+from common.settings import PolicySettings
 from deploy.args import SCENES, Parser, positive_int
 from deploy.bench import harness
 from deploy.stack.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
-from services.control.policy import Policy, PolicyConfig
+from services.control.policy import Policy
 from sim_bridge.scene import load_scene
 
 TOPICS = {t: topics.TOPICS[t].type for t in ("mask", "flow", "gps", "attitude", "camera_info", "goal")}
@@ -61,7 +62,7 @@ def decimate(flow: FlowField, k: int) -> FlowField:
 def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
     info = next(iter(got["camera_info"].values()))
     intr = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy)
-    cfg = PolicyConfig.from_keys(**policy_cfg)
+    cfg = PolicySettings.model_validate(policy_cfg)
     hw, limits = (intr.h, intr.w), np.asarray(cfg.max_speed, float)
     policy = Policy(intr, POLICY_DT_S, cfg)
     goal = next(iter(got["goal"].values()), None)

@@ -59,7 +59,11 @@ def worker(seed: int, policy_cfg: dict) -> None:
     intr, frames = synthetic_frames(seed=seed)
     obs = [observation(m, f) for m, f in frames]
     # no settings: the constructor every revision has
-    policy = module.Policy(intr, DT, module.PolicyConfig(**policy_cfg)) if policy_cfg else module.Policy(intr, DT)
+    if policy_cfg:  # a revision's own settings class: PolicyConfig before the schema, PolicySettings after
+        settings = getattr(module, "PolicyConfig", None) or module.PolicySettings
+        policy = module.Policy(intr, DT, settings(**policy_cfg))
+    else:
+        policy = module.Policy(intr, DT)
     print(json.dumps(module.__file__), flush=True)
     i = 0
     for line in sys.stdin:

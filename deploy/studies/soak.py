@@ -29,7 +29,6 @@ import numpy as np
 
 from deploy.args import SCENES, Parser, finite, out_dir, positive
 from deploy.bench import harness
-from services.control.policy import PolicyConfig
 
 # --- /proc ------------------------------------------------------------------------------------------
 
@@ -296,7 +295,7 @@ def run(*, scene: str = str(SCENES / "head_on.yaml"), duration: float = 600.0, i
     cfg = with_vehicle(config.load(timing="realtime", seed=seed), "sim")
     if perception:
         cfg["perception"]["mask_backend"] = perception
-    lam = float(cfg["control"]["policy"].get("lam", PolicyConfig.lam))
+    lam = float(cfg["control"]["policy"]["lam"])
     out = out_dir(out)
     flight_dir = out / "flight"
     flight_dir.mkdir(parents=True, exist_ok=True)

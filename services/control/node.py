@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from common import config
 from common.camera import Intrinsics
 from common.messages import (
     Attitude,
@@ -30,7 +31,7 @@ from common.messages import (
 from common.service import Service
 from services.control.governor import SpeedGovernor
 from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, goal_beyond, home_of, observation
-from services.control.policy import Policy, PolicyConfig
+from services.control.policy import Policy
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
 GOAL_ASK_PERIOD_S = 1.0  # while without a goal: ask its holder this often
@@ -46,7 +47,7 @@ class Control:
         self.dt = POLICY_DT_S
         self.blind_distance_m = float(svc.cfg["control"]["blind_distance_m"])
         self.sensor_wait_s = float(svc.cfg["sim"]["lockstep_timeout_s"])
-        self.policy_cfg = PolicyConfig.from_keys(**svc.cfg["control"]["policy"])
+        self.policy_cfg = config.section("control.policy", svc.cfg["control"]["policy"], "config")
         m = svc.cfg["mission"]
         self.max_goal_distance_m, self.min_altitude_m = float(m["max_goal_distance_m"]), float(m["min_altitude_m"])
         self.masks = bus.queue("mask", Mask, 16)
@@ -97,7 +98,10 @@ class Control:
     def reset(self, payload: dict) -> None:
         """New episode; payload["policy"] overrides policy settings (the bench switches methods so)."""
         cfg = {**self.svc.cfg["control"]["policy"], **payload.get("policy", {})}
-        self.policy_cfg = PolicyConfig.from_keys(**cfg)
+        try:
+            self.policy_cfg = config.section("control.policy", cfg, "reset")
+        except config.ConfigError as e:  # counted by the service as a rejected reset
+            raise ValueError("; ".join(e.lines)) from None
         for sub in (self.masks, self.flows, self.gps_sub, self.att_sub, self.info_sub, self.goal_sub, self.clock_sub,
                     self.stereo_sub):
             sub.drain()

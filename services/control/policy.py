@@ -17,7 +17,7 @@ from the flow inside it, filtered along the track, and every rule reads that est
 the oracle's. A wide facade is passed round the end nearer the goal's bearing
 (services/control/side.py).
 
-`PolicyConfig.method` selects the avoidance law only, one module each in services/control/laws/
+`control.policy.method` selects the avoidance law only, one module each in services/control/laws/
 (their registry, LAWS, is the list of methods): 'fsvs' (ours: CEM on the flow-synthesis loss),
 'flow_balance' (the paper's naive flow balancing on the observed, derotated flow),
 'radial_flow_balance' (the same law on the masked radial flow F* = R * M) or 'depth_reactive'
@@ -29,14 +29,14 @@ frame through services/control/observation.py (Setup, Frame), never through the 
 """
 from __future__ import annotations
 
-import difflib
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from common.camera import Intrinsics
 from common.geometry import wrap_pi
+from common.settings import PolicySettings
 from services.control.boc_range import BocRange, RangeSettings, measure
 from services.control.flow_depth import FlowDepth
 from services.control.laws import LAWS
@@ -45,101 +45,7 @@ from services.control.radial import radial_flow
 from services.control.side import SideChoice
 
 MODES = ("idle", "goal", "avoid", "arrived")
-SWITCHING = ("ours", "paper")
 PAPER_AREA = 0.35  # the authors' trigger: mask sum above ~35 % of the image (shared/notes/method-facts.md)
-
-
-@dataclass
-class PolicyConfig:
-    """control.policy: what every method shares. Each law's own settings (fsvs's mu, loss_over,
-    cem_*, ...; flow_balance's fb_*; ...) are its dataclass in services/control/laws/, held in
-    `laws`; from_keys splits a control.policy section, whose keys are flat, between them."""
-    method: str = "fsvs"  # avoidance law, one of services.control.laws.METHODS; everything else is shared
-    cruise_speed: float = 2.0  # m/s
-    max_speed: tuple = (2.0, 2.0, 1.0, 0.5)  # |vx|, |vy|, |vz| m/s, |yaw_rate| rad/s
-    # --- avoidance (paper) ---
-    # horizontal exaggeration of the radial flow. At the paper's 10 the background's zero-flow
-    # term outweighs a small mask and the push comes late (the sweep: docs/method.md)
-    lam: float = 20.0
-    centre_patch: float = 0.1  # patch side as a fraction of image width / height
-    avoid_alt_hold: float = 1.0  # weight of the altitude P-term added in avoid mode
-    derotate_from: str = "command"  # or 'attitude' (yaw difference between steps)
-    # --- mode switching ---
-    # 'ours': the rules above; 'paper': the authors' area trigger alone (avoid while the mask covers
-    # PAPER_AREA), no hysteresis, no near or beyond-the-goal rule, no side choice -- the like-for-like
-    # baseline (with perception.flank_m=0 and perception.hold_area=0 for the oracle's mask)
-    switching: str = "ours"
-    engage_area: float = 0.30  # fraction of the image covered by the mask
-    release_area: float = 0.08
-    near_engage_s: float = 7.5  # of flight at cruise speed: 15 m at 2 m/s, 45 m at 6 m/s
-    near_min_area: float = 0.002  # a "near" BoC must still be visible to be avoided
-    # a mask without a distance (the learned one): estimate it from flow depth over the mask,
-    # so rules 1 and 3 still work
-    distance_from_flow: bool = True
-    # a flow-estimated BoC (no distance from perception) farther than this (s at cruise speed) is let
-    # go even above release_area: a distant tower in the middle of the view held the mu damping on forever
-    far_release_s: float = 15.0
-    range_quantile: float = 0.5  # of the masked pixels' inverse depth, for the flow-estimated distance
-    # a BoC is ignored when the goal is nearer by this much plus the estimate's sigma
-    goal_margin_m: float = 2.0
-    # side choice on a wide facade (services/control/side.py); 0 = off
-    side_wide_frac: float = 0.6  # of the image width the mask must span
-    side_hysteresis_rad: float = 0.2
-    side_hold_frames: int = 5
-    side_min_yaw_rate: float = 0.25  # rad/s toward the side while the mask is wide
-    side_forget_s: float = 5.0  # free for longer than this, the next engagement is a new encounter
-    # --- goal mode ---
-    k_yaw: float = 1.0  # rad/s per rad of heading error (saturated at max yaw rate)
-    k_alt: float = 0.5  # m/s per m of altitude error
-    k_approach: float = 0.5  # m/s per m of horizontal distance: slow down at the goal
-    # method -> that law's settings; a law left out gets its defaults
-    laws: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        if self.cruise_speed > self.max_speed[0]:  # it would be clamped in silence
-            raise ValueError(f"control.policy.cruise_speed {self.cruise_speed:g} m/s is above max_speed[0] "
-                             f"{self.max_speed[0]:g}: raise it too (skyservo demo|bench --speed does)")
-        if self.method not in LAWS:
-            raise ValueError(f"method must be one of {tuple(LAWS)}, got {self.method!r}")
-        if self.derotate_from not in ("command", "attitude"):
-            raise ValueError(f"derotate_from must be 'command' or 'attitude', got {self.derotate_from!r}")
-        if self.switching not in SWITCHING:
-            raise ValueError(f"switching must be one of {SWITCHING}, got {self.switching!r}")
-        if not 0.0 <= self.release_area <= self.engage_area:
-            raise ValueError("need 0 <= release_area <= engage_area (hysteresis)")
-        for name, settings in self.laws.items():
-            if name not in LAWS:
-                raise ValueError(f"laws: no law {name!r}; the laws are {tuple(LAWS)}")
-            if not isinstance(settings, LAWS[name].Settings):
-                raise ValueError(f"laws[{name!r}] must be a {LAWS[name].Settings.__name__}, got {settings!r}")
-        self.laws = {name: self.laws[name] if name in self.laws else law.Settings() for name, law in LAWS.items()}
-
-    @classmethod
-    def from_keys(cls, **keys) -> PolicyConfig:
-        """From a control.policy section: each law's keys (its settings' fields) to it, the rest to
-        the Policy's own fields; a key that neither owns raises a TypeError naming it."""
-        own = {name: _names(law.Settings) for name, law in LAWS.items()}
-        shared = _names(cls) - {"laws"}
-        unknown = sorted(set(keys) - shared - set().union(*own.values()))
-        if unknown:
-            near = difflib.get_close_matches(unknown[0], setting_defaults(), n=1)
-            raise TypeError(f"no control.policy key {', '.join(unknown)}" + (f" (did you mean {near[0]}?)" if near
-                            else "") + "; python -m services.control --help lists them")
-        laws = {name: LAWS[name].Settings(**{k: v for k, v in keys.items() if k in names})
-                for name, names in own.items()}
-        return cls(**{k: v for k, v in keys.items() if k in shared}, laws=laws)
-
-
-def _names(dataclass_type) -> set[str]:
-    return {f.name for f in fields(dataclass_type)}
-
-
-def setting_defaults() -> dict:
-    """Every control.policy key and its default: the Policy's own, then each law's."""
-    out = {f.name: f.default for f in fields(PolicyConfig) if f.name != "laws"}
-    for law in LAWS.values():
-        out.update({f.name: f.default for f in fields(law.Settings)})
-    return out
 
 
 @dataclass
@@ -150,9 +56,9 @@ class Decision:
 
 
 class Policy:
-    def __init__(self, intr: Intrinsics, dt: float = 0.1, cfg: PolicyConfig | None = None):
+    def __init__(self, intr: Intrinsics, dt: float = 0.1, cfg: PolicySettings | None = None):
         self.intr, self.dt = intr, float(dt)
-        self.cfg = cfg = cfg or PolicyConfig()
+        self.cfg = cfg = cfg or PolicySettings()
         # Per-flight invariants, shared by the mode rules and the laws.
         self.R = radial_flow(intr.h, intr.w, cfg.lam)
         self.grid = intr.normalized_grid()
@@ -168,7 +74,7 @@ class Policy:
                                min_yaw_rate=min(cfg.side_min_yaw_rate, float(cfg.max_speed[3])))
         setup = Setup(intr, self.dt, self.R, self.grid, self.max_speed, cfg.cruise_speed, cfg.avoid_alt_hold,
                       cfg.distance_from_flow, self.depth)
-        self.law = LAWS[cfg.method](setup, cfg.laws[cfg.method])
+        self.law = LAWS[cfg.method](setup, cfg)  # a law reads its own fields of the section
         self.reset()
 
     def reset(self) -> None:

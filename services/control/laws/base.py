@@ -3,7 +3,6 @@ switching and the goal reaching: a law is built once from a Setup and its own se
 each Frame (services/control/observation.py) into a body-frame command while the vehicle avoids."""
 from __future__ import annotations
 
-import math
 from typing import ClassVar
 
 import numpy as np
@@ -15,7 +14,8 @@ class Law:
     """The base of every law; a law is a subclass in its own module, listed in laws/__init__.py."""
 
     name: ClassVar[str]  # its control.policy.method
-    # its settings dataclass: the field names are its control.policy keys, the defaults theirs
+    # its settings, a Section in common/settings/policy.py: its fields are its control.policy keys; the law
+    # is given the whole control.policy section (PolicySettings), which has them all
     Settings: ClassVar[type]
     # True: the law decides itself when to avoid (depth_reactive, on its own sensor), and command()
     # returns None when it would not; False: the Policy's mode rules decide, on the mask
@@ -41,10 +41,3 @@ def balanced_command(setup: Setup, frame: Frame, diag: dict, turn: tuple, speed:
     vz = float(np.clip(setup.avoid_alt_hold * frame.vz_hold, -m[2], m[2]))
     return np.array([min(speed, m[0]), 0.0, vz, yaw_rate])
 
-
-def finite_non_negative(settings, *names: str) -> None:
-    """A settings dataclass's __post_init__: these fields must be finite and >= 0."""
-    for name in names:
-        value = getattr(settings, name)
-        if not (math.isfinite(value) and value >= 0):
-            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")

@@ -2,21 +2,12 @@
 range (it does not use the mask, so it decides itself when to avoid), else the goal mode flies."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from common.settings import DepthReactiveSettings
 from services.control.baselines import depth_reactive
 from services.control.laws.base import Law
 from services.control.observation import Frame
-
-
-@dataclass(frozen=True)
-class DepthReactiveSettings:
-    dr_range: float = 10.0  # m, the sensor's range (what it reports for "nothing")
-    dr_stop: float = 2.0  # m, no forward motion with anything nearer
-    dr_speed: float = 1.0  # m/s forward when the way is clear of near returns
-    dr_gain: float = 1.0  # rad/s per unit of closeness asymmetry
 
 
 class DepthReactive(Law):

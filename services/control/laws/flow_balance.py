@@ -2,24 +2,12 @@
 derotated flow, at a constant forward speed."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from common.settings import FlowBalanceSettings
 from services.control.baselines import FlowBalancer
-from services.control.laws.base import Law, balanced_command, finite_non_negative
+from services.control.laws.base import Law, balanced_command
 from services.control.observation import Frame, Setup
-
-
-@dataclass(frozen=True)
-class FlowBalanceSettings:
-    # the authors' values (shared/notes/method-facts.md); the yaw rate is clipped to max_speed[3]
-    fb_gain: float = 5.0  # k, rad/s per unit of (wL - wR)/(wL + wR)
-    fb_speed: float = 0.75  # forward speed, m/s
-    fb_derotate: bool = True  # subtract the known yaw flow before balancing (else it feeds back)
-
-    def __post_init__(self):
-        finite_non_negative(self, "fb_gain", "fb_speed")
 
 
 class FlowBalance(Law):

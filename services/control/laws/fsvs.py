@@ -5,51 +5,15 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
+from common.settings import FsvsSettings
 from services.control.cem import CEM, CEMConfig
-from services.control.flow_depth import INV_DEPTH_PRIOR, with_prior
+from services.control.flow_depth import with_prior
 from services.control.interaction import InteractionQuadratic
 from services.control.laws.base import Law
 from services.control.observation import Frame, Setup
-
-LOSS_OVER = ("all", "mask", "balanced")
-
-
-@dataclass(frozen=True)
-class FsvsSettings:
-    mu: float = 0.1  # forward-speed damping when the centre patch is covered
-    # mu was tuned at this cruise speed; above it the damped speed stays mu x mu_ref_speed
-    mu_ref_speed: float = 2.0
-    # but never slower than reaching the BoC (its distance, or the estimate's near end) in this long
-    cover_ttc_s: float = 15.0
-    centre_cov_threshold: float = 0.5  # mean mask over the centre patch that counts as covered
-    # 'all': every pixel alike (background penalises rotation flow); 'mask': the paper's masked
-    # pixels only; 'balanced': mean error over the mask + background_weight x mean error over
-    # the rest, so a thin sliver of a near building still outweighs the background.
-    loss_over: str = "all"
-    background_weight: float = 1.0
-    avoid_min_vx: float = 0.0  # never back up: the camera cannot see behind
-    # nor sideways: horizontal motion stays within this angle of the optical axis (|vy| <=
-    # tan(cone) * vx + view_slack), so a sidestep never heads for a building out of view; 0 = off
-    view_cone_deg: float = 40.0  # the camera's half field of view is 45 deg
-    view_slack: float = 0.1  # m/s of sidestep always allowed, so a stopped vehicle can still edge away
-    avoid_max_vz: float = 0.5  # vertical mask asymmetry is a weak cue, keep it gentle
-    inv_depth_prior: float = INV_DEPTH_PRIOR  # m^-1 where flow cannot tell depth
-    # while the BoC's distance is unknown (hovering: no flow depth) the vehicle keeps this much
-    # forward speed, so the flow can measure it at all
-    probe_speed: float = 0.5
-    cem_samples: int = 256
-    cem_top_k: int = 32
-    cem_iterations: int = 10  # ~1 ms; 5 leaves soft DoFs (vz, vx) unconverged on a cold start
-    cem_horizon: int = 1
-    cem_seed: int | None = 0  # deterministic by default: replays give the same commands
-
-    def __post_init__(self):
-        if self.loss_over not in LOSS_OVER:
-            raise ValueError(f"loss_over must be 'all', 'mask' or 'balanced', got {self.loss_over!r}")
 
 
 class Fsvs(Law):

@@ -2,22 +2,12 @@
 flow (the mask says where the building is; no flow noise, no derotation)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from common.settings import RadialFlowBalanceSettings
 from services.control.baselines import FlowBalancer
-from services.control.laws.base import Law, balanced_command, finite_non_negative
+from services.control.laws.base import Law, balanced_command
 from services.control.observation import Frame, Setup
-
-
-@dataclass(frozen=True)
-class RadialFlowBalanceSettings:
-    rfb_gain: float = 7.5  # k, as flow_balance's (the authors' value)
-    rfb_speed: float = 1.5  # forward speed, m/s
-
-    def __post_init__(self):
-        finite_non_negative(self, "rfb_gain", "rfb_speed")
 
 
 class RadialFlowBalance(Law):

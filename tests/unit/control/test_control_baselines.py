@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from common.camera import Intrinsics
+from common.settings import PolicySettings
 from services.control.baselines import (
     FlowBalancer,
     balance_law,
@@ -14,7 +15,7 @@ from services.control.baselines import (
 )
 from services.control.interaction import interaction_matrix, yaw_flow
 from services.control.laws import METHODS
-from services.control.policy import Policy, PolicyConfig
+from services.control.policy import Policy
 from services.control.radial import radial_flow
 from tests.helpers import obs
 
@@ -22,7 +23,7 @@ MASK_METHODS = [m for m in METHODS if m != "depth_reactive"]  # depth_reactive t
 
 SMALL = Intrinsics.from_hfov(160, 120, 90.0)
 DT = 0.1
-MAX_YAW = PolicyConfig().max_speed[3]
+MAX_YAW = PolicySettings().max_speed[3]
 
 
 def halves_flow(left_mag, right_mag, h=120, w=160):
@@ -138,18 +139,18 @@ def test_policy_method_dispatch_speeds_and_diagnostics():
     m = half_mask("right")
     inv = np.where(m > 0.5, 1 / 15, 1 / 200).astype(np.float32)
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0.0, 0.0, 0.0])
-    cfg0 = PolicyConfig()
+    cfg0 = PolicySettings()
     out = {}
     for method in MASK_METHODS:
-        d = Policy(SMALL, DT, PolicyConfig(method=method)).step(obs(m, flow=flow))
+        d = Policy(SMALL, DT, PolicySettings(method=method)).step(obs(m, flow=flow))
         assert d.mode == "avoid", method
         assert d.diagnostics["method"] == method
         assert np.all(np.isfinite(d.command))
         assert np.all(np.abs(d.command) <= np.array(cfg0.max_speed) + 1e-9)
         out[method] = d
     fb, rfb = out["flow_balance"], out["radial_flow_balance"]
-    assert fb.command[0] == pytest.approx(cfg0.laws["flow_balance"].fb_speed)
-    assert rfb.command[0] == pytest.approx(cfg0.laws["radial_flow_balance"].rfb_speed)
+    assert fb.command[0] == pytest.approx(cfg0.fb_speed)
+    assert rfb.command[0] == pytest.approx(cfg0.rfb_speed)
     assert fb.command[1] == 0.0 and rfb.command[1] == 0.0  # baselines steer by yaw only
     # building (nearer, more flow) on the right: both turn left
     assert fb.command[3] < 0 and rfb.command[3] < 0
@@ -160,7 +161,7 @@ def test_policy_method_dispatch_speeds_and_diagnostics():
 
 
 def test_policy_flow_balance_first_frame_and_derotation_source():
-    p = Policy(SMALL, DT, PolicyConfig(method="flow_balance"))
+    p = Policy(SMALL, DT, PolicySettings(method="flow_balance"))
     d = p.step(obs(half_mask("right"), flow=None))
     assert d.mode == "avoid" and d.command[3] == 0.0 and d.command[0] == pytest.approx(0.75)
     assert d.diagnostics["wL"] is None
@@ -173,40 +174,40 @@ def test_policy_flow_balance_first_frame_and_derotation_source():
     d = p.step(obs(half_mask("right"), flow=flow, flow_yaw_rate=0.4, last_command=np.zeros(4)))
     assert abs(d.command[3]) < 1e-3 and d.diagnostics["yaw_rate_derot"] == pytest.approx(0.4)
     # without derotation the same flow makes it turn further right (feeding back on its own rotation)
-    q = Policy(SMALL, DT, PolicyConfig.from_keys(method="flow_balance", fb_derotate=False))
+    q = Policy(SMALL, DT, PolicySettings(method="flow_balance", fb_derotate=False))
     d = q.step(obs(half_mask("right"), flow=flow, last_command=np.array([0.75, 0.0, 0.0, 0.4])))
     assert d.command[3] > 0.15  # ~0.26 rad/s of spurious right turn at 0.75 m/s, 0.4 rad/s
 
 
 def test_policy_baselines_share_goal_mode_and_altitude_hold():
     for method in MASK_METHODS:
-        p = Policy(SMALL, DT, PolicyConfig(method=method))
+        p = Policy(SMALL, DT, PolicySettings(method=method))
         g = p.step(obs(None, goal_enu=np.array([0.0, 100.0, 40.0])))
         ref = Policy(SMALL, DT).step(obs(None, goal_enu=np.array([0.0, 100.0, 40.0])))
         assert g.mode == "goal" and np.allclose(g.command, ref.command)
-        low = Policy(SMALL, DT, PolicyConfig(method=method)).step(
+        low = Policy(SMALL, DT, PolicySettings(method=method)).step(
             obs(half_mask("left"), position_enu=np.array([0.0, 0.0, 20.0])))
-        high = Policy(SMALL, DT, PolicyConfig(method=method)).step(
+        high = Policy(SMALL, DT, PolicySettings(method=method)).step(
             obs(half_mask("left"), position_enu=np.array([0.0, 0.0, 40.0])))
         assert low.mode == high.mode == "avoid"
         assert low.command[2] < 0 < high.command[2], method
 
 
 def test_policy_baseline_gains_and_speeds_are_settings():
-    cfg = PolicyConfig.from_keys(method="radial_flow_balance", rfb_gain=0.1, rfb_speed=1.0)
+    cfg = PolicySettings(method="radial_flow_balance", rfb_gain=0.1, rfb_speed=1.0)
     d = Policy(SMALL, DT, cfg).step(obs(half_mask("right")))
     assert d.command[0] == pytest.approx(1.0) and d.command[3] == pytest.approx(-0.1)
-    fast = PolicyConfig.from_keys(method="radial_flow_balance", rfb_speed=5.0)
+    fast = PolicySettings(method="radial_flow_balance", rfb_speed=5.0)
     d = Policy(SMALL, DT, fast).step(obs(half_mask("right")))
-    assert d.command[0] == pytest.approx(PolicyConfig().max_speed[0])  # forward speed still bounded
+    assert d.command[0] == pytest.approx(PolicySettings().max_speed[0])  # forward speed still bounded
 
 
 @pytest.mark.parametrize("bad", ["", "FSVS", "depth", None])
 def test_policy_invalid_method_raises(bad):
     with pytest.raises(ValueError):
-        Policy(SMALL, DT, PolicyConfig(method=bad))
+        Policy(SMALL, DT, PolicySettings(method=bad))
     with pytest.raises(ValueError):
-        Policy(SMALL, DT, PolicyConfig.from_keys(method="flow_balance", fb_gain=-1.0))
+        Policy(SMALL, DT, PolicySettings(method="flow_balance", fb_gain=-1.0))
 
 
 # ---------------------------------------------------------------- depth_reactive
@@ -222,18 +223,18 @@ def depth_wall(side, d=5.0, far=10.0):
 
 
 def test_depth_reactive_turns_to_the_freer_side_and_slows():
-    p = PolicyConfig(method="depth_reactive")
+    p = PolicySettings(method="depth_reactive")
     d_right = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("right")))
     d_left = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("left")))
     assert d_right.mode == d_left.mode == "avoid"
     assert d_right.command[3] < 0 < d_left.command[3]  # wall on the right: turn left, and mirrored
-    assert 0 < d_right.command[0] < p.laws["depth_reactive"].dr_speed  # 5 m away: slowed, not stopped
+    assert 0 < d_right.command[0] < p.dr_speed  # 5 m away: slowed, not stopped
     stop = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("right", d=1.5)))
     assert stop.command[0] == 0.0
 
 
 def test_depth_reactive_breaks_a_symmetric_wall_toward_the_goal_and_ignores_far_things():
-    p = PolicyConfig(method="depth_reactive")
+    p = PolicySettings(method="depth_reactive")
     goal_left = np.array([50.0, 50.0, 30.0])  # heading east, goal north-east: to the left
     d = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("both"), goal_enu=goal_left))
     assert d.mode == "avoid" and d.command[3] < 0

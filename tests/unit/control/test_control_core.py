@@ -7,11 +7,12 @@ import pytest
 
 from common.camera import Intrinsics
 from common.geometry import body_frd_to_enu, camera_rotation_world, world_to_camera
+from common.settings import PolicySettings
 from services.control import radial_flow
 from services.control.cem import CEM, CEMConfig, quadratic_terms
 from services.control.flow_depth import INV_DEPTH_RANGE, inverse_depth_from_flow, metric_inverse_depth
 from services.control.interaction import InteractionQuadratic, interaction_matrix, yaw_flow
-from services.control.policy import Policy, PolicyConfig
+from services.control.policy import Policy
 from tests.helpers import obs
 
 INTR = Intrinsics.from_hfov(320, 240, 90.0)
@@ -235,13 +236,13 @@ def test_policy_goal_mode_turns_climbs_and_slows():
     right = p.step(obs(goal_enu=np.array([0.0, -100.0, 30.0])))
     assert right.command[3] > 0
     ahead = p.step(obs())
-    assert ahead.command[0] == pytest.approx(PolicyConfig().cruise_speed)
+    assert ahead.command[0] == pytest.approx(PolicySettings().cruise_speed)
     assert left.command[0] < 0.1 * ahead.command[0]  # 90 deg off: turn before cruising
     assert abs(ahead.command[3]) < 1e-9 and abs(ahead.command[1]) < 1e-9
 
 
 def test_policy_hysteresis_keeps_mode_between_thresholds():
-    cfg = PolicyConfig()
+    cfg = PolicySettings()
     mid = area_mask((cfg.engage_area + cfg.release_area) / 2)
     p = Policy(SMALL, DT, cfg)
     assert p.step(obs(mid)).mode == "goal"  # not enough to engage
@@ -272,9 +273,9 @@ def test_policy_avoid_goes_away_from_the_building():
         for side in ("right", "left"):
             m, inv = building_scene(SMALL, side)
             flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0, 0, 0])
-            d = Policy(SMALL, DT, PolicyConfig.from_keys(loss_over=loss_over)).step(obs(m, flow=flow))
+            d = Policy(SMALL, DT, PolicySettings(loss_over=loss_over)).step(obs(m, flow=flow))
             assert d.mode == "avoid"
-            assert np.all(np.abs(d.command) <= np.array(PolicyConfig().max_speed) + 1e-9)
+            assert np.all(np.abs(d.command) <= np.array(PolicySettings().max_speed) + 1e-9)
             cmds[side] = d.command
         assert cmds["right"][1] < 0 and cmds["right"][3] < 0, (loss_over, cmds)
         assert cmds["left"][1] > 0 and cmds["left"][3] > 0, (loss_over, cmds)
@@ -282,7 +283,7 @@ def test_policy_avoid_goes_away_from_the_building():
 
 def test_policy_centre_coverage_damps_forward_speed():
     def vx(mask, mu):
-        d = Policy(SMALL, DT, PolicyConfig.from_keys(mu=mu)).step(obs(mask))
+        d = Policy(SMALL, DT, PolicySettings(mu=mu)).step(obs(mask))
         assert d.mode == "avoid"
         return d.command[0], d.diagnostics["centre_cov"]
 
@@ -311,7 +312,7 @@ def test_balanced_loss_moves_away_from_a_near_sliver():
     inv = np.where(m > 0.5, 1 / 8, 1 / 60).astype(np.float32)
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([1.0, 0, 0, 0])
     for loss_over in ("all", "mask", "balanced"):
-        d = Policy(SMALL, DT, PolicyConfig.from_keys(loss_over=loss_over)).step(obs(m, flow=flow, boc_distance_m=8.0))
+        d = Policy(SMALL, DT, PolicySettings(loss_over=loss_over)).step(obs(m, flow=flow, boc_distance_m=8.0))
         assert d.mode == "avoid"
         push = -(d.command[1] / 2.0 + d.command[3] / 0.5)  # leftward effort, in bound units
         assert push > 0.9, (loss_over, d.command)
@@ -320,8 +321,8 @@ def test_balanced_loss_moves_away_from_a_near_sliver():
 def test_policy_view_cone_keeps_the_sidestep_in_view():
     m, inv = building_scene(SMALL, "right")
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0, 0, 0])
-    free = Policy(SMALL, DT, PolicyConfig()).step(obs(m, flow=flow)).command
-    cfg = PolicyConfig.from_keys(view_cone_deg=20.0, view_slack=0.05)
+    free = Policy(SMALL, DT, PolicySettings()).step(obs(m, flow=flow)).command
+    cfg = PolicySettings(view_cone_deg=20.0, view_slack=0.05)
     d = Policy(SMALL, DT, cfg).step(obs(m, flow=flow))
     lim = math.tan(math.radians(20.0)) * max(d.command[0], 0.0) + 0.05
     assert free[1] < -(lim + 0.05), free  # unconstrained, it sidesteps wider than the cone allows
@@ -333,7 +334,7 @@ def test_flow_along_the_translation_measures_the_masked_building():
     from services.control.boc_range import RangeSettings, measure
     from services.control.flow_depth import FlowDepth
     m, inv = building_scene(SMALL, "right")  # building at 20 m, background at 200 m
-    v, yaw_rate, s = np.array([2.0, 0.3, 0.0]), 0.3, RangeSettings(PolicyConfig.range_quantile)
+    v, yaw_rate, s = np.array([2.0, 0.3, 0.0]), 0.3, RangeSettings(PolicySettings().range_quantile)
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, yaw_rate])
     fd = FlowDepth(SMALL, DT)
     assert 1 / measure(fd.along(flow, v, yaw_rate), m, s)[0] == pytest.approx(20.0, rel=0.02)
@@ -353,7 +354,7 @@ def test_flow_noise_makes_the_magnitude_read_near_but_not_the_projection():
     flow = interaction_matrix(SMALL, np.full(m.shape, 1 / 60, np.float32), DT) @ np.array([*v, 0.0])
     flow = (flow + rng.normal(0, 0.3, flow.shape)).astype(np.float32)
     fd = FlowDepth(SMALL, DT)
-    rho, sigma = measure(fd.along(flow, v, 0.0), m, RangeSettings(PolicyConfig.range_quantile))
+    rho, sigma = measure(fd.along(flow, v, 0.0), m, RangeSettings(PolicySettings().range_quantile))
     assert 1 / rho == pytest.approx(60.0, rel=0.15) and 0 < sigma < 0.3 * rho
     magnitude = np.nanmedian(fd.metric(flow, v, 0.0))
     assert 1 / magnitude < 40.0  # what the magnitude said: a third too near, or worse
@@ -361,7 +362,7 @@ def test_flow_noise_makes_the_magnitude_read_near_but_not_the_projection():
 
 def test_boc_range_follows_an_approach_gates_outliers_and_restarts_per_track():
     from services.control.boc_range import BocRange, RangeSettings
-    r, dist, t = BocRange(RangeSettings(PolicyConfig.range_quantile)), 40.0, 0.0
+    r, dist, t = BocRange(RangeSettings(PolicySettings().range_quantile)), 40.0, 0.0
     for k in range(30):  # 2 m/s toward it, noisy measurements of 1/dist
         noisy = 1 / dist * (1 + 0.1 * (-1) ** k)
         est = r.update(t, 1, 2.0, (noisy, 0.1 / dist))
@@ -386,7 +387,7 @@ def test_policy_estimates_a_missing_boc_distance_from_flow():
         flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, 0.0])
         d = Policy(SMALL, DT).step(obs(sliver, flow=flow, boc_distance_m=None, track_id=None))
         assert d.mode == mode and d.diagnostics["boc_distance_flow"] == pytest.approx(dist, rel=0.05)
-    off = Policy(SMALL, DT, PolicyConfig(distance_from_flow=False)).step(
+    off = Policy(SMALL, DT, PolicySettings(distance_from_flow=False)).step(
         obs(sliver, flow=interaction_matrix(SMALL, np.where(sliver > 0.5, 1 / 8.0, 1 / 200).astype(np.float32), DT)
             @ np.array([*v, 0.0]), boc_distance_m=None, track_id=None))
     assert off.mode == "goal"  # without the estimate a near sliver goes unnoticed
@@ -396,8 +397,8 @@ def test_policy_lets_a_distant_unmeasured_tower_go_and_probes_when_it_cannot_tel
     """Learned masks: a held BoC that flow puts beyond far_release_m is released even above
     release_area, and a vehicle that hovers in front of a covered centre keeps probe_speed
     forward, so flow can measure the distance at all (it once crept sideways until timeout)."""
-    cfg = PolicyConfig()
-    fsvs = cfg.laws["fsvs"]
+    cfg = PolicySettings()
+    fsvs = cfg
     tower = area_mask((cfg.engage_area + cfg.release_area) / 2, centre=True)  # held, not enough to engage
     v = np.array([2.0, 0.0, 0.0])
 
@@ -505,7 +506,7 @@ def test_flow_depth_fast_paths_equal_references(intr):
 @pytest.mark.parametrize("loss_over", ["all", "mask", "balanced"])
 def test_radial_terms_equal_the_full_quadratic_form(loss_over):
     rng = np.random.default_rng(12)
-    p = Policy(INTR, DT, PolicyConfig.from_keys(loss_over=loss_over))
+    p = Policy(INTR, DT, PolicySettings(loss_over=loss_over))
     for _ in range(3):
         mask = random_frame(rng, INTR)[0]
         inv = rng.uniform(*INV_DEPTH_RANGE, mask.shape).astype(np.float32)
@@ -544,7 +545,7 @@ def test_policy_commands_equal_a_straightforward_reference(intr):
     commands must agree, across warm-started sequences and every loss."""
     rng, seen = np.random.default_rng(13), []
     for keys in ({}, {"loss_over": "mask"}, {"loss_over": "balanced", "lam": 10.0}):
-        cfg = PolicyConfig.from_keys(**keys)
+        cfg = PolicySettings(**keys)
         fast, ref = Policy(intr, DT, cfg), Policy(intr, DT, cfg)
         ref.depth, ref.law.quad = _RefDepth(intr), _RefQuad(intr, ref.R)
         for k in range(8):

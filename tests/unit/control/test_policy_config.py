@@ -1,39 +1,54 @@
-"""control.policy is one flat section; its keys belong to the Policy or to one law's settings."""
-from dataclasses import fields
+"""control.policy is one flat section; its keys belong to the shared rules or to one law's settings."""
 from pathlib import Path
 
 import pytest
 
 from common import config
+from common.settings import LAW_SETTINGS, METHODS, PolicySettings
+from common.settings.policy import PolicyShared
+from services.control.flow_depth import INV_DEPTH_PRIOR
 from services.control.laws import LAWS
-from services.control.policy import PolicyConfig
 
 ROOT = Path(__file__).resolve().parents[3]
 
 
+def test_the_laws_are_the_schemas_methods_with_its_settings():
+    assert tuple(LAWS) == METHODS
+    assert {name: law.Settings for name, law in LAWS.items()} == LAW_SETTINGS
+
+
 def test_every_key_has_one_owner():
-    owners = [{f.name for f in fields(PolicyConfig)} - {"laws"}] + [{f.name for f in fields(law.Settings)}
-                                                                     for law in LAWS.values()]
+    owners = [set(PolicyShared.model_fields)] + [set(s.model_fields) for s in LAW_SETTINGS.values()]
     assert sum(map(len, owners)) == len(set().union(*owners))  # no key in two places
+    assert set(PolicySettings.model_fields) == set().union(*owners)  # and the section has them all
 
 
-def test_a_section_is_split_between_the_policy_and_the_laws():
-    cfg = PolicyConfig.from_keys(method="flow_balance", cruise_speed=1.5, mu=0.2, fb_gain=3.0, dr_stop=1.0)
-    assert cfg.cruise_speed == 1.5 and cfg.method == "flow_balance"
-    assert cfg.laws["fsvs"].mu == 0.2 and cfg.laws["flow_balance"].fb_gain == 3.0
-    assert cfg.laws["depth_reactive"].dr_stop == 1.0
-    assert cfg.laws["radial_flow_balance"] == LAWS["radial_flow_balance"].Settings()
-    assert PolicyConfig().laws == PolicyConfig.from_keys().laws  # every law, at its defaults
+def test_a_law_reads_its_own_keys_from_the_section():
+    cfg = PolicySettings(method="flow_balance", cruise_speed=1.5, mu=0.2, fb_gain=3.0, dr_stop=1.0)
+    assert isinstance(cfg, LAW_SETTINGS["flow_balance"]) and cfg.fb_gain == 3.0 and cfg.mu == 0.2
+    assert cfg.rfb_gain == LAW_SETTINGS["radial_flow_balance"]().rfb_gain  # a law left alone: its defaults
 
 
-@pytest.mark.parametrize("key,says", [("bogus", "bogus;"), ("fb_gian", "did you mean fb_gain?"), ("laws", "laws")])
+def test_a_default_that_mirrors_a_constant_of_control_stays_equal_to_it():
+    assert PolicySettings().inv_depth_prior == INV_DEPTH_PRIOR
+
+
+@pytest.mark.parametrize("key,says", [("bogus", "unknown setting 'control.policy.bogus'"),
+                                      ("fb_gian", "did you mean control.policy.fb_gain?")])
 def test_an_unknown_key_is_named(key, says):
-    with pytest.raises(TypeError, match="no control.policy key") as e:
-        PolicyConfig.from_keys(**{key: 1})
-    assert says in str(e.value)
+    with pytest.raises(config.ConfigError) as e:
+        config.section("control.policy", {key: 1}, "reset")
+    assert says in str(e.value) and str(e.value).startswith("reset: ")
+
+
+def test_a_rule_between_keys_is_named_with_both():
+    with pytest.raises(config.ConfigError, match=r"control.policy: cem_top_k 64 is more than cem_samples 32"):
+        config.section("control.policy", {"cem_samples": 32, "cem_top_k": 64}, "--set")
+    with pytest.raises(config.ConfigError, match=r"release_area 0.5 is above engage_area 0.3"):
+        config.section("control.policy", {"release_area": 0.5}, "--set")
 
 
 def test_the_shipped_config_with_policy_keys_loads():
-    section = config.load(str(ROOT / "deploy" / "edge" / "skyservo.yaml"), env={})["control"]["policy"]
-    assert section  # the edge config sets policy keys: the split has something to route
-    PolicyConfig.from_keys(**section)
+    resolved = config.resolve(str(ROOT / "deploy" / "edge" / "skyservo.yaml"), env={})
+    assert any(k.startswith("control.policy.") for k in resolved.sources)  # it sets policy keys, all known
+    PolicySettings.model_validate(resolved.cfg["control"]["policy"])

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from common.camera import Intrinsics
-from services.control.policy import Observation, Policy, PolicyConfig
+from common.settings import PolicySettings
+from services.control.policy import Observation, Policy
 from services.control.side import SideChoice
 
 INTR = Intrinsics.from_hfov(160, 120, 90.0)
@@ -12,7 +13,7 @@ DT = 0.1
 
 def side(**kw) -> SideChoice:
     """A SideChoice with control.policy's defaults, kw overriding them."""
-    c = PolicyConfig()
+    c = PolicySettings()
     return SideChoice(INTR, **({"wide_frac": c.side_wide_frac, "hysteresis_rad": c.side_hysteresis_rad,
                                 "hold_frames": c.side_hold_frames, "min_yaw_rate": c.side_min_yaw_rate} | kw))
 
@@ -95,17 +96,17 @@ def test_a_wide_facade_is_passed_toward_the_goal_side():
 
 def test_a_boc_beyond_the_goal_by_the_margin_is_ignored():
     big = facade(20, 140)
-    cfg = PolicyConfig()
+    cfg = PolicySettings()
     assert Policy(INTR, DT, cfg).step(obs(big, 25.0, 20.0)).mode == "goal"  # 5 m beyond the goal
     assert Policy(INTR, DT, cfg).step(obs(big, 21.0, 20.0)).mode == "avoid"  # within the margin
-    assert Policy(INTR, DT, PolicyConfig(goal_margin_m=0.0)).step(obs(big, 21.0, 20.0)).mode == "goal"
+    assert Policy(INTR, DT, PolicySettings(goal_margin_m=0.0)).step(obs(big, 21.0, 20.0)).mode == "goal"
 
 
 @pytest.mark.parametrize("speed", [2.0, 6.0])
 def test_near_engage_is_a_time_at_cruise_speed(speed):
     sliver = np.zeros((INTR.h, INTR.w), np.float32)
     sliver[:, -6:] = 1.0  # a few per cent: only the near rule engages it
-    cfg = PolicyConfig(cruise_speed=speed, max_speed=(speed, 2.0, 1.0, 0.5))
+    cfg = PolicySettings(cruise_speed=speed, max_speed=(speed, 2.0, 1.0, 0.5))
     near = cfg.near_engage_s * speed
     assert Policy(INTR, DT, cfg).step(obs(sliver, 0.9 * near, 200.0)).mode == "avoid"
     assert Policy(INTR, DT, cfg).step(obs(sliver, 1.1 * near, 200.0)).mode == "goal"
@@ -116,7 +117,7 @@ def test_the_papers_switching_is_the_area_trigger_alone():
         m = np.zeros((INTR.h, INTR.w), np.float32)
         m[:, : int(frac * INTR.w)] = 1.0
         return m
-    ours, paper = Policy(INTR, DT), Policy(INTR, DT, PolicyConfig(switching="paper"))
+    ours, paper = Policy(INTR, DT), Policy(INTR, DT, PolicySettings(switching="paper"))
     for p in (ours, paper):
         assert p.step(obs(area(0.4), 30.0, 200.0)).mode == "avoid"
     assert ours.step(obs(area(0.2), 30.0, 200.0)).mode == "avoid"  # ours holds down to release_area
@@ -124,4 +125,4 @@ def test_the_papers_switching_is_the_area_trigger_alone():
     assert paper.step(obs(area(0.05), 5.0, 200.0)).mode == "goal"  # no near rule
     assert paper.step(obs(area(0.4), 80.0, 20.0)).mode == "avoid"  # nor a goal it knows is nearer
     with pytest.raises(ValueError):
-        Policy(INTR, DT, PolicyConfig(switching="fast"))
+        Policy(INTR, DT, PolicySettings(switching="fast"))

@@ -4,7 +4,7 @@ import pytest
 
 from common import config
 from deploy.cli.skyservo import main
-from deploy.stack.speed import SpeedError, speed_problems, with_speed
+from deploy.stack.speed import SpeedError, with_speed
 from sim_bridge.episode import Episode
 from sim_bridge.scene import load_scene
 
@@ -13,13 +13,13 @@ def test_a_fast_cruise_lifts_the_default_limits_it_needs_and_nothing_else():
     base = config.load(env={})
     two = with_speed(base, 2.0)
     assert two["control"]["policy"]["cruise_speed"] == 2.0 and two["vehicle_io"] == base["vehicle_io"]
-    assert two["sim"] == base["sim"] and "max_speed" not in two["control"]["policy"]
+    assert two["sim"] == base["sim"] and two["control"]["policy"]["max_speed"] == base["control"]["policy"]["max_speed"]
     four = with_speed(base, 4.0)
     assert four["control"]["policy"]["max_speed"][0] == 4.0 and four["vehicle_io"]["max_vx"] == 4.0
     assert four["sim"]["max_hspeed"] == 5.0  # 4 m/s plus a sidestep's headroom fits the default
     six = with_speed(base, 6.0)
     assert six["sim"]["max_hspeed"] == 7.5 and six["vehicle_io"]["max_vy"] == base["vehicle_io"]["max_vy"]
-    assert speed_problems(six) == [] and base["vehicle_io"]["max_vx"] == 3.0  # the input is not changed
+    assert base["vehicle_io"]["max_vx"] == 3.0  # the input is not changed
 
 
 def test_a_limit_the_user_set_is_never_lifted_in_silence():
@@ -27,9 +27,20 @@ def test_a_limit_the_user_set_is_never_lifted_in_silence():
     with pytest.raises(SpeedError, match=r"vehicle_io.max_vx >= 4, which is set to 3.5"):
         with_speed(cfg, 4.0)
     assert with_speed(cfg, 3.5)["vehicle_io"]["max_vx"] == 3.5
-    cfg = config.load(env={}, overrides=["control.policy.cruise_speed=4"])
-    assert speed_problems(cfg) == ["control.policy.cruise_speed 4 m/s is above control.policy.max_speed[0] = 2",
-                                   "control.policy.cruise_speed 4 m/s is above vehicle_io.max_vx = 3"]
+    with pytest.raises(config.ConfigError) as e:  # a cruise above a limit is refused as the config loads
+        config.load(env={}, overrides=["control.policy.cruise_speed=4", "control.policy.max_speed=[5, 2, 1, 0.5]"])
+    assert e.value.lines == ("--set control.policy.cruise_speed=4: control.policy.cruise_speed 4 m/s is above "
+                             "vehicle_io.max_vx 3 m/s: it would be clamped in silence (skyservo demo|bench --speed "
+                             "raises both)",)
+
+
+def test_no_speed_goes_beyond_the_airframes_top_speed():
+    with pytest.raises(SpeedError, match=r"speed 100 m/s is above airframe.top_speed 20 m/s"):
+        with_speed(config.load(env={}), 100.0)
+    top = with_speed(config.load(env={}), 20.0)
+    assert top["sim"]["max_hspeed"] == 20.0  # the sidestep headroom stops at the airframe's limit
+    with pytest.raises(config.ConfigError, match=r"vehicle_io.max_vx 30 m/s is above airframe.top_speed 20"):
+        config.load(env={}, overrides=["vehicle_io.max_vx=30"])
 
 
 def test_bench_refuses_the_speed_before_flying(capsys):
@@ -57,7 +68,7 @@ def test_the_result_records_the_ground_speed_flown():
 
 
 def test_control_refuses_a_cruise_above_its_own_forward_limit():
-    from services.control.policy import PolicyConfig
+    from common.settings import PolicySettings
     with pytest.raises(ValueError, match="cruise_speed 4 m/s is above max_speed"):
-        PolicyConfig(cruise_speed=4.0)
-    assert PolicyConfig(cruise_speed=4.0, max_speed=(4.0, 2.0, 1.0, 0.5)).cruise_speed == 4.0
+        PolicySettings(cruise_speed=4.0)
+    assert PolicySettings(cruise_speed=4.0, max_speed=(4.0, 2.0, 1.0, 0.5)).cruise_speed == 4.0
