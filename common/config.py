@@ -16,17 +16,17 @@ import os
 import typing
 from typing import Any
 
+import msgspec
 import yaml
-from pydantic import ValidationError
 
 from common.settings import DEFAULT_ROUTER, Settings
-from common.settings.explain import problems, schema_at
+from common.settings.explain import mismatch, problems, schema_at, section_type
 from common.settings.yaml12 import Yaml12Loader, yaml_load, yaml_problem
 
 __all__ = ["DEFAULTS", "DEFAULT_ROUTER", "ConfigError", "Resolved", "Yaml12Loader", "add_arguments", "from_args",
-           "load", "resolve", "yaml_load", "yaml_problem"]
+           "load", "resolve", "resolve_args", "section", "validate", "yaml_load", "yaml_problem"]
 
-DEFAULTS: dict = Settings().model_dump(mode="json")  # every setting's default, as the nested dict services read
+DEFAULTS: dict = msgspec.json.decode(msgspec.json.encode(Settings()))  # every default, as services read them
 
 ENV_SHORTCUTS = {
     "SKYSERVO_VEHICLE": ("vehicle",),
@@ -141,26 +141,27 @@ def resolve(path: str | None = None, overrides: list[str] | None = None, env=Non
 
 def validate(raw: dict, sources: dict[str, str] | None = None) -> dict:
     """Raw settings (nested dicts) checked against the schema: the complete settings, or ConfigError."""
+    return msgspec.json.decode(msgspec.json.encode(_settings(raw, sources or {})))
+
+
+def _settings(raw: dict, sources: dict[str, str], cls: type = Settings, where: tuple[str, ...] = ()) -> Any:
+    if bad := problems(raw, sources, cls, where):
+        raise ConfigError(*bad)
     try:
-        return Settings.model_validate(raw).model_dump(mode="json")
-    except ValidationError as e:
-        raise ConfigError(*problems(e, sources or {})) from None
+        return msgspec.convert(raw, cls, strict=True)
+    except msgspec.ValidationError as e:  # each value is right: a rule between them is broken
+        raise ConfigError(mismatch(e, sources, where)) from None
 
 
 def section(path: str, values: dict, source: str) -> Any:
-    """One section's values checked as a whole config is (the defaults for the rest): its model, e.g.
-    a PolicySettings for "control.policy"; ConfigError names `source` and each bad key."""
+    """One section's values checked by themselves, as in a whole config (the section's defaults for
+    the rest, no rule with other sections): its Struct, e.g. a PolicySettings for "control.policy";
+    ConfigError names `source` and each bad key."""
     parts = tuple(path.split("."))
-    raw: dict = {}
-    sources: dict[str, str] = {}
-    _put(raw, sources, parts, dict(values), source)
-    try:
-        model: Any = Settings.model_validate(raw)
-    except ValidationError as e:
-        raise ConfigError(*problems(e, sources)) from None
-    for part in parts:
-        model = getattr(model, part)
-    return model
+    cls = section_type(parts)
+    if not isinstance(values, dict):
+        raise ConfigError(f"{source}: {path} is a section, a mapping of settings, got {values!r}")
+    return _settings(values, {".".join((*parts, str(k))): source for k in values}, cls, parts)
 
 
 def load(path: str | None = None, overrides: list[str] | None = None, env=None) -> dict:
@@ -206,6 +207,12 @@ def add_arguments(parser: argparse.ArgumentParser, router: bool | str = True) ->
 
 
 def from_args(args: argparse.Namespace) -> dict:
+    """The validated settings for add_arguments' options."""
+    return resolve_args(args).cfg
+
+
+def resolve_args(args: argparse.Namespace) -> Resolved:
+    """The settings for add_arguments' options, with where each value came from."""
     sets = list(args.set)
     if args.vehicle_id:
         sets.append(f"vehicle={args.vehicle_id}")
@@ -217,4 +224,4 @@ def from_args(args: argparse.Namespace) -> dict:
         sets.append(f"zenoh.config_file={args.zenoh_config}")
     if args.timing:
         sets.append(f"timing.mode={args.timing}")
-    return load(args.config, sets)
+    return resolve(args.config, sets)

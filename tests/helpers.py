@@ -60,3 +60,8 @@ def obs(mask=None, **kw):
              goal_radius=2.0, last_command=np.array([2.0, 0.0, 0.0, 0.0]))
     d.update(kw)
     return Observation(**d)
+
+
+def policy(**keys):
+    """control.policy settings checked as a config's are (a settings Struct's constructor checks nothing)."""
+    return config.section("control.policy", keys, "test")

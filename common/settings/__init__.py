@@ -1,15 +1,19 @@
-"""The one settings schema: every setting's type, unit, range and default (pydantic v2 models).
+"""The one settings schema: every setting's type, unit, range and default (msgspec Structs).
 
 common/config.py layers the sources (file, environment, --set) over these defaults and validates
 the result here; `skyservo config show` prints it with each value's source and `skyservo config
-schema` writes its JSON Schema for editors. pydantic, because it gives ranges, `extra="forbid"`
-at every depth and the JSON Schema from one declaration (docs/libraries.md has the start-up cost).
+schema` writes its JSON Schema for editors. msgspec rather than pydantic: both give types, ranges,
+unknown keys refused at every depth and a JSON Schema from one declaration, and every process
+imports this at start, where msgspec costs a sixth of pydantic (docs/libraries.md).
 """
 from __future__ import annotations
 
-from pydantic import Field, model_validator
+from typing import Annotated
 
-from common.settings.base import Section, setting
+import msgspec
+from msgspec import Meta
+
+from common.settings.base import Mismatch, Section
 from common.settings.policy import (
     LAW_SETTINGS,
     METHODS,
@@ -19,7 +23,6 @@ from common.settings.policy import (
     FsvsSettings,
     PolicySettings,
     RadialFlowBalanceSettings,
-    mismatch,
 )
 from common.settings.sections import (
     DEFAULT_ROUTER,
@@ -40,19 +43,22 @@ __all__ = ["DEFAULT_ROUTER", "LAW_SETTINGS", "METHODS", "DepthReactiveSettings",
 class Settings(Section):
     """Every process's settings (the YAML file's top level)."""
 
-    vehicle: str = setting("uav1", "vehicle id in key expressions", pattern=r"^[A-Za-z0-9_-]{1,64}$")
-    zenoh: Zenoh = Field(default_factory=Zenoh, description="the Zenoh session")
-    timing: Timing = Field(default_factory=Timing, description="time base and staleness")
-    camera: Camera = Field(default_factory=Camera, description="the forward camera")
-    sim: Sim = Field(default_factory=Sim, description="the simulator (sim_bridge)")
-    perception: Perception = Field(default_factory=Perception, description="mask and optical flow")
-    mission: Mission = Field(default_factory=Mission, description="the goals control accepts")
-    control: Control = Field(default_factory=Control, description="the controller")
-    vehicle_io: VehicleIO = Field(default_factory=VehicleIO, description="clamps, watchdog, vehicle backend")
-    airframe: Airframe = Field(default_factory=Airframe, description="the vehicle's physical limits")
+    vehicle: Annotated[str, Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="vehicle id in key expressions")] = \
+        "uav1"
+    zenoh: Annotated[Zenoh, Meta(description="the Zenoh session")] = msgspec.field(default_factory=Zenoh)
+    timing: Annotated[Timing, Meta(description="time base and staleness")] = msgspec.field(default_factory=Timing)
+    camera: Annotated[Camera, Meta(description="the forward camera")] = msgspec.field(default_factory=Camera)
+    sim: Annotated[Sim, Meta(description="the simulator (sim_bridge)")] = msgspec.field(default_factory=Sim)
+    perception: Annotated[Perception, Meta(description="mask and optical flow")] = \
+        msgspec.field(default_factory=Perception)
+    mission: Annotated[Mission, Meta(description="the goals control accepts")] = msgspec.field(default_factory=Mission)
+    control: Annotated[Control, Meta(description="the controller")] = msgspec.field(default_factory=Control)
+    vehicle_io: Annotated[VehicleIO, Meta(description="clamps, watchdog, vehicle backend")] = \
+        msgspec.field(default_factory=VehicleIO)
+    airframe: Annotated[Airframe, Meta(description="the vehicle's physical limits")] = \
+        msgspec.field(default_factory=Airframe)
 
-    @model_validator(mode="after")
-    def _within_the_airframe(self):
+    def __post_init__(self):
         top = self.airframe.top_speed
         limits = {"control.policy.cruise_speed": self.control.policy.cruise_speed,
                   "control.policy.max_speed[0]": self.control.policy.max_speed[0],
@@ -61,12 +67,11 @@ class Settings(Section):
                   "sim.max_hspeed": self.sim.max_hspeed}
         for name, value in limits.items():
             if value > top:
-                raise mismatch(name.split("[")[0], f"{name} {value:g} m/s is above airframe.top_speed {top:g} m/s, "
+                raise Mismatch(name.split("[")[0], f"{name} {value:g} m/s is above airframe.top_speed {top:g} m/s, "
                                "the fastest this airframe flies")
         cruise = self.control.policy.cruise_speed
         for name, value in (("vehicle_io.max_vx", self.vehicle_io.max_vx), ("sim.max_hspeed", self.sim.max_hspeed)):
             if cruise > value:
-                raise mismatch("control.policy.cruise_speed", f"control.policy.cruise_speed {cruise:g} m/s is above "
+                raise Mismatch("control.policy.cruise_speed", f"control.policy.cruise_speed {cruise:g} m/s is above "
                                f"{name} {value:g} m/s: it would be clamped in silence (skyservo demo|bench --speed "
                                "raises both)")
-        return self

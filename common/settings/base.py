@@ -1,32 +1,30 @@
-"""What every settings section is: strict types, no unknown keys, finite numbers.
+"""What every settings section is: strict types, no unknown keys, ranges in the annotations.
 
-Strict, because a config value that only looks like a number (`watchdog_s: 0,5`, `"2"`) or a
-boolean (`yes`) is a mistake to name, not a value to guess at; an integer is still a number.
+msgspec Structs, converted with strict=True: a config value that only looks like a number
+(`watchdog_s: 0,5`, `"2"`) or a boolean (`yes`) is a mistake to name, not a value to guess at; an
+integer is still a number. A Struct's constructor does not check its values: settings come from
+`common.config` (load, section, validate), which converts and checks them.
 """
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+import msgspec
+from msgspec import Meta
 
 
-class Section(BaseModel):
+class Section(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     """A settings section: every field has a type, a unit in its name or description, and a range."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True,
-                              validate_default=False)
+
+class Mismatch(ValueError):
+    """A rule between settings broken (raised in __post_init__); `key` is the setting it names first,
+    relative to the section that checks it."""
+
+    def __init__(self, key: str, message: str):
+        self.key = key
+        super().__init__(f"{key}|{message}")  # msgspec keeps only the text: the key rides along in it
 
 
-def setting(default: Any, description: str, **limits: Any) -> Any:
-    """A field: its default, what it means with its unit, and its range (gt, ge, lt, le)."""
-    return Field(default, description=description, **limits)
-
-
-def _listed_as_tuple(value: Any) -> Any:
-    return tuple(value) if isinstance(value, list) else value  # YAML and JSON have lists, not tuples
-
-
-Positive = Annotated[float, Field(gt=0)]
-NonNegative = Annotated[float, Field(ge=0)]
-Fraction = Annotated[float, Field(ge=0, le=1)]
-SpeedLimits = Annotated[tuple[Positive, Positive, Positive, Positive], BeforeValidator(_listed_as_tuple)]
+Positive = Annotated[float, Meta(gt=0)]
+SpeedLimits = tuple[Positive, Positive, Positive, Positive]

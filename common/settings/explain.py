@@ -1,19 +1,27 @@
-"""Settings in words: what a setting accepts (read off the JSON Schema, the one declaration), and a
-pydantic ValidationError as one line per bad setting naming where the value came from."""
+"""Settings in words: what a setting accepts (read off the JSON Schema, the one declaration), and
+raw settings checked key by key, one line per bad setting naming where its value came from.
+
+msgspec stops at the first error of a conversion; converting each value by itself against its
+field's type names every bad setting at once, and the whole conversion then checks only the
+rules between settings (a Mismatch raised in a __post_init__).
+"""
 from __future__ import annotations
 
 import difflib
 import functools
-from typing import Any
+import math
+import re
+import typing
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ValidationError
+import msgspec
 
 from common.settings import Settings
 
 
 @functools.cache
 def json_schema() -> dict:
-    return Settings.model_json_schema()
+    return msgspec.json.schema(Settings)
 
 
 def _resolve(node: dict) -> dict:
@@ -24,9 +32,9 @@ def _resolve(node: dict) -> dict:
 
 
 def schema_at(path: str) -> dict | None:
-    """The JSON Schema of a dotted setting path, or None if there is no such setting."""
-    node = json_schema()
-    for part in path.split("."):
+    """The JSON Schema of a dotted setting path ("" the whole), or None if there is no such setting."""
+    node = _resolve(json_schema())
+    for part in path.split(".") if path else ():
         props = _resolve(node).get("properties", {})
         if part not in props:
             return None
@@ -38,14 +46,12 @@ _BOUNDS = (("exclusiveMinimum", ">"), ("minimum", ">="), ("exclusiveMaximum", "<
 
 
 def accepts(node: dict) -> str:
-    """What a schema node accepts, in words: 'a number > 0', 'one of 'onnx', 'torch'', ..."""
+    """What a schema node accepts, in words: 'a number > 0', "one of 'onnx', 'torch'", ..."""
     if "anyOf" in node:
         return " or ".join(accepts(_resolve(n)) for n in node["anyOf"])
-    if "const" in node:
-        return repr(node["const"])
     if "enum" in node:
-        return "one of " + ", ".join(repr(v) for v in node["enum"])
-    kind = node.get("type")
+        return ("one of " if len(node["enum"]) > 1 else "") + ", ".join(repr(v) for v in node["enum"])
+    kind = str(node.get("type"))
     if kind == "array":
         items = node.get("prefixItems") or [node.get("items", {})]
         return f"a list of {len(items)} {accepts(_resolve(items[0])).replace('a number', 'numbers')}"
@@ -57,63 +63,83 @@ def accepts(node: dict) -> str:
     return " ".join([words, " and ".join(bounds)]).strip()
 
 
-def known_keys(model: type[BaseModel], loc: tuple) -> tuple[str, list[str]]:
-    """The section a location is in, and that section's keys."""
-    where = []
-    for part in loc:
-        field = model.model_fields.get(str(part))
-        sub = field.annotation if field else None
-        if not (isinstance(sub, type) and issubclass(sub, BaseModel)):
-            break
-        model, where = sub, [*where, str(part)]
-    return ".".join(where), sorted(model.model_fields)
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls, include_extras=True)
 
 
-def _field_path(loc: tuple) -> tuple[str, ...]:
-    """The setting a pydantic location is about: union members and list indexes left out."""
-    model: Any = Settings
-    path: list[str] = []
-    for part in loc:
-        if not (isinstance(model, type) and issubclass(model, BaseModel)) or str(part) not in model.model_fields:
-            break
-        path.append(str(part))
-        model = model.model_fields[str(part)].annotation
-    return tuple(path)
+def _struct(hint: Any) -> type | None:
+    """The settings section a field holds, if it holds one."""
+    if typing.get_origin(hint) is Annotated:
+        hint = typing.get_args(hint)[0]
+    return hint if isinstance(hint, type) and issubclass(hint, msgspec.Struct) else None
 
 
-def problems(error: ValidationError, sources: dict[str, str]) -> list[str]:
-    """One line per bad setting: 'SOURCE: KEY expects WHAT, got VALUE', unknown keys with the
-    section's keys and the nearest name, broken rules between settings with their message."""
-    lines: dict[str, str] = {}
-    for e in error.errors():
-        loc = tuple(str(p) for p in e["loc"])
-        if e["type"] == "extra_forbidden":
-            key = ".".join(loc)
-            section, keys = known_keys(Settings, loc[:-1])
-            near = difflib.get_close_matches(loc[-1], keys, n=1)
-            hint = f"; did you mean {'.'.join([section, near[0]]).lstrip('.')}?" if near else ""
-            listed = (f"known {'in ' + section if section else 'sections'}: {', '.join(keys)}" if len(keys) <= 12
-                      else f"`skyservo config show` lists the {len(keys)} keys of {section}")
-            lines[key] = f"{_source(sources, key)}: unknown setting {key!r}{hint} ({listed})"
-        elif e["type"] == "mismatch":
-            key = ".".join([*loc, e["ctx"]["key"]])
-            lines.setdefault(key, f"{_source(sources, key)}: {'.'.join(loc) + ': ' if loc else ''}"
-                             f"{e['ctx']['message']}")
+def section_type(parts: tuple[str, ...]) -> type:
+    """The Struct of a section path, e.g. ("control", "policy") -> PolicySettings."""
+    cls: Any = Settings
+    for part in parts:
+        sub = _struct(_hints(cls).get(part))
+        if sub is None:
+            raise KeyError(f"no settings section {'.'.join(parts)!r}")
+        cls = sub
+    return cls
+
+
+def _finite(value: Any) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, (list, tuple)):
+        return all(map(_finite, value))
+    return True
+
+
+def problems(raw: dict, sources: dict[str, str], cls: type = Settings, where: tuple[str, ...] = ()) -> list[str]:
+    """One line per bad setting in raw (nested dicts): 'SOURCE: KEY expects WHAT, got VALUE', and
+    unknown keys with the section's keys and the nearest name."""
+    out: list[str] = []
+    hints = _hints(cls)
+    for k, v in raw.items():
+        path = (*where, str(k))
+        key = ".".join(path)
+        if k not in hints:
+            section = ".".join(where)
+            near = difflib.get_close_matches(str(k), hints, n=1)
+            hint = f"; did you mean {'.'.join([*where, near[0]])}?" if near else ""
+            listed = (f"known {'in ' + section if section else 'sections'}: {', '.join(hints)}" if len(hints) <= 12
+                      else f"`skyservo config show` lists the {len(hints)} keys of {section}")
+            out.append(f"{source_of(sources, key)}: unknown setting {key!r}{hint} ({listed})")
+        elif (sub := _struct(hints[k])) is not None:
+            if isinstance(v, dict):
+                out.extend(problems(v, sources, sub, path))
+            else:
+                out.append(f"{source_of(sources, key)}: {key} is a section, a mapping of settings, got {v!r}")
         else:
-            key = ".".join(_field_path(loc))
-            node = schema_at(key) or {}
-            lines.setdefault(key, f"{_source(sources, key)}: {key} expects {accepts(node)}, "
-                             f"got {_shown(e['input'], key, sources)}")
-    return list(lines.values())
+            try:
+                msgspec.convert(v, hints[k], strict=True)
+                ok = _finite(v)
+            except msgspec.ValidationError:
+                ok = False
+            if not ok:
+                out.append(f"{source_of(sources, key)}: {key} expects {accepts(schema_at(key) or {})}, got {v!r}")
+    return out
 
 
-def _shown(value: Any, key: str, sources: dict[str, str]) -> str:
-    if isinstance(value, dict) and key not in sources:
-        return "a mapping"
-    return repr(value)
+_AT = re.compile(r"^(?P<key>[^|]*)\|(?P<message>.*?)(?: - at `\$\.?(?P<where>[^`]*)`)?$")
 
 
-def _source(sources: dict[str, str], key: str) -> str:
+def mismatch(error: msgspec.ValidationError, sources: dict[str, str], within: tuple[str, ...] = ()) -> str:
+    """A broken rule between settings as one line, named by its first key's source; `within` is the
+    section that was converted."""
+    m = _AT.match(str(error))
+    if not m:
+        return f"config: {error}"
+    where = ".".join(p for p in (*within, m["where"] or "") if p)
+    key = ".".join(p for p in (where, m["key"]) if p)
+    return f"{source_of(sources, key)}: {where + ': ' if where else ''}{m['message']}"
+
+
+def source_of(sources: dict[str, str], key: str) -> str:
     """Where a setting's value came from; for a section, where its first set key did."""
     if key in sources:
         return sources[key]

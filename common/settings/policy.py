@@ -6,87 +6,96 @@ for it, as flow_balance's fb_*). PolicySettings is their union, so a law reads i
 it. The laws themselves live in services/control/laws/, whose registry must name exactly the
 methods listed here (a test checks it): the schema is read by every process, the launcher
 included, without importing control.
+
+A Struct cannot inherit fields from two bases, so PolicySettings is made from the parts' fields
+(msgspec.defstruct); the type checker is shown it as the subclass of every part it is.
 """
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
-from pydantic import Field, model_validator
-from pydantic_core import PydanticCustomError
+import msgspec
+from msgspec import Meta
 
-from common.settings.base import Section, SpeedLimits, setting
+from common.settings.base import Mismatch, Section, SpeedLimits
 
 METHODS = ("fsvs", "flow_balance", "radial_flow_balance", "depth_reactive")
 Method = Literal["fsvs", "flow_balance", "radial_flow_balance", "depth_reactive"]
 
 
-def mismatch(key: str, message: str) -> PydanticCustomError:
-    """A rule between settings broken; `key` is the setting the message names first."""
-    return PydanticCustomError("mismatch", "{message}", {"key": key, "message": message})
-
-
 class FsvsSettings(Section):
     """fsvs (ours): CEM on the flow-synthesis loss."""
 
-    mu: float = setting(0.1, "forward-speed damping when the centre patch is covered, fraction of cruise",
-                        ge=0, le=1)
-    mu_ref_speed: float = setting(2.0, "mu was tuned at this cruise speed; above it the damped speed stays "
-                                  "mu x mu_ref_speed, m/s", gt=0)
-    cover_ttc_s: float = setting(15.0, "but never slower than reaching the BoC in this long, s", gt=0)
-    centre_cov_threshold: float = setting(0.5, "mean mask over the centre patch that counts as covered, "
-                                          "fraction", ge=0, le=1)
-    loss_over: Literal["all", "mask", "balanced"] = setting(
-        "all", "all: every pixel alike (the background penalises rotation flow); mask: the paper's masked "
-        "pixels only; balanced: mean error over the mask + background_weight x mean error over the rest")
-    background_weight: float = setting(1.0, "loss_over balanced: weight of the background, ratio", ge=0)
-    avoid_min_vx: float = setting(0.0, "least forward speed while avoiding, m/s (never back up: the camera "
-                                  "cannot see behind)", ge=0)
-    view_cone_deg: float = setting(40.0, "horizontal motion stays within this angle of the optical axis, degrees "
-                                   "(the camera's half field of view is 45; 0 = off)", ge=0, lt=90)
-    view_slack: float = setting(0.1, "sidestep always allowed, m/s, so a stopped vehicle can still edge away",
-                                ge=0)
-    avoid_max_vz: float = setting(0.5, "vertical speed limit while avoiding, m/s (vertical mask asymmetry is a "
-                                  "weak cue)", ge=0)
-    inv_depth_prior: float = setting(1.0 / 30.0, "inverse depth where flow cannot tell it, 1/m", gt=0)
-    probe_speed: float = setting(0.5, "forward speed kept while the BoC's distance is unknown, m/s, so the flow "
-                                 "can measure it", ge=0)
-    cem_samples: int = setting(256, "CEM samples per iteration", ge=2, le=65536)
-    cem_top_k: int = setting(32, "CEM elite samples kept per iteration", ge=1)
-    cem_iterations: int = setting(10, "CEM iterations per frame (5 leaves soft DoFs unconverged on a cold start)",
-                                  ge=1, le=1000)
-    cem_horizon: int = setting(1, "CEM horizon, frames", ge=1, le=100)
-    cem_seed: int | None = setting(0, "CEM random seed (null: a fresh one each flight); a fixed one makes "
-                                   "replays give the same commands", ge=0)
+    mu: Annotated[float, Meta(ge=0, le=1, description="forward-speed damping when the centre patch is covered, "
+                                                      "fraction of cruise")] = 0.1
+    mu_ref_speed: Annotated[float, Meta(gt=0, description="mu was tuned at this cruise speed; above it the damped "
+                                                          "speed stays mu x mu_ref_speed, m/s")] = 2.0
+    cover_ttc_s: Annotated[float, Meta(gt=0, description="but never slower than reaching the BoC in this long, s")] = \
+        15.0
+    centre_cov_threshold: Annotated[float, Meta(ge=0, le=1, description="mean mask over the centre patch that "
+                                                                        "counts as covered, fraction")] = 0.5
+    loss_over: Annotated[Literal["all", "mask", "balanced"], Meta(description="all: every pixel alike (the "
+                                                                              "background penalises rotation "
+                                                                              "flow); mask: the paper's masked "
+                                                                              "pixels only; balanced: mean error "
+                                                                              "over the mask + background_weight "
+                                                                              "x mean error over the rest")] = "all"
+    background_weight: Annotated[float, Meta(ge=0, description="loss_over balanced: weight of the background, "
+                                                               "ratio")] = 1.0
+    avoid_min_vx: Annotated[float, Meta(ge=0, description="least forward speed while avoiding, m/s (never back up: "
+                                                          "the camera cannot see behind)")] = 0.0
+    view_cone_deg: Annotated[float, Meta(ge=0, lt=90, description="horizontal motion stays within this angle of "
+                                                                  "the optical axis, degrees (the camera's half "
+                                                                  "field of view is 45; 0 = off)")] = 40.0
+    view_slack: Annotated[float, Meta(ge=0, description="sidestep always allowed, m/s, so a stopped vehicle can "
+                                                        "still edge away")] = 0.1
+    avoid_max_vz: Annotated[float, Meta(ge=0, description="vertical speed limit while avoiding, m/s (vertical mask "
+                                                          "asymmetry is a weak cue)")] = 0.5
+    inv_depth_prior: Annotated[float, Meta(gt=0, description="inverse depth where flow cannot tell it, 1/m")] = \
+        1.0 / 30.0
+    probe_speed: Annotated[float, Meta(ge=0, description="forward speed kept while the BoC's distance is unknown, "
+                                                         "m/s, so the flow can measure it")] = 0.5
+    cem_samples: Annotated[int, Meta(ge=2, le=65536, description="CEM samples per iteration")] = 256
+    cem_top_k: Annotated[int, Meta(ge=1, description="CEM elite samples kept per iteration")] = 32
+    cem_iterations: Annotated[int, Meta(ge=1, le=1000, description="CEM iterations per frame (5 leaves soft DoFs "
+                                                                   "unconverged on a cold start)")] = 10
+    cem_horizon: Annotated[int, Meta(ge=1, le=100, description="CEM horizon, frames")] = 1
+    cem_seed: Annotated[Annotated[int, Meta(ge=0)] | None,
+                        Meta(description="CEM random seed (null: a fresh one each flight); a fixed one makes replays "
+                             "give the same commands")] = 0
 
-    @model_validator(mode="after")
-    def _elite_within_samples(self):
-        if self.cem_top_k > self.cem_samples:
-            raise mismatch("cem_top_k", f"cem_top_k {self.cem_top_k} is more than cem_samples {self.cem_samples}")
-        return self
+    def __post_init__(self):
+        _fsvs_rules(self)
+
+
+def _fsvs_rules(s) -> None:
+    if s.cem_top_k > s.cem_samples:
+        raise Mismatch("cem_top_k", f"cem_top_k {s.cem_top_k} is more than cem_samples {s.cem_samples}")
 
 
 class FlowBalanceSettings(Section):
     """flow_balance (the paper's naive baseline); the authors' values (shared/notes/method-facts.md)."""
 
-    fb_gain: float = setting(5.0, "k, yaw rate per unit of (wL - wR)/(wL + wR), rad/s", ge=0)
-    fb_speed: float = setting(0.75, "constant forward speed, m/s", ge=0)
-    fb_derotate: bool = setting(True, "subtract the known yaw flow before balancing (else it feeds back)")
+    fb_gain: Annotated[float, Meta(ge=0, description="k, yaw rate per unit of (wL - wR)/(wL + wR), rad/s")] = 5.0
+    fb_speed: Annotated[float, Meta(ge=0, description="constant forward speed, m/s")] = 0.75
+    fb_derotate: Annotated[bool, Meta(description="subtract the known yaw flow before balancing (else it feeds "
+                                                  "back)")] = True
 
 
 class RadialFlowBalanceSettings(Section):
     """radial_flow_balance: the balancing law on the desired flow F* = R * M."""
 
-    rfb_gain: float = setting(7.5, "k, as flow_balance's (the authors' value), rad/s", ge=0)
-    rfb_speed: float = setting(1.5, "constant forward speed, m/s", ge=0)
+    rfb_gain: Annotated[float, Meta(ge=0, description="k, as flow_balance's (the authors' value), rad/s")] = 7.5
+    rfb_speed: Annotated[float, Meta(ge=0, description="constant forward speed, m/s")] = 1.5
 
 
 class DepthReactiveSettings(Section):
     """depth_reactive: the short-range stereo stand-in."""
 
-    dr_range: float = setting(10.0, "the sensor's range (what it reports for nothing), m", gt=0)
-    dr_stop: float = setting(2.0, "no forward motion with anything nearer, m", ge=0)
-    dr_speed: float = setting(1.0, "forward speed when the way is clear of near returns, m/s", ge=0)
-    dr_gain: float = setting(1.0, "yaw rate per unit of closeness asymmetry, rad/s", ge=0)
+    dr_range: Annotated[float, Meta(gt=0, description="the sensor's range (what it reports for nothing), m")] = 10.0
+    dr_stop: Annotated[float, Meta(ge=0, description="no forward motion with anything nearer, m")] = 2.0
+    dr_speed: Annotated[float, Meta(ge=0, description="forward speed when the way is clear of near returns, m/s")] = 1.0
+    dr_gain: Annotated[float, Meta(ge=0, description="yaw rate per unit of closeness asymmetry, rad/s")] = 1.0
 
 
 LAW_SETTINGS: dict[str, type[Section]] = {"fsvs": FsvsSettings, "flow_balance": FlowBalanceSettings,
@@ -94,65 +103,90 @@ LAW_SETTINGS: dict[str, type[Section]] = {"fsvs": FsvsSettings, "flow_balance": 
                                           "depth_reactive": DepthReactiveSettings}
 
 
+def _shared_rules(s) -> None:
+    if s.cruise_speed > s.max_speed[0]:  # it would be clamped in silence
+        raise Mismatch("cruise_speed", f"cruise_speed {s.cruise_speed:g} m/s is above max_speed[0] "
+                       f"{s.max_speed[0]:g}: raise it too (skyservo demo|bench --speed does)")
+    if s.release_area > s.engage_area:
+        raise Mismatch("release_area", f"release_area {s.release_area:g} is above engage_area "
+                       f"{s.engage_area:g}: the hysteresis needs release <= engage")
+
+
 class PolicyShared(Section):
     """What every method shares: the goal mode, the mode switching, the altitude hold."""
 
-    method: Method = setting("fsvs", "the avoidance law, one of services/control/laws/")
-    cruise_speed: float = setting(2.0, "forward speed in goal mode, m/s", gt=0)
-    max_speed: SpeedLimits = setting((2.0, 2.0, 1.0, 0.5), "the command's limits |vx|, |vy|, |vz| in m/s and "
-                                     "|yaw_rate| in rad/s")
-    lam: float = setting(20.0, "horizontal exaggeration of the radial flow, ratio (at the paper's 10 the "
-                         "background outweighs a small mask and the push comes late)", gt=0)
-    centre_patch: float = setting(0.1, "centre patch side, fraction of the image's width and height", gt=0, le=1)
-    avoid_alt_hold: float = setting(1.0, "weight of the altitude P-term in avoid mode, ratio", ge=0)
-    derotate_from: Literal["command", "attitude"] = setting(
-        "command", "the yaw rate taken out of the flow: the last command's or the attitude's change")
-    switching: Literal["ours", "paper"] = setting(
-        "ours", "ours: hysteresis, near and beyond-the-goal rules, side choice; paper: the authors' area trigger "
-        "alone (the like-for-like baseline)")
-    engage_area: float = setting(0.30, "avoid once the mask covers this fraction of the image", ge=0, le=1)
-    release_area: float = setting(0.08, "stop avoiding below this fraction of the image", ge=0, le=1)
-    near_engage_s: float = setting(7.5, "a BoC nearer than this much flight at cruise speed engages even as a "
-                                   "sliver, s", ge=0)
-    near_min_area: float = setting(0.002, "a near BoC must still cover this fraction of the image", ge=0, le=1)
-    distance_from_flow: bool = setting(True, "estimate a mask's distance from flow depth when perception gives "
-                                       "none (the learned mask)")
-    far_release_s: float = setting(15.0, "a flow-estimated BoC farther than this much flight at cruise speed is "
-                                   "let go, s", gt=0)
-    range_quantile: float = setting(0.5, "quantile of the masked pixels' inverse depth for the estimated "
-                                    "distance, fraction", ge=0, le=1)
-    goal_margin_m: float = setting(2.0, "a BoC is ignored when the goal is nearer by this much plus the "
-                                   "estimate's sigma, m", ge=0)
-    side_wide_frac: float = setting(0.6, "side choice when the mask spans this fraction of the image width "
-                                    "(0 = off)", ge=0, le=1)
-    side_hysteresis_rad: float = setting(0.2, "side choice hysteresis, rad", ge=0)
-    side_hold_frames: int = setting(5, "side choice holds this many frames", ge=0)
-    side_min_yaw_rate: float = setting(0.25, "yaw rate toward the chosen side while the mask is wide, rad/s", ge=0)
-    side_forget_s: float = setting(5.0, "free for longer than this, the next engagement is a new encounter, s",
-                                   ge=0)
-    k_yaw: float = setting(1.0, "goal mode: yaw rate per heading error, 1/s (saturated at the yaw limit)", ge=0)
-    k_alt: float = setting(0.5, "goal mode: vertical speed per altitude error, 1/s", ge=0)
-    k_approach: float = setting(0.5, "goal mode: speed per horizontal distance, 1/s (slow down at the goal)",
-                                ge=0)
+    method: Annotated[Method, Meta(description="the avoidance law, one of services/control/laws/")] = "fsvs"
+    cruise_speed: Annotated[float, Meta(gt=0, description="forward speed in goal mode, m/s")] = 2.0
+    max_speed: Annotated[SpeedLimits, Meta(description="the command's limits |vx|, |vy|, |vz| in m/s and "
+                                                       "|yaw_rate| in rad/s")] = (2.0, 2.0, 1.0, 0.5)
+    lam: Annotated[float, Meta(gt=0, description="horizontal exaggeration of the radial flow, ratio (at the "
+                                                 "paper's 10 the background outweighs a small mask and the push "
+                                                 "comes late)")] = 20.0
+    centre_patch: Annotated[float, Meta(gt=0, le=1, description="centre patch side, fraction of the image's width "
+                                                                "and height")] = 0.1
+    avoid_alt_hold: Annotated[float, Meta(ge=0, description="weight of the altitude P-term in avoid mode, ratio")] = 1.0
+    derotate_from: Annotated[Literal["command", "attitude"], Meta(description="the yaw rate taken out of the flow: "
+                                                                              "the last command's or the "
+                                                                              "attitude's change")] = "command"
+    switching: Annotated[Literal["ours", "paper"], Meta(description="ours: hysteresis, near and beyond-the-goal "
+                                                                    "rules, side choice; paper: the authors' "
+                                                                    "area trigger alone (the like-for-like "
+                                                                    "baseline)")] = "ours"
+    engage_area: Annotated[float, Meta(ge=0, le=1, description="avoid once the mask covers this fraction of the "
+                                                               "image")] = 0.3
+    release_area: Annotated[float, Meta(ge=0, le=1, description="stop avoiding below this fraction of the image")] = \
+        0.08
+    near_engage_s: Annotated[float, Meta(ge=0, description="a BoC nearer than this much flight at cruise speed "
+                                                           "engages even as a sliver, s")] = 7.5
+    near_min_area: Annotated[float, Meta(ge=0, le=1, description="a near BoC must still cover this fraction of the "
+                                                                 "image")] = 0.002
+    distance_from_flow: Annotated[bool, Meta(description="estimate a mask's distance from flow depth when "
+                                                         "perception gives none (the learned mask)")] = True
+    far_release_s: Annotated[float, Meta(gt=0, description="a flow-estimated BoC farther than this much flight at "
+                                                           "cruise speed is let go, s")] = 15.0
+    range_quantile: Annotated[float, Meta(ge=0, le=1, description="quantile of the masked pixels' inverse depth "
+                                                                  "for the estimated distance, fraction")] = 0.5
+    goal_margin_m: Annotated[float, Meta(ge=0, description="a BoC is ignored when the goal is nearer by this much "
+                                                           "plus the estimate's sigma, m")] = 2.0
+    side_wide_frac: Annotated[float, Meta(ge=0, le=1, description="side choice when the mask spans this fraction "
+                                                                  "of the image width (0 = off)")] = 0.6
+    side_hysteresis_rad: Annotated[float, Meta(ge=0, description="side choice hysteresis, rad")] = 0.2
+    side_hold_frames: Annotated[int, Meta(ge=0, description="side choice holds this many frames")] = 5
+    side_min_yaw_rate: Annotated[float, Meta(ge=0, description="yaw rate toward the chosen side while the mask is "
+                                                               "wide, rad/s")] = 0.25
+    side_forget_s: Annotated[float, Meta(ge=0, description="free for longer than this, the next engagement is a "
+                                                           "new encounter, s")] = 5.0
+    k_yaw: Annotated[float, Meta(ge=0, description="goal mode: yaw rate per heading error, 1/s (saturated at the "
+                                                   "yaw limit)")] = 1.0
+    k_alt: Annotated[float, Meta(ge=0, description="goal mode: vertical speed per altitude error, 1/s")] = 0.5
+    k_approach: Annotated[float, Meta(ge=0, description="goal mode: speed per horizontal distance, 1/s (slow down "
+                                                        "at the goal)")] = 0.5
+
+    def __post_init__(self):
+        _shared_rules(self)
 
 
-class PolicySettings(PolicyShared, FsvsSettings, FlowBalanceSettings, RadialFlowBalanceSettings,
-                     DepthReactiveSettings):
-    """control.policy: the shared mode rules and every law's settings, one flat section."""
+def _policy_rules(self) -> None:
+    _shared_rules(self)
+    _fsvs_rules(self)
 
-    @model_validator(mode="after")
-    def _consistent(self):
-        if self.cruise_speed > self.max_speed[0]:  # it would be clamped in silence
-            raise mismatch("cruise_speed", f"cruise_speed {self.cruise_speed:g} m/s is above max_speed[0] "
-                           f"{self.max_speed[0]:g}: raise it too (skyservo demo|bench --speed does)")
-        if self.release_area > self.engage_area:
-            raise mismatch("release_area", f"release_area {self.release_area:g} is above engage_area "
-                           f"{self.engage_area:g}: the hysteresis needs release <= engage")
-        return self
+
+if TYPE_CHECKING:
+    class PolicySettings(PolicyShared, FsvsSettings, FlowBalanceSettings, RadialFlowBalanceSettings,
+                         DepthReactiveSettings):
+        """control.policy: the shared mode rules and every law's settings, one flat section."""
+else:
+    PolicySettings = msgspec.defstruct(
+        "PolicySettings", [(f.name, f.type, f.default) for part in (PolicyShared, *LAW_SETTINGS.values())
+                           for f in msgspec.structs.fields(part)],
+        kw_only=True, forbid_unknown_fields=True, module=__name__,
+        namespace={"__post_init__": _policy_rules,
+                   "__doc__": "control.policy: the shared mode rules and every law's settings, one flat section."})
 
 
 class Control(Section):
-    policy: PolicySettings = Field(default_factory=PolicySettings, description="the controller's mode rules and "
-                                   "avoidance laws (one flat section)")
-    blind_distance_m: float = setting(0.3, "the forward speed is capped so that speed x measured latency (camera "
-                                      "frame -> command) stays below this, m", gt=0)
+    policy: Annotated[PolicySettings, Meta(description="the controller's mode rules and avoidance laws (one flat "
+                                                       "section)")] = msgspec.field(default_factory=PolicySettings)
+    blind_distance_m: Annotated[float, Meta(gt=0, description="the forward speed is capped so that speed x "
+                                                              "measured latency (camera frame -> command) stays "
+                                                              "below this, m")] = 0.3

@@ -12,9 +12,9 @@ import sys
 
 from common import config
 from deploy.args import Parser, reported
-from deploy.cli import bench, flight, mission, recording, router
+from deploy.cli import bench, flight, mission, recording, router, settings
 
-NO_CONFIG = frozenset({"scenes", "saliency", "router", "secrets", "latency"})  # read their own, or none
+NO_CONFIG = frozenset({"scenes", "saliency", "router", "secrets", "latency", "config"})  # read their own, or none
 
 
 def commands_and_parser() -> tuple[argparse.ArgumentParser, dict]:
@@ -33,6 +33,7 @@ def commands_and_parser() -> tuple[argparse.ArgumentParser, dict]:
     commands["saliency"] = lambda args, _cfg: saliency.run(args)
     commands.update(mission.add_parsers(sub))
     commands.update(recording.add_parsers(sub))
+    commands.update(settings.add_parsers(sub))
     return ap, commands
 
 

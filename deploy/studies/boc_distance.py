@@ -23,7 +23,7 @@ import numpy as np
 import zenoh
 from tqdm import tqdm
 
-from common import keys, topics
+from common import config, keys, topics
 from common.camera import Intrinsics
 from common.geometry import enu_to_geodetic
 from common.messages import (
@@ -32,7 +32,6 @@ from common.messages import (
     decode,
     encode,
 )
-from common.settings import PolicySettings
 from deploy.args import SCENES, Parser
 from deploy.bench import harness
 from deploy.stack.launcher import Stack
@@ -81,7 +80,7 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None,
     """(truth m, estimate m or None, its sigma m) per frame with a visible learned mask."""
     info = next(iter(rec.by_seq["camera_info"].values()))
     intr = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy)
-    policy = Policy(intr, POLICY_DT_S, PolicySettings.model_validate(cfg["control"]["policy"]))
+    policy = Policy(intr, POLICY_DT_S, config.section("control.policy", cfg["control"]["policy"], "config"))
     o = scene.origin
     lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
     goal = Goal(lat_deg=lat, lon_deg=lon, alt_amsl=alt, radius_m=scene.goal.radius)

@@ -19,10 +19,9 @@ import numpy as np
 import zenoh
 from tqdm import tqdm
 
-from common import keys, topics
+from common import config, keys, topics
 from common.camera import Intrinsics
 from common.messages import DecodeError, FlowField, decode
-from common.settings import PolicySettings
 from deploy.args import SCENES, Parser, positive_int
 from deploy.bench import harness
 from deploy.stack.launcher import Stack
@@ -62,7 +61,7 @@ def decimate(flow: FlowField, k: int) -> FlowField:
 def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
     info = next(iter(got["camera_info"].values()))
     intr = Intrinsics(info.width, info.height, info.fx, info.fy, info.cx, info.cy)
-    cfg = PolicySettings.model_validate(policy_cfg)
+    cfg = config.section("control.policy", policy_cfg, "config")
     hw, limits = (intr.h, intr.w), np.asarray(cfg.max_speed, float)
     policy = Policy(intr, POLICY_DT_S, cfg)
     goal = next(iter(got["goal"].values()), None)

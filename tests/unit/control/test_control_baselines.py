@@ -17,7 +17,7 @@ from services.control.interaction import interaction_matrix, yaw_flow
 from services.control.laws import METHODS
 from services.control.policy import Policy
 from services.control.radial import radial_flow
-from tests.helpers import obs
+from tests.helpers import obs, policy
 
 MASK_METHODS = [m for m in METHODS if m != "depth_reactive"]  # depth_reactive triggers on its own sensor
 
@@ -142,7 +142,7 @@ def test_policy_method_dispatch_speeds_and_diagnostics():
     cfg0 = PolicySettings()
     out = {}
     for method in MASK_METHODS:
-        d = Policy(SMALL, DT, PolicySettings(method=method)).step(obs(m, flow=flow))
+        d = Policy(SMALL, DT, policy(method=method)).step(obs(m, flow=flow))
         assert d.mode == "avoid", method
         assert d.diagnostics["method"] == method
         assert np.all(np.isfinite(d.command))
@@ -161,7 +161,7 @@ def test_policy_method_dispatch_speeds_and_diagnostics():
 
 
 def test_policy_flow_balance_first_frame_and_derotation_source():
-    p = Policy(SMALL, DT, PolicySettings(method="flow_balance"))
+    p = Policy(SMALL, DT, policy(method="flow_balance"))
     d = p.step(obs(half_mask("right"), flow=None))
     assert d.mode == "avoid" and d.command[3] == 0.0 and d.command[0] == pytest.approx(0.75)
     assert d.diagnostics["wL"] is None
@@ -174,30 +174,30 @@ def test_policy_flow_balance_first_frame_and_derotation_source():
     d = p.step(obs(half_mask("right"), flow=flow, flow_yaw_rate=0.4, last_command=np.zeros(4)))
     assert abs(d.command[3]) < 1e-3 and d.diagnostics["yaw_rate_derot"] == pytest.approx(0.4)
     # without derotation the same flow makes it turn further right (feeding back on its own rotation)
-    q = Policy(SMALL, DT, PolicySettings(method="flow_balance", fb_derotate=False))
+    q = Policy(SMALL, DT, policy(method="flow_balance", fb_derotate=False))
     d = q.step(obs(half_mask("right"), flow=flow, last_command=np.array([0.75, 0.0, 0.0, 0.4])))
     assert d.command[3] > 0.15  # ~0.26 rad/s of spurious right turn at 0.75 m/s, 0.4 rad/s
 
 
 def test_policy_baselines_share_goal_mode_and_altitude_hold():
     for method in MASK_METHODS:
-        p = Policy(SMALL, DT, PolicySettings(method=method))
+        p = Policy(SMALL, DT, policy(method=method))
         g = p.step(obs(None, goal_enu=np.array([0.0, 100.0, 40.0])))
         ref = Policy(SMALL, DT).step(obs(None, goal_enu=np.array([0.0, 100.0, 40.0])))
         assert g.mode == "goal" and np.allclose(g.command, ref.command)
-        low = Policy(SMALL, DT, PolicySettings(method=method)).step(
+        low = Policy(SMALL, DT, policy(method=method)).step(
             obs(half_mask("left"), position_enu=np.array([0.0, 0.0, 20.0])))
-        high = Policy(SMALL, DT, PolicySettings(method=method)).step(
+        high = Policy(SMALL, DT, policy(method=method)).step(
             obs(half_mask("left"), position_enu=np.array([0.0, 0.0, 40.0])))
         assert low.mode == high.mode == "avoid"
         assert low.command[2] < 0 < high.command[2], method
 
 
 def test_policy_baseline_gains_and_speeds_are_settings():
-    cfg = PolicySettings(method="radial_flow_balance", rfb_gain=0.1, rfb_speed=1.0)
+    cfg = policy(method="radial_flow_balance", rfb_gain=0.1, rfb_speed=1.0)
     d = Policy(SMALL, DT, cfg).step(obs(half_mask("right")))
     assert d.command[0] == pytest.approx(1.0) and d.command[3] == pytest.approx(-0.1)
-    fast = PolicySettings(method="radial_flow_balance", rfb_speed=5.0)
+    fast = policy(method="radial_flow_balance", rfb_speed=5.0)
     d = Policy(SMALL, DT, fast).step(obs(half_mask("right")))
     assert d.command[0] == pytest.approx(PolicySettings().max_speed[0])  # forward speed still bounded
 
@@ -205,9 +205,9 @@ def test_policy_baseline_gains_and_speeds_are_settings():
 @pytest.mark.parametrize("bad", ["", "FSVS", "depth", None])
 def test_policy_invalid_method_raises(bad):
     with pytest.raises(ValueError):
-        Policy(SMALL, DT, PolicySettings(method=bad))
+        Policy(SMALL, DT, policy(method=bad))
     with pytest.raises(ValueError):
-        Policy(SMALL, DT, PolicySettings(method="flow_balance", fb_gain=-1.0))
+        Policy(SMALL, DT, policy(method="flow_balance", fb_gain=-1.0))
 
 
 # ---------------------------------------------------------------- depth_reactive
@@ -223,7 +223,7 @@ def depth_wall(side, d=5.0, far=10.0):
 
 
 def test_depth_reactive_turns_to_the_freer_side_and_slows():
-    p = PolicySettings(method="depth_reactive")
+    p = policy(method="depth_reactive")
     d_right = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("right")))
     d_left = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("left")))
     assert d_right.mode == d_left.mode == "avoid"
@@ -234,7 +234,7 @@ def test_depth_reactive_turns_to_the_freer_side_and_slows():
 
 
 def test_depth_reactive_breaks_a_symmetric_wall_toward_the_goal_and_ignores_far_things():
-    p = PolicySettings(method="depth_reactive")
+    p = policy(method="depth_reactive")
     goal_left = np.array([50.0, 50.0, 30.0])  # heading east, goal north-east: to the left
     d = Policy(SMALL, DT, p).step(obs(None, depth_m=depth_wall("both"), goal_enu=goal_left))
     assert d.mode == "avoid" and d.command[3] < 0

@@ -13,7 +13,7 @@ from services.control.cem import CEM, CEMConfig, quadratic_terms
 from services.control.flow_depth import INV_DEPTH_RANGE, inverse_depth_from_flow, metric_inverse_depth
 from services.control.interaction import InteractionQuadratic, interaction_matrix, yaw_flow
 from services.control.policy import Policy
-from tests.helpers import obs
+from tests.helpers import obs, policy
 
 INTR = Intrinsics.from_hfov(320, 240, 90.0)
 SMALL = Intrinsics.from_hfov(160, 120, 90.0)
@@ -273,7 +273,7 @@ def test_policy_avoid_goes_away_from_the_building():
         for side in ("right", "left"):
             m, inv = building_scene(SMALL, side)
             flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0, 0, 0])
-            d = Policy(SMALL, DT, PolicySettings(loss_over=loss_over)).step(obs(m, flow=flow))
+            d = Policy(SMALL, DT, policy(loss_over=loss_over)).step(obs(m, flow=flow))
             assert d.mode == "avoid"
             assert np.all(np.abs(d.command) <= np.array(PolicySettings().max_speed) + 1e-9)
             cmds[side] = d.command
@@ -283,7 +283,7 @@ def test_policy_avoid_goes_away_from_the_building():
 
 def test_policy_centre_coverage_damps_forward_speed():
     def vx(mask, mu):
-        d = Policy(SMALL, DT, PolicySettings(mu=mu)).step(obs(mask))
+        d = Policy(SMALL, DT, policy(mu=mu)).step(obs(mask))
         assert d.mode == "avoid"
         return d.command[0], d.diagnostics["centre_cov"]
 
@@ -312,7 +312,7 @@ def test_balanced_loss_moves_away_from_a_near_sliver():
     inv = np.where(m > 0.5, 1 / 8, 1 / 60).astype(np.float32)
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([1.0, 0, 0, 0])
     for loss_over in ("all", "mask", "balanced"):
-        d = Policy(SMALL, DT, PolicySettings(loss_over=loss_over)).step(obs(m, flow=flow, boc_distance_m=8.0))
+        d = Policy(SMALL, DT, policy(loss_over=loss_over)).step(obs(m, flow=flow, boc_distance_m=8.0))
         assert d.mode == "avoid"
         push = -(d.command[1] / 2.0 + d.command[3] / 0.5)  # leftward effort, in bound units
         assert push > 0.9, (loss_over, d.command)
@@ -322,7 +322,7 @@ def test_policy_view_cone_keeps_the_sidestep_in_view():
     m, inv = building_scene(SMALL, "right")
     flow = interaction_matrix(SMALL, inv, DT) @ np.array([2.0, 0, 0, 0])
     free = Policy(SMALL, DT, PolicySettings()).step(obs(m, flow=flow)).command
-    cfg = PolicySettings(view_cone_deg=20.0, view_slack=0.05)
+    cfg = policy(view_cone_deg=20.0, view_slack=0.05)
     d = Policy(SMALL, DT, cfg).step(obs(m, flow=flow))
     lim = math.tan(math.radians(20.0)) * max(d.command[0], 0.0) + 0.05
     assert free[1] < -(lim + 0.05), free  # unconstrained, it sidesteps wider than the cone allows
@@ -387,7 +387,7 @@ def test_policy_estimates_a_missing_boc_distance_from_flow():
         flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, 0.0])
         d = Policy(SMALL, DT).step(obs(sliver, flow=flow, boc_distance_m=None, track_id=None))
         assert d.mode == mode and d.diagnostics["boc_distance_flow"] == pytest.approx(dist, rel=0.05)
-    off = Policy(SMALL, DT, PolicySettings(distance_from_flow=False)).step(
+    off = Policy(SMALL, DT, policy(distance_from_flow=False)).step(
         obs(sliver, flow=interaction_matrix(SMALL, np.where(sliver > 0.5, 1 / 8.0, 1 / 200).astype(np.float32), DT)
             @ np.array([*v, 0.0]), boc_distance_m=None, track_id=None))
     assert off.mode == "goal"  # without the estimate a near sliver goes unnoticed
@@ -506,7 +506,7 @@ def test_flow_depth_fast_paths_equal_references(intr):
 @pytest.mark.parametrize("loss_over", ["all", "mask", "balanced"])
 def test_radial_terms_equal_the_full_quadratic_form(loss_over):
     rng = np.random.default_rng(12)
-    p = Policy(INTR, DT, PolicySettings(loss_over=loss_over))
+    p = Policy(INTR, DT, policy(loss_over=loss_over))
     for _ in range(3):
         mask = random_frame(rng, INTR)[0]
         inv = rng.uniform(*INV_DEPTH_RANGE, mask.shape).astype(np.float32)
@@ -545,7 +545,7 @@ def test_policy_commands_equal_a_straightforward_reference(intr):
     commands must agree, across warm-started sequences and every loss."""
     rng, seen = np.random.default_rng(13), []
     for keys in ({}, {"loss_over": "mask"}, {"loss_over": "balanced", "lam": 10.0}):
-        cfg = PolicySettings(**keys)
+        cfg = policy(**keys)
         fast, ref = Policy(intr, DT, cfg), Policy(intr, DT, cfg)
         ref.depth, ref.law.quad = _RefDepth(intr), _RefQuad(intr, ref.R)
         for k in range(8):

@@ -20,14 +20,14 @@ from common.geometry import body_frd_to_enu
 from common.settings import PolicySettings
 from services.control.interaction import interaction_matrix
 from services.control.policy import Policy
-from tests.helpers import obs
+from tests.helpers import obs, policy
 
 ROOT = Path(__file__).resolve().parents[3]
 INTR = Intrinsics.from_hfov(320, 240, 90.0)  # the default camera
 DT = 0.1
-CONFIGS = (PolicySettings(), PolicySettings(loss_over="mask"),
-           PolicySettings(loss_over="balanced", lam=10.0),
-           PolicySettings(method="flow_balance"), PolicySettings(method="radial_flow_balance"))
+CONFIGS = (PolicySettings(), policy(loss_over="mask"),
+           policy(loss_over="balanced", lam=10.0),
+           policy(method="flow_balance"), policy(method="radial_flow_balance"))
 
 
 def frames(n: int = 8, seed: int = 21) -> list:

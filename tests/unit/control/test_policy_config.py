@@ -18,14 +18,14 @@ def test_the_laws_are_the_schemas_methods_with_its_settings():
 
 
 def test_every_key_has_one_owner():
-    owners = [set(PolicyShared.model_fields)] + [set(s.model_fields) for s in LAW_SETTINGS.values()]
+    owners = [set(PolicyShared.__struct_fields__)] + [set(s.__struct_fields__) for s in LAW_SETTINGS.values()]
     assert sum(map(len, owners)) == len(set().union(*owners))  # no key in two places
-    assert set(PolicySettings.model_fields) == set().union(*owners)  # and the section has them all
+    assert set(PolicySettings.__struct_fields__) == set().union(*owners)  # and the section has them all
 
 
 def test_a_law_reads_its_own_keys_from_the_section():
-    cfg = PolicySettings(method="flow_balance", cruise_speed=1.5, mu=0.2, fb_gain=3.0, dr_stop=1.0)
-    assert isinstance(cfg, LAW_SETTINGS["flow_balance"]) and cfg.fb_gain == 3.0 and cfg.mu == 0.2
+    cfg = config.section("control.policy", {"method": "flow_balance", "mu": 0.2, "fb_gain": 3.0}, "test")
+    assert cfg.fb_gain == 3.0 and cfg.mu == 0.2 and cfg.method == "flow_balance"
     assert cfg.rfb_gain == LAW_SETTINGS["radial_flow_balance"]().rfb_gain  # a law left alone: its defaults
 
 
@@ -51,4 +51,9 @@ def test_a_rule_between_keys_is_named_with_both():
 def test_the_shipped_config_with_policy_keys_loads():
     resolved = config.resolve(str(ROOT / "deploy" / "edge" / "skyservo.yaml"), env={})
     assert any(k.startswith("control.policy.") for k in resolved.sources)  # it sets policy keys, all known
-    PolicySettings.model_validate(resolved.cfg["control"]["policy"])
+
+
+def test_a_reset_checks_the_policy_by_itself():
+    # the bench's reset raises the cruise with the policy's own limit; vehicle_io's are the stack's business
+    cfg = config.section("control.policy", {"cruise_speed": 4, "max_speed": [4, 2, 1, 0.5]}, "reset")
+    assert cfg.cruise_speed == 4.0 and cfg.max_speed == (4.0, 2.0, 1.0, 0.5)

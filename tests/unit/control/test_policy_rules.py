@@ -6,6 +6,7 @@ from common.camera import Intrinsics
 from common.settings import PolicySettings
 from services.control.policy import Observation, Policy
 from services.control.side import SideChoice
+from tests.helpers import policy
 
 INTR = Intrinsics.from_hfov(160, 120, 90.0)
 DT = 0.1
@@ -99,14 +100,14 @@ def test_a_boc_beyond_the_goal_by_the_margin_is_ignored():
     cfg = PolicySettings()
     assert Policy(INTR, DT, cfg).step(obs(big, 25.0, 20.0)).mode == "goal"  # 5 m beyond the goal
     assert Policy(INTR, DT, cfg).step(obs(big, 21.0, 20.0)).mode == "avoid"  # within the margin
-    assert Policy(INTR, DT, PolicySettings(goal_margin_m=0.0)).step(obs(big, 21.0, 20.0)).mode == "goal"
+    assert Policy(INTR, DT, policy(goal_margin_m=0.0)).step(obs(big, 21.0, 20.0)).mode == "goal"
 
 
 @pytest.mark.parametrize("speed", [2.0, 6.0])
 def test_near_engage_is_a_time_at_cruise_speed(speed):
     sliver = np.zeros((INTR.h, INTR.w), np.float32)
     sliver[:, -6:] = 1.0  # a few per cent: only the near rule engages it
-    cfg = PolicySettings(cruise_speed=speed, max_speed=(speed, 2.0, 1.0, 0.5))
+    cfg = policy(cruise_speed=speed, max_speed=(speed, 2.0, 1.0, 0.5))
     near = cfg.near_engage_s * speed
     assert Policy(INTR, DT, cfg).step(obs(sliver, 0.9 * near, 200.0)).mode == "avoid"
     assert Policy(INTR, DT, cfg).step(obs(sliver, 1.1 * near, 200.0)).mode == "goal"
@@ -117,7 +118,7 @@ def test_the_papers_switching_is_the_area_trigger_alone():
         m = np.zeros((INTR.h, INTR.w), np.float32)
         m[:, : int(frac * INTR.w)] = 1.0
         return m
-    ours, paper = Policy(INTR, DT), Policy(INTR, DT, PolicySettings(switching="paper"))
+    ours, paper = Policy(INTR, DT), Policy(INTR, DT, policy(switching="paper"))
     for p in (ours, paper):
         assert p.step(obs(area(0.4), 30.0, 200.0)).mode == "avoid"
     assert ours.step(obs(area(0.2), 30.0, 200.0)).mode == "avoid"  # ours holds down to release_area
@@ -125,4 +126,4 @@ def test_the_papers_switching_is_the_area_trigger_alone():
     assert paper.step(obs(area(0.05), 5.0, 200.0)).mode == "goal"  # no near rule
     assert paper.step(obs(area(0.4), 80.0, 20.0)).mode == "avoid"  # nor a goal it knows is nearer
     with pytest.raises(ValueError):
-        Policy(INTR, DT, PolicySettings(switching="fast"))
+        Policy(INTR, DT, policy(switching="fast"))

@@ -7,6 +7,7 @@ from deploy.cli.skyservo import main
 from deploy.stack.speed import SpeedError, with_speed
 from sim_bridge.episode import Episode
 from sim_bridge.scene import load_scene
+from tests.helpers import policy
 
 
 def test_a_fast_cruise_lifts_the_default_limits_it_needs_and_nothing_else():
@@ -68,7 +69,6 @@ def test_the_result_records_the_ground_speed_flown():
 
 
 def test_control_refuses_a_cruise_above_its_own_forward_limit():
-    from common.settings import PolicySettings
     with pytest.raises(ValueError, match="cruise_speed 4 m/s is above max_speed"):
-        PolicySettings(cruise_speed=4.0)
-    assert PolicySettings(cruise_speed=4.0, max_speed=(4.0, 2.0, 1.0, 0.5)).cruise_speed == 4.0
+        policy(cruise_speed=4.0)
+    assert policy(cruise_speed=4.0, max_speed=(4.0, 2.0, 1.0, 0.5)).cruise_speed == 4.0
