@@ -70,8 +70,7 @@ def _hints(cls: type) -> dict[str, Any]:
 
 def _struct(hint: Any) -> type | None:
     """The settings section a field holds, if it holds one."""
-    if typing.get_origin(hint) is Annotated:
-        hint = typing.get_args(hint)[0]
+    hint = _base(hint)
     return hint if isinstance(hint, type) and issubclass(hint, msgspec.Struct) else None
 
 
@@ -96,33 +95,46 @@ def _finite(value: Any) -> bool:
 
 def problems(raw: dict, sources: dict[str, str], cls: type = Settings, where: tuple[str, ...] = ()) -> list[str]:
     """One line per bad setting in raw (nested dicts): 'SOURCE: KEY expects WHAT, got VALUE', and
-    unknown keys with the section's keys and the nearest name."""
+    unknown keys with the section's keys and the nearest name. A whole number given as a float for an
+    integer setting (`width: 160.0`) becomes the integer, in raw."""
     out: list[str] = []
     hints = _hints(cls)
     for k, v in raw.items():
         path = (*where, str(k))
         key = ".".join(path)
+        src = source_of(sources, key)
         if k not in hints:
             section = ".".join(where)
             near = difflib.get_close_matches(str(k), hints, n=1)
             hint = f"; did you mean {'.'.join([*where, near[0]])}?" if near else ""
             listed = (f"known {'in ' + section if section else 'sections'}: {', '.join(hints)}" if len(hints) <= 12
                       else f"`skyservo config show` lists the {len(hints)} keys of {section}")
-            out.append(f"{source_of(sources, key)}: unknown setting {key!r}{hint} ({listed})")
+            out.append(f"{src}: unknown setting {key!r}{hint} ({listed})")
         elif (sub := _struct(hints[k])) is not None:
             if isinstance(v, dict):
                 out.extend(problems(v, sources, sub, path))
             else:
-                out.append(f"{source_of(sources, key)}: {key} is a section, a mapping of settings, got {v!r}")
+                out.append(f"{src}: {key} is a section, a mapping of settings, got {v!r}")
+        elif isinstance(v, dict):
+            out.append(f"{src}: {key} is a single setting, not a section: it expects {_accepts(key)}")
+        elif not _finite(v):
+            out.append(f"{src}: {key} expects a finite number, got {v!r}")
         else:
+            if isinstance(v, float) and v.is_integer() and _base(hints[k]) is int:
+                raw[k] = v = int(v)
             try:
                 msgspec.convert(v, hints[k], strict=True)
-                ok = _finite(v)
             except msgspec.ValidationError:
-                ok = False
-            if not ok:
-                out.append(f"{source_of(sources, key)}: {key} expects {accepts(schema_at(key) or {})}, got {v!r}")
+                out.append(f"{src}: {key} expects {_accepts(key)}, got {v!r}")
     return out
+
+
+def _accepts(key: str) -> str:
+    return accepts(schema_at(key) or {})
+
+
+def _base(hint: Any) -> Any:
+    return typing.get_args(hint)[0] if typing.get_origin(hint) is Annotated else hint
 
 
 _AT = re.compile(r"^(?P<key>[^|]*)\|(?P<message>.*?)(?: - at `\$\.?(?P<where>[^`]*)`)?$")

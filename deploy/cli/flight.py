@@ -8,6 +8,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 
 from common import config
 from deploy.args import (
@@ -38,10 +39,18 @@ def running(stack):
         stack.stop()
 
 
-def recording(cfg: dict, path, session=None, scene=None):
-    """Record the vehicle's topics into `path` (None: nothing) while the block runs, saying what was written."""
+def recording(cfg: dict, path, session=None, scene=None, log_dir: Path | None = None):
+    """Record the vehicle's topics into `path` (None: nothing) while the block runs; what was written, a
+    table of channels, goes to log_dir/recorder.log (else stdout). `skyservo replay --summary` reads it back."""
     from deploy.recording.recorder import recording
-    return recording(cfg, path, session, scene, say=lambda text: print(text, flush=True))
+
+    def say(text: str) -> None:
+        if log_dir is None:
+            print(text, flush=True)
+        else:
+            with open(Path(log_dir) / "recorder.log", "a", encoding="utf-8") as f:
+                f.write(text + "\n")
+    return recording(cfg, path, session, scene, say=say)
 
 
 
@@ -60,7 +69,7 @@ def _demo(args, cfg) -> int:
     out = out_dir(args.out)
     t0 = time.monotonic()
     with running(Stack(cfg, args.scene, out, echo=True)) as stack, \
-            recording(cfg, out / "flight.mcap" if args.record else None, stack.session, scene):
+            recording(cfg, out / "flight.mcap" if args.record else None, stack.session, scene, out / "logs"):
         # frames.gif and commands.csv stream to disk as the flight goes: memory stays bounded
         lam = float(cfg["control"]["policy"]["lam"])  # the GIF labels what control flies
         rec = FrameRecorder(stack.session, cfg["vehicle"], gif_path=out / "frames.gif",

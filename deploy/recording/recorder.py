@@ -116,8 +116,8 @@ class Recorder:
             self._cv.notify()
 
     def _ask_scene(self) -> None:
-        """The buildings, when a sim serves them (the oracle's queryable): once per recording."""
-        if self._scene_seen:
+        """The buildings, when a sim serves them (the oracle's queryable) and no one gave them: once."""
+        if self._scene_seen or self.scene_meta:
             return
         try:
             for reply in self._session.get(keys.key(self.vehicle, "scene"), timeout=1.0):
@@ -232,14 +232,18 @@ class Recorder:
         self.stop()
 
 
+NOTES = {"scene_unavailable": "no sim served the scene: the recording has no buildings"}  # counted, not errors
+
+
 def describe(result: dict) -> str:
-    """What a recording wrote, a line per channel: messages and MB."""
+    """What a recording wrote, a line per channel: messages and MB; then what it lost, if anything."""
     lines = [f"recorded {', '.join(result['files'])}"]
     for ch, (n, size) in sorted(result["channels"].items()):
         lines.append(f"  {ch:32s} {n:7d} msgs {size / 1e6:9.2f} MB")
-    dropped = {k: v for k, v in result["counts"].items() if not k.startswith("written")}
-    if dropped:
-        lines.append(f"  counters: {dropped}")
+    lines += [f"  note: {NOTES[k]}" for k in result["counts"] if k in NOTES]
+    lost = {k: v for k, v in result["counts"].items() if k != "written" and k not in NOTES}
+    if lost:
+        lines.append(f"  not recorded (dropped, invalid or failed messages): {lost}")
     if result.get("failed"):
         lines.append(f"  FAILED to write: {result['failed']} (what reached the disk still reads)")
     return "\n".join(lines)
@@ -252,11 +256,12 @@ def recording(cfg: dict, path, session=None, scene=None, say=None):
     if path is None:
         yield None
         return
-    rec = Recorder(cfg, Path(path), session=session).start()
-    if scene is not None:
+    rec = Recorder(cfg, Path(path), session=session)
+    if scene is not None:  # before it starts: a scene given is not asked of the sim
         from sim_bridge.scene import scene_info
         o = scene.origin
         rec.add_scene(scene_info(scene, cfg["vehicle"]), (o.lat, o.lon, o.alt))
+    rec.start()
     try:
         yield rec
     finally:

@@ -80,12 +80,16 @@ def bad_files(tmp_path_factory) -> dict:
 
 USAGE_CASES = {
     "scene": (["demo", "--scene", "BAD"], {}, ["demo", "BAD", "cannot read scene file"]),
-    "unknown-key": (["demo", "--set", "foo.bar=1"], {}, ["--set foo.bar=1", "unknown config key 'foo'"]),
+    "unknown-key": (["demo", "--set", "foo.bar=1"], {}, ["--set foo.bar=1", "unknown setting 'foo'"]),
+    "policy-key": (["demo", "--set", "control.policy.bogus=1"], {}, ["--set control.policy.bogus=1",
+                                                                    "unknown setting 'control.policy.bogus'"]),
+    "range": (["demo", "--set", "vehicle_io.watchdog_s=-1"], {}, ["vehicle_io.watchdog_s", "a number > 0", "-1"]),
+    "speed": (["demo", "--speed", "100"], {}, ["--speed", "airframe.top_speed 20 m/s"]),
     "no-equals": (["demo", "--set", "nodot"], {}, ["--set nodot", "SECTION.KEY=VALUE"]),
     "wrong-type": (["demo", "--set", "vehicle_io.watchdog_s=fast"], {}, ["vehicle_io.watchdog_s", "a number"]),
     "bad-yaml-value": (["demo", "--set", "camera.width=[1"], {}, ["--set camera.width=[1", "not a YAML value"]),
     "env-timing": (["goto", "--lat", "1", "--lon", "1", "--alt", "500"], {"SKYSERVO_TIMING": "fast"},
-                   ["SKYSERVO_TIMING=fast", "timing.mode", "lockstep or realtime"]),
+                   ["SKYSERVO_TIMING", "timing.mode", "one of 'lockstep', 'realtime'", "'fast'"]),
     "env-key": (["goto", "--lat", "1", "--lon", "1", "--alt", "500"], {"SKYSERVO__CAMERA__WIDHT": "3"},
                 ["SKYSERVO__CAMERA__WIDHT", "camera.widht"]),
     "bool": (["stack", "--set", "sim.autostart=yes"], {}, ["sim.autostart", "true or false"]),
@@ -141,7 +145,8 @@ def test_config_file_errors_name_the_file(bad_files):
 def test_config_load_raises_config_error_with_source(tmp_path):
     with pytest.raises(config.ConfigError, match=r"^config file .*nope.yaml: cannot read it"):
         config.load(str(tmp_path / "nope.yaml"), env={})
-    with pytest.raises(config.ConfigError, match=r"^environment SKYSERVO_TIMING=fast: timing.mode"):
+    with pytest.raises(config.ConfigError,
+                       match=r"^environment SKYSERVO_TIMING: timing.mode expects one of 'lockstep', 'realtime', got"):
         config.load(env={"SKYSERVO_TIMING": "fast"})
     with pytest.raises(config.ConfigError, match="is a single setting, not a section"):
         config.load(None, ["zenoh.router.port=1"], env={})
