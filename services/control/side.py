@@ -39,7 +39,7 @@ MAX_GAP = 0.03  # of the image width: a narrower gap in the occupied columns is 
 
 
 class SideChoice:
-    """Its settings are control.policy's side_* (services/control/policy.py PolicyConfig holds the defaults)."""
+    """Its settings are control.policy's side_* (common/settings/policy.py holds the defaults)."""
 
     def __init__(self, intr: Intrinsics, *, wide_frac: float, hysteresis_rad: float, hold_frames: int,
                  min_yaw_rate: float):
