@@ -20,6 +20,7 @@ import zenoh
 
 from common import keys, topics
 from common.config import DEFAULT_ROUTER
+from common.diagnose import AUTH, NO_ROUTER, TLS, diagnose
 from common.log import Counters
 from common.messages import DecodeError, decode, encode
 
@@ -55,15 +56,31 @@ class RouterUnreachable(ConnectionError):
     """No Zenoh router answered at the configured endpoint within connect_timeout_ms."""
 
 
+class SessionRefused(RouterUnreachable):
+    """A router answered but refused this client (TLS or authentication): a RouterUnreachable, so that
+    every caller that prints one line and exits 1 for one does so for this too. `kind` says which."""
+
+    def __init__(self, text: str, kind: str):
+        super().__init__(text)
+        self.kind = kind
+
+
 def open_session(cfg: dict) -> zenoh.Session:
-    """A client session, or RouterUnreachable with one line saying where it looked and for how long."""
+    """A client session, or one line saying why not (common/diagnose.py): RouterUnreachable when nothing
+    answers at the endpoint, SessionRefused when the router refused the TLS handshake or the session."""
+    conf = client_config(cfg)
     try:
-        return zenoh.open(client_config(cfg))
+        return zenoh.open(conf)
     except zenoh.ZError as e:
         zc = cfg["zenoh"]
-        raise RouterUnreachable(f"no Zenoh router at {zc['router']} (waited {int(zc['connect_timeout_ms'])} ms; "
-                                f"start one with `skyservo router --listen {zc['router']}`, or pass --router): "
-                                f"{str(e).split(' at ')[0]}") from None
+        ep, waited = zc["router"], int(zc["connect_timeout_ms"])
+        why = diagnose(conf, ep, zc.get("config_file"), timeout_s=min(1.0, max(0.2, waited / 1000)))
+        if why.kind in (TLS, AUTH):
+            raise SessionRefused(f"the Zenoh router at {ep} refused this client ({why.kind}): {why.text}",
+                                 why.kind) from None
+        said = why.text if why.kind == NO_ROUTER else str(e).split(" at ")[0]
+        raise RouterUnreachable(f"no Zenoh router at {ep} ({said}; waited {waited} ms; start one with "
+                                f"`skyservo router --listen {ep}`, or pass --router)") from None
 
 
 class Publisher:
