@@ -34,7 +34,7 @@ def role_rights(role: str, vehicle: str) -> dict[str, list[str]]:
         out["token"].append(keys.alive(vehicle, role))
         out["watch"].append(keys.alive(vehicle, role))  # its own only: the container's healthcheck
     if role == topics.OBSERVER:
-        out["ask"] += [keys.stats(vehicle, s) for s in topics.SERVICES]
+        out["ask"] += [keys.stats(vehicle, s) for s in topics.SERVICES + (topics.ROUTER,)]
         out["watch"].append(keys.alive_prefix(vehicle))
     return {v: ks for v, ks in out.items() if ks}
 

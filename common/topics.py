@@ -46,6 +46,7 @@ from common.messages import (
 # and may do nothing else (the router container's healthcheck: "does it answer?").
 ROLES = ("sim_bridge", "camera", "perception", "control", "vehicle_io", "operator", "recorder", "monitor")
 SERVICES = ("sim_bridge", "camera", "perception", "control", "vehicle_io")  # each serves its stats, holds its token
+ROUTER = "router"  # serves <vehicle>/router/stats too: what it refused and denied (deploy/stack/zenoh_log.py)
 OBSERVER = "operator"  # asks every service's stats, watches every token
 READERS = ("operator", "recorder")  # may subscribe to every topic of their vehicle
 VERBS = ("put", "sub", "serve", "ask")

@@ -1,4 +1,6 @@
-"""A Zenoh router as a plain Python process (no zenohd binary exists on PyPI)."""
+"""A Zenoh router as a plain Python process (no zenohd binary exists on PyPI). It logs and counts every
+connection it refused and every message its access control denied (deploy/stack/zenoh_log.py), and
+answers <vehicle>/router/stats with those counts."""
 from __future__ import annotations
 
 import argparse
@@ -8,11 +10,16 @@ import re
 import signal
 import sys
 import threading
+import time
 
 import zenoh
 
+from common import keys, topics
 from common.bus import router_config
 from common.config import DEFAULT_ROUTER
+from common.log import setup
+from common.messages import Header, Stats, encode
+from deploy.stack.zenoh_log import ZenohLog, capture
 
 ENDPOINT = re.compile(r"^[a-z][a-z0-9+-]*/\S+$")  # Zenoh's <protocol>/<address>[?metadata][#config]
 
@@ -90,18 +97,29 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
+    zlog = capture(bool(json.loads(conf.get_json("access_control")).get("enabled")), setup(topics.ROUTER))
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as e:
         print(f"router: cannot listen on {where}: {zenoh_reason(e)}", file=sys.stderr)
         return 1
+    stats_q = session.declare_queryable(keys.stats("*", topics.ROUTER), lambda q: _answer_stats(q, zlog))
     print(f"router {session.info.zid()} listening on {where}", flush=True)
     parent = os.getppid()
     while not stop.wait(1.0):
         if os.getppid() != parent:  # the launcher is gone: nobody will stop us
             break
+    stats_q.undeclare()
     session.close()
     return 0
+
+
+def _answer_stats(query, zlog: ZenohLog) -> None:
+    """The refusal and denial counts, for whichever vehicle asks (the router serves them all)."""
+    key = str(query.key_expr)
+    msg = Stats(header=Header(key.split("/")[1], 0, time.time_ns(), topics.ROUTER), service=topics.ROUTER,
+                counters=zlog.as_dict())
+    query.reply(key, encode(msg))
 
 
 if __name__ == "__main__":
