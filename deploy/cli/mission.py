@@ -2,8 +2,20 @@
 already running elsewhere (deploy/stack/mission.py)."""
 from __future__ import annotations
 
+import argparse
+
+from common import topics
 from common.config import add_arguments as config_arguments
 from deploy.args import positive
+
+HEALTHY = topics.SERVICES + (topics.ROUTER,)  # what has a liveliness token, and the router
+
+
+def service_name(text: str) -> str:
+    """argparse type: a service `skyservo health` can check, else a usage error naming them all."""
+    if text not in HEALTHY:
+        raise argparse.ArgumentTypeError(f"unknown service {text!r}; services: {', '.join(HEALTHY)}")
+    return text
 
 
 def _health(args, cfg) -> int:
@@ -21,10 +33,10 @@ def add_parsers(sub) -> dict:
     h = sub.add_parser("health",
                        help="exit 0 while a service's liveliness token is alive, 1 otherwise (a healthcheck)",
                        description="Exit 0 while SERVICE's liveliness token is up on the router, 1 otherwise "
-                       "(no token, no router), within about --timeout seconds. SERVICE `router`: healthy when a "
-                       "client session opens.")
-    h.add_argument("service", metavar="SERVICE",
-                   help="sim_bridge, perception, control, vehicle_io, camera, router, ...")
+                       "(no token, no router, or a router that refused this client: the line says which), within about "
+                       "--timeout seconds. SERVICE `router`: healthy when a client session opens; it also prints "
+                       "the connections the router refused and the messages it denied, when this identity may ask.")
+    h.add_argument("service", metavar="SERVICE", type=service_name, help=", ".join(HEALTHY))
     h.add_argument("--timeout", type=positive, default=2.0, help="seconds for the whole check")
     h.add_argument("-q", "--quiet", action="store_true", help="no output, the exit code only")
     config_arguments(h)

@@ -61,7 +61,8 @@ def token_alive(session: zenoh.Session, vehicle: str, service: str, timeout_s: f
 
 
 def health(args, cfg) -> int:
-    from common.bus import RouterUnreachable, open_session
+    from common.bus import RouterUnreachable, client_config, open_session
+    from deploy.security.rights import identity
     t0 = time.monotonic()
     cfg = copy.deepcopy(cfg)
     # half the budget to reach the router, the rest for the token query
@@ -69,17 +70,54 @@ def health(args, cfg) -> int:
     vehicle, router = cfg["vehicle"], cfg["zenoh"]["router"]
     try:
         session = open_session(cfg)
-    except RouterUnreachable:
-        return _health_says(args, 1, f"{args.service}: no router at {router}")
+    except RouterUnreachable as e:  # and SessionRefused: it says which side refused what
+        return _health_says(args, 1, f"{args.service}: {e}")
+    who = identity(client_config(cfg))
+    name = who.name or "this client"
+    left = max(1.0, args.timeout - (time.monotonic() - t0))  # a loaded host: still one real query
     try:
         if args.service == ROUTER:
-            return _health_says(args, 0, f"router at {router}: up")
-        left = max(1.0, args.timeout - (time.monotonic() - t0))  # a loaded host: still one real query
+            if args.quiet:
+                return 0
+            if who.may("ask", vehicle, keys.stats(vehicle, ROUTER)) is False:  # asking would only wait
+                return _health_says(args, 0, f"router at {router}: up ({name} may not ask its refusal counts; "
+                                    "the operator's identity may)")
+            counts = router_counts(session, vehicle, left)
+            said = refusal_summary(counts) if counts is not None else "it did not answer router/stats"
+            return _health_says(args, 0, f"router at {router}: up; {said}")
+        key = keys.alive(vehicle, args.service)
         ok = token_alive(session, vehicle, args.service, left)
     finally:
         session.close()
-    where = f"{keys.alive(vehicle, args.service)} on {router}"
+    where = f"{key} on {router}"
+    if not ok and who.may("watch", vehicle, key) is False:
+        return _health_says(args, 1, f"{args.service}: no liveliness token visible ({where}): {name} may not watch "
+                            f"it{f' ({who.note})' if who.note else ''}, so the router's access control hides it "
+                            "whether or not the service runs; ask with the operator's identity")
     return _health_says(args, 0 if ok else 1, f"{args.service}: {'alive' if ok else 'no liveliness token'} ({where})")
+
+
+def router_counts(session: zenoh.Session, vehicle: str, timeout_s: float) -> dict | None:
+    """The router's refusal and denial counters (deploy/stack/zenoh_log.py), or None if it did not answer."""
+    from common.messages import DecodeError, Stats, decode
+    for reply in session.get(keys.stats(vehicle, ROUTER), timeout=timeout_s):
+        if reply.ok is not None:
+            try:
+                return decode(reply.ok.payload.to_bytes(), Stats).counters
+            except DecodeError:
+                return None
+    return None
+
+
+def refusal_summary(c: dict) -> str:
+    """E.g. "refused 3 connections (TLS 2; authentication 1: camera 1), denied 104 messages (camera 104)"."""
+    def by(prefix: str) -> str:
+        return ", ".join(f"{k[len(prefix):]} {v}" for k, v in sorted(c.items())
+                         if k.startswith(prefix) and ":" not in k)
+    tls, auth, denied = c.get("refused.tls", 0), c.get("refused.auth", 0), c.get("denied", 0)
+    refused = f"refused {tls + auth} connections (TLS {tls}; authentication {auth}" + \
+        (f": {by('refused.auth.')})" if auth else ")")
+    return f"{refused}, denied {denied} messages" + (f" ({by('denied.')})" if denied else "") + " since it started"
 
 
 def _health_says(args, code: int, text: str) -> int:

@@ -129,15 +129,14 @@ class ZenohLog:
             self.counts["denied"] += 1
             self.counts[f"denied.{who}"] += 1
             n = self._bounded(f"denied.{who}.{verb}.{flow}:{key}")
-        side = "from it" if flow == "ingress" else "to it"
-        peer = self._peer.get(zid)
-        self._say(f"denied.{who}.{verb}.{flow}:{key}",
-                  f"denied {who}{f' ({peer})' if peer else ''}: {verb} {side} on {key} ({n} so far)")
+        peer = f" ({self._peer[zid]})" if zid in self._peer else ""
+        what = f"{verb} on {key}" + (" withheld from it" if flow == "egress" else "")
+        self._say(f"denied.{who}.{verb}.{flow}:{key}", f"denied {who}{peer}: {what} ({n} so far)")
 
     def _bounded(self, name: str) -> int:
-        """Count a detailed counter; past KEEP of them, into its kind's `.other` (a flood of made-up keys)."""
+        """Count a detailed counter; past KEEP of them, into its kind's `:other` (a flood of made-up keys)."""
         if name not in self.counts and len(self.counts) >= KEEP:
-            name = name.split(".")[0] + ".other"
+            name = name.split(".")[0] + ":other"
         self.counts[name] += 1
         return self.counts[name]
 

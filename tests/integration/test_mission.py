@@ -53,7 +53,7 @@ def test_mission_flies_a_running_stack_to_the_goal(tmp_path):
 def test_health_and_mission_without_a_router(tmp_path):
     t0 = time.monotonic()
     r = skyservo("health", "control", "--router", "tcp/127.0.0.1:9")
-    assert r.returncode == 1 and "no router" in r.stderr and time.monotonic() - t0 < 4.0
+    assert r.returncode == 1 and "no Zenoh router at tcp/127.0.0.1:9" in r.stderr and time.monotonic() - t0 < 4.0
     r = skyservo("mission", "--scene", str(HEAD_ON), "--out", str(tmp_path), "--router", "tcp/127.0.0.1:9")
     assert r.returncode == 1 and r.stderr.startswith("skyservo mission: no Zenoh router"), r.stderr
     r = skyservo("mission", "--scene", str(tmp_path / "missing.yaml"), "--out", str(tmp_path))

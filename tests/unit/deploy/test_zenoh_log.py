@@ -59,7 +59,7 @@ def test_refusals_and_denials_are_counted_with_the_identity():
     assert got.lines[0] == "refused a session (from 127.0.0.1:52140, certificate CN control): wrong password " \
                            "(1 refused so far)"
     assert "the client's certificate has expired" in got.lines[1] and "Hint" not in got.lines[1]
-    assert got.lines[2] == "denied camera (127.0.0.1:47516): put from it on skyservo/uav1/control/command (1 so far)"
+    assert got.lines[2] == "denied camera (127.0.0.1:47516): put on skyservo/uav1/control/command (1 so far)"
     assert echoed == []  # every one of those lines was ours
 
 
@@ -82,7 +82,7 @@ def test_a_flood_is_counted_in_full_but_logged_within_the_budget():
             zl.feed(line)
     c = zl.as_dict()
     assert c["denied"] == c["denied.camera"] == n
-    assert len(c) <= KEEP + 4 and c["denied.other"] > 0  # made-up keys cannot grow the stats without bound
+    assert len(c) <= KEEP + 4 and c["denied:other"] > 0  # made-up keys cannot grow the stats without bound
     assert len(got.lines) == 5 and c["log.suppressed"] > n / 2  # the rest: the same key again within the period
 
 
