@@ -154,3 +154,86 @@ def test_a_router_with_an_expired_certificate_is_named(secure):
         proc.wait(10)
     assert isinstance(e, SessionRefused) and e.kind == "TLS"
     assert "this client refused the router's certificate: it has expired" in str(e), e
+
+
+def run(module: str, *argv: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", module, *argv], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def as_client(secure, identity: str, edit=None, name: str | None = None) -> list[str]:
+    """Options of a tool run as `identity` (its config edited) against the secure router."""
+    cfg = client(secure, identity, edit, name=name or identity)
+    return ["--zenoh-config", cfg["zenoh"]["config_file"], "--router", secure["endpoint"], "--vehicle-id",
+            secure["vehicle"]]
+
+
+def test_the_attack_reports_what_was_delivered_and_the_router_logs_and_counts_it(secure):
+    """The attack tool run as a powerless identity (camera), a refused one (camera's certificate with a wrong
+    password, another CA's certificate) and one that may put goals and requests (operator), against a router
+    whose subscribers are real sessions: the tool's delivered counts are the subscribers' received counts,
+    its exit code says whether anything got through, and the router's log and stats have every refusal and
+    denial with the identity."""
+    from common import keys
+    v, got = secure["vehicle"], []
+    subscribers = [open_session(client(secure, who, name=f"sub-{who}")) for who in ("vehicle_io", "control")]
+    subs = [s.declare_subscriber(keys.key(v, t), lambda smp: got.append(str(smp.key_expr)))
+            for s, t in ((subscribers[0], "command"), (subscribers[0], "vehicle_request"), (subscribers[1], "goal"))]
+    few = ["--commands", "40", "--setpoints", "40", "--goals", "10", "--requests", "10", "--rate", "400"]
+
+    def wrong_password(c):
+        c["transport"]["auth"]["usrpwd"]["password"] += "x"
+
+    def other_ca(c):
+        tls_of(c).update(connect_certificate=str(secure["other"] / "camera.crt"),
+                         connect_private_key=str(secure["other"] / "camera.key"))
+    try:
+        camera = run("deploy.security.attack", *as_client(secure, "camera"), *few)
+        assert camera.returncode == 0 and got == [], (camera.stdout, camera.stderr)
+        assert camera.stdout.splitlines()[-1] == "attack: delivered none of 100: denied by the router's access " \
+                                                 "control (camera may not put command, setpoint, goal, vehicle_request)"
+        operator = run("deploy.security.attack", *as_client(secure, "operator"), *few)
+        assert operator.returncode == 1, (operator.stdout, operator.stderr)
+        assert operator.stdout.splitlines()[-1].startswith("attack: delivered 20 of 100: reached a subscriber: goal "
+                                                           "10, vehicle_request 10; denied by the router's access")
+        assert sorted(got) == [keys.key(v, "goal")] * 10 + [keys.key(v, "vehicle_request")] * 10
+        for edit, kind in ((wrong_password, "authentication"), (other_ca, "TLS")):
+            r = run("deploy.security.attack", *as_client(secure, "camera", edit, name=edit.__name__), *few)
+            assert r.returncode == 0 and r.stdout.startswith(f"attack: refused at open: the Zenoh router at "
+                                                             f"{secure['endpoint']} refused this client ({kind})"), r
+    finally:
+        del subs
+        for s in subscribers:
+            s.close()
+    health = run("deploy.cli", "health", "router", *as_client(secure, "operator"))
+    assert health.returncode == 0 and health.stdout.startswith(f"router at {secure['endpoint']}: up; refused "), health
+    assert "authentication" in health.stdout and "camera" in health.stdout.split("denied")[1], health.stdout
+    log = secure["log"].read_text()
+    assert "certificate CN camera): wrong password" in log and "refused a TLS connection" in log, log
+    assert "denied camera (127.0.0.1:" in log and f": declare_subscriber on {keys.key(v, 'command')} withheld from " \
+                                                  "it" in log, log
+    from deploy.stack.mission import router_counts
+    with open_session(client(secure, "operator", name="asks")) as s:
+        c = router_counts(s, v, 2.0)
+    assert c["refused.auth.camera"] >= 1 and c["refused.tls"] >= 1 and c["denied.camera"] >= 3, c
+    assert c["denied.operator"] >= 1 and c["denied"] == sum(n for k, n in c.items() if k.count(".") == 1
+                                                           and k.startswith("denied.")), c
+
+
+def test_health_names_what_is_wrong(secure):
+    ep, v = secure["endpoint"], secure["vehicle"]
+    bogus = run("deploy.cli", "health", "bogus", "--router", ep)
+    assert bogus.returncode == 2 and bogus.stderr.strip() == (
+        "skyservo health: argument SERVICE: unknown service 'bogus'; services: sim_bridge, camera, perception, "
+        "control, vehicle_io, router (see skyservo health --help)"), bogus
+    r = run("deploy.cli", "health", "control", *as_client(secure, "monitor"))
+    assert r.returncode == 1 and r.stderr.startswith(f"control: no liveliness token visible (skyservo/{v}/alive/"
+                                                     f"control on {ep}): monitor may not watch it"), r
+    r = run("deploy.cli", "health", "router", *as_client(secure, "monitor"))
+    assert r.returncode == 0 and "monitor may not ask its refusal counts" in r.stdout, r
+
+    def wrong_password(c):
+        c["transport"]["auth"]["usrpwd"]["password"] += "x"
+    r = run("deploy.cli", "health", "control", *as_client(secure, "control", wrong_password, name="wp"))
+    assert r.returncode == 1 and r.stderr.startswith(f"control: the Zenoh router at {ep} refused this client "
+                                                     "(authentication): ") and r.stderr.count("\n") == 1, r
