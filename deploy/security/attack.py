@@ -4,10 +4,10 @@ well formed and freshly stamped, at a steady rate. Used by the security tests an
 test's rogue container; against a secure router none of it may reach a service.
 
 It prints what it sent, then what was delivered: a message counts as delivered when Zenoh showed this
-session a subscriber for it as it was put (the publisher's matching status: the router's access control
-hides from an identity every subscriber it may not reach, and Zenoh then sends nothing), and says of
-each kind never delivered whether the identity's role may put it (deploy/security/rights.py). The
-services' counters are the ground truth (deploy/stack/mission.py traffic).
+session a subscriber for it as it was put (the publisher's matching status: the router's generated
+access control hides from an identity every subscriber it may not reach, and drops whatever it puts
+there), and says of each kind never delivered whether the identity's role may put it
+(deploy/security/rights.py). The services' counters stay the ground truth (deploy/stack/mission.py traffic).
 """
 from __future__ import annotations
 

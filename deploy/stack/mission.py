@@ -83,7 +83,8 @@ def health(args, cfg) -> int:
                 return _health_says(args, 0, f"router at {router}: up ({name} may not ask its refusal counts; "
                                     "the operator's identity may)")
             counts = router_counts(session, vehicle, left)
-            said = refusal_summary(counts) if counts is not None else "it did not answer router/stats"
+            said = refusal_summary(counts) if counts is not None else \
+                f"it did not answer router/stats ({name} may not ask, or the router is older)"
             return _health_says(args, 0, f"router at {router}: up; {said}")
         key = keys.alive(vehicle, args.service)
         ok = token_alive(session, vehicle, args.service, left)
