@@ -29,6 +29,10 @@ EXIT_CODES = ("Exit codes: 0 nothing got through (refused at open, or no message
 CLIMB = dict(vx=0.0, vy=0.0, vz=-3.0, yaw_rate=0.0, mode="goal")
 
 
+def _matching(pub: zenoh.Publisher) -> bool:
+    return pub.matching_status.matching  # type: ignore[attr-defined]  # the 1.10 stub says bool: it is a MatchingStatus
+
+
 def attack(session: zenoh.Session, vehicle: str, n_commands: int = 1000, n_setpoints: int = 1000,
            n_goals: int = 100, n_requests: int = 100, rate_hz: float = 200.0, delivered: dict | None = None) -> dict:
     """Put every message kind interleaved at `rate_hz`, stamped on the wall clock; returns how many
@@ -39,7 +43,7 @@ def attack(session: zenoh.Session, vehicle: str, n_commands: int = 1000, n_setpo
     pubs = {t: session.declare_publisher(keys.key(vehicle, t), congestion_control=zenoh.CongestionControl.DROP)
             for t in want}
     deadline = time.monotonic() + 0.5  # the router's answer to the publishers' interest: until then none matches
-    while not all(p.matching_status.matching for p in pubs.values()) and time.monotonic() < deadline:
+    while not all(_matching(p) for p in pubs.values()) and time.monotonic() < deadline:
         time.sleep(0.02)
     period, nxt = 1.0 / rate_hz, time.monotonic()
     seq = 10**9  # far from any genuine sequence number
@@ -53,7 +57,7 @@ def attack(session: zenoh.Session, vehicle: str, n_commands: int = 1000, n_setpo
                 msg = Goal(header=hdr, lat_deg=47.42, lon_deg=8.55, alt_amsl=450.0, radius_m=3.0)
             else:
                 msg = VehicleRequest(header=hdr, action="engage")
-            got[topic] += pubs[topic].matching_status.matching
+            got[topic] += _matching(pubs[topic])
             pubs[topic].put(encode(msg))
             sent[topic] += 1
             nxt += period
@@ -69,7 +73,10 @@ def verdict(sent: dict, delivered: dict, who: Identity, vehicle: str) -> str:
     """One line: how many were delivered, and for each kind that was not, whether its role may put it."""
     total, n = sum(sent.values()), sum(delivered.values())
     name = who.name or "this unauthenticated client"
-    got, denied, unheard, unknown = [], [], [], []
+    got: list[str] = []
+    denied: list[str] = []
+    unheard: list[str] = []
+    unknown: list[str] = []
     for t, k in sent.items():
         if delivered.get(t):
             got.append(f"{t} {delivered[t]}")
