@@ -1,9 +1,12 @@
 # skyservo on an edge companion computer: the one config file every process reads
 # (/etc/skyservo/skyservo.yaml, given to each unit as SKYSERVO_CONFIG in skyservo.env).
 #
-# Precedence, as everywhere: built-in defaults (common/config.py) <- this file <- environment
+# Precedence, as everywhere: the schema's defaults (common/settings/) <- this file <- environment
 # (skyservo.env: SKYSERVO_ROUTER, SKYSERVO_TIMING, SKYSERVO__SECTION__KEY=...) <- --set.
-# `python -m services.vehicle_io --help` (or perception, control) prints the values in force.
+# `skyservo config show --config /etc/skyservo/skyservo.yaml --long` prints every value in force, its
+# source, unit and range; every process refuses a bad one at start, naming it. An editor with the YAML
+# language server checks this file against the schema (`skyservo config schema -o FILE` writes it):
+# yaml-language-server: $schema=../../docs/settings.schema.json
 # Read as YAML 1.2: `yes` is a string, `1e-3` a number.
 
 vehicle: uav1                      # the id in every key expression; one per vehicle on a shared router
