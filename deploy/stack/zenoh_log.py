@@ -175,7 +175,7 @@ def capture(acl: bool, log: logging.Logger) -> ZenohLog:
     A RUST_LOG of the caller's is kept, and what it asks for is passed on to stderr."""
     user = os.environ.get("RUST_LOG", "")
     ours = TARGETS + ("," + ACL_TARGET if acl else "")
-    os.environ["RUST_LOG"] = f"{user},{ours}" if user else f"warn,{ours}"
+    os.environ["RUST_LOG"] = f"{user},{ours}" if user else f"error,{ours}"  # as quiet as before, but our targets
     os.environ["NO_COLOR"] = "1"  # zenoh colours its lines even into a pipe
     sys.stdout.flush()
     real = os.dup(1)
