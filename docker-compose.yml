@@ -22,6 +22,9 @@
 version: "3.9"
 
 x-skyservo: &skyservo
+  # the images' own unprivileged user (deploy/docker/Dockerfile); SKYSERVO_UID=$(id -u) runs them as you,
+  # so that a mounted out/ and the secrets (mode 0600) of a non-root host user stay readable
+  user: &user "${SKYSERVO_UID:-10001}:${SKYSERVO_GID:-10001}"
   environment: &environment
     SKYSERVO_CONFIG: /etc/skyservo/skyservo.yaml
     SKYSERVO_VEHICLE: ${SKYSERVO_VEHICLE:-uav1}
@@ -36,6 +39,13 @@ x-skyservo: &skyservo
       condition: service_healthy
   # logs: every service writes to stdout/stderr (`docker compose logs SERVICE`)
 
+# every image from one Dockerfile; host networking: pip reaches the index, nothing else is needed
+x-build: &build
+  context: .
+  dockerfile: deploy/docker/Dockerfile
+  network: host
+  args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}
+
 x-health: &health
   interval: 10s
   timeout: 5s
@@ -45,8 +55,8 @@ x-health: &health
 services:
   router:
     image: localhost/skyservo/router:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: router,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    user: *user
+    build: {<<: *build, target: router}
     # refuses to listen beyond loopback without TLS, authentication and a default-deny ACL
     command: ["python", "-m", "deploy.stack.router", "--config", "/run/secrets/router.json5"]
     volumes:
@@ -64,8 +74,7 @@ services:
   perception:
     <<: *skyservo
     image: localhost/skyservo/perception:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: perception,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: perception}
     command: ["python", "-m", "services.perception"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/perception.json5}
     secrets: [ca.crt, perception.crt, perception.key, perception.json5]
@@ -74,8 +83,7 @@ services:
   control:
     <<: *skyservo
     image: localhost/skyservo/control:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: control,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: control}
     command: ["python", "-m", "services.control"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/control.json5}
     secrets: [ca.crt, control.crt, control.key, control.json5]
@@ -86,8 +94,7 @@ services:
     <<: *skyservo
     profiles: [sim]
     image: localhost/skyservo/sim:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: sim,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: sim}
     command: ["python", "-m", "sim_bridge", "--scene", "/app/scenes/${SKYSERVO_SCENE:-default.yaml}", "--out", "/out"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/sim_bridge.json5}
     secrets: [ca.crt, sim_bridge.crt, sim_bridge.key, sim_bridge.json5]
@@ -104,8 +111,7 @@ services:
     <<: *skyservo
     profiles: [sim]
     image: localhost/skyservo/vehicle_io:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: vehicle_io,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: vehicle_io}
     command: ["python", "-m", "services.vehicle_io"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/vehicle_io.json5}
     secrets: [ca.crt, vehicle_io.crt, vehicle_io.key, vehicle_io.json5]
@@ -115,8 +121,7 @@ services:
     <<: *skyservo
     profiles: [sim]
     image: localhost/skyservo/mission:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: mission,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: mission}
     command: ["skyservo", "mission", "--scene", "/app/scenes/${SKYSERVO_SCENE:-default.yaml}", "--out", "/out",
               "--timeout", "${MISSION_TIMEOUT:-900}", "--record", "/out/flight.mcap"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/operator.json5}

@@ -54,27 +54,36 @@ WORKDIR /app
 # comes with the wheel, in services/vehicle_io/calibration/);
 # the compose stack mounts scenes/ and its settings; out/ is where a flight's files go
 COPY scenes /app/scenes
-# Credentials (the next issue: Zenoh TLS / user-password): mounted at run time, never built in,
-# e.g. /etc/skyservo/zenoh/{ca.crt,<role>.crt,<role>.key} and ZENOH_CONFIG=/etc/skyservo/zenoh/client.json5.
-RUN mkdir -p /etc/skyservo /out
+# Credentials are mounted at run time (compose secrets under /run/secrets), never built in.
+# Every role runs as this unprivileged user: uid/gid 10001, no host account's, so a mounted out/ and
+# the secrets must be its (compose_test.sh chowns them; compose's `user:` can pick another uid).
+# Only /out and its home are its own; the code and the venv stay root's, read-only to it.
+RUN useradd --uid 10001 --user-group --create-home --home-dir /home/skyservo \
+      --shell /usr/sbin/nologin skyservo \
+ && mkdir -p /etc/skyservo /out && chown skyservo:skyservo /out
+# matplotlib's cache must not depend on HOME (another uid through compose's `user:` has none)
+ENV HOME=/home/skyservo MPLCONFIGDIR=/tmp/matplotlib
 
 FROM runtime AS router
 COPY --from=deps /opt/venv /opt/venv
 COPY --from=wheel /wheels /tmp/wheels
 RUN pip install -q --no-deps /tmp/wheels/*.whl && rm -rf /tmp/wheels
 EXPOSE 7447
+USER 10001:10001
 CMD ["python", "-m", "deploy.stack.router", "--listen", "tcp/0.0.0.0:7447"]
 
 FROM runtime AS control
 COPY --from=deps /opt/venv /opt/venv
 COPY --from=wheel /wheels /tmp/wheels
 RUN pip install -q --no-deps /tmp/wheels/*.whl && rm -rf /tmp/wheels
+USER 10001:10001
 CMD ["python", "-m", "services.control"]
 
 FROM runtime AS vehicle_io
 COPY --from=deps /opt/venv /opt/venv
 COPY --from=wheel /wheels /tmp/wheels
 RUN pip install -q --no-deps /tmp/wheels/*.whl && rm -rf /tmp/wheels
+USER 10001:10001
 CMD ["python", "-m", "services.vehicle_io"]
 
 FROM runtime AS perception
@@ -83,16 +92,19 @@ COPY --from=wheel /wheels /tmp/wheels
 RUN pip install -q --no-deps /tmp/wheels/*.whl && rm -rf /tmp/wheels
 # the network the learned backend runs (ONNX Runtime; the .pt checkpoint is for training only)
 COPY models/boc_saliency.onnx /app/models/boc_saliency.onnx
+USER 10001:10001
 CMD ["python", "-m", "services.perception"]
 
 FROM runtime AS sim
 COPY --from=deps-sim /opt/venv /opt/venv
 COPY --from=wheel /wheels /tmp/wheels
 RUN pip install -q --no-deps /tmp/wheels/*.whl && rm -rf /tmp/wheels
+USER 10001:10001
 CMD ["python", "-m", "sim_bridge", "--out", "/out"]
 
 FROM runtime AS mission
 COPY --from=deps-mission /opt/venv /opt/venv
 COPY --from=wheel /wheels /tmp/wheels
 RUN pip install -q --no-deps /tmp/wheels/*.whl && rm -rf /tmp/wheels
+USER 10001:10001
 CMD ["skyservo", "mission", "--scene", "/app/scenes/default.yaml", "--out", "/out"]
