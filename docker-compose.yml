@@ -19,8 +19,6 @@
 # Images: deploy/docker/Dockerfile, one target per role (BASE_IMAGE build argument); no secret is
 # ever built into one. podman-compose 1.0.3 (Debian 12) knows no profiles: name the services
 # (deploy/compose/compose_test.sh), and give SKYSERVO_SECRETS as an absolute path.
-version: "3.9"
-
 x-skyservo: &skyservo
   # the images' own unprivileged user (deploy/docker/Dockerfile); SKYSERVO_UID=$(id -u) runs them as you,
   # so that a mounted out/ and the secrets (mode 0600) of a non-root host user stay readable
@@ -68,7 +66,7 @@ services:
     restart: unless-stopped
     healthcheck:
       <<: *health
-      test: ["CMD-SHELL", "skyservo health router -q --timeout 4 --zenoh-config /run/secrets/monitor.json5
+      test: ["CMD-SHELL", "skyservo health router --timeout 4 --zenoh-config /run/secrets/monitor.json5
              --router tls/127.0.0.1:7447"]
 
   perception:
@@ -78,7 +76,7 @@ services:
     command: ["python", "-m", "services.perception"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/perception.json5}
     secrets: [ca.crt, perception.crt, perception.key, perception.json5]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health perception -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health perception --timeout 4"]}
 
   control:
     <<: *skyservo
@@ -87,7 +85,7 @@ services:
     command: ["python", "-m", "services.control"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/control.json5}
     secrets: [ca.crt, control.crt, control.key, control.json5]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health control -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health control --timeout 4"]}
 
   # --- profile sim: the simulator closes the loop ----------------------------------------------------
   sim_bridge:
@@ -105,7 +103,7 @@ services:
     # the sim is the world: one episode per start. A crash ends the running mission (the sim's token
     # goes); the restarted sim waits for the next one (`docker compose run mission`)
     restart: on-failure
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health sim_bridge -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health sim_bridge --timeout 4"]}
 
   vehicle_io:
     <<: *skyservo
@@ -115,7 +113,7 @@ services:
     command: ["python", "-m", "services.vehicle_io"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/vehicle_io.json5}
     secrets: [ca.crt, vehicle_io.crt, vehicle_io.key, vehicle_io.json5]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io --timeout 4"]}
 
   mission:
     <<: *skyservo
@@ -123,7 +121,10 @@ services:
     image: localhost/skyservo/mission:latest
     build: {<<: *build, target: mission}
     command: ["skyservo", "mission", "--scene", "/app/scenes/${SKYSERVO_SCENE:-default.yaml}", "--out", "/out",
-              "--timeout", "${MISSION_TIMEOUT:-900}", "--record", "/out/flight.mcap"]
+              "--timeout", "${MISSION_TIMEOUT:-900}", "--record", "/out/flight.mcap",
+              # compose starts it once every service is healthy (depends_on below): their tokens are
+              # up, so a short check; podman-compose waits for nothing and gives it 120 s
+              "--wait", "${MISSION_WAIT:-10}"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/operator.json5}
     secrets: [ca.crt, operator.crt, operator.key, operator.json5]
     volumes:
@@ -155,7 +156,7 @@ services:
     secrets: [ca.crt, vehicle_io.crt, vehicle_io.key, vehicle_io.json5]
     ports: ["${MAVLINK_UDP_PORT:-14540}:14540/udp"]
     # devices: ["/dev/ttyACM0:/dev/ttyACM0"]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io --timeout 4"]}
 
   camera:
     <<: *skyservo
@@ -169,7 +170,7 @@ services:
       SKYSERVO_TIMING: ${SKYSERVO_TIMING:-realtime}
     secrets: [ca.crt, camera.crt, camera.key, camera.json5]
     # devices: ["/dev/video0:/dev/video0"]          # a USB camera; an rtsp:// source needs none
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health camera -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health camera --timeout 4"]}
 
   # --- profile record: every topic of the vehicle into ${SKYSERVO_OUT}/flights/ (docs/recording.md);
   # the recorder role reads and can send nothing. With the sim profile the mission records already.
