@@ -8,7 +8,7 @@
 #       --installed-at /run/secrets --san localhost
 #   docker compose up -d && docker compose logs -f mission     # profile sim (.env: COMPOSE_PROFILES=sim)
 #   COMPOSE_PROFILES=vehicle SKYSERVO_TIMING=realtime MAVLINK_URL=udpin:0.0.0.0:14540 docker compose up -d
-#   make compose-test                                           # podman + podman-compose, end to end
+#   make compose-test                                           # build, fly, judge, down (Compose v2 here)
 #
 # Profiles: `sim` (the default, see .env): sim_bridge + vehicle_io (sim backend) + a one-shot
 # `mission` that publishes the scene's goal, starts the episode, writes result.json,
@@ -16,9 +16,10 @@
 # success. `vehicle`: vehicle_io's MAVLink backend (MAVLINK_URL) and the camera node, no simulator;
 # send the goal with `skyservo goto` and `skyservo engage` (--zenoh-config DIR/operator.json5).
 # router, perception and control run in both.
-# Images: deploy/docker/Dockerfile, one target per role (BASE_IMAGE build argument); no secret is
-# ever built into one. podman-compose 1.0.3 (Debian 12) knows no profiles: name the services
-# (deploy/compose/compose_test.sh), and give SKYSERVO_SECRETS as an absolute path.
+# Images: deploy/docker/Dockerfile, one target per role (BASE_IMAGE build argument), run as uid 10001;
+# no secret is ever built into one. The mission starts once every service is healthy (depends_on
+# service_healthy). podman-compose 1.0.3 (Debian 12) knows no profiles and waits for no health: name
+# the services (deploy/compose/compose_test.sh), and give SKYSERVO_SECRETS as an absolute path.
 x-skyservo: &skyservo
   # the images' own unprivileged user (deploy/docker/Dockerfile); SKYSERVO_UID=$(id -u) runs them as you,
   # so that a mounted out/ and the secrets (mode 0600) of a non-root host user stay readable
@@ -44,9 +45,13 @@ x-build: &build
   network: host
   args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}
 
+# `skyservo health SERVICE` asks the service itself (not its liveliness token, which outlives a hung
+# process) and fails when its main loop or its newest frame is stalled past 15 s (deploy/stack/mission.py);
+# its Zenoh part is bounded by --timeout 4. `timeout` bounds the whole check process, whose Python start-up
+# alone took up to 6.9 s on 2 loaded cores during a flight (docs/deployment.md)
 x-health: &health
   interval: 10s
-  timeout: 5s
+  timeout: 10s
   retries: 3
   start_period: 60s
 

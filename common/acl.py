@@ -32,7 +32,8 @@ def role_rights(role: str, vehicle: str) -> dict[str, list[str]]:
     if role in topics.SERVICES:
         out["serve"].append(keys.stats(vehicle, role))
         out["token"].append(keys.alive(vehicle, role))
-        out["watch"].append(keys.alive(vehicle, role))  # its own only: the container's healthcheck
+        # its own only: the container's healthcheck asks the service itself (`skyservo health`)
+        out["ask"].append(keys.stats(vehicle, role))
     if role == topics.OBSERVER:
         out["ask"] += [keys.stats(vehicle, s) for s in topics.SERVICES]
         out["watch"].append(keys.alive_prefix(vehicle))
@@ -68,8 +69,8 @@ def rights_table() -> str:
     for name, topic in topics.TOPICS.items():
         cells = [", ".join(v for v in topics.VERBS if topics.allowed(role, v, name)) for role in roles]
         lines.append(f"| `{topic.key}` | " + " | ".join(cells) + " |")
-    lines.append("| `<service>/stats` | " + " | ".join("serve (own)" if r in topics.SERVICES else
+    lines.append("| `<service>/stats` | " + " | ".join("serve, ask (own)" if r in topics.SERVICES else
                                                       "ask" if r == topics.OBSERVER else "" for r in roles) + " |")
-    lines.append("| `alive/<service>` | " + " | ".join("token, watch (own)" if r in topics.SERVICES else
+    lines.append("| `alive/<service>` | " + " | ".join("token (own)" if r in topics.SERVICES else
                                                      "watch" if r == topics.OBSERVER else "" for r in roles) + " |")
     return "\n".join(lines)

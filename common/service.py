@@ -48,13 +48,31 @@ class Service:
         self._parent = os.getppid()  # a launcher that dies, even by SIGKILL, must not leave us flying
         self._events = self.bus.queue("launcher_event", SimEvent, 16)  # the one subscription to them
         self._pending: set[str] = set()  # launcher events other than reset, until the node takes them
+        # what `skyservo health` asks for: the liveliness token and the stats queryable live on Zenoh's
+        # threads and outlast a stuck main loop, so the loop's last turn and an input's wait are kept here
+        self._loop_ns = time.monotonic_ns()
+        self._waiting_ns = 0  # since when an input has waited for its frame (0: none waits)
         self._stats_q = self.bus.session.declare_queryable(keys.stats(cfg["vehicle"], name), self._answer_stats)
         signal.signal(signal.SIGTERM, self._stop)
         signal.signal(signal.SIGINT, self._stop)
 
+    def took_input(self) -> None:
+        """A node took an input that is to become a frame (its output); made_frame() when it has."""
+        if not self._waiting_ns:
+            self._waiting_ns = time.monotonic_ns()
+
+    def made_frame(self) -> None:
+        self._waiting_ns = 0
+
+    def _health(self) -> dict:
+        now, waiting = time.monotonic_ns(), self._waiting_ns
+        return {"health.loop_age_ms": (now - self._loop_ns) // 1_000_000,
+                "health.input_wait_ms": (now - waiting) // 1_000_000 if waiting else 0}
+
     def _answer_stats(self, query) -> None:
+        health = self._health() if "health" in str(query.parameters) else {}
         msg = Stats(header=Header(self.cfg["vehicle"], 0, self.clock.now_ns(), self.name), service=self.name,
-                    counters=self.counters.as_dict(), timings=self.counters.timing_summary(),
+                    counters=self.counters.as_dict() | health, timings=self.counters.timing_summary(),
                     trace=self.counters.trace_dump() if "trace" in str(query.parameters) else {})
         # reply on our own key: replies to a wildcard query are consolidated per key
         query.reply(keys.stats(self.cfg["vehicle"], self.name), encode(msg))
@@ -127,6 +145,7 @@ class Service:
         last_status = time.monotonic()
         try:
             while self.running:
+                self._loop_ns = time.monotonic_ns()
                 self._handle_events(reset)
                 try:
                     busy = step()

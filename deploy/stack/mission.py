@@ -1,8 +1,9 @@
 """`skyservo health` and `skyservo mission`: a service's liveliness as an exit code, and one flight
 run against services that are already up elsewhere (a compose stack, other hosts).
 
-health: exits 0 while the service's liveliness token (keys.alive) is up, 1 otherwise, within about
-2 s: the container healthcheck of every service. `router` is healthy when a client session opens.
+health: exits 0 while the service itself answers (its stats queryable) and is not stalled (its main
+loop turned, and its newest input became a frame, within STALL_S), 1 otherwise, within about --timeout
+seconds: the container healthcheck of every service. `router` is healthy when a client session opens.
 
 mission: waits for the services' tokens, publishes the scene's goal and latches it (a control that
 restarts asks for it), starts the episode, waits for the sim's 'done', then writes result.json,
@@ -53,11 +54,32 @@ def traffic(stats: dict, operator_sent: dict) -> dict:
 
 # --- health -----------------------------------------------------------------------------------------------
 
-def token_alive(session: zenoh.Session, vehicle: str, service: str, timeout_s: float) -> bool:
-    for reply in session.liveliness().get(keys.alive(vehicle, service), timeout=timeout_s):
+# The longest a main loop may block by design is a lockstep wait (sim.lockstep_timeout_s: 10 s in the
+# compose stack), plus a loaded machine's margin; longer, or an input without its frame as long, is a stall
+STALL_S = 15.0
+
+
+def asked_health(session: zenoh.Session, vehicle: str, service: str, timeout_s: float) -> dict | None:
+    """The service's own answer (its counters with health.* ages, common/service.py), None without one.
+    Not its liveliness token: that lives on Zenoh's threads and outlasts a stuck main loop."""
+    from common.messages import DecodeError, Stats, decode
+    for reply in session.get(keys.stats(vehicle, service) + "?health", timeout=timeout_s):
         if reply.ok is not None:
-            return True
-    return False
+            try:
+                return decode(reply.ok.payload.to_bytes(), Stats).counters
+            except DecodeError:
+                return None
+    return None
+
+
+def stalled(counters: dict, stall_s: float = STALL_S) -> str | None:
+    """Why a service that answered is stalled, or None."""
+    loop_s, wait_s = counters.get("health.loop_age_ms", 0) / 1e3, counters.get("health.input_wait_ms", 0) / 1e3
+    if loop_s > stall_s:
+        return f"its main loop has not turned for {loop_s:.1f} s"
+    if wait_s > stall_s:
+        return f"its newest input has waited {wait_s:.1f} s for its frame ({counters.get('frames', 0)} frames so far)"
+    return None
 
 
 def health(args, cfg) -> int:
@@ -75,11 +97,17 @@ def health(args, cfg) -> int:
         if args.service == ROUTER:
             return _health_says(args, 0, f"router at {router}: up")
         left = max(1.0, args.timeout - (time.monotonic() - t0))  # a loaded host: still one real query
-        ok = token_alive(session, vehicle, args.service, left)
+        counters = asked_health(session, vehicle, args.service, left)
     finally:
         session.close()
-    where = f"{keys.alive(vehicle, args.service)} on {router}"
-    return _health_says(args, 0 if ok else 1, f"{args.service}: {'alive' if ok else 'no liveliness token'} ({where})")
+    where = f"{keys.stats(vehicle, args.service)} on {router}"
+    if counters is None:
+        return _health_says(args, 1, f"{args.service}: no answer within {left:.1f} s: not running, or hung ({where})")
+    why = stalled(counters)
+    if why:
+        return _health_says(args, 1, f"{args.service}: stalled: {why} ({where})")
+    return _health_says(args, 0, f"{args.service}: answering, main loop turned {counters.get('health.loop_age_ms')} ms "
+                        f"ago, {counters.get('frames', 0)} frames ({where})")
 
 
 def _health_says(args, code: int, text: str) -> int:

@@ -135,6 +135,7 @@ class Perception:
         self._drain_truth()  # take truth off the wire now, so its latency is not our compute time
         if img is None:
             return False
+        self.svc.took_input()  # health: a frame that never comes of it is a stall
         if img.data.shape[:2] != self.shape:
             self.svc.counters.reject("image_size", f"frame {img.header.seq} is {img.data.shape[:2]}, camera is "
                                      f"{self.shape} (config camera.width/height)")
@@ -174,6 +175,7 @@ class Perception:
                                 track_id=track))
         self.svc.counters.trace("mask", seq)
         self.svc.counters.inc("frames")
+        self.svc.made_frame()
         return True
 
     def _decimated(self, flow: np.ndarray) -> np.ndarray:

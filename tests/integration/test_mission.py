@@ -1,11 +1,14 @@
 """`skyservo mission` flies a stack it did not start (as in the compose stack), `skyservo health`
-reports a service's liveliness token as an exit code."""
+reports as an exit code whether the service itself answers (not only its liveliness token)."""
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from common.bus import wait_for_tokens
 from deploy.stack.launcher import Stack
 from tests.helpers import stack_config
 
@@ -29,13 +32,24 @@ def test_mission_flies_a_running_stack_to_the_goal(tmp_path):
             r = skyservo("health", service, *where)
             assert r.returncode == 0, (service, r.stdout, r.stderr)
         assert time.monotonic() - t0 < 5 * 4.0
-        r = skyservo("health", "camera", *where)  # not running: no token
-        assert r.returncode == 1 and "no liveliness token" in r.stderr
+        r = skyservo("health", "camera", *where)  # not running: no answer
+        assert r.returncode == 1 and "no answer" in r.stderr
         r = skyservo("health", "control", "--router", stack.endpoint, "--vehicle-id", "nobody")
         assert r.returncode == 1
         mission = skyservo("mission", "--scene", str(HEAD_ON), "--out", str(tmp_path), "--timeout", "240", *where,
                            timeout=300)
         assert mission.returncode == 0, (mission.stdout, mission.stderr)
+        r = skyservo("health", "perception", *where)  # after the flight: still answering
+        assert r.returncode == 0 and "answering" in r.stdout, (r.stdout, r.stderr)
+        # a hung process keeps its liveliness token until the router's lease runs out (10 s): the
+        # healthcheck asks the process itself, so it is unhealthy at once
+        os.kill(stack.procs["perception"].pid, signal.SIGSTOP)
+        try:
+            r = skyservo("health", "perception", *where)
+            assert r.returncode == 1 and "no answer" in r.stderr, (r.stdout, r.stderr)
+            assert not wait_for_tokens(stack.session, cfg["vehicle"], ["perception"], 1.0)  # its token: still up
+        finally:
+            os.kill(stack.procs["perception"].pid, signal.SIGCONT)
         stack.kill("control")
         t0 = time.monotonic()
         r = skyservo("health", "control", *where)
