@@ -124,6 +124,7 @@ cid() {  # a service's container
   if [ "$COMPOSE" = podman-compose ]; then echo "${COMPOSE_PROJECT_NAME}_$1_1"; else "${C[@]}" ps -a -q "$1"; fi
 }
 down() {
+  [ -z "${events:-}" ] || kill "$events" 2>/dev/null || true
   for s in "${SIM_SERVICES[@]}"; do $CLI logs "$(cid "$s")" >"$OUT/logs/$s.log" 2>&1 || true; done
   "${C[@]}" down -t 10 >"$OUT/logs/compose-down.log" 2>&1 || true
 }
@@ -131,6 +132,12 @@ rm -f "$OUT"/result.json "$OUT"/trajectory.csv "$OUT"/trajectory.png "$OUT"/scen
 "${C[@]}" down -t 5 >/dev/null 2>&1 || true   # a stack left over from an interrupted run
 [ "${KEEP_UP:-0}" = 1 ] || trap down EXIT
 t_fly=$(date +%s)
+events=""
+if [ "$COMPOSE" != podman-compose ]; then  # when each container turned healthy and the mission started
+  $CLI events --filter type=container --filter "label=com.docker.compose.project=$COMPOSE_PROJECT_NAME" \
+    --filter event=start --filter event=health_status --format '{{json .}}' >"$OUT/logs/events.jsonl" 2>&1 &
+  events=$!
+fi
 if [ "$COMPOSE" = podman-compose ]; then
   # no profiles, no service_healthy: name the sim profile's services; the mission polls their tokens
   export MISSION_WAIT=120
@@ -142,7 +149,10 @@ if [ "$COMPOSE" = podman-compose ]; then
 else
   # as a user runs it: the profile from .env; up returns once the mission has started, which compose
   # does only after every service it depends on reported healthy
-  "${C[@]}" up -d >"$OUT/logs/compose-up.log" 2>&1 || { tail -20 "$OUT/logs/compose-up.log"; exit 1; }
+  # bounded: an engine that never runs the healthchecks (podman's API without systemd timers) leaves
+  # them `starting`, and up would wait for ever
+  timeout "${UP_TIMEOUT:-600}" "${C[@]}" up -d >"$OUT/logs/compose-up.log" 2>&1 \
+    || { tail -20 "$OUT/logs/compose-up.log"; say "FAILED: compose up (exit $?)"; exit 1; }
   MISSION=$(cid mission)
 fi
 say "stack up in $(( $(date +%s) - t_fly )) s (project $COMPOSE_PROJECT_NAME, scene $SKYSERVO_SCENE, timing ${SKYSERVO_TIMING:-lockstep})"
@@ -169,9 +179,7 @@ if [ "$CLI" = podman ]; then  # podman runs healthchecks from systemd timers, ab
   for s in "${SIM_SERVICES[@]}"; do podman healthcheck run "$(cid "$s")" >/dev/null 2>&1 || true; done
 fi
 $CLI inspect "${ids[@]}" >"$OUT/logs/inspect.json"
-# the engine's own record of when each container turned healthy and when the mission started
-[ "$COMPOSE" = podman-compose ] || timeout 20 $CLI events --since "$t_fly" --until "$(date +%s)" \
-  --filter type=container --format '{{json .}}' >"$OUT/logs/events.jsonl" 2>&1 || true
+[ -z "$events" ] || kill "$events" 2>/dev/null || true
 for s in "${SIM_SERVICES[@]}"; do $CLI exec "$(cid "$s")" id -u >"$OUT/logs/$s.uid" 2>&1 || true; done
 set +e
 stack=$("$PY" - "$OUT" "$COMPOSE" "$compose_version" "$engine" "${SIM_SERVICES[@]}" <<'PYEOF'
@@ -184,7 +192,7 @@ uids = {s: (out / f"logs/{s}.uid").read_text().strip() for s in services}
 health = {s: by[s]["State"].get("Health") or by[s]["State"].get("Healthcheck") or {} for s in services}
 status = {s: h.get("Status", "none") for s, h in health.items()}
 # compose waited when every service had turned healthy before the mission's container started (from the
-# engine's events: State.Health keeps only the last 5 checks)
+# engine's events, streamed during the flight: State.Health keeps only the last 5 checks)
 events = [json.loads(line) for line in (out / "logs/events.jsonl").read_text().splitlines()
           if line.startswith("{")] if (out / "logs/events.jsonl").exists() else []
 def first(status, cid):
