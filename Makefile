@@ -28,6 +28,6 @@ test: $(STAMP)
 clean:
 	rm -rf out .pytest_cache
 
-# the compose stack end to end with podman (host preparation only where needed): build, fly, judge
+# the compose stack end to end with Docker Compose v2 or the best fallback (host preparation only where needed)
 compose-test: $(STAMP)
 	PYTHON=$(abspath $(PY)) bash deploy/compose/compose_test.sh

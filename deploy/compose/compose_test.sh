@@ -108,14 +108,14 @@ USER_ID=${SKYSERVO_UID:-10001}:${SKYSERVO_GID:-10001}
 chown -R "$USER_ID" "$SECRETS" && chown "$USER_ID" "$OUT"
 say "credentials in $SECRETS (mutual TLS, passwords, default-deny ACL; see secrets.log), owned by $USER_ID"
 
-# --- every image's user is not root ----------------------------------------------------------------------
-bad=""
+# --- every image's own user (no compose `user:`) is not root ---------------------------------------------
+users="" bad=""
 for t in "${TARGETS[@]}"; do
-  u=$($CLI run --rm --entrypoint id "localhost/skyservo/$t:latest" -u 2>&1) || u="? ($u)"
-  [ "$u" != 0 ] && [ "${u#\?}" = "$u" ] || bad+=" $t:$u"
+  u=$($CLI run --rm --entrypoint id "localhost/skyservo/$t:latest" -u 2>&1) || u="?"
+  users+=" $t:$u"; [[ "$u" =~ ^[1-9][0-9]*$ ]] || bad+=" $t:$u"
 done
-[ -z "$bad" ] || { say "FAILED: images whose user is root or unknown:$bad"; exit 1; }
-say "every image runs as a non-root user (uid $($CLI run --rm --entrypoint id localhost/skyservo/router:latest -u))"
+[ -z "$bad" ] || { say "FAILED: images that run as root or as no known user:$bad"; exit 1; }
+say "image users:$users"
 
 # --- fly --------------------------------------------------------------------------------------------
 SIM_SERVICES=(router perception control sim_bridge vehicle_io)
@@ -148,11 +148,10 @@ if [ "$COMPOSE" = podman-compose ]; then
     || { tail -20 "$OUT/logs/compose-run.log"; exit 1; }
 else
   # as a user runs it: the profile from .env; up returns once the mission has started, which compose
-  # does only after every service it depends on reported healthy
-  # bounded: an engine that never runs the healthchecks (podman's API without systemd timers) leaves
-  # them `starting`, and up would wait for ever
+  # does only after every service it depends on reported healthy. Bounded: an engine that never runs
+  # the healthchecks (podman's API without systemd timers) leaves them `starting` for ever
   timeout "${UP_TIMEOUT:-600}" "${C[@]}" up -d >"$OUT/logs/compose-up.log" 2>&1 \
-    || { tail -20 "$OUT/logs/compose-up.log"; say "FAILED: compose up (exit $?)"; exit 1; }
+    || { rc=$?; tail -20 "$OUT/logs/compose-up.log"; say "FAILED: compose up (exit $rc)"; exit 1; }
   MISSION=$(cid mission)
 fi
 say "stack up in $(( $(date +%s) - t_fly )) s (project $COMPOSE_PROJECT_NAME, scene $SKYSERVO_SCENE, timing ${SKYSERVO_TIMING:-lockstep})"

@@ -102,3 +102,15 @@ def test_router_takes_its_config_file(tmp_path):
     c = router_config("tls/127.0.0.1:1234", str(d / "router.json5"))
     assert json.loads(c.get_json("listen/endpoints")) == ["tls/127.0.0.1:1234"]
     assert json.loads(router_config(None).get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
+
+
+def test_every_image_runs_as_the_unprivileged_user():
+    """Each role's stage switches to uid 10001 before its CMD (the running images: make compose-test and
+    tests/integration/test_image_users.py); compose's user: defaults to the same."""
+    stages = re.split(r"^FROM ", (ROOT / "deploy/docker/Dockerfile").read_text(), flags=re.M)
+    for stage in stages:
+        if "\nCMD " in stage:
+            assert re.search(r"^USER 10001:10001\nCMD ", stage, re.M), stage.split()[2]
+    dc = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    for name, s in dc["services"].items():
+        assert s["user"] == "${SKYSERVO_UID:-10001}:${SKYSERVO_GID:-10001}", name
