@@ -9,7 +9,8 @@
 #   base:    $BASE_IMAGE in that engine: from podman's store, a registry, or debootstrap (~2.5 min)
 # Every step runs only when its check says so: running this again is harmless. Writes $OUT/host.env
 # (COMPOSE, DOCKER_HOST for compose_test.sh) and $OUT/host.json (what was chosen, and every attempt
-# that failed with why). Needs root.
+# that failed with why). Needs root; may add bookworm-backports to apt's sources (Go 1.23, for the
+# Go build) and leaves dockerd or podman's API service running.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 OUT=${SKYSERVO_OUT:-$ROOT/out/compose}
