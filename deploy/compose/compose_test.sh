@@ -23,6 +23,9 @@ OUT=${SKYSERVO_OUT:-$ROOT/out/compose}
 export SKYSERVO_OUT=$OUT SKYSERVO_SCENE=${SKYSERVO_SCENE:-default.yaml}
 export COMPOSE_PROJECT_NAME=${COMPOSE_PROJECT_NAME:-skyservo}
 PY=${PYTHON:-python3}
+# the router's published port (nothing here uses it): a free one, so that another stack on this host
+# holding 7447 cannot make this one fail
+export ROUTER_PORT=${ROUTER_PORT:-$("$PY" -c 'import socket; s = socket.socket(); s.bind(("", 0)); print(s.getsockname()[1])')}
 say() { echo "compose-test: $*"; }
 mkdir -p "$OUT"
 
