@@ -8,7 +8,7 @@
 #       --installed-at /run/secrets --san localhost
 #   docker compose up -d && docker compose logs -f mission     # profile sim (.env: COMPOSE_PROFILES=sim)
 #   COMPOSE_PROFILES=vehicle SKYSERVO_TIMING=realtime MAVLINK_URL=udpin:0.0.0.0:14540 docker compose up -d
-#   make compose-test                                           # podman + podman-compose, end to end
+#   make compose-test                                           # build, fly, judge, down (Compose v2 here)
 #
 # Profiles: `sim` (the default, see .env): sim_bridge + vehicle_io (sim backend) + a one-shot
 # `mission` that publishes the scene's goal, starts the episode, writes result.json,
@@ -16,12 +16,14 @@
 # success. `vehicle`: vehicle_io's MAVLink backend (MAVLINK_URL) and the camera node, no simulator;
 # send the goal with `skyservo goto` and `skyservo engage` (--zenoh-config DIR/operator.json5).
 # router, perception and control run in both.
-# Images: deploy/docker/Dockerfile, one target per role (BASE_IMAGE build argument); no secret is
-# ever built into one. podman-compose 1.0.3 (Debian 12) knows no profiles: name the services
-# (deploy/compose/compose_test.sh), and give SKYSERVO_SECRETS as an absolute path.
-version: "3.9"
-
+# Images: deploy/docker/Dockerfile, one target per role (BASE_IMAGE build argument), run as uid 10001;
+# no secret is ever built into one. The mission starts once every service is healthy (depends_on
+# service_healthy). podman-compose 1.0.3 (Debian 12) knows no profiles and waits for no health: name
+# the services (deploy/compose/compose_test.sh), and give SKYSERVO_SECRETS as an absolute path.
 x-skyservo: &skyservo
+  # the images' own unprivileged user (deploy/docker/Dockerfile); SKYSERVO_UID=$(id -u) runs them as you,
+  # so that a mounted out/ and the secrets (mode 0600) of a non-root host user stay readable
+  user: &user "${SKYSERVO_UID:-10001}:${SKYSERVO_GID:-10001}"
   environment: &environment
     SKYSERVO_CONFIG: /etc/skyservo/skyservo.yaml
     SKYSERVO_VEHICLE: ${SKYSERVO_VEHICLE:-uav1}
@@ -36,17 +38,28 @@ x-skyservo: &skyservo
       condition: service_healthy
   # logs: every service writes to stdout/stderr (`docker compose logs SERVICE`)
 
+# every image from one Dockerfile; host networking: pip reaches the index, nothing else is needed
+x-build: &build
+  context: .
+  dockerfile: deploy/docker/Dockerfile
+  network: host
+  args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}
+
+# `skyservo health SERVICE` asks the service itself (not its liveliness token, which outlives a hung
+# process) and fails when its main loop or its newest frame is stalled past 15 s (deploy/stack/mission.py);
+# its Zenoh part is bounded by --timeout 4. `timeout` bounds the whole check process, whose Python start-up
+# alone took up to 6.9 s on 2 loaded cores during a flight (docs/deployment.md)
 x-health: &health
   interval: 10s
-  timeout: 5s
+  timeout: 10s
   retries: 3
   start_period: 60s
 
 services:
   router:
     image: localhost/skyservo/router:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: router,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    user: *user
+    build: {<<: *build, target: router}
     # refuses to listen beyond loopback without TLS, authentication and a default-deny ACL
     command: ["python", "-m", "deploy.stack.router", "--config", "/run/secrets/router.json5"]
     volumes:
@@ -58,36 +71,33 @@ services:
     restart: unless-stopped
     healthcheck:
       <<: *health
-      test: ["CMD-SHELL", "skyservo health router -q --timeout 4 --zenoh-config /run/secrets/monitor.json5
+      test: ["CMD-SHELL", "skyservo health router --timeout 4 --zenoh-config /run/secrets/monitor.json5
              --router tls/127.0.0.1:7447"]
 
   perception:
     <<: *skyservo
     image: localhost/skyservo/perception:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: perception,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: perception}
     command: ["python", "-m", "services.perception"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/perception.json5}
     secrets: [ca.crt, perception.crt, perception.key, perception.json5]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health perception -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health perception --timeout 4"]}
 
   control:
     <<: *skyservo
     image: localhost/skyservo/control:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: control,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: control}
     command: ["python", "-m", "services.control"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/control.json5}
     secrets: [ca.crt, control.crt, control.key, control.json5]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health control -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health control --timeout 4"]}
 
   # --- profile sim: the simulator closes the loop ----------------------------------------------------
   sim_bridge:
     <<: *skyservo
     profiles: [sim]
     image: localhost/skyservo/sim:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: sim,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: sim}
     command: ["python", "-m", "sim_bridge", "--scene", "/app/scenes/${SKYSERVO_SCENE:-default.yaml}", "--out", "/out"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/sim_bridge.json5}
     secrets: [ca.crt, sim_bridge.crt, sim_bridge.key, sim_bridge.json5]
@@ -98,27 +108,28 @@ services:
     # the sim is the world: one episode per start. A crash ends the running mission (the sim's token
     # goes); the restarted sim waits for the next one (`docker compose run mission`)
     restart: on-failure
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health sim_bridge -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health sim_bridge --timeout 4"]}
 
   vehicle_io:
     <<: *skyservo
     profiles: [sim]
     image: localhost/skyservo/vehicle_io:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: vehicle_io,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: vehicle_io}
     command: ["python", "-m", "services.vehicle_io"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/vehicle_io.json5}
     secrets: [ca.crt, vehicle_io.crt, vehicle_io.key, vehicle_io.json5]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io --timeout 4"]}
 
   mission:
     <<: *skyservo
     profiles: [sim]
     image: localhost/skyservo/mission:latest
-    build: {context: ., dockerfile: deploy/docker/Dockerfile, target: mission,
-            args: {BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}}
+    build: {<<: *build, target: mission}
     command: ["skyservo", "mission", "--scene", "/app/scenes/${SKYSERVO_SCENE:-default.yaml}", "--out", "/out",
-              "--timeout", "${MISSION_TIMEOUT:-900}", "--record", "/out/flight.mcap"]
+              "--timeout", "${MISSION_TIMEOUT:-900}", "--record", "/out/flight.mcap",
+              # compose starts it once every service is healthy (depends_on below): their tokens are
+              # up, so a short check; podman-compose waits for nothing and gives it 120 s
+              "--wait", "${MISSION_WAIT:-10}"]
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/operator.json5}
     secrets: [ca.crt, operator.crt, operator.key, operator.json5]
     volumes:
@@ -150,7 +161,7 @@ services:
     secrets: [ca.crt, vehicle_io.crt, vehicle_io.key, vehicle_io.json5]
     ports: ["${MAVLINK_UDP_PORT:-14540}:14540/udp"]
     # devices: ["/dev/ttyACM0:/dev/ttyACM0"]
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io --timeout 4"]}
 
   camera:
     <<: *skyservo
@@ -164,7 +175,7 @@ services:
       SKYSERVO_TIMING: ${SKYSERVO_TIMING:-realtime}
     secrets: [ca.crt, camera.crt, camera.key, camera.json5]
     # devices: ["/dev/video0:/dev/video0"]          # a USB camera; an rtsp:// source needs none
-    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health camera -q --timeout 4"]}
+    healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health camera --timeout 4"]}
 
   # --- profile record: every topic of the vehicle into ${SKYSERVO_OUT}/flights/ (docs/recording.md);
   # the recorder role reads and can send nothing. With the sim profile the mission records already.

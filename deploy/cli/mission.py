@@ -31,9 +31,10 @@ def _mission(args, cfg) -> int:
 def add_parsers(sub) -> dict:
     """Register health and mission; returns each command's function."""
     h = sub.add_parser("health",
-                       help="exit 0 while a service's liveliness token is alive, 1 otherwise (a healthcheck)",
-                       description="Exit 0 while SERVICE's liveliness token is up on the router, 1 otherwise "
-                       "(no token, no router, or a router that refused this client: the line says which), within about "
+                       help="exit 0 while a service answers and is not stalled, 1 otherwise (a healthcheck)",
+                       description="Exit 0 while SERVICE answers its stats query and is not stalled (its main loop "
+                       "turned, and its newest input became a frame, within 15 s), 1 otherwise (no answer, a stall, "
+                       "no router, or a router that refused this client: the line says which), within about "
                        "--timeout seconds. SERVICE `router`: healthy when a client session opens; it also prints "
                        "the connections the router refused and the messages it denied, when this identity may ask.")
     h.add_argument("service", metavar="SERVICE", type=service_name, help=", ".join(HEALTHY))
