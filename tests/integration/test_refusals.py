@@ -227,8 +227,8 @@ def test_health_names_what_is_wrong(secure):
         "skyservo health: argument SERVICE: unknown service 'bogus'; services: sim_bridge, camera, perception, "
         "control, vehicle_io, router (see skyservo health --help)"), bogus
     r = run("deploy.cli", "health", "control", *as_client(secure, "monitor"))
-    assert r.returncode == 1 and r.stderr.startswith(f"control: no liveliness token visible (skyservo/{v}/alive/"
-                                                     f"control on {ep}): monitor may not watch it"), r
+    assert r.returncode == 1 and r.stderr.startswith(f"control: no answer (skyservo/{v}/control/stats on {ep}): "
+                                                     "monitor may not ask it"), r
     r = run("deploy.cli", "health", "router", *as_client(secure, "monitor"))
     assert r.returncode == 0 and "monitor may not ask its refusal counts" in r.stdout, r
 
