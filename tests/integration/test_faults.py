@@ -95,7 +95,7 @@ def test_supervisor_gives_up_on_a_crash_loop(tmp_path):
         except GaveUp as e:
             assert "vehicle_io exited 3 times" in str(e)
     assert sup["restarts"]["vehicle_io"] == 2
-    assert "cannot start" in (tmp_path / "logs" / "vehicle_io.log").read_text()
+    assert "bad config: --set vehicle_io.backend=nosuch" in (tmp_path / "logs" / "vehicle_io.log").read_text()
 
 
 # --- garbage cannot push out data ------------------------------------------------------------------------

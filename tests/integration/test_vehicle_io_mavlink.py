@@ -246,7 +246,7 @@ def test_a_bad_link_or_autopilot_setting_stops_vehicle_io_with_a_message(tmp_pat
         time.sleep(1.5)
         for timing, setting, says in (("realtime", "vehicle_io.mavlink.url=/dev/ttyNOPE0:921600", "/dev/ttyNOPE0"),
                                       ("realtime", "vehicle_io.mavlink.url=udpfoo:1.2.3.4:5", "udpfoo:1.2.3.4:5"),
-                                      ("realtime", "vehicle_io.mavlink.autopilot=inav", "px4 or ardupilot"),
+                                      ("realtime", "vehicle_io.mavlink.autopilot=inav", "one of 'ardupilot', 'px4'"),
                                       ("lockstep", "vehicle_io.watchdog_s=0.3", "needs --timing realtime")):
             run = subprocess.run([sys.executable, "-m", "services.vehicle_io", "--router", ep, "--timing", timing,
                                   "--set", "vehicle_io.backend=mavlink", "--set", setting],
