@@ -89,6 +89,12 @@ fi
 # --- compose ---------------------------------------------------------------------------------------------
 v2() { docker compose version >/dev/null 2>&1; }
 go_compose() {  # Compose v2 from the Go module proxy: Debian's Go 1.19 is too old, bookworm-backports has 1.23
+  local proxy=${GOPROXY:-https://proxy.golang.org}; proxy=${proxy%%,*}
+  # asked before any toolchain is installed: where the proxy does not answer, a no costs seconds
+  if ! python3 -c "import sys, urllib.request; urllib.request.urlopen(sys.argv[1], timeout=15)" \
+      "$proxy/$COMPOSE_MODULE/@v/list" >/dev/null 2>&1; then
+    failed "Compose v2 with Go: the Go module proxy $proxy did not answer"; return 1
+  fi
   if ! command -v go >/dev/null && [ ! -x /usr/lib/go-1.23/bin/go ]; then
     printf 'Types: deb\nURIs: http://deb.debian.org/debian\nSuites: bookworm-backports\nComponents: main\nSigned-By: %s\n' \
       /usr/share/keyrings/debian-archive-keyring.gpg >/etc/apt/sources.list.d/debian-backports.sources
