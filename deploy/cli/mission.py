@@ -39,6 +39,9 @@ def add_parsers(sub) -> dict:
                        "the connections the router refused and the messages it denied, when this identity may ask.")
     h.add_argument("service", metavar="SERVICE", type=service_name, help=", ".join(HEALTHY))
     h.add_argument("--timeout", type=positive, default=2.0, help="seconds for the whole check")
+    h.add_argument("--stall-s", dest="stall_s", type=positive, metavar="S",
+                   help="a main loop still, or an input without its frame, this long is a stall (default 15: a "
+                   "lockstep wait of 10 s plus a loaded machine's margin)")
     h.add_argument("-q", "--quiet", action="store_true", help="no output, the exit code only")
     config_arguments(h)
     m = sub.add_parser("mission",

@@ -120,7 +120,7 @@ def health(args, cfg) -> int:
                                 "the question whether or not the service runs; ask with the operator's identity or "
                                 "the service's own")
         return _health_says(args, 1, f"{args.service}: no answer within {left:.1f} s: not running, or hung ({where})")
-    why = stalled(counters)
+    why = stalled(counters, args.stall_s if getattr(args, "stall_s", None) else STALL_S)
     if why:
         return _health_says(args, 1, f"{args.service}: stalled: {why} ({where})")
     return _health_says(args, 0, f"{args.service}: answering, main loop turned {counters.get('health.loop_age_ms')} ms "
