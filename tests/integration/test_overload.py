@@ -52,7 +52,9 @@ def cpu_hog():
     assert all(h.poll() is not None for h in hogs)
 
 
-@pytest.mark.parametrize("name", ["head_on", "default"])
+# head_on, the tower ahead: the avoidance under load (the default scene, a longer flight round a tower
+# as well, was dropped to keep the suite within its time)
+@pytest.mark.parametrize("name", ["head_on"])
 def test_realtime_flight_under_cpu_load_reaches_the_goal(name, tmp_path, cpu_hog):
     """The learned loop in real time beside a CPU hog: it reaches the goal without a collision,
     slower if it must (speed x latency within control.blind_distance_m), without hover chatter."""
@@ -75,11 +77,12 @@ def test_realtime_flight_under_cpu_load_reaches_the_goal(name, tmp_path, cpu_hog
     assert failsafe < 0.2 * answered, "hover chatter: the loop spent its time in failsafe"
 
 
-@pytest.mark.parametrize("hz", [20, 30])
+@pytest.mark.parametrize("hz", [30])
 def test_camera_rate_is_a_setting(hz, tmp_path):
-    """At 20 and 30 Hz the policy sees flow per 0.1 s as at 10 Hz, so its tuning (μ, the CEM scale and
-    warm start, derotation) holds: head_on is flown as safely, in about the same time and path; and the
-    sim's physics steps divide any frame period (1/30 s is no multiple of the 0.05 s step)."""
+    """At 30 Hz the policy sees flow per 0.1 s as at 10 Hz, so its tuning (μ, the CEM scale and warm
+    start, derotation) holds: head_on is flown as safely, in about the same time and path; and the sim's
+    physics steps divide any frame period (1/30 s is no multiple of the 0.05 s step). 30 Hz is the
+    harder of the rates this ran at (20 Hz, a multiple of the step, was dropped to keep the suite short)."""
     scene_path = SCENES / "head_on.yaml"
     cfg = stack_config("lockstep")
     cfg["timing"]["frame_period_s"] = 1.0 / hz

@@ -126,32 +126,49 @@ def test_the_router_refuses_an_open_listener_without_security(tmp_path):
     assert "WARNING: INSECURE" in err
 
 
-def test_unprivileged_identity_injects_nothing_into_a_secure_flight(tmp_path):
-    """During a lockstep flight with the generated ACL, the camera identity sends 1000 commands, 1000
-    setpoints, 100 goals and 100 engage requests: none reaches a service, the flight flies the same
-    trajectory as before the attack, and every role's own messages all arrive."""
+def test_unprivileged_identities_inject_nothing_into_a_secure_flight_the_recorder_records(tmp_path):
+    """Two lockstep flights of head_on under the generated ACL. In the first, `skyservo record`'s
+    recorder role writes every camera frame and command into its file. In the second, the camera
+    identity and the recorder identity each send 1000 commands, 1000 setpoints, 100 goals and 100
+    engage requests: none reaches a service, the flight flies the first one's trajectory, and every
+    role's own messages all arrive."""
+    from deploy.recording.reading import summary
+    from deploy.recording.recorder import Recorder
     cfg = stack_config("lockstep")
     cfg["sim"]["lockstep_timeout_s"] = 30.0  # a missed setpoint would hover a frame and change the path
     init(tmp_path / "secrets", vehicles=[cfg["vehicle"]])
     cfg["zenoh"]["secrets"] = str(tmp_path / "secrets")
     scene = load_scene(HEAD_ON)
     with Stack(cfg, HEAD_ON, tmp_path / "a") as stack:
-        first = stack.fly(scene, on_done_timeout_s=240)
+        def as_role(role):
+            return dict(cfg, zenoh=dict(cfg["zenoh"], router=stack.endpoint,
+                                        config_file=str(tmp_path / "secrets" / f"{role}.json5")))
+        with Recorder(as_role("recorder"), tmp_path / "f.mcap") as rec:
+            first = stack.fly(scene, on_done_timeout_s=240)
         before = stack.stats()
         assert traffic(before, stack.sent) == {"injected": [], "lost": []}
         stack.reset(HEAD_ON, "b")
-        rogue_cfg = dict(cfg, zenoh=dict(cfg["zenoh"], router=stack.endpoint,
-                                         config_file=str(tmp_path / "secrets" / "camera.json5")))
-        rogue = open_session(rogue_cfg)
-        sent = {}
-        t = threading.Thread(target=lambda: sent.update(attack(rogue, cfg["vehicle"], rate_hz=100.0)))
-        t.start()
+        # their own sessions: a session hears its own puts, the router aside
+        rogues = {role: open_session(as_role(role)) for role in ("camera", "recorder")}
+        sent: dict = {}
+        threads = [threading.Thread(target=lambda r=r: sent.update({r: attack(rogues[r], cfg["vehicle"],
+                                                                               rate_hz=100.0)})) for r in rogues]
+        for t in threads:
+            t.start()
         second = stack.fly(scene, on_done_timeout_s=240)
-        t.join(60)
+        for t in threads:
+            t.join(60)
         after = stack.stats()
         operator_sent = dict(stack.sent)
-        rogue.close()
-    assert sent == {"command": 1000, "setpoint": 1000, "goal": 100, "vehicle_request": 100}
+        for session in rogues.values():
+            session.close()
+    frames = before["perception"]["counters"]["received.image"]
+    s = summary(tmp_path / "f.mcap")
+    assert s["channels"]["sensors/camera/image"]["messages"] == frames > 100
+    assert s["channels"]["control/command"]["messages"] == frames
+    assert s["result"]["success"] and rec.counts["scene_unavailable"] >= 1  # a reader may not ask the sim
+    every = {"command": 1000, "setpoint": 1000, "goal": 100, "vehicle_request": 100}
+    assert sent == {"camera": every, "recorder": every}
     assert first["success"] and second["success"], (first, second)
     assert traffic(after, operator_sent) == {"injected": [], "lost": []}
     assert after["vehicle_io"]["counters"].get("received.vehicle_request", 0) == 0
@@ -181,32 +198,3 @@ def test_a_service_cannot_declare_what_its_role_may_not(router):
             bus.latest("odometry", Image)  # its own right, another topic's type
     finally:
         bus.close()
-
-
-def test_the_recorder_identity_records_a_secure_flight_and_can_fly_nothing(tmp_path):
-    """`skyservo record` with the recorder role's credentials: every camera frame of a flight under the
-    generated ACL is in its file, and the same identity's 1000 commands reach no service."""
-    from deploy.recording.reading import summary
-    from deploy.recording.recorder import Recorder
-    cfg = stack_config("lockstep")
-    init(tmp_path / "secrets", vehicles=[cfg["vehicle"]])
-    cfg["zenoh"]["secrets"] = str(tmp_path / "secrets")
-    with Stack(cfg, HEAD_ON, tmp_path / "a") as stack:
-        rec_cfg = dict(cfg, zenoh=dict(cfg["zenoh"], router=stack.endpoint,
-                                       config_file=str(tmp_path / "secrets" / "recorder.json5")))
-        rogue = open_session(rec_cfg)  # its own session: a session hears its own puts, the router aside
-        sent = {}
-        with Recorder(rec_cfg, tmp_path / "f.mcap") as rec:
-            t = threading.Thread(target=lambda: sent.update(attack(rogue, cfg["vehicle"], rate_hz=100.0)))
-            t.start()
-            result = stack.fly(load_scene(HEAD_ON), on_done_timeout_s=240)
-            t.join(60)
-        stats = stack.stats()
-        rogue.close()
-    assert result["success"], result
-    assert sent["command"] == 1000 and traffic(stats, stack.sent) == {"injected": [], "lost": []}
-    frames = stats["perception"]["counters"]["received.image"]
-    s = summary(tmp_path / "f.mcap")
-    assert s["channels"]["sensors/camera/image"]["messages"] == frames > 100
-    assert s["channels"]["control/command"]["messages"] == frames
-    assert s["result"]["success"] and rec.counts["scene_unavailable"] >= 1  # a reader may not ask the sim

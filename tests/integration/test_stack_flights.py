@@ -6,7 +6,6 @@ from pathlib import Path
 
 import msgpack
 import numpy as np
-import pytest
 import zenoh
 
 from common.messages import (
@@ -27,39 +26,30 @@ from tests.helpers import Tap, speed, stack_config
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 
-@pytest.mark.parametrize("name", ["empty", "head_on"])
-def test_lockstep_flight_reaches_goal(name, tmp_path):
-    scene_path = SCENES / f"{name}.yaml"
-    with Stack(stack_config("lockstep"), scene_path, tmp_path) as stack:
-        result = stack.fly(load_scene(scene_path), on_done_timeout_s=240)
-        stats = stack.stats()
-    assert result["success"] and not result["collided"], result
-    assert set(stats) == {"sim_bridge", "perception", "control", "vehicle_io"}
-    frames = result["steps"] // 2  # two physics steps per frame
-    assert abs(stats["control"]["counters"]["received.mask"] - frames) <= 1
-    answered = sum(t["n"] for k, t in stats["control"]["timings"].items() if k.startswith("policy."))
-    assert answered == stats["control"]["counters"]["received.mask"]
-    assert result["missed_setpoints"] == 0
-    if name == "head_on":
-        assert result["min_dist_m"] > 1.0
-    assert (tmp_path / "trajectory.csv").read_text().startswith("t,x,y,z,yaw\n")
-
-
 def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
-    """Lockstep + seed: the same scene gives the same trajectory, however busy the machine is, and a
-    stack reset to it in running processes (after another scene and method) flies it like a fresh one."""
+    """A lockstep flight of head_on reaches the goal, every frame answered; lockstep + seed: the same
+    scene gives the same trajectory, however busy the machine is, and a stack reset to it in running
+    processes (after another scene and method) flies it like a fresh one."""
     head_on, empty = SCENES / "head_on.yaml", SCENES / "empty.yaml"
     cfg = stack_config("lockstep")
     # a missed setpoint hovers one frame and the replay diverges; a loaded CI machine can stall the
     # cold first frame past the 2 s default, and the dead-peer timeout has its own test
     cfg["sim"]["lockstep_timeout_s"] = 30.0
     with Stack(cfg, head_on, tmp_path) as stack:  # the first episode writes into the sim's --out itself
-        stack.fly(load_scene(head_on), on_done_timeout_s=240)
+        first = stack.fly(load_scene(head_on), on_done_timeout_s=240)
+        one = stack.stats()
         stack.reset(empty, "b", policy={"method": "radial_flow_balance"})  # runs: folders under it
         r_empty = stack.fly(load_scene(empty), on_done_timeout_s=240)
         stack.reset(head_on, "c", policy={"method": "fsvs"})
         stack.fly(load_scene(head_on), on_done_timeout_s=240)
         stats = stack.stats()
+    assert first["success"] and not first["collided"] and first["min_dist_m"] > 1.0, first
+    assert set(one) == {"sim_bridge", "perception", "control", "vehicle_io"}
+    frames = first["steps"] // 2  # two physics steps per frame
+    assert abs(one["control"]["counters"]["received.mask"] - frames) <= 1
+    answered = sum(t["n"] for k, t in one["control"]["timings"].items() if k.startswith("policy."))
+    assert answered == one["control"]["counters"]["received.mask"]
+    assert (tmp_path / "trajectory.csv").read_text().startswith("t,x,y,z,yaw\n")
     assert r_empty["success"] and r_empty["scene"] == "empty"
     assert all(stats[s]["counters"]["resets"] == 2 for s in stats)
     assert stats["control"]["counters"].get("mode.idle", 0) == 0  # every episode began with its goal known
