@@ -93,19 +93,31 @@ def test_the_live_view_advertises_and_streams_camera_and_pose_at_the_camera_rate
         try:
             stack.begin(load_scene(HEAD_ON))
             with connect(f"ws://127.0.0.1:{view.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
-                channels = {}
+                # the newest advertisement of each topic: a channel the server drops and makes again
+                # (unadvertise, advertise) has a new id, and a subscription to the old one is refused. A
+                # channel made as the client connects can be advertised to it before the server's table
+                # of that client holds it ("subscribe to unknown channel"): asked again until it takes
+                channels: dict = {}
+                subscribed: dict = {}
+                asked = 0.0
                 deadline = time.monotonic() + 30
-                while not {"/camera", "/tf"} <= set(channels) and time.monotonic() < deadline:
-                    m = ws.recv(timeout=10)
-                    if isinstance(m, str) and json.loads(m)["op"] == "advertise":
-                        channels.update({c["topic"]: c for c in json.loads(m)["channels"]})
-                assert {"/camera", "/tf"} <= set(channels), sorted(channels)
-                assert channels["/camera"]["schemaName"] == "foxglove.CompressedImage"
-                wanted = {k: channels[t]["id"] for k, t in enumerate(("/camera", "/tf"))}
-                ws.send(json.dumps({"op": "subscribe",
-                                    "subscriptions": [{"id": k, "channelId": c} for k, c in wanted.items()]}))
                 while not {"/camera", "/tf"} <= view.listener.subscribed and time.monotonic() < deadline:
-                    time.sleep(0.05)
+                    m = ws.recv(timeout=10)
+                    if isinstance(m, str):
+                        op = json.loads(m)
+                        if op["op"] == "advertise":
+                            channels.update({c["topic"]: c for c in op["channels"]})
+                        elif op["op"] == "unadvertise":
+                            channels = {t: c for t, c in channels.items() if c["id"] not in set(op["channelIds"])}
+                    want = {k: channels[t]["id"] for k, t in enumerate(("/camera", "/tf")) if t in channels}
+                    if len(want) == 2 and (want != subscribed or time.monotonic() - asked > 1.0):
+                        assert channels["/camera"]["schemaName"] == "foxglove.CompressedImage"
+                        if subscribed:
+                            ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": list(subscribed)}))
+                        subscribed, asked = want, time.monotonic()
+                        subs = [{"id": k, "channelId": c} for k, c in subscribed.items()]
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                assert {"/camera", "/tf"} <= view.listener.subscribed, (sorted(channels), view.listener.subscribed)
                 got = {0: 0, 1: 0}
                 t0, window = time.monotonic(), 5.0
                 while time.monotonic() - t0 < window:
