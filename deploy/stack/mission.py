@@ -62,8 +62,13 @@ STALL_S = 15.0
 def asked_health(session: zenoh.Session, vehicle: str, service: str, timeout_s: float) -> dict | None:
     """The service's own answer (its counters with health.* ages, common/service.py), None without one.
     Not its liveliness token: that lives on Zenoh's threads and outlasts a stuck main loop."""
+    return _counters(session, keys.stats(vehicle, service) + "?health", timeout_s)
+
+
+def _counters(session: zenoh.Session, selector: str, timeout_s: float) -> dict | None:
+    """The counters of the first Stats that answers `selector`, or None."""
     from common.messages import DecodeError, Stats, decode
-    for reply in session.get(keys.stats(vehicle, service) + "?health", timeout=timeout_s):
+    for reply in session.get(selector, timeout=timeout_s):
         if reply.ok is not None:
             try:
                 return decode(reply.ok.payload.to_bytes(), Stats).counters
@@ -129,14 +134,7 @@ def health(args, cfg) -> int:
 
 def router_counts(session: zenoh.Session, vehicle: str, timeout_s: float) -> dict | None:
     """The router's refusal and denial counters (deploy/stack/zenoh_log.py), or None if it did not answer."""
-    from common.messages import DecodeError, Stats, decode
-    for reply in session.get(keys.stats(vehicle, ROUTER), timeout=timeout_s):
-        if reply.ok is not None:
-            try:
-                return decode(reply.ok.payload.to_bytes(), Stats).counters
-            except DecodeError:
-                return None
-    return None
+    return _counters(session, keys.stats(vehicle, ROUTER), timeout_s)
 
 
 def refusal_summary(c: dict) -> str:
