@@ -24,9 +24,14 @@ from common.settings.explain import mismatch, problems, schema_at, section_type
 from common.settings.yaml12 import Yaml12Loader, yaml_load, yaml_problem
 
 __all__ = ["DEFAULTS", "DEFAULT_ROUTER", "ConfigError", "Resolved", "Yaml12Loader", "add_arguments", "from_args",
-           "load", "resolve", "resolve_args", "section", "validate", "yaml_load", "yaml_problem"]
+           "leaves", "load", "resolve", "resolve_args", "section", "validate", "yaml_load", "yaml_problem"]
 
-DEFAULTS: dict = msgspec.json.decode(msgspec.json.encode(Settings()))  # every default, as services read them
+def _as_dicts(settings: Any) -> dict:
+    """Settings as the nested dicts of JSON types every process reads (and the launcher writes as YAML)."""
+    return msgspec.json.decode(msgspec.json.encode(settings))
+
+
+DEFAULTS: dict = _as_dicts(Settings())  # every default
 
 ENV_SHORTCUTS = {
     "SKYSERVO_VEHICLE": ("vehicle",),
@@ -64,14 +69,15 @@ def _put(raw: dict, sources: dict, path: tuple[str, ...], value: Any, source: st
     key = ".".join(path)
     for k in [k for k in sources if k.startswith(key + ".")]:
         del sources[k]
-    for leaf in _leaf_keys(value, key):
+    for leaf, _ in leaves(value, key):
         sources[leaf] = source
 
 
-def _leaf_keys(value: Any, key: str) -> list[str]:
+def leaves(value: Any, key: str = "") -> list[tuple[str, Any]]:
+    """(dotted key, value) of every setting in nested dicts; an empty mapping is a leaf of its own."""
     if isinstance(value, dict) and value:
-        return [leaf for k, v in value.items() for leaf in _leaf_keys(v, f"{key}.{k}")]
-    return [key]
+        return [leaf for k, v in value.items() for leaf in leaves(v, f"{key}.{k}" if key else str(k))]
+    return [(key, value)]
 
 
 def _value(raw: str, path: tuple[str, ...], source: str):
@@ -141,7 +147,7 @@ def resolve(path: str | None = None, overrides: list[str] | None = None, env=Non
 
 def validate(raw: dict, sources: dict[str, str] | None = None) -> dict:
     """Raw settings (nested dicts) checked against the schema: the complete settings, or ConfigError."""
-    return msgspec.json.decode(msgspec.json.encode(_settings(raw, sources or {})))
+    return _as_dicts(_settings(raw, sources or {}))
 
 
 def _settings(raw: dict, sources: dict[str, str], cls: type = Settings, where: tuple[str, ...] = ()) -> Any:

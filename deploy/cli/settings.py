@@ -11,20 +11,10 @@ from common.config import add_arguments as config_arguments
 from deploy.args import UsageError
 
 
-def _leaves(d: dict, where: str = "") -> list[tuple[str, object]]:
-    out: list[tuple[str, object]] = []
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.extend(_leaves(v, f"{where}{k}."))
-        else:
-            out.append((f"{where}{k}", v))
-    return out
-
-
 def show_lines(resolved: config.Resolved, long: bool = False, prefix: str = "") -> list[str]:
     """One line per setting under `prefix`: `key = value  (source)`, and its meaning and range if long."""
     from common.settings.explain import accepts, schema_at
-    rows = [(k, json.dumps(v), resolved.sources.get(k, "default")) for k, v in _leaves(resolved.cfg)
+    rows = [(k, json.dumps(v), resolved.sources.get(k, "default")) for k, v in config.leaves(resolved.cfg)
             if not prefix or k == prefix or k.startswith(prefix.rstrip(".") + ".")]
     if not rows:
         raise UsageError(f"no setting or section {prefix.rstrip('.')!r} (sections: {', '.join(resolved.cfg)})")
