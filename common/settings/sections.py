@@ -13,7 +13,7 @@ DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 class Zenoh(Section):
     router: Annotated[str | None, Meta(description="Zenoh router endpoint; unset: the config_file's connect "
-                                                   "endpoint, else tcp/127.0.0.1:7447")] = None
+                                                   f"endpoint, else {DEFAULT_ROUTER}")] = None
     config_file: Annotated[str | None, Meta(description="this process's Zenoh client config (JSON5), e.g. "
                                                         "DIR/control.json5 from `skyservo secrets init`")] = None
     secrets: Annotated[str | None, Meta(description="a `skyservo secrets init` folder: a launcher then runs a tls/ "
