@@ -184,7 +184,35 @@ else:
                    "__doc__": "control.policy: the shared mode rules and every law's settings, one flat section."})
 
 
+class Envelope(Section):
+    """The safety envelope (services/control/envelope.py): the last layer between the policy and the vehicle."""
+
+    enabled: Annotated[bool, Meta(description="bound every command by the walls seen (false: the policy's command "
+                                              "goes out as it is, for ablations only)")] = True
+    clearance_m: Annotated[float, Meta(gt=0, description="least distance kept from every wall point seen, vehicle "
+                                                         "centre to surface, m")] = 1.5
+    memory_s: Annotated[float, Meta(gt=0, description="a wall point not seen again for this long is forgotten, "
+                                                      "s")] = 10.0
+    range_sigmas: Annotated[float, Meta(ge=0, description="a distance estimated from flow is taken this many of its "
+                                                          "sigmas nearer, ratio")] = 1.0
+    seen_s: Annotated[float, Meta(gt=0, description="a direction counts as seen for this long after it left the "
+                                                    "camera's view, s; no motion toward one older")] = 2.0
+    latency_bound_s: Annotated[float, Meta(gt=0, description="end-to-end latency above which the loop is "
+                                                             "overloaded and the vehicle holds position, s")] = 0.35
+    latency_recover_s: Annotated[float, Meta(gt=0, description="the latency must stay below the bound this long "
+                                                               "before an overloaded vehicle moves again, s")] = 1.0
+    near_wall_m: Annotated[float, Meta(gt=0, description="a wall point nearer than this while the vehicle moves "
+                                                         "too slowly for parallax starts a retreat, m")] = 3.0
+    parallax_speed_mps: Annotated[float, Meta(ge=0, description="below this horizontal speed the flow measures no "
+                                                                "depth, m/s")] = 0.3
+    retreat_m: Annotated[float, Meta(gt=0, description="a retreat goes this far back along the path flown, m")] = 4.0
+    retreat_speed_mps: Annotated[float, Meta(gt=0, description="speed of a retreat, m/s")] = 0.6
+    breadcrumb_m: Annotated[float, Meta(gt=0, description="length of the path flown kept for retreats, m")] = 40.0
+
+
 class Control(Section):
+    envelope: Annotated[Envelope, Meta(description="the safety envelope around every command")] = \
+        msgspec.field(default_factory=Envelope)
     policy: Annotated[PolicySettings, Meta(description="the controller's mode rules and avoidance laws (one flat "
                                                        "section)")] = msgspec.field(default_factory=PolicySettings)
     blind_distance_m: Annotated[float, Meta(gt=0, description="the forward speed is capped so that speed x "

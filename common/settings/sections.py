@@ -152,3 +152,8 @@ class Airframe(Section):
     top_speed: Annotated[float, Meta(gt=0, le=100, description="the airframe's top airspeed, m/s (fast "
                                                                "multirotors); no speed limit or --speed may "
                                                                "exceed it")] = 20.0
+    brake_decel_mps2: Annotated[float, Meta(gt=0, description="deceleration the safety envelope counts on when it "
+                                                              "plans to stop short of a wall, m/s^2 (the sim's "
+                                                              "max_accel today)")] = 4.0
+    response_s: Annotated[float, Meta(ge=0, description="time the airframe takes to follow a new velocity "
+                                                        "setpoint, s (the sim's tau_s)")] = 0.3

@@ -29,8 +29,10 @@ from common.messages import (
     goal_problem,
 )
 from common.service import Service
+from services.control.envelope import SafetyEnvelope
 from services.control.governor import SpeedGovernor
 from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, goal_beyond, home_of, observation
+from services.control.observation import velocity_body
 from services.control.policy import Policy
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
@@ -47,6 +49,12 @@ class Control:
         self.dt = POLICY_DT_S
         self.blind_distance_m = float(svc.cfg["control"]["blind_distance_m"])
         self.sensor_wait_s = float(svc.cfg["sim"]["lockstep_timeout_s"])
+        self.envelope_cfg = config.section("control.envelope", svc.cfg["control"]["envelope"], "config")
+        # how long one command may be flown before the next: a frame in lockstep; in real time the
+        # watchdog's timeout, after which vehicle_io hovers
+        self.hold_s = float(svc.cfg["timing"]["frame_period_s"] if svc.clock.lockstep
+                            else svc.cfg["vehicle_io"]["watchdog_s"])
+        self.airframe = svc.cfg["airframe"]
         self.policy_cfg = config.section("control.policy", svc.cfg["control"]["policy"], "config")
         m = svc.cfg["mission"]
         self.max_goal_distance_m, self.min_altitude_m = float(m["max_goal_distance_m"]), float(m["min_altitude_m"])
@@ -83,6 +91,7 @@ class Control:
         self.origin: tuple[float, float] | None = None  # local ENU frame anchored at the first fix, z = metres AMSL
         self.home: tuple[float, float, float] | None = None  # the ground below the first fix: the goal's bounds
         self.policy: Policy | None = None
+        self.envelope: SafetyEnvelope | None = None
         self.intr: Intrinsics | None = None
         self.pending: dict[str, dict[int, Any]] = {"mask": {}, "flow": {}}  # Mask / FlowField by frame seq
         self.last_mask_ns: int | None = None
@@ -160,6 +169,9 @@ class Control:
             intr = Intrinsics(ci.width, ci.height, ci.fx, ci.fy, ci.cx, ci.cy)
             if intr != self.intr:
                 self.intr, self.policy = intr, Policy(intr, self.dt, self.policy_cfg)
+                self.envelope = SafetyEnvelope(self.envelope_cfg, intr, self.dt,
+                                               decel=float(self.airframe["brake_decel_mps2"]),
+                                               response_s=float(self.airframe["response_s"]), hold_s=self.hold_s)
         for name, sub in (("mask", self.masks), ("flow", self.flows)):
             store = self.pending[name]
             for m in sub.drain():
@@ -246,8 +258,9 @@ class Control:
             self.svc.counters.time_ms("cem", float(d.diagnostics["cem_ms"]))
         cmd = np.asarray(d.command, float)
         cmd[0] = self._governed(cmd[0], stamp)
+        cmd, mode = self._enveloped(obs, d.diagnostics, cmd, d.mode, stamp)
         self.last_cmd = cmd
-        self._send(cmd, d.mode, False, seq, stamp)
+        self._send(cmd, mode, False, seq, stamp)
         self.svc.counters.trace("command", seq)
 
     def _governed(self, vx: float, stamp_ns: int) -> float:
@@ -260,6 +273,22 @@ class Control:
         if limited < vx:
             self.svc.counters.inc("speed_governed")
         return limited
+
+    def _enveloped(self, obs, diag: dict, cmd: np.ndarray, mode: str, stamp_ns: int) -> tuple[np.ndarray, str]:
+        """The command bounded by the walls seen, the view and the loop's latency (envelope.py)."""
+        env = self.envelope
+        if env is None or not self.envelope_cfg.enabled or mode in ("idle", "arrived"):
+            return cmd, mode
+        t = stamp_ns * 1e-9
+        yaw_rate = obs.flow_yaw_rate if obs.flow_yaw_rate is not None else (
+            float(obs.last_command[3]) if obs.last_command is not None else 0.0)
+        env.see(t, obs.position_enu, obs.yaw_enu, obs.mask, diag.get("boc"), obs.boc_distance_m is None, obs.flow,
+                velocity_body(obs), yaw_rate)
+        out = env.bound(t, obs.position_enu, obs.yaw_enu, obs.velocity_enu, cmd, self.svc.clock.age_s(stamp_ns))
+        for cut in out.cuts:
+            self.svc.counters.inc(f"envelope.{cut}")
+        self.svc.counters.set("overload_ms", round(env.overload_s * 1e3))
+        return out.command, out.mode or mode
 
     def _stereo_for(self, seq: int) -> np.ndarray | None:
         """The stereo frame of this camera frame, if fresh (only depth_reactive reads it)."""

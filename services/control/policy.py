@@ -44,7 +44,7 @@ from services.control.observation import Frame, Observation, Setup, velocity_bod
 from services.control.radial import radial_flow
 from services.control.side import SideChoice
 
-MODES = ("idle", "goal", "avoid", "arrived")
+MODES = ("idle", "goal", "avoid", "arrived")  # the envelope adds "hold" and "retreat"
 PAPER_AREA = 0.35  # the authors' trigger: mask sum above ~35 % of the image (shared/notes/method-facts.md)
 
 
@@ -189,6 +189,7 @@ class Policy:
         if frame.boc is None and c.distance_from_flow:
             frame.boc = self._distance_from_flow(frame, area)
             diag["boc_distance_flow"], diag["boc_sigma"] = frame.boc or (None, None)
+        diag["boc"] = frame.boc  # (distance, sigma) m or None: the envelope lays the mask out at it
         boc, sigma = frame.boc or (None, 0.0)
         ignored = boc is not None and boc > d_h + c.goal_margin_m + sigma
         diag["boc_ignored"] = ignored
@@ -234,10 +235,15 @@ class Policy:
             boc = None if obs.boc_distance_m is None else (obs.boc_distance_m, 0.0)
             frame = Frame(obs, velocity_body(obs), self.yaw_rate_seen(obs), vz_hold, err, centre_cov, boc)
             if self.law.own_trigger:
-                return self._own_trigger_step(frame, goal_cmd, diag)
-            if self.cfg.switching == "paper":
-                return self._paper_step(frame, goal_cmd, area, diag)
-            return self._rules_step(frame, goal_cmd, d_h, area, diag)
+                decision = self._own_trigger_step(frame, goal_cmd, diag)
+            elif self.cfg.switching == "paper":
+                decision = self._paper_step(frame, goal_cmd, area, diag)
+            else:
+                return self._rules_step(frame, goal_cmd, d_h, area, diag)
+            if frame.boc is None and self.cfg.distance_from_flow:  # for the envelope only: these modes do not read it
+                frame.boc = self._distance_from_flow(frame, area)
+            diag["boc"] = frame.boc
+            return decision
         finally:
             self.prev_yaw = float(obs.yaw_enu)
             self.steps += 1

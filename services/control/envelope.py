@@ -1,0 +1,310 @@
+"""The safety envelope: the last layer between the policy and the vehicle.
+
+The policy sees obstacles through parallax, so it is blind when it does not translate: near a wall,
+slow and turning, the flow gives no depth and the mask fills the frame; on a late loop the command
+it gives answers a frame the vehicle has long flown past. The envelope therefore bounds every
+command by what was seen recently enough, whatever the policy asks:
+- **walls** (WallMemory), from two sources, one point per column band of the image, kept
+  `memory_s`: the mask laid out in the world at the BoC's distance (the mask's own, or the flow
+  estimate taken `range_sigmas` nearer); and a scan of the flow's depth in a band of rows just
+  above the horizon, for what the mask does not mark (the flanks: the walls of a street are seen
+  at the image's sides, where forward flight gives the most parallax). A scanned point counts once
+  two frames have seen it (one frame's flow noise is no wall). Toward each point the closing speed
+  c is at most what still stops `clearance_m` short of it: c (latency + hold + response) +
+  c^2 / (2 decel) <= gap. `hold` is how long a command may be flown before the next one (a frame
+  period in lockstep; in real time the watchdog, after which vehicle_io hovers). Motion along a
+  wall or away from it is free.
+- **unseen directions**: horizontal motion points within the camera's field of view of a frame seen
+  in the last `seen_s` (the current one or one the vehicle has turned away from); a command toward
+  anything else keeps only its part along the nearest seen direction.
+- **near a wall and too slow for parallax** (a wall point nearer than `near_wall_m` while the
+  horizontal speed is below `parallax_speed_mps`): retreat back along the path flown (the
+  breadcrumb) by `retreat_m`, facing the wall, then hand back to the policy. The camera cannot see
+  behind, and this is the one motion toward the unseen it may make: the breadcrumb is where the
+  vehicle's own body was seconds ago, in a world that does not move, so it is known to be free;
+  backing along it, the camera keeps the wall in view and the parallax of the retreat measures it.
+  With no path behind (a start at a wall) it only turns (the policy's yaw), never closes in.
+- **overload**: while the frame's age at command is above `latency_bound_s`, the vehicle holds (a
+  zero command); it moves again once the latency stayed below the bound for `latency_recover_s`.
+Pure: numpy in, a command out, no transport (services/control/node.py calls it).
+"""
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.camera import Intrinsics
+from common.geometry import body_frd_to_enu, enu_to_body_frd, wrap_pi
+from common.settings.policy import Envelope
+from services.control.flow_depth import FlowDepth
+
+CELL_M = 0.5  # wall points are kept one per cell of this size
+COLUMN_BANDS = 32  # the mask is laid out in the world as this many column bands
+MIN_COLUMN_FILL = 0.05  # of a band's pixels masked for it to count as a wall (as services/control/side.py)
+CRUMB_STEP_M = 0.25  # a breadcrumb every this much of path
+WAYPOINT_REACHED_M = 0.3
+RESUME_S = 3.0  # after a retreat the policy flies this long before another may start
+SCAN_ELEVATION_RAD = math.radians(20.0)  # the depth scan's rows: from the horizon up to this far above it
+SCAN_RANGE_M = 40.0  # a scanned depth beyond this is not kept (nothing that far needs braking for)
+SCAN_QUANTILE = 0.75  # of a band's inverse depths: its nearer side
+SCAN_MIN_PIXELS = 40  # with usable flow, for a band's depth
+CONFIRM_HITS = 2  # frames that must see a scanned point before it counts
+
+
+@dataclass
+class Bounded:
+    command: np.ndarray  # (4,) body FRD [vx, vy, vz, yaw_rate]
+    mode: str | None = None  # the envelope's own mode ("hold", "retreat"), else None: the policy's stands
+    cuts: list[str] = field(default_factory=list)  # which rules changed the command
+
+
+class WallMemory:
+    """Horizontal ENU points of the walls seen, one per CELL_M cell: (x, y, last seen, times seen)."""
+
+    def __init__(self, memory_s: float):
+        self.memory_s = float(memory_s)
+        self.cells: dict[tuple[int, int], tuple[float, float, float, int]] = {}
+        self._cache: np.ndarray | None = None
+
+    def add(self, t: float, points: np.ndarray, hits: int = CONFIRM_HITS) -> None:
+        """hits: how much one sighting counts (a mask's: at once; a scan's: one of CONFIRM_HITS)."""
+        for x, y in points:
+            k = (math.floor(x / CELL_M), math.floor(y / CELL_M))
+            seen = self.cells.get(k)
+            self.cells[k] = (float(x), float(y), t, hits + (seen[3] if seen else 0))
+        self._cache = None
+
+    def forget(self, keep) -> None:
+        """Drop the points (confirmed or not) for which keep(xy (N, 2)) is False."""
+        if not self.cells:
+            return
+        keys = list(self.cells)
+        ok = keep(np.array([self.cells[k][:2] for k in keys], dtype=np.float64))
+        for k, good in zip(keys, ok, strict=True):
+            if not good:
+                del self.cells[k]
+        self._cache = None
+
+    def expire(self, t: float) -> None:
+        old = [k for k, (_, _, ts, _) in self.cells.items() if t - ts > self.memory_s]
+        for k in old:
+            del self.cells[k]
+        if old:
+            self._cache = None
+
+    def points(self) -> np.ndarray:
+        """(N, 2) of the confirmed points."""
+        if self._cache is None:
+            self._cache = np.array([(x, y) for x, y, _, n in self.cells.values() if n >= CONFIRM_HITS],
+                                   dtype=np.float64).reshape(-1, 2)
+        return self._cache
+
+
+def stop_speed(gap_m: np.ndarray, delay_s: float, decel: float) -> np.ndarray:
+    """Largest closing speed (m/s) that still stops within gap_m after delay_s of flying it on:
+    c delay + c^2 / (2 decel) = gap; 0 where the gap is gone."""
+    gap = np.maximum(gap_m, 0.0)
+    return decel * (np.sqrt(delay_s * delay_s + 2.0 * gap / decel) - delay_s)
+
+
+class SafetyEnvelope:
+    def __init__(self, s: Envelope, intr: Intrinsics, dt: float, *, decel: float, response_s: float, hold_s: float):
+        """dt: the period the flow handed to see() is in (pixels per dt)."""
+        self.s, self.intr = s, intr
+        self.decel, self.response_s, self.hold_s = float(decel), float(response_s), float(hold_s)
+        self.half_fov = math.atan(intr.w / (2.0 * intr.fx))
+        bands = np.array_split(np.arange(intr.w), COLUMN_BANDS)
+        self.bands = [(int(b[0]), int(b[-1]) + 1) for b in bands if len(b)]
+        self.band_tan = np.array([((lo + hi) / 2.0 - intr.cx) / intr.fx for lo, hi in self.bands])  # + right
+        x, y = intr.normalized_grid()
+        self.scan_rows = np.flatnonzero((y[:, 0] <= 0) & (y[:, 0] >= -math.tan(SCAN_ELEVATION_RAD)))  # y + = down
+        self.scan_depth = FlowDepth(intr, dt, grid=(x[self.scan_rows], y[self.scan_rows]))
+        self.reset()
+
+    def reset(self) -> None:
+        self.walls = WallMemory(self.s.memory_s)
+        self.views: collections.deque = collections.deque()  # (t, camera yaw ENU) of the frames seen
+        self.crumbs: collections.deque = collections.deque()  # (x, y) of the path flown, oldest first
+        self.route: list[np.ndarray] = []  # a retreat's waypoints, next first
+        self.retreat_until = self.resume_at = -math.inf
+        self.overloaded, self.calm_since = False, None
+        self.overload_s = 0.0
+        self.t_last: float | None = None
+
+    # ------------------------------------------------------------------ seeing
+    def see(self, t: float, position, yaw: float, mask: np.ndarray | None, boc: tuple[float, float] | None,
+            from_flow: bool, flow: np.ndarray | None = None, velocity_body=None, yaw_rate: float = 0.0) -> None:
+        """One frame: the camera's view; the mask laid out at the BoC's distance (m) and sigma (m);
+        the flow ((h, w, 2) px per dt, None for none) scanned for depth, with the body FRD velocity
+        (m/s) and yaw rate (FRD rad/s) it was flown at."""
+        self.walls.expire(t)
+        self.views.append((t, float(yaw)))
+        while self.views and t - self.views[0][0] > self.s.seen_s:
+            self.views.popleft()
+        p = np.asarray(position, dtype=np.float64)[:2]
+        if not self.route:
+            self._drop_crumb(p)
+        fwd, right = np.array([math.cos(yaw), math.sin(yaw)]), np.array([math.sin(yaw), -math.cos(yaw)])
+        if flow is not None and velocity_body is not None:
+            self._scan(t, p, fwd, right, flow, velocity_body, yaw_rate)
+        if mask is None or boc is None or not math.isfinite(boc[0]) or boc[0] <= 0:
+            return
+        depth = boc[0] - (self.s.range_sigmas * boc[1] if from_flow else 0.0)
+        depth = max(depth, 0.5 * boc[0])
+        fill = np.array([float((mask[:, lo:hi] >= 0.5).mean()) for lo, hi in self.bands])
+        occupied = fill >= MIN_COLUMN_FILL
+        if not occupied.any():
+            return
+        # a point seen nearer before in a band that now shows the wall farther was a bad estimate
+        self.walls.forget(lambda pts: ~self._seen_through(pts, p, fwd, right, occupied, depth))
+        tans = self.band_tan[occupied]
+        self.walls.add(t, p + depth * fwd + (depth * tans)[:, None] * right)
+
+    def _scan(self, t, p, fwd, right, flow, velocity_body, yaw_rate: float) -> None:
+        """The depth of each column band's nearer side, from the flow in the rows above the horizon."""
+        inv = self.scan_depth.along(np.asarray(flow)[self.scan_rows], velocity_body, yaw_rate)
+        depths, tans = [], []
+        for (lo, hi), tan in zip(self.bands, self.band_tan, strict=True):
+            vals = inv[:, lo:hi]
+            vals = vals[np.isfinite(vals)]
+            if vals.size < SCAN_MIN_PIXELS:
+                continue
+            q = float(np.quantile(vals, SCAN_QUANTILE))
+            if q > 1.0 / SCAN_RANGE_M:
+                depths.append(1.0 / q)
+                tans.append(tan)
+        if depths:
+            z = np.array(depths)
+            self.walls.add(t, p + z[:, None] * fwd + (z * np.array(tans))[:, None] * right, hits=1)
+
+    def _seen_through(self, pts, p, fwd, right, occupied, depth) -> np.ndarray:
+        rel = pts - p
+        z = rel @ fwd
+        band = np.searchsorted(self.band_tan, (rel @ right) / np.maximum(z, 1e-6))
+        band = np.clip(band, 0, len(self.band_tan) - 1)
+        inside = (z > 0) & (np.abs(np.arctan2(rel @ right, z)) < self.half_fov)
+        return inside & occupied[band] & (z < depth - self.s.clearance_m)
+
+    def _drop_crumb(self, p: np.ndarray) -> None:
+        if self.crumbs and np.hypot(*(p - self.crumbs[-1])) < CRUMB_STEP_M:
+            return
+        self.crumbs.append(p.copy())
+        while len(self.crumbs) * CRUMB_STEP_M > self.s.breadcrumb_m:
+            self.crumbs.popleft()
+
+    # ------------------------------------------------------------------ bounding
+    def nearest_wall(self, position) -> float:
+        pts = self.walls.points()
+        if len(pts) == 0:
+            return math.inf
+        return float(np.min(np.hypot(*(pts - np.asarray(position, dtype=np.float64)[:2]).T)))
+
+    def bound(self, t: float, position, yaw: float, velocity_enu, cmd, latency_s: float) -> Bounded:
+        """The command (4,) body FRD the vehicle may fly now, at ENU position/yaw, moving at
+        velocity_enu, the command answering a frame latency_s old."""
+        cmd = np.asarray(cmd, dtype=np.float64)
+        dt = 0.0 if self.t_last is None else max(0.0, t - self.t_last)
+        self.t_last = t
+        if self._overload(t, latency_s, dt):
+            return Bounded(np.zeros(4), "hold", ["overload"])
+        p = np.asarray(position, dtype=np.float64)[:2]
+        speed = float(np.hypot(*np.asarray(velocity_enu, dtype=np.float64)[:2]))
+        out = Bounded(cmd.copy())
+        if not self.route and t >= self.resume_at and speed < self.s.parallax_speed_mps \
+                and self.nearest_wall(p) < self.s.near_wall_m:
+            self._plan_retreat(t, p, out)
+        if self.route:
+            self._retreat(t, p, yaw, out)
+        else:
+            self._within_view(yaw, out)
+        self._stop_short(p, yaw, latency_s, out)
+        return out
+
+    def _overload(self, t: float, latency_s: float, dt: float) -> bool:
+        if latency_s > self.s.latency_bound_s:
+            self.overloaded, self.calm_since = True, None
+        elif self.overloaded:
+            self.calm_since = t if self.calm_since is None else self.calm_since
+            if t - self.calm_since >= self.s.latency_recover_s:
+                self.overloaded = False
+        if self.overloaded:
+            self.overload_s += dt
+        return self.overloaded
+
+    def _plan_retreat(self, t: float, p: np.ndarray, out: Bounded) -> None:
+        route, length, last = [], 0.0, p
+        for c in reversed(self.crumbs):
+            length += float(np.hypot(*(c - last)))
+            route.append(c)
+            last = c
+            if length >= self.s.retreat_m:
+                break
+        if length < WAYPOINT_REACHED_M:
+            out.cuts.append("no_path_back")
+            return
+        self.route = route
+        self.retreat_until = t + 2.0 * length / self.s.retreat_speed_mps + 2.0
+
+    def _retreat(self, t: float, p: np.ndarray, yaw: float, out: Bounded) -> None:
+        while self.route and np.hypot(*(self.route[0] - p)) < WAYPOINT_REACHED_M:
+            self.route.pop(0)
+            if self.crumbs:  # flown back over: the path behind now starts at the crumb before
+                self.crumbs.pop()
+        if not self.route or t > self.retreat_until:
+            self.route, self.resume_at = [], t + RESUME_S
+            return
+        to = self.route[0] - p
+        d = float(np.hypot(*to))
+        v = to / d * min(self.s.retreat_speed_mps, d / self.s.retreat_m * 2.0 + 0.2)
+        body = enu_to_body_frd(np.array([v[0], v[1], 0.0]), yaw)
+        out.command = np.array([body[0], body[1], out.command[2], 0.0])  # face the wall: no turn
+        out.mode = "retreat"
+
+    def _within_view(self, yaw: float, out: Bounded) -> None:
+        v = body_frd_to_enu(out.command[0], out.command[1], 0.0, yaw)[:2]
+        speed = float(np.hypot(*v))
+        if speed < 1e-9:
+            return
+        az = math.atan2(v[1], v[0])
+        yaws = [yaw] + [y for _, y in self.views]
+        if any(abs(wrap_pi(az - y)) <= self.half_fov for y in yaws):
+            return
+        edges = [y + s * self.half_fov for y in yaws for s in (-1.0, 1.0)]
+        edge = min(edges, key=lambda e: abs(wrap_pi(az - e)))
+        u = np.array([math.cos(edge), math.sin(edge)])
+        v = max(0.0, float(v @ u)) * u
+        body = enu_to_body_frd(np.array([v[0], v[1], 0.0]), yaw)
+        out.command[0], out.command[1] = body[0], body[1]
+        out.cuts.append("unseen")
+
+    def _stop_short(self, p: np.ndarray, yaw: float, latency_s: float, out: Bounded) -> None:
+        pts = self.walls.points()
+        if len(pts) == 0:
+            return
+        v = body_frd_to_enu(out.command[0], out.command[1], 0.0, yaw)[:2]
+        rel = pts - p
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        near = dist < self.s.clearance_m + 10.0 + float(np.hypot(*v)) * 3.0
+        if not near.any():
+            return
+        u = rel[near] / np.maximum(dist[near], 1e-6)[:, None]
+        c_max = stop_speed(dist[near] - self.s.clearance_m, max(0.0, latency_s) + self.hold_s + self.response_s,
+                           self.decel)
+        v0 = v.copy()
+        for _ in range(8):  # take out the worst excess closing speed, one wall point at a time
+            excess = u @ v - c_max
+            k = int(np.argmax(excess))
+            if excess[k] <= 1e-9:
+                break
+            v = v - excess[k] * u[k]
+        closing = u @ v
+        if np.any(closing > c_max + 1e-9):  # corners the projections could not settle: slow down as a whole
+            pos = closing > 1e-9
+            v = v * float(np.clip(np.min(c_max[pos] / closing[pos]), 0.0, 1.0))
+        if np.hypot(*(v - v0)) > 1e-9:
+            body = enu_to_body_frd(np.array([v[0], v[1], 0.0]), yaw)
+            out.command[0], out.command[1] = body[0], body[1]
+            out.cuts.append("wall")
