@@ -71,10 +71,12 @@ class WallMemory:
 
     def add(self, t: float, points: np.ndarray, hits: int = CONFIRM_HITS) -> None:
         """hits: how much one sighting counts (a mask's: at once; a scan's: one of CONFIRM_HITS)."""
-        for x, y in points:
-            k = (math.floor(x / CELL_M), math.floor(y / CELL_M))
+        now: dict[tuple[int, int], tuple[float, float]] = {}
+        for x, y in points:  # a cell counts once per sighting however many bands fall in it
+            now[(math.floor(x / CELL_M), math.floor(y / CELL_M))] = (float(x), float(y))
+        for k, (x, y) in now.items():
             seen = self.cells.get(k)
-            self.cells[k] = (float(x), float(y), t, hits + (seen[3] if seen else 0))
+            self.cells[k] = (x, y, t, hits + (seen[3] if seen else 0))
         self._cache = None
 
     def forget(self, keep) -> None:
@@ -218,20 +220,29 @@ class SafetyEnvelope:
             self._plan_retreat(t, p, out)
         if self.route:
             self._retreat(t, p, yaw, out)
-        else:
+        if self.route:  # the path flown is known free: no view needed
+            self._stop_short(p, yaw, latency_s, out, np.asarray(velocity_enu, dtype=np.float64)[:2])
+            return out
+        vel = np.asarray(velocity_enu, dtype=np.float64)[:2]
+        for _ in range(3):  # a cut along a wall can turn the motion out of view, and back
             self._within_view(yaw, out)
-        self._stop_short(p, yaw, latency_s, out)
+            self._stop_short(p, yaw, latency_s, out, vel)
+            if self._seen(yaw, out.command):
+                break
+        else:  # cornered between the wall and the unseen: it only turns
+            out.command[:2] = 0.0
+        out.cuts = list(dict.fromkeys(out.cuts))
         return out
 
     def _overload(self, t: float, latency_s: float, dt: float) -> bool:
+        if self.overloaded:  # the time since the last command was spent holding
+            self.overload_s += dt
         if latency_s > self.s.latency_bound_s:
             self.overloaded, self.calm_since = True, None
         elif self.overloaded:
             self.calm_since = t if self.calm_since is None else self.calm_since
             if t - self.calm_since >= self.s.latency_recover_s:
                 self.overloaded = False
-        if self.overloaded:
-            self.overload_s += dt
         return self.overloaded
 
     def _plan_retreat(self, t: float, p: np.ndarray, out: Bounded) -> None:
@@ -263,15 +274,20 @@ class SafetyEnvelope:
         out.command = np.array([body[0], body[1], out.command[2], 0.0])  # face the wall: no turn
         out.mode = "retreat"
 
+    def _seen(self, yaw: float, cmd: np.ndarray) -> bool:
+        """Whether the command's horizontal motion points into a view seen within seen_s (or is none)."""
+        v = body_frd_to_enu(cmd[0], cmd[1], 0.0, yaw)[:2]
+        if float(np.hypot(*v)) < 1e-6:
+            return True
+        az = math.atan2(v[1], v[0])
+        return any(abs(wrap_pi(az - y)) <= self.half_fov + 1e-9 for y in [yaw] + [y for _, y in self.views])
+
     def _within_view(self, yaw: float, out: Bounded) -> None:
-        v = body_frd_to_enu(out.command[0], out.command[1], 0.0, yaw)[:2]
-        speed = float(np.hypot(*v))
-        if speed < 1e-9:
+        if self._seen(yaw, out.command):
             return
+        v = body_frd_to_enu(out.command[0], out.command[1], 0.0, yaw)[:2]
         az = math.atan2(v[1], v[0])
         yaws = [yaw] + [y for _, y in self.views]
-        if any(abs(wrap_pi(az - y)) <= self.half_fov for y in yaws):
-            return
         edges = [y + s * self.half_fov for y in yaws for s in (-1.0, 1.0)]
         edge = min(edges, key=lambda e: abs(wrap_pi(az - e)))
         u = np.array([math.cos(edge), math.sin(edge)])
@@ -280,7 +296,10 @@ class SafetyEnvelope:
         out.command[0], out.command[1] = body[0], body[1]
         out.cuts.append("unseen")
 
-    def _stop_short(self, p: np.ndarray, yaw: float, latency_s: float, out: Bounded) -> None:
+    def _stop_short(self, p: np.ndarray, yaw: float, latency_s: float, out: Bounded, vel: np.ndarray) -> None:
+        """Closing speed on each wall point within what stops clearance_m short of it. For the frame's
+        latency the vehicle goes on at its current velocity `vel` (the commands already sent), so that
+        much of the gap is gone before this command takes over."""
         pts = self.walls.points()
         if len(pts) == 0:
             return
@@ -291,8 +310,8 @@ class SafetyEnvelope:
         if not near.any():
             return
         u = rel[near] / np.maximum(dist[near], 1e-6)[:, None]
-        c_max = stop_speed(dist[near] - self.s.clearance_m, max(0.0, latency_s) + self.hold_s + self.response_s,
-                           self.decel)
+        gone = np.maximum(u @ vel, 0.0) * max(0.0, latency_s)
+        c_max = stop_speed(dist[near] - self.s.clearance_m - gone, self.hold_s + self.response_s, self.decel)
         v0 = v.copy()
         for _ in range(8):  # take out the worst excess closing speed, one wall point at a time
             excess = u @ v - c_max

@@ -1,0 +1,151 @@
+"""The safety envelope (services/control/envelope.py): stop short of every wall seen, move only
+toward what was seen, back off along the path flown, hold while the loop is late."""
+import math
+
+import numpy as np
+import pytest
+
+from common.camera import Intrinsics
+from common.geometry import body_frd_to_enu
+from common.settings.policy import Envelope
+from services.control.envelope import SafetyEnvelope, stop_speed
+from sim_bridge.vehicle import Vehicle
+
+INTR = Intrinsics(320, 240, 160.0, 160.0, 160.0, 120.0)  # 90 degrees across
+DT = 0.1
+
+
+def envelope(**keys) -> SafetyEnvelope:
+    return SafetyEnvelope(Envelope(**keys), INTR, DT, decel=4.0, response_s=0.3, hold_s=0.1)
+
+
+def wall_mask(cols=slice(0, 320)) -> np.ndarray:
+    m = np.zeros((240, 320), np.float32)
+    m[:, cols] = 1.0
+    return m
+
+
+def world(cmd, yaw=0.0) -> np.ndarray:
+    return body_frd_to_enu(cmd[0], cmd[1], 0.0, yaw)[:2]
+
+
+def test_stop_speed_is_the_speed_that_stops_within_the_gap():
+    c = float(stop_speed(np.array([5.0]), 0.5, 4.0)[0])
+    assert c * 0.5 + c * c / 8.0 == pytest.approx(5.0)
+    assert float(stop_speed(np.array([-1.0]), 0.5, 4.0)[0]) == 0.0
+
+
+def test_toward_a_wall_seen_the_closing_speed_is_cut_along_it_and_away_it_is_not():
+    env = envelope()
+    env.see(0.0, [0, 0, 10], 0.0, wall_mask(), (6.0, 0.0), from_flow=False)  # a facade 6 m ahead, across the view
+    ahead = env.bound(0.0, [0, 0, 10], 0.0, [0, 0, 0], [5.0, 0.0, 0.0, 0.2], 0.05)
+    allowed = float(stop_speed(np.array([6.0 - 1.5]), 0.1 + 0.3, 4.0)[0])
+    assert "wall" in ahead.cuts and 0 < ahead.command[0] <= 1.01 * allowed  # the points lie a little off the axis
+    assert ahead.command[3] == 0.2  # turning moves nothing toward the wall
+    turn = env.bound(0.1, [0, 0, 10], 0.0, [0, 0, 0], [0.0, 0.0, 0.3, 0.4], 0.05)
+    assert turn.cuts == [] and list(turn.command) == [0.0, 0.0, 0.3, 0.4]
+    # slow enough for the gap: not cut
+    slow = env.bound(0.2, [0, 0, 10], 0.0, [0, 0, 0], [1.0, 0.8, 0.0, 0.0], 0.05)
+    assert slow.cuts == [] and list(slow.command[:2]) == [1.0, 0.8]
+
+
+def test_flying_at_a_wall_at_6_mps_it_stops_short_of_the_clearance_whatever_the_latency():
+    """A real point-mass airframe (the sim's) commanded at 6 m/s straight at a facade 40 m ahead: the
+    envelope sees it each frame, the commands are flown `latency` late, and it stops short."""
+    for latency in (0.0, 0.3):
+        env = envelope()
+        v = Vehicle([0.0, 0.0, 10.0], 0.0, max_hspeed=8.0)
+        wall_x, lag = 40.0, int(round(latency / DT))
+        queue = [np.zeros(4)] * lag
+        nearest = math.inf
+        for k in range(300):
+            t = k * DT
+            env.see(t, v.position, v.yaw_enu, wall_mask(), (wall_x - v.position[0], 0.0), from_flow=False)
+            queue.append(env.bound(t, v.position, v.yaw_enu, v.velocity, [6.0, 0.0, 0.0, 0.0], latency).command)
+            v.step(queue.pop(0), DT)
+            nearest = min(nearest, wall_x - v.position[0])
+            assert nearest > 1.0, (latency, k, v.position)
+        assert nearest < 4.0  # and it did get near: the envelope is no wall of its own
+
+
+def test_no_motion_toward_a_direction_not_seen_recently():
+    """Backing up or sidestepping at a right angle to the view is toward the unseen."""
+    env = envelope(seen_s=2.0)
+    env.see(0.0, [0, 0, 10], 0.0, None, None, from_flow=False)
+    sideways = env.bound(0.0, [0, 0, 10], 0.0, [0, 0, 0], [0.0, 0.5, 0.0, 0.0], 0.0)  # 90 degrees off the view
+    assert "unseen" in sideways.cuts and np.hypot(*world(sideways.command)) < 0.5
+    edge = math.atan2(*world(sideways.command)[::-1])
+    assert abs(edge) <= math.radians(45.1)  # kept the part along the edge of the view
+    back = env.bound(0.0, [0, 0, 10], 0.0, [0, 0, 0], [-0.5, 0.0, 0.0, 0.0], 0.0)
+    assert "unseen" in back.cuts and np.hypot(*world(back.command)) < 1e-6
+    for k, yaw in enumerate(np.linspace(0.0, -1.2, 7)):  # the vehicle turns right: that side comes into view
+        env.see(0.1 * (k + 1), [0, 0, 10], float(yaw), None, None, from_flow=False)
+    seen = env.bound(0.8, [0, 0, 10], -1.2, [0, 0, 0], [0.0, -0.5, 0.0, 0.0], 0.0)  # now left of the nose
+    assert seen.cuts == []
+    for k in range(30):  # turned away long enough: forgotten
+        env.see(1.0 + 0.1 * k, [0, 0, 10], -1.2, None, None, from_flow=False)
+    old = env.bound(4.0, [0, 0, 10], -1.2, [0, 0, 0], [0.0, 0.5, 0.0, 0.0], 0.0)
+    assert "unseen" in old.cuts
+
+
+def test_near_a_wall_and_too_slow_for_parallax_it_backs_off_along_the_path_flown():
+    env = envelope(near_wall_m=3.0, retreat_m=4.0)
+    path = [np.array([x, 0.5 * x, 10.0]) for x in np.arange(0.0, 10.01, 0.2)]  # flown north-east
+    for k, p in enumerate(path):
+        env.see(0.1 * k, p, 0.0, None, None, from_flow=False)
+    here, t = path[-1], 0.1 * len(path)
+    env.see(t, here, 0.0, wall_mask(), (2.5, 0.0), from_flow=False)  # a facade 2.5 m ahead; stopped
+    out = env.bound(t, here, 0.0, [0.05, 0, 0], [0.3, 0.0, 0.0, 0.4], 0.0)
+    assert out.mode == "retreat" and out.command[3] == 0.0  # facing the wall while it backs off
+    back = world(out.command)
+    assert np.dot(back, [-1.0, -0.5]) / np.hypot(*back) / np.hypot(1.0, 0.5) > 0.95  # back along the path
+    p = here.copy()
+    for k in range(200):  # fly it: it ends about retreat_m back along the path, then hands back
+        out = env.bound(t + 0.1 * k, p, 0.0, [0, 0, 0], [0.3, 0.0, 0.0, 0.0], 0.0)
+        if out.mode != "retreat":
+            break
+        p[:2] += world(out.command) * 0.1
+    assert out.mode is None and 3.0 < np.hypot(*(p - here)[:2]) < 5.0
+
+
+def test_at_a_wall_with_no_path_behind_it_only_turns():
+    env = envelope()
+    env.see(0.0, [0, 0, 10], 0.0, wall_mask(), (1.5, 0.0), from_flow=False)
+    out = env.bound(0.0, [0, 0, 10], 0.0, [0, 0, 0], [0.5, 0.1, 0.0, 0.3], 0.0)
+    assert "no_path_back" in out.cuts and out.mode is None
+    assert np.hypot(*world(out.command)) < 0.05 and out.command[3] == 0.3
+
+
+def test_an_overloaded_loop_holds_until_the_latency_stays_low():
+    env = envelope(latency_bound_s=0.3, latency_recover_s=1.0)
+    go = [1.0, 0.0, 0.0, 0.0]
+    assert env.bound(0.0, [0, 0, 10], 0.0, [0, 0, 0], go, 0.1).mode is None
+    late = env.bound(0.1, [0, 0, 10], 0.0, [0, 0, 0], go, 0.4)
+    assert late.mode == "hold" and not late.command.any()
+    assert env.bound(0.6, [0, 0, 10], 0.0, [0, 0, 0], go, 0.1).mode == "hold"  # not low for long enough yet
+    assert env.bound(1.7, [0, 0, 10], 0.0, [0, 0, 0], go, 0.1).mode is None
+    assert env.overload_s == pytest.approx(1.6)
+
+
+def test_a_wall_seen_farther_now_replaces_a_nearer_estimate_of_it():
+    env = envelope()
+    env.see(0.0, [0, 0, 10], 0.0, wall_mask(), (5.0, 0.0), from_flow=False)
+    env.see(0.1, [0, 0, 10], 0.0, wall_mask(), (20.0, 0.0), from_flow=False)
+    assert env.nearest_wall([0, 0, 10]) == pytest.approx(20.0, abs=0.5)
+
+
+def test_the_flow_scan_finds_the_walls_of_a_street_the_mask_does_not_mark():
+    """Forward flight at 2 m/s between two walls 5 m either side: the translational flow of the rows
+    above the horizon puts wall points 5 m to each side, and they count from the second frame."""
+    x, y = INTR.normalized_grid()
+    depth = 5.0 / np.maximum(np.abs(x), 1e-3)  # a wall parallel to the flight at 5 m: Z = 5 / |x|
+    vx = 2.0
+    flow = np.stack([INTR.fx * DT * x * vx / depth, INTR.fy * DT * y * vx / depth], axis=-1).astype(np.float32)
+    env = envelope()
+    env.see(0.0, [0, 0, 10], 0.0, None, None, False, flow, [vx, 0, 0], 0.0)
+    assert len(env.walls.points()) == 0  # one frame is no wall yet
+    env.see(0.1, [0, 0, 10], 0.0, None, None, False, flow, [vx, 0, 0], 0.0)
+    pts = env.walls.points()
+    assert len(pts) >= 8
+    assert np.allclose(np.abs(pts[:, 1]), 5.0, atol=0.5)
+    assert (pts[:, 1] > 0).any() and (pts[:, 1] < 0).any()
