@@ -132,7 +132,8 @@ class SafetyEnvelope:
         self.crumbs: collections.deque = collections.deque()  # (x, y) of the path flown, oldest first
         self.route: list[np.ndarray] = []  # a retreat's waypoints, next first
         self.retreat_until = self.resume_at = -math.inf
-        self.overloaded, self.calm_since = False, None
+        self.overloaded = False
+        self.calm_since: float | None = None  # since when the latency has been below the bound
         self.overload_s = 0.0
         self.t_last: float | None = None
 
