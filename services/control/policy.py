@@ -217,7 +217,8 @@ class Policy:
     def step(self, obs: Observation) -> Decision:
         self.now_s = obs.time_s if obs.time_s is not None else self.steps * self.dt
         area, centre_cov = self._mask_stats(obs.mask)
-        diag: dict[str, Any] = {"method": self.cfg.method, "mask_area": area, "centre_cov": centre_cov, "loss": None, "cem_ms": 0.0}
+        diag: dict[str, Any] = {"method": self.cfg.method, "mask_area": area, "centre_cov": centre_cov, "loss": None,
+                                "cem_ms": 0.0}
         try:
             if obs.goal_enu is None:
                 self.engaged, self.engaged_track = False, None
