@@ -329,4 +329,11 @@ def summary_line(scene_name: str, r: dict) -> str:
     md = "none" if r["min_dist_m"] is None else f"{r['min_dist_m']:.2f}"
     return (f"{scene_name}: success={r['success']} collided={r['collided']} timeout={r['timeout']} "
             f"min_dist={md} m length={r['traj_length_m']:.1f} m sim={r['sim_time_s']:.1f} s "
-            f"wall={r['wall_time_s']:.1f} s missed={r.get('missed_setpoints', 0)}")
+            f"wall={r['wall_time_s']:.1f} s missed={r.get('missed_setpoints', 0)}{_envelope_words(r)}")
+
+
+def _envelope_words(r: dict) -> str:
+    env = r.get("envelope")
+    if not env:
+        return ""
+    return f" overload={env['overload_s']:.1f} s retreats={env['retreat_commands']}"

@@ -294,6 +294,16 @@ class Operator:
         self.scene = scene
 
 
+def envelope_summary(control: dict) -> dict:
+    """For result.json, from control's stats: the time the vehicle held because the loop was
+    overloaded, its hold and retreat commands, and how often each envelope rule cut a command
+    (services/control/envelope.py)."""
+    c = control.get("counters", {})
+    return {"overload_s": round(c.get("overload_ms", 0) / 1e3, 2), "hold_commands": c.get("mode.hold", 0),
+            "retreat_commands": c.get("mode.retreat", 0),
+            "cuts": {k.split(".", 1)[1]: v for k, v in sorted(c.items()) if k.startswith("envelope.")}}
+
+
 class Stack(Operator):
     """Router and services for one vehicle, supervised (`restart`: a RestartPolicy, or None to let
     a death stand). Use as a context manager: every child is stopped on exit.
@@ -478,6 +488,7 @@ class Stack(Operator):
         self.begin(scene)
         result = self.wait_done(on_done_timeout_s, observer)
         result["supervisor"] = self.supervision()
+        result["envelope"] = envelope_summary(self.stats().get("control", {}))
         return result
 
     def kill(self, name: str) -> None:

@@ -23,7 +23,7 @@ from pathlib import Path
 import zenoh
 
 from common import keys, topics
-from deploy.stack.launcher import Operator
+from deploy.stack.launcher import Operator, envelope_summary
 
 ROUTER = "router"
 
@@ -229,6 +229,7 @@ def mission(args, cfg) -> int:
                                                         indent=2) + "\n")
             return 1
         result["services"] = op.stats()
+        result["envelope"] = envelope_summary(result["services"].get("control", {}))
     finally:
         op.close()
     result["mission"] = {"wait_for_services_s": round(t_up - t0, 2), "flight_wall_s": round(time.monotonic() - t_up, 2),
