@@ -23,7 +23,11 @@ command by what was seen recently enough, whatever the policy asks:
   behind, and this is the one motion toward the unseen it may make: the breadcrumb is where the
   vehicle's own body was seconds ago, in a world that does not move, so it is known to be free;
   backing along it, the camera keeps the wall in view and the parallax of the retreat measures it.
-  With no path behind (a start at a wall) it only turns (the policy's yaw), never closes in.
+  With no path behind (a start at a wall) it turns in place, the way the policy turns, until no
+  wall point near is in view, then hands back: a turn moves nothing toward anything.
+- **a wall of unknown distance filling the view** (FULL_COVER of the image masked, no distance
+  yet, no wall point known): it only turns. Any motion in view closes in on such a wall; the turn
+  shrinks the mask, and the motion it then allows at a slant measures the wall by parallax.
 - **overload**: while the frame's age at command is above `latency_bound_s`, the vehicle holds (a
   zero command); it moves again once the latency stayed below the bound for `latency_recover_s`.
 Pure: numpy in, a command out, no transport (services/control/node.py calls it).
@@ -46,7 +50,9 @@ COLUMN_BANDS = 32  # the mask is laid out in the world as this many column bands
 MIN_COLUMN_FILL = 0.05  # of a band's pixels masked for it to count as a wall (as services/control/side.py)
 CRUMB_STEP_M = 0.25  # a breadcrumb every this much of path
 WAYPOINT_REACHED_M = 0.3
-RESUME_S = 3.0  # after a retreat the policy flies this long before another may start
+RESUME_S = 3.0  # after a retreat or turn the policy flies this long before another may start
+TURN_RATE = 0.4  # rad/s, the least yaw rate of a turn away from a wall
+FULL_COVER = 0.9  # of the image masked: a wall fills the view
 SCAN_ELEVATION_RAD = math.radians(20.0)  # the depth scan's rows: from the horizon up to this far above it
 SCAN_RANGE_M = 40.0  # a scanned depth beyond this is not kept (nothing that far needs braking for)
 SCAN_QUANTILE = 0.75  # of a band's inverse depths: its nearer side
@@ -132,6 +138,8 @@ class SafetyEnvelope:
         self.crumbs: collections.deque = collections.deque()  # (x, y) of the path flown, oldest first
         self.route: list[np.ndarray] = []  # a retreat's waypoints, next first
         self.retreat_until = self.resume_at = -math.inf
+        self.turn_until, self.turn_sign = -math.inf, 1.0  # a turn away from a wall (no path behind)
+        self.blind_wall = False  # this frame's mask fills the view and says not how far
         self.overloaded = False
         self.calm_since: float | None = None  # since when the latency has been below the bound
         self.overload_s = 0.0
@@ -153,7 +161,9 @@ class SafetyEnvelope:
         fwd, right = np.array([math.cos(yaw), math.sin(yaw)]), np.array([math.sin(yaw), -math.cos(yaw)])
         if flow is not None and velocity_body is not None:
             self._scan(t, p, fwd, right, flow, velocity_body, yaw_rate)
-        if mask is None or boc is None or not math.isfinite(boc[0]) or boc[0] <= 0:
+        no_distance = boc is None or not math.isfinite(boc[0]) or boc[0] <= 0
+        self.blind_wall = mask is not None and no_distance and float((mask >= 0.5).mean()) >= FULL_COVER
+        if mask is None or boc is None or no_distance:
             return
         depth = boc[0] - (self.s.range_sigmas * boc[1] if from_flow else 0.0)
         depth = max(depth, 0.5 * boc[0])
@@ -199,11 +209,15 @@ class SafetyEnvelope:
             self.crumbs.popleft()
 
     # ------------------------------------------------------------------ bounding
-    def nearest_wall(self, position) -> float:
+    def nearest_wall(self, position, yaw: float | None = None) -> float:
+        """Distance (m) to the nearest wall point, of those in the view at `yaw` if given."""
         pts = self.walls.points()
         if len(pts) == 0:
             return math.inf
-        return float(np.min(np.hypot(*(pts - np.asarray(position, dtype=np.float64)[:2]).T)))
+        rel = pts - np.asarray(position, dtype=np.float64)[:2]
+        if yaw is not None:
+            rel = rel[np.abs([wrap_pi(math.atan2(r[1], r[0]) - yaw) for r in rel]) <= self.half_fov]
+        return float(np.min(np.hypot(rel[:, 0], rel[:, 1]))) if len(rel) else math.inf
 
     def bound(self, t: float, position, yaw: float, velocity_enu, cmd, latency_s: float) -> Bounded:
         """The command (4,) body FRD the vehicle may fly now, at ENU position/yaw, moving at
@@ -216,9 +230,22 @@ class SafetyEnvelope:
         p = np.asarray(position, dtype=np.float64)[:2]
         speed = float(np.hypot(*np.asarray(velocity_enu, dtype=np.float64)[:2]))
         out = Bounded(cmd.copy())
-        if not self.route and t >= self.resume_at and speed < self.s.parallax_speed_mps \
+        if not self.route and t >= max(self.resume_at, self.turn_until) and speed < self.s.parallax_speed_mps \
                 and self.nearest_wall(p) < self.s.near_wall_m:
             self._plan_retreat(t, p, out)
+            if not self.route:
+                self.turn_until, self.turn_sign = t + math.pi / TURN_RATE, 1.0 if cmd[3] >= 0 else -1.0
+        if t < self.turn_until:
+            if self.nearest_wall(p, yaw) >= self.s.near_wall_m:
+                self.turn_until, self.resume_at = -math.inf, t + RESUME_S
+            else:
+                out.command = np.array([0.0, 0.0, cmd[2], self.turn_sign * max(abs(cmd[3]), TURN_RATE)])
+                out.mode = "turn"
+                return out
+        if self.blind_wall and len(self.walls.points()) == 0 and not self.route:
+            out.command[:2] = 0.0  # anything in view closes in on it: only a turn, which shrinks the mask
+            out.cuts.append("blind_wall")
+            return out
         if self.route:
             self._retreat(t, p, yaw, out)
         if self.route:  # the path flown is known free: no view needed

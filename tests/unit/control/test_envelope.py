@@ -108,12 +108,30 @@ def test_near_a_wall_and_too_slow_for_parallax_it_backs_off_along_the_path_flown
     assert out.mode is None and 3.0 < np.hypot(*(p - here)[:2]) < 5.0
 
 
-def test_at_a_wall_with_no_path_behind_it_only_turns():
+def test_at_a_wall_with_no_path_behind_it_turns_away_in_place_then_hands_back():
     env = envelope()
-    env.see(0.0, [0, 0, 10], 0.0, wall_mask(), (1.5, 0.0), from_flow=False)
-    out = env.bound(0.0, [0, 0, 10], 0.0, [0, 0, 0], [0.5, 0.1, 0.0, 0.3], 0.0)
-    assert "no_path_back" in out.cuts and out.mode is None
-    assert np.hypot(*world(out.command)) < 0.05 and out.command[3] == 0.3
+    env.see(0.0, [0, 0, 10], 0.0, wall_mask(), (1.5, 0.0), from_flow=False)  # a start 1.5 m from a facade
+    yaw, t = 0.0, 0.0
+    for _ in range(100):
+        out = env.bound(t, [0, 0, 10], yaw, [0, 0, 0], [0.5, 0.1, 0.2, -0.1], 0.0)
+        if out.mode != "turn":
+            break
+        assert list(out.command[:3]) == [0.0, 0.0, 0.2] and out.command[3] < 0  # turning the policy's way only
+        yaw -= abs(out.command[3]) * 0.1
+        t += 0.1
+        env.see(t, [0, 0, 10], yaw, None, None, from_flow=False)
+    assert out.mode is None and -2.5 < yaw < -0.7  # turned until the facade left the view
+    assert env.nearest_wall([0, 0, 10], yaw) > 3.0
+    assert np.dot(world(out.command, yaw), [1.0, 0.0]) <= 1e-9  # and still nothing toward the facade
+
+
+def test_a_wall_filling_the_view_at_no_known_distance_allows_only_a_turn():
+    env = envelope()
+    env.see(0.0, [0, 0, 10], 0.0, wall_mask(), None, from_flow=True)
+    out = env.bound(0.0, [0, 0, 10], 0.0, [0, 0, 0], [0.5, 0.2, 0.1, 0.3], 0.0)
+    assert "blind_wall" in out.cuts and list(out.command) == [0.0, 0.0, 0.1, 0.3]
+    env.see(0.1, [0, 0, 10], 0.0, wall_mask(slice(0, 100)), None, from_flow=True)  # a building, not a wall at us
+    assert env.bound(0.1, [0, 0, 10], 0.0, [0, 0, 0], [0.5, 0.2, 0.0, 0.0], 0.0).cuts == []
 
 
 def test_an_overloaded_loop_holds_until_the_latency_stays_low():
