@@ -9,6 +9,7 @@ sim is started with the bench's --out and told only a run name, <method>/<scene>
 from __future__ import annotations
 
 import json
+import os
 import queue
 import re
 import signal
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from deploy.bench.latency import start_load, stop_load
 from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_trajectory
 from deploy.stack.launcher import Stack, with_vehicle
 from deploy.stack.speed import with_speed
@@ -35,6 +37,31 @@ RUN_KEYS = ("scene", "method", "success", "reached_goal", "collided", "timeout",
 # in the order of METHODS; a method past the palette, or no longer among them, is drawn black
 COLOURS = dict(zip(METHODS, ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:red", "tab:brown"),
                    strict=False))
+
+
+# A busy process ends itself after this long, so a bench killed outright (SIGKILL) leaves its load behind for
+# minutes, not for the hours a family bench flies; the bench replaces the ones that end while it runs.
+HOG_S = 300.0
+
+
+class Load:
+    """`n` CPU-bound busy processes for as long as the bench flies (deploy/bench/latency.py's hogs)."""
+
+    def __init__(self, n: int, seconds: float = HOG_S):
+        self.seconds = seconds
+        self.hogs = start_load(n, seconds)
+        self.started = n
+
+    def renew(self) -> None:
+        """Replace every hog that has ended by itself."""
+        for i, p in enumerate(self.hogs):
+            if p.poll() is not None:
+                p.wait()
+                self.hogs[i] = start_load(1, self.seconds)[0]
+                self.started += 1
+
+    def stop(self) -> None:
+        stop_load(self.hogs)
 
 
 def run_config(base: dict, method: str, perception: str, speed: float, seed: int, run_id: int) -> dict:
@@ -164,7 +191,8 @@ def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict, in
     scenes = sorted({r["scene"] for r in runs} | left)
     suites = sorted({suite_of(s) for s in scenes})
     by = {(r["scene"], r["method"]): r for r in runs}
-    vehicle = f"vehicle `{cfg.get('vehicle', 'sim')}` ({cfg.get('timing', 'lockstep')}), "
+    load = f", {cfg['load']} busy processes beside it" if cfg.get("load") else ""
+    vehicle = f"vehicle `{cfg.get('vehicle', 'sim')}` ({cfg.get('timing', 'lockstep')}{load}), "
     lines = ["# Benchmark", "", *(interrupted_md(interrupted) if interrupted else []),
              f"Perception `{cfg['perception']}`, {vehicle}cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
              f"{len(scenes)} scenes x {len(methods)} methods, wall {cfg['wall_time_s']:.0f} s with {cfg['jobs']} jobs "
@@ -268,8 +296,8 @@ SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception: str, speed: float, seed: int,
-              jobs: int, out: Path, vehicle: str = "sim") -> dict:
-    """Fly every (scene, method) pair on `jobs` stacks.
+              jobs: int, out: Path, vehicle: str = "sim", load: int = 0) -> dict:
+    """Fly every (scene, method) pair on `jobs` stacks, beside `load` busy processes (class Load).
 
     SIGINT / SIGTERM (when called from the main thread): the workers abandon the flight under way
     (marked abandoned, not a failure), start nothing new and stop their stacks; results.json,
@@ -285,6 +313,10 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
         if "/" in n or run_problem(n):
             raise ValueError(f"scene name {n!r} cannot name a run folder: use letters, digits and _ . - only")
     tasks = [(p, m) for p in scenes for m in methods]
+    timing = "realtime" if vehicle == "mavlink" else base_cfg["timing"]["mode"]
+    if timing == "realtime" and min(jobs, len(tasks)) > 1:
+        print(f"bench: {jobs} stacks flying side by side in real time load each other: their latency is part "
+              "of the result", file=sys.stderr, flush=True)
     runs, frames, abandoned, lock = [], {}, [], threading.Lock()
     stop, stacks, signals = threading.Event(), [], []
 
@@ -306,6 +338,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
             say("bench: killed every child")
 
     previous = {}
+    hogs: Load | None = None
     if threading.current_thread() is threading.main_thread():
         for sig in SIGNAL_EXIT:
             previous[sig] = signal.signal(sig, on_signal)
@@ -365,19 +398,24 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
             finally:
                 stack.stop()
 
+        load_average = [round(v, 2) for v in os.getloadavg()]  # before our own load: how quiet "quiet" was
+        hogs = Load(load)
         with ThreadPoolExecutor(max_workers=jobs) as pool:
             futures = [pool.submit(worker, j) for j in range(min(jobs, len(tasks)))]
             while True:  # a short wait, not f.result(): the signal handler runs between waits
+                hogs.renew()
                 done, pending = wait(futures, timeout=0.5, return_when=FIRST_EXCEPTION)
                 if not pending or any(f.exception() for f in done):
                     break
             for f in futures:
                 if f.done():
                     f.result()  # a worker's error (not a stop): raised once the others have finished
+        hogs.stop()
         bar.close()
         wall = time.monotonic() - t0
         cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods,
-               "vehicle": vehicle, "timing": "realtime" if vehicle == "mavlink" else base_cfg["timing"]["mode"],
+               "vehicle": vehicle, "timing": timing,
+               "load": load, "load_average_at_start": load_average,
                "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1)}
         intr = None
         if signals:
@@ -387,6 +425,8 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
                                                             if (names[p], m) not in seen]}
         summary = write_outputs(out, scenes, methods, runs, frames, cfg, intr)
     finally:
+        if hogs is not None:
+            hogs.stop()
         for sig, h in previous.items():
             # Once stopping, further signals are ignored to the exit: Python puts SIG_DFL back while it shuts
             # down, and a late Ctrl-C would turn exit 130 into a death by SIGINT

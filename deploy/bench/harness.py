@@ -78,6 +78,9 @@ DEFAULT_CONFIG = ConfigOptions()  # the config as its file and the environment s
 REALTIME = ConfigOptions(timing="realtime")  # the default of a tool that flies in real time
 LOCKSTEP = ConfigOptions(timing="lockstep")
 CONFIG_DESTS = tuple(DEFAULT_CONFIG.dests())
+# A real-time flight runs against the wall clock: every other stack flying beside it is load on it, so the
+# benches fly one at a time in real time unless told otherwise
+REALTIME_JOBS = 1
 
 
 def parser(prog: str, doc: str | None) -> Parser:

@@ -8,6 +8,8 @@ from deploy.args import SECURE_HELP, VEHICLE_HELP, UsageError, finite, out_dir, 
 from deploy.bench import harness, latency
 from services.control.laws import METHODS
 
+LOCKSTEP_JOBS = 3  # measured on 2 cores: see --jobs
+
 
 def _bench(args, cfg) -> int:
     from deploy.bench.benchmark import run_bench
@@ -27,6 +29,10 @@ def _bench(args, cfg) -> int:
     if twice:
         n, fs = next(iter(twice.items()))
         raise UsageError(f"--scenes: scene names must be unique across the suite; {n!r} is the name in {', '.join(fs)}")
+    if args.load < 0:
+        raise UsageError(f"--load {args.load}: expected 0 or more busy processes")
+    realtime = cfg["timing"]["mode"] == "realtime" or args.vehicle == "mavlink"
+    jobs = args.jobs or (harness.REALTIME_JOBS if realtime else LOCKSTEP_JOBS)
     from deploy.stack.speed import SpeedError, with_speed
     try:
         with_speed(cfg, args.speed)  # refused here, at once, rather than in every job
@@ -36,16 +42,17 @@ def _bench(args, cfg) -> int:
         from deploy.bench.benchmark import report_from_disk
         summary = report_from_disk(Path(args.out), files, methods,
                                    {"perception": args.perception, "speed": args.speed, "seed": args.seed,
-                                    "jobs": args.jobs, "methods": methods, "scenes": args.scenes,
+                                    "jobs": jobs, "methods": methods, "scenes": args.scenes,
+                                    "timing": cfg["timing"]["mode"], "load": args.load,
                                     "wall_time_s": args.report_wall_s})
         res = {"summary": summary, "wall_time_s": args.report_wall_s, "parallel_speedup": None}
     else:
-        res = run_bench(cfg, files, methods, args.perception, args.speed, args.seed, args.jobs,
-                        out_dir(args.out), vehicle=args.vehicle)
+        res = run_bench(cfg, files, methods, args.perception, args.speed, args.seed, jobs,
+                        out_dir(args.out), vehicle=args.vehicle, load=args.load)
     for m, v in res["summary"].items():
         print(f"{m}: {v['success']}/{v['total']} success, median min dist {v['median_min_dist_m']} m, "
               f"median length {v['median_traj_length_m']} m")
-    print(f"wall {res['wall_time_s']:.0f} s with {args.jobs} jobs (x{res['parallel_speedup']} over the flights one "
+    print(f"wall {res['wall_time_s']:.0f} s with {jobs} jobs (x{res['parallel_speedup']} over the flights one "
           f"after another); report in {Path(args.out) / 'report.md'}")
     return 0
 
@@ -69,7 +76,10 @@ def add_parsers(sub) -> dict:
     b.add_argument("--seed", type=int, default=0, help="seed of every flight (sensor noise, the CEM)")
     # measured on 2 cores, 6 scenes, lockstep, learned: 2 jobs 222 s, 3 jobs 206 s, 4 jobs 207 s (flights wait on each
     # other within a stack, so a third stack fills the idle CPU; a fourth adds nothing)
-    b.add_argument("--jobs", type=positive_int, default=3, help="stacks flying in parallel")
+    b.add_argument("--jobs", type=positive_int, help=f"stacks flying in parallel (default: {LOCKSTEP_JOBS}, "
+                   f"in real time {harness.REALTIME_JOBS})")
+    b.add_argument("--load", type=int, default=0, help="CPU-bound busy processes running beside the flights, "
+                   "e.g. 2 on a 2-core machine (recorded in results.json) (default: %(default)s)")
     b.add_argument("--out", default="out/bench", help="output folder (created)")
     b.add_argument("--secure", metavar="DIR", help=SECURE_HELP)
     b.add_argument("--report-only", action="store_true", help="rebuild results.json, report.md and plots from the "
