@@ -210,11 +210,14 @@ def plot(tab: dict, names: list[str], path: Path, worst_tab: dict | None = None,
             # a cell that breaks the target is outlined in red: the reader's eye goes there first
             edge = ["red" if w and w["below_target"] else "none" for w in ws]
             axes[2].bar(x + off, low, width, color=bars.patches[0].get_facecolor(), edgecolor=edge, linewidth=1.5)
+            # every run's worst as a tick: a failed column has no bar but still shows how close it came
+            every = [np.nan if w is None or w["all_m"] is None else w["all_m"] for w in ws]
+            axes[2].plot(x + off, every, "_", color="k", ms=12, mew=2, label="worst of all runs" if k == 0 else None)
     axes[0].set(ylim=(0, 1.05), ylabel="success rate")
     axes[0].axhline(0.9, color="k", lw=0.6, ls=":")
     axes[1].set(ylabel="median clearance [m]")
     if worst_tab is not None:
-        axes[2].set(ylabel="worst clearance of\na success [m]")
+        axes[2].set(ylabel="worst clearance [m]:\nbar a success's, tick any run's")
         axes[2].axhline(target, color="red", lw=0.8, ls="--", label=f"target {target:g} m")
         axes[2].axhline(CONTACT_M, color="k", lw=0.6, ls=":", label="contact")
         axes[2].legend(fontsize=7, loc="upper right")

@@ -36,7 +36,8 @@ ARGV = {  # a command line of each tool with options of every kind (numbers, lis
     recording_cost: ["--rounds", "1", "--duration", "5", "--scene", "scenes/empty.yaml"],
     latency: ["--scene", "scenes/default.yaml", "--load", "1", "--duration", "8", "--record", "f.mcap"],
     families: ["--n", "4", "--masks", "oracle", "--speeds", "2", "--extra", "out/gen30", "out/gen31",
-               "--report", "docs/results", "--name", "families_rfb", "--seed", "1000"],
+               "--report", "docs/results", "--name", "families_rfb", "--seed", "1000", "--timing", "realtime",
+               "--load", "2", "--beside", "lockstep,realtime", "--clearance-target", "1.5", "--jobs", "1"],
 }
 
 
