@@ -55,9 +55,13 @@ TURN_RATE = 0.4  # rad/s, the least yaw rate of a turn away from a wall
 FULL_COVER = 0.9  # of the image masked: a wall fills the view
 SCAN_ELEVATION_RAD = math.radians(20.0)  # the depth scan's rows: from the horizon up to this far above it
 SCAN_RANGE_M = 40.0  # a scanned depth beyond this is not kept (nothing that far needs braking for)
-SCAN_QUANTILE = 0.75  # of a band's inverse depths: its nearer side
+SCAN_QUANTILE = 0.6  # of a band's inverse depths: a little to its nearer side
 SCAN_MIN_PIXELS = 40  # with usable flow, for a band's depth
-CONFIRM_HITS = 2  # frames that must see a scanned point before it counts
+# a pixel's depth needs this much velocity across its line of sight (m/s): below it, a tenth of a
+# pixel of flow noise is a wall 10-20 m away (the scan of a slow vehicle saw walls everywhere)
+SCAN_MIN_PERP_SPEED = 0.6
+SCAN_MAX_SPREAD = 0.5  # a band whose inverse depths' IQR exceeds this fraction of their median is noise
+CONFIRM_HITS = 3  # frames that must see a scanned point before it counts
 
 
 @dataclass
@@ -178,16 +182,16 @@ class SafetyEnvelope:
 
     def _scan(self, t, p, fwd, right, flow, velocity_body, yaw_rate: float) -> None:
         """The depth of each column band's nearer side, from the flow in the rows above the horizon."""
-        inv = self.scan_depth.along(np.asarray(flow)[self.scan_rows], velocity_body, yaw_rate)
+        inv = self.scan_depth.along(np.asarray(flow)[self.scan_rows], velocity_body, yaw_rate, SCAN_MIN_PERP_SPEED)
         depths, tans = [], []
         for (lo, hi), tan in zip(self.bands, self.band_tan, strict=True):
             vals = inv[:, lo:hi]
             vals = vals[np.isfinite(vals)]
             if vals.size < SCAN_MIN_PIXELS:
                 continue
-            q = float(np.quantile(vals, SCAN_QUANTILE))
-            if q > 1.0 / SCAN_RANGE_M:
-                depths.append(1.0 / q)
+            q25, q, q50, q75 = np.quantile(vals, (0.25, SCAN_QUANTILE, 0.5, 0.75))
+            if q > 1.0 / SCAN_RANGE_M and q75 - q25 <= SCAN_MAX_SPREAD * q50:
+                depths.append(1.0 / float(q))
                 tans.append(tan)
         if depths:
             z = np.array(depths)
@@ -272,6 +276,12 @@ class SafetyEnvelope:
             if t - self.calm_since >= self.s.latency_recover_s:
                 self.overloaded = False
         return self.overloaded
+
+    def nearest_point(self, position) -> np.ndarray | None:
+        pts = self.walls.points()
+        if len(pts) == 0:
+            return None
+        return pts[int(np.argmin(np.hypot(*(pts - np.asarray(position, dtype=np.float64)[:2]).T)))]
 
     def _plan_retreat(self, t: float, p: np.ndarray, out: Bounded) -> None:
         route, length, last = [], 0.0, p

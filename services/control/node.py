@@ -92,6 +92,7 @@ class Control:
         self.home: tuple[float, float, float] | None = None  # the ground below the first fix: the goal's bounds
         self.policy: Policy | None = None
         self.envelope: SafetyEnvelope | None = None
+        self._envelope_mode = ""
         self.intr: Intrinsics | None = None
         self.pending: dict[str, dict[int, Any]] = {"mask": {}, "flow": {}}  # Mask / FlowField by frame seq
         self.last_mask_ns: int | None = None
@@ -287,6 +288,13 @@ class Control:
         out = env.bound(t, obs.position_enu, obs.yaw_enu, obs.velocity_enu, cmd, self.svc.clock.age_s(stamp_ns))
         for cut in out.cuts:
             self.svc.counters.inc(f"envelope.{cut}")
+        if out.mode in ("retreat", "turn") and mode != self._envelope_mode:
+            wall = env.nearest_point(obs.position_enu)
+            self.svc.log.info("envelope: %s, wall point %s m away (ENU %s), speed %.2f m/s", out.mode,
+                              "none" if wall is None else f"{np.hypot(*(wall - obs.position_enu[:2])):.1f}",
+                              None if wall is None else np.round(wall, 1).tolist(),
+                              float(np.hypot(*obs.velocity_enu[:2])) if obs.velocity_enu is not None else -1.0)
+        self._envelope_mode = out.mode or mode
         self.svc.counters.set("overload_ms", round(env.overload_s * 1e3))
         return out.command, out.mode or mode
 
