@@ -2,11 +2,11 @@
 
 Every camera frame gets an answer (lockstep needs one). When anything the policy needs is
 older than timing.stale_s, the answer is a hover marked failsafe: a missing mask is never
-read as "no obstacle".
+read as "no obstacle". A frame is answered with the GPS, attitude, camera info and stereo of
+its own stamp (services/control/samples.py), never newer ones.
 """
 from __future__ import annotations
 
-import collections
 import time
 from typing import Any
 
@@ -32,6 +32,7 @@ from common.service import Service
 from services.control.governor import SpeedGovernor
 from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, goal_beyond, home_of, observation
 from services.control.policy import Policy
+from services.control.samples import History, attitude_at, gps_at
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
 GOAL_ASK_PERIOD_S = 1.0  # while without a goal: ask its holder this often
@@ -52,12 +53,13 @@ class Control:
         self.max_goal_distance_m, self.min_altitude_m = float(m["max_goal_distance_m"]), float(m["min_altitude_m"])
         self.masks = bus.queue("mask", Mask, 16)
         self.flows = bus.queue("flow", FlowField, 16)
-        self.gps_sub = bus.latest("gps", GpsFix)
-        self.att_sub = bus.latest("attitude", Attitude)
-        self.info_sub = bus.latest("camera_info", CameraInfo)
+        # queues, not latest-value inboxes: a frame answered late needs the samples of its own stamp
+        self.gps_sub = bus.queue("gps", GpsFix, 16)
+        self.att_sub = bus.queue("attitude", Attitude, 64)
+        self.info_sub = bus.queue("camera_info", CameraInfo, 16)
         self.goal_sub = bus.latest("goal", Goal)
         self.clock_sub = bus.latest("clock", Header)
-        self.stereo_sub = bus.latest("stereo_depth", DepthImage)
+        self.stereo_sub = bus.queue("stereo_depth", DepthImage, 4)
         self.pub = bus.command("command")
         self._new_episode()
 
@@ -74,11 +76,9 @@ class Control:
                 self.svc.counters.reject("goal", str(e))
 
     def _new_episode(self) -> None:
-        self.gps: GpsFix | None = None
-        self.att: Attitude | None = None
+        self.gps, self.att = History(16), History(64)  # 64 attitudes: the derotation's yaw rates too
+        self.info, self.stereo = History(16), History(4)
         self.goal: Goal | None = None
-        self.stereo: DepthImage | None = None
-        self.info: CameraInfo | None = None
         self._next_goal_ask = 0.0
         self.origin: tuple[float, float] | None = None  # local ENU frame anchored at the first fix, z = metres AMSL
         self.home: tuple[float, float, float] | None = None  # the ground below the first fix: the goal's bounds
@@ -90,9 +90,9 @@ class Control:
         self.first_tick_ns: int | None = None
         self.frame_seq = -1
         self.answered = -1
+        self.last_frame_ns: int | None = None  # the stamp of the last frame taken
         self.last_cmd: np.ndarray | None = None
         self._last_failsafe = 0.0
-        self.yaw_rates: collections.deque = collections.deque(maxlen=64)  # (stamp_ns, measured yaw rate)
         self.governor = SpeedGovernor(self.blind_distance_m)
 
     def reset(self, payload: dict) -> None:
@@ -141,25 +141,18 @@ class Control:
             self.frame_seq = t.seq  # not a running max: one bogus seq must not silence the failsafe
             if self.first_tick_ns is None:
                 self.first_tick_ns = t.stamp_ns
-        if (g := self.gps_sub.poll()) is not None:
-            self.gps = g
+        for g in self.gps_sub.drain():
+            self.gps.add(g)
             if self.origin is None:
                 self.origin = (g.lat_deg, g.lon_deg)
                 self._found_home(g)
-        if (sd := self.stereo_sub.poll()) is not None:
-            self.stereo = sd
-        if (a := self.att_sub.poll()) is not None:
-            self.att = a
-            self.yaw_rates.append((a.header.stamp_ns, a.yaw_rate_frd))
+        for hist, sub in ((self.att, self.att_sub), (self.stereo, self.stereo_sub), (self.info, self.info_sub)):
+            for m in sub.drain():
+                hist.add(m)
         if (gl := self.goal_sub.poll()) is not None:
             self._take_goal(gl)
         elif self.goal is None and time.monotonic() >= self._next_goal_ask:
             self._ask_goal()
-        if (ci := self.info_sub.poll()) is not None:
-            self.info = ci
-            intr = Intrinsics(ci.width, ci.height, ci.fx, ci.fy, ci.cx, ci.cy)
-            if intr != self.intr:
-                self.intr, self.policy = intr, Policy(intr, self.dt, self.policy_cfg)
         for name, sub in (("mask", self.masks), ("flow", self.flows)):
             store = self.pending[name]
             for m in sub.drain():
@@ -168,13 +161,13 @@ class Control:
                 del store[k]
                 self.svc.counters.inc(f"unpaired.{name}")
 
-    def _stale(self, now_ns: int) -> str | None:
+    def _stale(self, now_ns: int, gps: GpsFix | None, att: Attitude | None) -> str | None:
         # inputs never seen count from the first frame, not from 0: frame 0's clock tick can beat its
         # GPS to us, and calling that stale would hover frame 0 on a busy machine only
         grace = self.first_tick_ns
         for name, stamp in (("mask", self.last_mask_ns), ("flow", self.last_flow_ns),
-                            ("gps", self.gps.header.stamp_ns if self.gps is not None else None),
-                            ("attitude", self.att.header.stamp_ns if self.att is not None else None)):
+                            ("gps", gps.header.stamp_ns if gps is not None else None),
+                            ("attitude", att.header.stamp_ns if att is not None else None)):
             ref = stamp if stamp is not None else grace
             if ref is None or (now_ns - ref) * 1e-9 > self.stale_s:
                 return name
@@ -194,9 +187,9 @@ class Control:
         ready = sorted(set(self.pending["mask"]) & set(self.pending["flow"]))
         if ready:
             seq = ready[-1]
-            if self.svc.clock.lockstep:
-                self._await_sensors(seq)
             mask, flow = self.pending["mask"][seq], self.pending["flow"][seq]
+            if self.svc.clock.lockstep:
+                self._await_sensors(mask.header.stamp_ns)
             if len(ready) > 1:  # newest wins: a frame whose answer would already be late is dropped
                 self.svc.counters.inc("dropped.frames", len(ready) - 1)
             for store in self.pending.values():
@@ -205,28 +198,44 @@ class Control:
             self.last_mask_ns, self.last_flow_ns = mask.header.stamp_ns, flow.header.stamp_ns
             self.svc.clock.observe(mask.header.stamp_ns)
             self._answer(mask, flow)
+            self.last_frame_ns = mask.header.stamp_ns
             return True
         return self._failsafe_if_stale()
 
-    def _await_sensors(self, seq: int) -> None:
-        """Lockstep: the GPS, attitude, camera info and stereo of frame `seq` come on other topics
-        than its mask, in no guaranteed order, and answering without them would make a replay
-        depend on the machine's timing. Wait for them (the sim waits for us anyway)."""
-        def have(m) -> bool:
-            return m is not None and m.header.seq >= seq
+    def _await_sensors(self, stamp_ns: int) -> None:
+        """Lockstep: the sim stamps a frame's GPS, attitude, camera info and stereo with the frame's own
+        stamp, and they come on other topics than its mask, in no guaranteed order: answering without
+        them would make a replay depend on the machine's timing. Wait (the sim waits for us anyway),
+        but only for a sample known to be coming: one at the frame's stamp from a source whose last
+        sample was at the last frame's (or, before the first frame, any source). Never for a newer one."""
+        def coming(h: History) -> bool:
+            m = h.newest()
+            if m is None:
+                return self.last_frame_ns is None
+            return m.header.stamp_ns < stamp_ns and m.header.stamp_ns == self.last_frame_ns
         deadline = time.monotonic() + self.sensor_wait_s
-        while not all(have(m) for m in (self.gps, self.att, self.info, self.stereo)):
+        while any(coming(h) for h in (self.gps, self.att, self.info, self.stereo)):
             if time.monotonic() > deadline or not self.svc.running:
                 self.svc.counters.inc("sensors_late")
                 return
             self.svc.bus.wait_until(deadline)
             self._poll_inputs()
 
+    def _camera_at(self, stamp_ns: int) -> None:
+        """The policy for the camera model in force at the frame (a new model: a new policy)."""
+        ci = self.info.at(stamp_ns)
+        if ci is not None:
+            intr = Intrinsics(ci.width, ci.height, ci.fx, ci.fy, ci.cx, ci.cy)
+            if intr != self.intr:
+                self.intr, self.policy = intr, Policy(intr, self.dt, self.policy_cfg)
+
     def _answer(self, mask: Mask, flow: FlowField) -> None:
         seq, stamp = mask.header.seq, mask.header.stamp_ns
-        stale = self._stale(self.svc.clock.now_ns())
-        if stale or self.policy is None or self.intr is None or self.origin is None or self.gps is None \
-                or self.att is None:
+        self._camera_at(stamp)
+        gps, att = self.gps.at(stamp), self.att.at(stamp)
+        stale = self._stale(self.svc.clock.now_ns(), gps, att)
+        if stale or self.policy is None or self.intr is None or self.origin is None or gps is None \
+                or att is None:
             self.svc.counters.reject("stale_input", f"frame {seq}: {stale or 'camera_info/gps/attitude'} missing "
                                      "or stale")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
@@ -236,9 +245,11 @@ class Control:
                                      f"{(self.intr.h, self.intr.w)}")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
             return
-        flow_px, flow_yaw = flow_per_period(flow, self.yaw_rates, self.dt, (self.intr.h, self.intr.w))
-        obs = observation(mask, flow_px, flow_yaw, self.gps, self.att, self.goal, self.origin, self.last_cmd,
-                          self._stereo_for(seq))
+        rates = [(a.header.stamp_ns, a.yaw_rate_frd) for a in self.att.items()]  # those past the flow: not read
+        flow_px, flow_yaw = flow_per_period(flow, rates, self.dt, (self.intr.h, self.intr.w))
+        gps, att = gps_at(gps, stamp, self.stale_s), attitude_at(att, stamp, self.stale_s)  # no older than stale_s
+        obs = observation(mask, flow_px, flow_yaw, gps, att, self.goal, self.origin, self.last_cmd,
+                          self._stereo_for(stamp))
         t0 = time.perf_counter()
         d = self.policy.step(obs)
         self.svc.counters.time_ms(f"policy.{d.mode}", (time.perf_counter() - t0) * 1e3)
@@ -261,9 +272,9 @@ class Control:
             self.svc.counters.inc("speed_governed")
         return limited
 
-    def _stereo_for(self, seq: int) -> np.ndarray | None:
-        """The stereo frame of this camera frame, if fresh (only depth_reactive reads it)."""
-        sd = self.stereo
+    def _stereo_for(self, stamp_ns: int) -> np.ndarray | None:
+        """The stereo frame at or before this camera frame, if fresh (only depth_reactive reads it)."""
+        sd = self.stereo.at(stamp_ns)
         if sd is None or self.svc.clock.age_s(sd.header.stamp_ns) > self.stale_s:
             return None
         return sd.data.astype(np.float32)
@@ -272,7 +283,7 @@ class Control:
         clock = self.svc.clock
         if self.first_tick_ns is None:
             return False
-        stale = self._stale(clock.now_ns())
+        stale = self._stale(clock.now_ns(), self.gps.newest(), self.att.newest())
         if stale is None:
             return False
         if clock.lockstep:
