@@ -6,7 +6,8 @@ Two pacings:
   (`restamp`): the stamp keeps its recorded age at the moment it is sent again.
 - lockstep: as fast as control answers. Before each camera frame after the first, wait for the
   command answering the frame before it (`answers_seq`), as the sim does; stamps stay as
-  recorded, so a deterministic service gives the same answers bit for bit.
+  recorded, so a deterministic service gives the same answers bit for bit. The messages go out in
+  the order the sim published them (`in_frame_order`), not the order the recorder received them.
 What may be replayed is the world's side only (REPLAYABLE: sensors, sim truth, perception's output,
 the goal): never a command, a setpoint, an engage request or a launcher event, so no recording can fly
 or arm a vehicle. A channel that is not one of ours is skipped and counted, and so is a message that
@@ -17,6 +18,7 @@ identity (sim_bridge) hear only setpoints, on vehicle_io/setpoint (vehicle_io ru
 from __future__ import annotations
 
 import collections
+import heapq
 import struct
 import threading
 import time
@@ -35,6 +37,29 @@ REPLAYABLE = ("image", "camera_info", "gps", "attitude", "stereo_depth", "clock"
 
 
 WALL_CLOCK_NS = 86_400 * 10**9  # a stamp within a day of its receive time is wall time; else sim time
+REORDER_NS = 2 * 10**9  # lockstep: how far (sim time) a message can be received after its frame and be put back
+
+
+def in_frame_order(messages, window_ns: int = REORDER_NS):
+    """A lockstep recording's messages as the sim published them: by stamp, a frame's image first,
+    else in receive order. The recorder logs a message when its Zenoh callback runs, and a callback that
+    stalls logs a burst (one recording: frame 62's GPS after frame 63's image). Replayed in that order,
+    frame 62's GPS waits behind the answer to 62, which control cannot give without it: a 30 s stall,
+    then an answer from other inputs than the flight's. Every message of a lockstep frame carries the
+    frame's sim-time stamp, so a heap on it restores the order; a message leaves it once the file is
+    window_ns of stamps past it. A wall-time stamped message (not the sim's) passes at once."""
+    heap: list = []
+    newest = None
+    for i, m in enumerate(messages):
+        if abs(m.log_ns - m.stamp_ns) < WALL_CLOCK_NS:
+            yield m
+            continue
+        heapq.heappush(heap, (m.stamp_ns, m.suffix != IMAGE, i, m))
+        newest = m.stamp_ns if newest is None else max(newest, m.stamp_ns)
+        while heap and newest - heap[0][0] > window_ns:
+            yield heapq.heappop(heap)[-1]
+    while heap:
+        yield heapq.heappop(heap)[-1]
 
 
 def restamped(payload: bytes, log_ns: int, now_ns: int) -> bytes:
@@ -99,7 +124,8 @@ class Replayer:
         t0 = first = None
         last_frame = None
         try:
-            for m in raw_messages(self.path, self.patterns):
+            messages = raw_messages(self.path, self.patterns)
+            for m in in_frame_order(messages) if self.rate is None else messages:
                 if self.stop.is_set():
                     break
                 topic = topics.BY_KEY.get(m.suffix)

@@ -22,9 +22,9 @@ from common.messages import (
 )
 from deploy.recording import RecordingError
 from deploy.recording.mcap_file import FlightWriter, segments
-from deploy.recording.reading import raw_messages, summary
+from deploy.recording.reading import Recorded, raw_messages, summary
 from deploy.recording.recorder import header_of
-from deploy.recording.replay import restamped
+from deploy.recording.replay import in_frame_order, restamped
 from deploy.recording.views import Views
 
 
@@ -141,6 +141,23 @@ def test_restamping_keeps_a_wall_stamps_age_and_makes_a_sim_stamp_now():
     assert out.header.stamp_ns == 2_000_000_000_000_000_000 - 50_000_000 and out.header.seq == 3
     sim = encode(Header("v", 4, 12_300_000_000, "sim"))
     assert decode(restamped(sim, 10**18, 2 * 10**18), Header).stamp_ns == 2 * 10**18
+
+
+def test_a_lockstep_replay_puts_each_message_back_in_its_frame_image_first():
+    """As one recording had it: a stalled recorder callback logged frame 1's GPS after frame 2's image."""
+    wall = 10**18  # when the recorder received them: wall time, far from the sim-time stamps
+    def rec(suffix, frame, k):
+        return Recorded(suffix, b"", wall + k, frame * 10**8, "")
+    logged = [rec("sensors/camera/image", 1, 0), rec("sensors/attitude", 2, 1), rec("sensors/camera/image", 2, 2),
+              rec("sensors/gps", 1, 3), rec("sensors/gps", 2, 4), rec("mission/goal", 0, 5)]
+    logged.append(Recorded("mission/goal", b"", wall + 6, wall, ""))  # stamped in wall time: as it came
+    got = [(m.suffix, m.stamp_ns // 10**8) for m in in_frame_order(iter(logged), window_ns=10**9)]
+    assert got == [("mission/goal", 10**10), ("mission/goal", 0), ("sensors/camera/image", 1), ("sensors/gps", 1),
+                   ("sensors/camera/image", 2), ("sensors/attitude", 2), ("sensors/gps", 2)]
+    # the heap holds a window of stamps, not the file: frame 30 has left when frame 45 comes, and a
+    # message later than the window goes out as soon as it is read
+    late = [rec("sensors/gps", 30, 0), rec("sensors/gps", 45, 1), rec("sensors/gps", 2, 2)]
+    assert [m.stamp_ns // 10**8 for m in in_frame_order(iter(late), window_ns=10**9)] == [30, 2, 45]
 
 
 def test_a_file_that_is_not_a_recording_is_one_clear_error(tmp_path):
