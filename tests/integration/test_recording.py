@@ -34,8 +34,8 @@ def _by_seq(path, pattern: str, cls) -> dict:
 
 def test_a_recorded_flight_replays_through_fresh_services_to_the_same_masks_and_commands(tmp_path):
     """The learned loop in lockstep, recorded; its sensor topics replayed into a new perception and
-    control (no sim) give every frame the same mask and flow, bit for bit, and the same commands up to
-    the first avoidance frame (after it, docs/recording.md: an open finding)."""
+    control (no sim) give every frame the same mask, flow and command, bit for bit, through avoid mode
+    (docs/recording.md, Determinism), with no frame waiting for a sensor sample."""
     cfg = stack_config("lockstep", mask="learned")
     cfg["sim"]["lockstep_timeout_s"] = 30.0  # a missed frame on a loaded machine would make the two differ
     scene = load_scene(HEAD_ON)
@@ -62,6 +62,9 @@ def test_a_recorded_flight_replays_through_fresh_services_to_the_same_masks_and_
             counts = Replayer(stack.session, cfg["vehicle"], first, ["sensors/*"], rate=None,
                               answer_timeout_s=30.0).run()
             time.sleep(0.5)
+        replayed = stack.stats()["control"]["counters"]
+    # a frame whose GPS or attitude came late would be answered from other inputs than the flight's
+    assert "sensors_late" not in replayed and "rejected.stale_input" not in replayed, replayed
     assert counts["sent.image"] == frames and counts.get("unanswered", 0) == 0, counts
     for topic, cls in (("perception/mask", Mask), ("perception/flow", FlowField)):
         a, b = _by_seq(first, topic, cls), _by_seq(again, topic, cls)
@@ -74,15 +77,12 @@ def test_a_recorded_flight_replays_through_fresh_services_to_the_same_masks_and_
                                                                                  VelocityCommand)
     assert set(cmds0) == set(cmds1) and len(cmds0) == frames
     values = lambda c: np.array([c.vx, c.vy, c.vz, c.yaw_rate])  # noqa: E731
+    differ = [k for k in sorted(cmds0) if (cmds0[k].mode, cmds0[k].failsafe) != (cmds1[k].mode, cmds1[k].failsafe)
+              or not np.array_equal(values(cmds0[k]), values(cmds1[k]))]
+    assert not differ, (len(differ), [(k, cmds0[k], cmds1[k]) for k in differ[:2]])  # the same bytes in, out
     first_avoid = min(k for k, c in cmds0.items() if c.mode == "avoid")
-    for seq in range(first_avoid):  # goal mode: the same bytes in, the same command out
-        a, b = cmds0[seq], cmds1[seq]
-        assert (a.mode, a.failsafe) == (b.mode, b.failsafe) and np.array_equal(values(a), values(b)), (seq, a, b)
-    assert first_avoid > 20 and sum(c.mode != "hover" for c in cmds0.values()) > frames // 2
-    # from the first avoidance frame on, a replay has differed from the recording in some runs (5e-8 to
-    # 1e-4 m/s at that frame, then growing: the CEM amplifies it) with the same inputs: docs/recording.md, open finding
-    a, b = cmds0[first_avoid], cmds1[first_avoid]
-    assert b.mode == "avoid" and np.allclose(values(a), values(b), atol=1e-2), (a, b)
+    avoid = sum(c.mode == "avoid" for c in cmds0.values())
+    assert first_avoid > 20 and avoid > 50 and sum(c.mode != "hover" for c in cmds0.values()) > frames // 2
 
 
 def test_the_live_view_advertises_and_streams_camera_and_pose_at_the_camera_rate(tmp_path):
