@@ -54,12 +54,12 @@ class Control:
         self.masks = bus.queue("mask", Mask, 16)
         self.flows = bus.queue("flow", FlowField, 16)
         # queues, not latest-value inboxes: a frame answered late needs the samples of its own stamp
-        self.gps_sub = bus.queue("gps", GpsFix, 16)
+        self.gps_sub = bus.queue("gps", GpsFix, 64)
         self.att_sub = bus.queue("attitude", Attitude, 64)
         self.info_sub = bus.queue("camera_info", CameraInfo, 16)
         self.goal_sub = bus.latest("goal", Goal)
         self.clock_sub = bus.latest("clock", Header)
-        self.stereo_sub = bus.queue("stereo_depth", DepthImage, 4)
+        self.stereo_sub = bus.queue("stereo_depth", DepthImage, 8)
         self.pub = bus.command("command")
         self._new_episode()
 
@@ -76,8 +76,9 @@ class Control:
                 self.svc.counters.reject("goal", str(e))
 
     def _new_episode(self) -> None:
-        self.gps, self.att = History(16), History(64)  # 64 attitudes: the derotation's yaw rates too
-        self.info, self.stereo = History(16), History(4)
+        # enough to reach back stale_s at an autopilot's 50 Hz, and the derotation's yaw rates
+        self.gps, self.att = History(64), History(64)
+        self.info, self.stereo = History(16), History(8)
         self.goal: Goal | None = None
         self._next_goal_ask = 0.0
         self.origin: tuple[float, float] | None = None  # local ENU frame anchored at the first fix, z = metres AMSL
