@@ -7,7 +7,7 @@ import signal
 import sys
 import time
 
-from common import config, keys
+from common import config, keys, scheduling
 from common.bus import Bus, RouterUnreachable
 from common.clock import Clock
 from common.log import Counters, setup
@@ -183,10 +183,16 @@ def main(name: str, module: str, description: str, make_node, argv=None, extra=N
         for line in e.lines[:-1]:
             print(f"{name}: bad config: {line}", file=sys.stderr)
         _fail(name, f"bad config: {e.lines[-1]}", 2)
+    try:  # before the bus starts its threads: they inherit it
+        scheduled = scheduling.apply(cfg, name)
+    except scheduling.Refused as e:
+        _fail(name, f"cannot start: {e}", 2)
     try:
         svc = Service(name, cfg)
     except RouterUnreachable as e:
         _fail(name, str(e))
+    if scheduled:
+        svc.log.info("scheduling: %s", scheduled)
     try:
         node = make_node(svc, args)
     except Exception as e:  # noqa: BLE001  (any start-up failure: a bad setting, file, scene or a bug)

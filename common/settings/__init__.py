@@ -30,6 +30,7 @@ from common.settings.sections import (
     Camera,
     Mission,
     Perception,
+    Scheduling,
     Sim,
     Timing,
     VehicleIO,
@@ -57,6 +58,8 @@ class Settings(Section):
         msgspec.field(default_factory=VehicleIO)
     airframe: Annotated[Airframe, Meta(description="the vehicle's physical limits")] = \
         msgspec.field(default_factory=Airframe)
+    scheduling: Annotated[Scheduling, Meta(description="CPU priority and cores of the vehicle-side processes")] = \
+        msgspec.field(default_factory=Scheduling)
 
     def __post_init__(self):
         top = self.airframe.top_speed

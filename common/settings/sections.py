@@ -1,6 +1,7 @@
 """The settings sections every process reads, except control's (common/settings/policy.py)."""
 from __future__ import annotations
 
+import typing
 from typing import Annotated, Literal
 
 import msgspec
@@ -152,3 +153,35 @@ class Airframe(Section):
     top_speed: Annotated[float, Meta(gt=0, le=100, description="the airframe's top airspeed, m/s (fast "
                                                                "multirotors); no speed limit or --speed may "
                                                                "exceed it")] = 20.0
+
+
+Role = Literal["router", "perception", "control", "vehicle_io", "camera"]  # the chain from camera to autopilot
+VEHICLE_ROLES: tuple[Role, ...] = typing.get_args(Role)
+
+
+class Scheduling(Section):
+    """How the vehicle-side processes share the CPU with the rest of the machine (common/scheduling.py).
+    The sim (sim_bridge and its renderer) is the world: it is no role here and never gets any of it."""
+
+    roles: Annotated[list[Role], Meta(description="the processes these settings apply to, each to itself at start "
+                                                  "(the sim is never one)")] = \
+        msgspec.field(default_factory=lambda: list(VEHICLE_ROLES))
+    nice: Annotated[int, Meta(ge=-20, le=19, description="nice value of the roles, -20 (first) to 19; 0 leaves it "
+                                                         "as started; below 0 needs root or CAP_SYS_NICE (systemd: "
+                                                         "Nice=)")] = 0
+    policy: Annotated[Literal["other", "rr", "fifo"], Meta(description="Linux scheduling policy of the roles: other "
+                                                                       "(time sharing, as started), rr or fifo (real "
+                                                                       "time at rt_priority, ahead of every normal "
+                                                                       "process; needs root or CAP_SYS_NICE, "
+                                                                       "systemd: CPUSchedulingPolicy=)")] = "other"
+    rt_priority: Annotated[int, Meta(ge=1, le=99, description="real-time priority under rr or fifo, 1-99: low, so "
+                                                              "the kernel's own real-time threads stay ahead "
+                                                              "(systemd: CPUSchedulingPriority=)")] = 1
+    cpus: Annotated[float, Meta(ge=0, le=1024, description="cores the roles may use, as on a slower companion "
+                                                           "computer: N pins them to the first N cores, a fraction "
+                                                           "(0.5) also to a cgroup v1 CPU quota they share; 0: "
+                                                           "every core")] = 0.0
+    cpu_group: Annotated[Annotated[str, Meta(pattern=r"^[A-Za-z0-9_.-]{1,128}$")] | None,
+                         Meta(description="the cgroup v1 cpu group (under /sys/fs/cgroup/cpu) a fractional cpus "
+                                          "puts the roles in; unset: skyservo-<vehicle>, a launcher's own per "
+                                          "stack")] = None

@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 import zenoh
 
-from common import config, keys, topics
+from common import config, keys, scheduling, topics
 from common.bus import open_session, wait_for_tokens
 from common.config import ConfigError
 from common.geometry import enu_to_geodetic
@@ -323,6 +323,7 @@ class Stack(Operator):
         self._echo = echo
         self._t0 = time.monotonic()
         self._reengage_after_restart = reengage
+        self._cpu_group: str | None = None
 
     @property
     def endpoint(self) -> str:
@@ -375,7 +376,10 @@ class Stack(Operator):
                     if b"listening on" in f.read():
                         return
                 time.sleep(0.05)
-            self.procs.pop("router").kill()
+            router = self.procs.pop("router")
+            router.kill()
+            if router.wait() == 2:  # it refused its settings: another port would not change its mind
+                raise RuntimeError(f"router did not start: {self.last_log_line('router')}")
             if fixed_port:
                 break
             self.port = free_port()
@@ -390,11 +394,15 @@ class Stack(Operator):
 
     def _start(self, token_timeout_s: float) -> Stack:
         self.cfg = config.validate(self.cfg)  # as given, or as a tool changed it: checked before anything starts
+        sched = self.cfg["scheduling"]
+        if sched["cpus"] % 1 and not sched["cpu_group"]:  # a quota of this stack's own, removed at stop
+            self._cpu_group = f"skyservo-{self.cfg['vehicle']}-{os.getpid()}"
+            self.cfg = dict(self.cfg, scheduling=dict(sched, cpu_group=self._cpu_group))
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
+        self._write_config()  # the router reads its scheduling from it
         self._start_router(self._fixed_port)
         # the endpoint really used: the port may have changed since the config was written
-        self.cfg = dict(self.cfg, zenoh=dict(self.cfg["zenoh"], router=self.endpoint))
-        (self.out / "config.yaml").write_text(yaml.safe_dump(self.cfg, sort_keys=False))
+        self._write_config()
         for name in self.services:
             argv = [sys.executable, "-m", MODULES[name]]
             if name == "sim_bridge":
@@ -413,6 +421,10 @@ class Stack(Operator):
             self.supervisor = Supervisor(self.procs, names, self._respawn, self.restart_policy, self._on_event)
             self.supervisor.start()
         return self
+
+    def _write_config(self) -> None:
+        self.cfg = dict(self.cfg, zenoh=dict(self.cfg["zenoh"], router=self.endpoint))
+        (self.out / "config.yaml").write_text(yaml.safe_dump(self.cfg, sort_keys=False))
 
     def _await_up(self, timeout_s: float) -> set[str]:
         """Liveliness tokens of every service, but stop waiting as soon as one has exited: a service
@@ -503,6 +515,8 @@ class Stack(Operator):
         for log in self._logs:
             log.close()
         self._logs.clear()
+        if self._cpu_group:
+            scheduling.remove_group(self._cpu_group)
 
     def __enter__(self):
         return self.start()

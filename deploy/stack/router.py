@@ -14,7 +14,7 @@ import time
 
 import zenoh
 
-from common import keys, topics
+from common import config, keys, scheduling, topics
 from common.bus import router_config
 from common.config import DEFAULT_ROUTER
 from common.log import setup
@@ -62,6 +62,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--config", metavar="FILE", help="a Zenoh JSON5 router config (listen endpoints, TLS, "
                     "authentication, access control: `skyservo secrets init` makes one); mode router and multicast "
                     "scouting off are always applied")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="a setting over $SKYSERVO_CONFIG's (repeatable), e.g. --set scheduling.nice=-5")
     ap.add_argument("--insecure", action="store_true", help="listen beyond loopback without TLS, authentication "
                     "or access control anyway (anyone who reaches the port can then fly the vehicle)")
 
@@ -94,10 +96,23 @@ def run(args: argparse.Namespace) -> int:
     if why:
         print(f"router: WARNING: INSECURE: {'; '.join(why)}: anyone who reaches {where} can command the vehicle",
               file=sys.stderr, flush=True)
+    try:  # every message crosses the router: it is first in the chain's scheduling
+        cfg = config.load(None, args.set)
+        scheduled = scheduling.apply(cfg, topics.ROUTER)  # before zenoh.open starts its threads
+    except config.ConfigError as e:
+        for line in e.lines:
+            print(f"router: bad config: {line}", file=sys.stderr)
+        return 2
+    except scheduling.Refused as e:
+        print(f"router: cannot start: {e}", file=sys.stderr)
+        return 2
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    zlog = capture(bool(json.loads(conf.get_json("access_control")).get("enabled")), setup(topics.ROUTER))
+    log = setup(topics.ROUTER)
+    if scheduled:
+        log.info("scheduling: %s", scheduled)
+    zlog = capture(bool(json.loads(conf.get_json("access_control")).get("enabled")), log)
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as e:
