@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -86,6 +87,19 @@ def positive_int(text: str) -> int:
     return v
 
 
+
+
+CPUS_HELP = ("cores the vehicle-side processes (router, perception, control, vehicle_io) may use, as on a slower "
+             "companion computer: N pins them to N cores, a fraction (0.5) adds a cgroup CPU quota; the sim keeps "
+             "every core (scheduling.cpus; 0: all)")
+
+
+def check_cpus(cpus: float) -> float:
+    """--cpus, checked against the cores this process may use (the services would refuse it later)."""
+    have = len(os.sched_getaffinity(0))
+    if not 0 <= cpus <= have:
+        raise UsageError(f"--cpus {cpus:g}: expected 0 (every core) up to the {have} cores here")
+    return cpus
 
 
 def out_dir(path: str) -> Path:

@@ -164,7 +164,8 @@ def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict, in
     scenes = sorted({r["scene"] for r in runs} | left)
     suites = sorted({suite_of(s) for s in scenes})
     by = {(r["scene"], r["method"]): r for r in runs}
-    vehicle = f"vehicle `{cfg.get('vehicle', 'sim')}` ({cfg.get('timing', 'lockstep')}), "
+    cores = f" on {cfg['cpus']:g} cores" if cfg.get("cpus") else ""
+    vehicle = f"vehicle `{cfg.get('vehicle', 'sim')}` ({cfg.get('timing', 'lockstep')}{cores}), "
     lines = ["# Benchmark", "", *(interrupted_md(interrupted) if interrupted else []),
              f"Perception `{cfg['perception']}`, {vehicle}cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
              f"{len(scenes)} scenes x {len(methods)} methods, wall {cfg['wall_time_s']:.0f} s with {cfg['jobs']} jobs "
@@ -378,7 +379,8 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
         wall = time.monotonic() - t0
         cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods,
                "vehicle": vehicle, "timing": "realtime" if vehicle == "mavlink" else base_cfg["timing"]["mode"],
-               "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1)}
+               "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1),
+               "cpus": base_cfg["scheduling"]["cpus"] or None}
         intr = None
         if signals:
             seen = {(r["scene"], r["method"]) for r in runs} | {(a["scene"], a["method"]) for a in abandoned}

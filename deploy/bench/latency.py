@@ -7,6 +7,7 @@ CPU and peak RSS of every process and the speed held. Writes latency.json and la
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -16,7 +17,18 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.args import SCENE_HELP, SECURE_HELP, Parser, UsageError, out_dir, positive
+from deploy.args import (
+    CPUS_HELP,
+    SCENE_HELP,
+    SECURE_HELP,
+    Parser,
+    StartupFailed,
+    UsageError,
+    check_cpus,
+    finite,
+    out_dir,
+    positive,
+)
 from deploy.bench import harness, latency_report
 from deploy.bench.stages import analyze
 
@@ -122,6 +134,7 @@ def parser(ap: Parser | None = None) -> Parser:
     ap.add_argument("--perception", choices=["learned", "oracle"],
                     help="mask backend: the trained network, or the oracle BoC rule on sim truth")
     ap.add_argument("--load", type=int, help="competing CPU-bound busy processes during the flight")
+    ap.add_argument("--cpus", type=finite, help=CPUS_HELP)
     ap.add_argument("--compare", metavar="A.json", help="an earlier latency.json to print this run against")
     ap.add_argument("--record", metavar="FILE.mcap", help="record the flight meanwhile (what recording costs: "
                     "python -m deploy.studies.recording_cost)")
@@ -129,9 +142,24 @@ def parser(ap: Parser | None = None) -> Parser:
                                "episode ends)")
 
 
+@contextlib.contextmanager
+def started(stack):
+    """A started Stack, stopped on exit; one that does not come up (a service that refused its settings,
+    say) is one line."""
+    try:
+        stack.start()
+    except (RuntimeError, TimeoutError, OSError) as e:
+        raise StartupFailed(str(e)) from None
+    try:
+        yield stack
+    finally:
+        stack.stop()
+
+
 def run(*, scene: str, rate: float = 20.0, duration: float | None = None, perception: str = "learned",
-        load: int = 0, compare: str | None = None, record: str | None = None, secure: str | None = None,
-        out: str = "out/latency", seed: int = 0, config: harness.ConfigOptions = harness.REALTIME) -> dict:
+        load: int = 0, cpus: float | None = None, compare: str | None = None, record: str | None = None,
+        secure: str | None = None, out: str = "out/latency", seed: int = 0,
+        config: harness.ConfigOptions = harness.REALTIME) -> dict:
     """One timed flight; latency.json's content (also printed as a table, against --compare's)."""
     command = harness.command(parser(), locals())
     from deploy.recording.recorder import recording
@@ -154,15 +182,18 @@ def run(*, scene: str, rate: float = 20.0, duration: float | None = None, percep
     cfg["perception"]["mask_backend"] = perception
     if secure:
         cfg["zenoh"]["secrets"] = secure
+    if cpus is not None:
+        cfg["scheduling"]["cpus"] = check_cpus(cpus)
     out = out_dir(out)
     for name in ("trajectory.csv", "result.json"):  # a cut flight writes neither: never read an older run's
         (out / name).unlink(missing_ok=True)
     limit = scene_file.time_limit_s if duration is None else min(duration, scene_file.time_limit_s)
     rep = {"command": command, "load_average": [round(v, 2) for v in os.getloadavg()],
-           "rate_hz": rate, "load": load, "perception": perception, "scene": scene_file.name}
+           "rate_hz": rate, "load": load, "perception": perception, "scene": scene_file.name,
+           "scheduling": cfg["scheduling"]}
     hogs: list[subprocess.Popen] = []
     try:
-        with Stack(cfg, scene, out) as stack, recording(cfg, record, stack.session) as rec:
+        with started(Stack(cfg, scene, out)) as stack, recording(cfg, record, stack.session) as rec:
             hogs = start_load(load, limit + 120.0)
             rep["load_pids"] = [p.pid for p in hogs]
             procs = {n: p.pid for n, p in stack.procs.items()}

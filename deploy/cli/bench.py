@@ -4,7 +4,17 @@ from __future__ import annotations
 from pathlib import Path
 
 from common import config
-from deploy.args import SECURE_HELP, VEHICLE_HELP, UsageError, finite, out_dir, positive, positive_int
+from deploy.args import (
+    CPUS_HELP,
+    SECURE_HELP,
+    VEHICLE_HELP,
+    UsageError,
+    check_cpus,
+    finite,
+    out_dir,
+    positive,
+    positive_int,
+)
 from deploy.bench import harness, latency
 from services.control.laws import METHODS
 
@@ -27,6 +37,11 @@ def _bench(args, cfg) -> int:
     if twice:
         n, fs = next(iter(twice.items()))
         raise UsageError(f"--scenes: scene names must be unique across the suite; {n!r} is the name in {', '.join(fs)}")
+    if args.cpus is not None:
+        if args.cpus and args.jobs > 1:  # each stack would have those cores: not what one board gets
+            raise UsageError(f"--cpus {args.cpus:g} with --jobs {args.jobs}: the stacks would share those cores; "
+                             "give --jobs 1")
+        cfg["scheduling"]["cpus"] = check_cpus(args.cpus)
     from deploy.stack.speed import SpeedError, with_speed
     try:
         with_speed(cfg, args.speed)  # refused here, at once, rather than in every job
@@ -76,6 +91,7 @@ def add_parsers(sub) -> dict:
                    "runs already in --out (e.g. after an interrupted bench), flying nothing")
     b.add_argument("--report-wall-s", type=finite, default=0.0, help="with --report-only: the wall time to report [s]")
     b.add_argument("--vehicle", default="sim", choices=["sim", "mavlink"], help=VEHICLE_HELP)
+    b.add_argument("--cpus", type=finite, help=CPUS_HELP + "; with --jobs 1")
     config.add_arguments(b, router=False)  # it starts its own router on a free port
     latency.parser(sub.add_parser("latency", help="fly one scene in real time and time every frame camera -> flow -> "
                                   "mask -> command -> setpoint -> applied; latency.json, latency.png"))
