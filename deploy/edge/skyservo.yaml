@@ -77,3 +77,13 @@ vehicle_io:
     ack_timeout_s: 1.0
     ack_retries: 3
     takeoff_alt_m: 10.0            # ArduPilot only
+
+# the router, perception, control, vehicle_io and the camera node ahead of everything else on the
+# board for the CPU (the recorder, a shell, an update): real time at a low priority, below the
+# kernel's own threads. Each unit's Nice= / CPUSchedulingPolicy= / CPUSchedulingPriority= say the
+# same, so systemd sets it and the process only checks; change both together (a process that finds
+# itself otherwise and may not change it refuses to start, naming the setting). Measured in docs/latency.md.
+scheduling:
+  policy: rr
+  rt_priority: 1
+  nice: -5                         # what counts if policy goes back to `other`

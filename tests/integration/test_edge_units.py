@@ -156,6 +156,15 @@ def test_units_restart_on_failure_as_skyservo_under_the_target_with_one_config()
     cfg = config.load(str(EDGE / "skyservo.yaml"), env={})  # every key known, every type right
     assert cfg["timing"]["mode"] == "realtime" and cfg["vehicle_io"]["backend"] == "mavlink"
     assert cfg["perception"]["mask_backend"] == "learned" and cfg["perception"]["inference"] == "onnx"
+    sched = cfg["scheduling"]  # what systemd sets is what the process checks: one without the other refuses
+    assert sched["policy"] != "other"
+    for name, fname in UNITS.items():
+        u = parse_unit(EDGE / fname)
+        assert name in sched["roles"], fname
+        assert (one(u, "Service", "Nice"), one(u, "Service", "CPUSchedulingPolicy"),
+                one(u, "Service", "CPUSchedulingPriority")) == (str(sched["nice"]), sched["policy"],
+                                                                str(sched["rt_priority"])), fname
+    assert not values(parse_unit(EDGE / "skyservo-recorder.service"), "Service", "CPUSchedulingPolicy")
 
 
 def test_the_recorder_unit_reads_as_the_recorder_role_and_install_adds_it_only_with_record(tmp_path):
@@ -283,6 +292,8 @@ class Edge:
 
     def start(self, name: str, extra_env: dict | None = None) -> subprocess.Popen:
         argv, env, cwd = self.command(name)
+        if os.geteuid() != 0:  # systemd sets the unit's priority before exec; here only root can, and the
+            env.update(SKYSERVO__scheduling__nice="0", SKYSERVO__scheduling__policy="other")  # process would refuse
         env.update(extra_env or {})
         log = open(self.tmp / "logs" / f"{name}.log", "w")
         self._logs.append(log)
