@@ -69,6 +69,10 @@ services:
     environment: *environment
     ports: ["${ROUTER_PORT:-7447}:7447"]   # services on other hosts connect here: tls/<this host>:7447
     restart: unless-stopped
+    # the vehicle-side chain (router, perception, control, vehicle_io, camera) gets twice the CPU of
+    # the rest (1024) when the host is busy; the sim is the world and keeps the default. The images run
+    # unprivileged: the scheduling: settings (nice, rr) stay off here (docs/latency.md)
+    cpu_shares: 2048
     healthcheck:
       <<: *health
       test: ["CMD-SHELL", "skyservo health router --timeout 4 --zenoh-config /run/secrets/monitor.json5
@@ -79,6 +83,7 @@ services:
     image: localhost/skyservo/perception:latest
     build: {<<: *build, target: perception}
     command: ["python", "-m", "services.perception"]
+    cpu_shares: 2048
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/perception.json5}
     secrets: [ca.crt, perception.crt, perception.key, perception.json5]
     healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health perception --timeout 4"]}
@@ -88,6 +93,7 @@ services:
     image: localhost/skyservo/control:latest
     build: {<<: *build, target: control}
     command: ["python", "-m", "services.control"]
+    cpu_shares: 2048
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/control.json5}
     secrets: [ca.crt, control.crt, control.key, control.json5]
     healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health control --timeout 4"]}
@@ -116,6 +122,7 @@ services:
     image: localhost/skyservo/vehicle_io:latest
     build: {<<: *build, target: vehicle_io}
     command: ["python", "-m", "services.vehicle_io"]
+    cpu_shares: 2048
     environment: {<<: *environment, ZENOH_CONFIG: /run/secrets/vehicle_io.json5}
     secrets: [ca.crt, vehicle_io.crt, vehicle_io.key, vehicle_io.json5]
     healthcheck: {<<: *health, test: ["CMD-SHELL", "skyservo health vehicle_io --timeout 4"]}
@@ -150,6 +157,7 @@ services:
     profiles: [vehicle]
     image: localhost/skyservo/vehicle_io:latest
     command: ["python", "-m", "services.vehicle_io"]
+    cpu_shares: 2048
     environment:
       <<: *environment
       ZENOH_CONFIG: /run/secrets/vehicle_io.json5
@@ -167,6 +175,7 @@ services:
     <<: *skyservo
     profiles: [vehicle]
     image: localhost/skyservo/perception:latest     # OpenCV is in the perception image
+    cpu_shares: 2048
     command: ["python", "-m", "services.vehicle_io.camera", "--source", "${CAMERA_SOURCE:-0}",
               "--calibration", "${CAMERA_CALIBRATION:-services/vehicle_io/calibration/sim_320x240.yaml}"]
     environment:

@@ -56,6 +56,8 @@ def test_compose_file_services_profiles_and_healthchecks():
     assert svc["recorder"]["profiles"] == ["record"] and "--record" in svc["mission"]["command"]
     assert svc["vehicle_io_mavlink"]["environment"]["SKYSERVO__vehicle_io__backend"] == "mavlink"
     assert "COMPOSE_PROFILES=sim" in (ROOT / ".env").read_text()
+    chain = {"router", "perception", "control", "vehicle_io", "vehicle_io_mavlink", "camera"}
+    assert {n for n, s in svc.items() if s.get("cpu_shares", 1024) > 1024} == chain  # never the sim, the world
 
 
 def compose_secrets(tmp_path):
