@@ -41,3 +41,15 @@ def test_quota_and_real_time_runtime():
     assert scheduling.quota_us(0.001, 100_000) == 1000  # the kernel's least
     assert scheduling.rt_runtime_us(0.5, 1, 1_000_000) == 500_000
     assert scheduling.rt_runtime_us(1.5, 2, 1_000_000) == 750_000  # per core, over both
+
+
+@pytest.mark.parametrize("argv,says", [
+    (["latency", "--scene", "scenes/empty.yaml", "--cpus", "-1"], "--cpus -1: expected 0 (every core) up to the"),
+    (["bench", "--scenes", "scenes/empty.yaml", "--cpus", "1", "--jobs", "2"],
+     "--cpus 1 with --jobs 2: the stacks would share those cores; give --jobs 1"),
+])
+def test_the_cpus_option_refuses_before_anything_starts(argv, says, capsys):
+    from deploy.cli.skyservo import main
+    assert main([*argv, "--out", "/nonexistent/never-written"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err, err
