@@ -17,6 +17,7 @@ from deploy.studies import (
     control_speed,
     faults,
     flow_decimation,
+    priority,
     recording_cost,
     security_cost,
     soak,
@@ -34,7 +35,9 @@ ARGV = {  # a command line of each tool with options of every kind (numbers, lis
     flow_decimation: ["--scene", "scenes/urban_02.yaml", "--k", "2", "3", "4"],
     security_cost: ["--rounds", "3", "--duration", "10"],
     recording_cost: ["--rounds", "1", "--duration", "5", "--scene", "scenes/empty.yaml"],
-    latency: ["--scene", "scenes/default.yaml", "--load", "1", "--duration", "8", "--record", "f.mcap"],
+    latency: ["--scene", "scenes/default.yaml", "--load", "1", "--duration", "8", "--record", "f.mcap", "--cpus", "1"],
+    priority: ["--rounds", "1", "--load", "3", "--cpus", "0.5", "--policy", "fifo", "--rt-priority", "2", "--nice",
+               "-3"],
     families: ["--n", "4", "--masks", "oracle", "--speeds", "2", "--extra", "out/gen30", "out/gen31",
                "--report", "docs/results", "--name", "families_rfb", "--seed", "1000"],
 }

@@ -1,5 +1,5 @@
 """The scheduling settings' plan: which cores, quota and priorities a role takes (the real processes:
-tests/integration/test_scheduling.py)."""
+tests/integration/test_priority_processes.py)."""
 import pytest
 
 from common import config, scheduling
