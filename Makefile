@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install clean compose-test
+.PHONY: demo test install clean compose-test safety-test
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -24,6 +24,10 @@ test: $(STAMP)
 	$(PY) -m pytest -q tests/unit
 	$(PY) -m pytest -q tests/integration
 	$(PY) -m pytest -q tests/tools
+
+# never in a wall: real-time flights beside a CPU load (kept out of `make test`, which has 20 minutes)
+safety-test: $(STAMP)
+	$(PY) -m pytest -q tests/safety
 
 clean:
 	rm -rf out .pytest_cache

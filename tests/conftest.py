@@ -1,6 +1,7 @@
 """tests/unit/<package>: one process, no router, fast. tests/integration: the product in real processes,
-Zenoh, pybullet flights. tests/tools: the bench, the measurement tools and training. The marker follows
-the folder (`pytest -m unit`), and a run of several takes the unit tests first."""
+Zenoh, pybullet flights. tests/tools: the bench, the measurement tools and training. tests/safety: never
+in a wall, real time beside a CPU load (`make safety-test`). The marker follows the folder (`pytest -m
+unit`), and a run of several takes the unit tests first."""
 import pathlib
 
 import pytest
@@ -8,7 +9,7 @@ import pytest
 from tests.helpers import Tap
 
 HERE = pathlib.Path(__file__).resolve().parent
-KINDS = ("unit", "integration", "tools")
+KINDS = ("unit", "integration", "tools", "safety")
 
 
 def _kind(item) -> str | None:

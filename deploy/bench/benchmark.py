@@ -192,7 +192,8 @@ def report_md(runs: list[dict], methods: list[str], summary: dict, cfg: dict, in
     suites = sorted({suite_of(s) for s in scenes})
     by = {(r["scene"], r["method"]): r for r in runs}
     load = f", {cfg['load']} busy processes beside it" if cfg.get("load") else ""
-    vehicle = f"vehicle `{cfg.get('vehicle', 'sim')}` ({cfg.get('timing', 'lockstep')}{load}), "
+    cores = f" on {cfg['cpus']:g} cores" if cfg.get("cpus") else ""
+    vehicle = f"vehicle `{cfg.get('vehicle', 'sim')}` ({cfg.get('timing', 'lockstep')}{cores}{load}), "
     lines = ["# Benchmark", "", *(interrupted_md(interrupted) if interrupted else []),
              f"Perception `{cfg['perception']}`, {vehicle}cruise {cfg['speed']} m/s, seed {cfg['seed']}, "
              f"{len(scenes)} scenes x {len(methods)} methods, wall {cfg['wall_time_s']:.0f} s with {cfg['jobs']} jobs "
@@ -416,7 +417,8 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
         cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods,
                "vehicle": vehicle, "timing": timing,
                "load": load, "load_average_at_start": load_average,
-               "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1)}
+               "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1),
+               "cpus": base_cfg["scheduling"]["cpus"] or None}
         intr = None
         if signals:
             seen = {(r["scene"], r["method"]) for r in runs} | {(a["scene"], a["method"]) for a in abandoned}
