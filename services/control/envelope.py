@@ -5,8 +5,9 @@ slow and turning, the flow gives no depth and the mask fills the frame; on a lat
 it gives answers a frame the vehicle has long flown past. The envelope therefore bounds every
 command by what was seen recently enough, whatever the policy asks:
 - **walls** (WallMemory), from two sources, one point per column band of the image, kept
-  `memory_s`: the mask laid out in the world at the BoC's distance (the mask's own, or the flow
-  estimate taken `range_sigmas` nearer); and a scan of the flow's depth in a band of rows just
+  `memory_s`: the mask's part ahead (MASK_CORRIDOR_M either side: the BoC's distance is that of
+  the part the vehicle would hit, a slanted facade's far end is farther) laid out in the world at
+  the BoC's distance (the mask's own, or the flow estimate taken `range_sigmas` nearer); and a scan of the flow's depth in a band of rows just
   above the horizon, for what the mask does not mark (the flanks: the walls of a street are seen
   at the image's sides, where forward flight gives the most parallax). A scanned point counts once
   two frames have seen it (one frame's flow noise is no wall). Toward each point the closing speed
@@ -46,6 +47,7 @@ from common.settings.policy import Envelope
 from services.control.flow_depth import FlowDepth
 
 CELL_M = 0.5  # wall points are kept one per cell of this size
+MASK_CORRIDOR_M = 4.0  # the mask is laid out this far either side of the axis (the oracle's corridor)
 COLUMN_BANDS = 32  # the mask is laid out in the world as this many column bands
 MIN_COLUMN_FILL = 0.05  # of a band's pixels masked for it to count as a wall (as services/control/side.py)
 CRUMB_STEP_M = 0.25  # a breadcrumb every this much of path
@@ -172,7 +174,7 @@ class SafetyEnvelope:
         depth = boc[0] - (self.s.range_sigmas * boc[1] if from_flow else 0.0)
         depth = max(depth, 0.5 * boc[0])
         fill = np.array([float((mask[:, lo:hi] >= 0.5).mean()) for lo, hi in self.bands])
-        occupied = fill >= MIN_COLUMN_FILL
+        occupied = (fill >= MIN_COLUMN_FILL) & (np.abs(self.band_tan) * depth <= MASK_CORRIDOR_M)
         if not occupied.any():
             return
         # a point seen nearer before in a band that now shows the wall farther was a bad estimate

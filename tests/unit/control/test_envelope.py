@@ -149,7 +149,9 @@ def test_a_wall_seen_farther_now_replaces_a_nearer_estimate_of_it():
     env = envelope()
     env.see(0.0, [0, 0, 10], 0.0, wall_mask(), (5.0, 0.0), from_flow=False)
     env.see(0.1, [0, 0, 10], 0.0, wall_mask(), (20.0, 0.0), from_flow=False)
-    assert env.nearest_wall([0, 0, 10]) == pytest.approx(20.0, abs=0.5)
+    pts = env.walls.points()
+    ahead = pts[np.abs(pts[:, 1]) < 0.15 * pts[:, 0]]  # where both estimates lay the mask
+    assert len(ahead) and np.all(np.abs(ahead[:, 0] - 20.0) < 0.5)
 
 
 def test_the_flow_scan_finds_the_walls_of_a_street_the_mask_does_not_mark():
