@@ -7,14 +7,15 @@ command by what was seen recently enough, whatever the policy asks:
 - **walls** (WallMemory), from two sources, one point per column band of the image, kept
   `memory_s`: the mask's part ahead (MASK_CORRIDOR_M either side: the BoC's distance is that of
   the part the vehicle would hit, a slanted facade's far end is farther) laid out in the world at
-  the BoC's distance (the mask's own, or the flow estimate taken `range_sigmas` nearer); and a scan of the flow's depth in a band of rows just
-  above the horizon, for what the mask does not mark (the flanks: the walls of a street are seen
-  at the image's sides, where forward flight gives the most parallax). A scanned point counts once
-  two frames have seen it (one frame's flow noise is no wall). Toward each point the closing speed
-  c is at most what still stops `clearance_m` short of it: c (latency + hold + response) +
-  c^2 / (2 decel) <= gap. `hold` is how long a command may be flown before the next one (a frame
-  period in lockstep; in real time the watchdog, after which vehicle_io hovers). Motion along a
-  wall or away from it is free.
+  the BoC's distance (the mask's own, or the flow estimate taken `range_sigmas` nearer, at most a
+  quarter); and a scan of the flow's depth in a band of rows just above the horizon, for what the
+  mask does not mark (the flanks: the walls of a street are seen at the image's sides, where
+  forward flight gives the most parallax). A scanned point counts once CONFIRM_HITS frames have
+  seen it (one frame's flow noise is no wall). Toward each point the closing speed c is at most
+  what still stops `clearance_m` short of it: c (hold + response) + c^2 / (2 decel) <= the gap
+  left once the vehicle has flown on at its current speed for the frame's latency. `hold` is how
+  long a command may be flown before the next one (a frame period in lockstep; in real time the
+  watchdog, after which vehicle_io hovers). Motion along a wall or away from it is free.
 - **unseen directions**: horizontal motion points within the camera's field of view of a frame seen
   in the last `seen_s` (the current one or one the vehicle has turned away from); a command toward
   anything else keeps only its part along the nearest seen direction.
@@ -74,21 +75,22 @@ class Bounded:
 
 
 class WallMemory:
-    """Horizontal ENU points of the walls seen, one per CELL_M cell: (x, y, last seen, times seen)."""
+    """Horizontal ENU points of the walls seen, one per CELL_M cell: (x, y, last seen, times seen,
+    source: "mask" or "scan")."""
 
     def __init__(self, memory_s: float):
         self.memory_s = float(memory_s)
-        self.cells: dict[tuple[int, int], tuple[float, float, float, int]] = {}
+        self.cells: dict[tuple[int, int], tuple[float, float, float, int, str]] = {}
         self._cache: np.ndarray | None = None
 
-    def add(self, t: float, points: np.ndarray, hits: int = CONFIRM_HITS) -> None:
+    def add(self, t: float, points: np.ndarray, hits: int = CONFIRM_HITS, source: str = "mask") -> None:
         """hits: how much one sighting counts (a mask's: at once; a scan's: one of CONFIRM_HITS)."""
         now: dict[tuple[int, int], tuple[float, float]] = {}
         for x, y in points:  # a cell counts once per sighting however many bands fall in it
             now[(math.floor(x / CELL_M), math.floor(y / CELL_M))] = (float(x), float(y))
         for k, (x, y) in now.items():
             seen = self.cells.get(k)
-            self.cells[k] = (x, y, t, hits + (seen[3] if seen else 0))
+            self.cells[k] = (x, y, t, hits + (seen[3] if seen else 0), source)
         self._cache = None
 
     def forget(self, keep) -> None:
@@ -103,7 +105,7 @@ class WallMemory:
         self._cache = None
 
     def expire(self, t: float) -> None:
-        old = [k for k, (_, _, ts, _) in self.cells.items() if t - ts > self.memory_s]
+        old = [k for k, (_, _, ts, _, _) in self.cells.items() if t - ts > self.memory_s]
         for k in old:
             del self.cells[k]
         if old:
@@ -112,7 +114,7 @@ class WallMemory:
     def points(self) -> np.ndarray:
         """(N, 2) of the confirmed points."""
         if self._cache is None:
-            self._cache = np.array([(x, y) for x, y, _, n in self.cells.values() if n >= CONFIRM_HITS],
+            self._cache = np.array([(x, y) for x, y, _, n, _ in self.cells.values() if n >= CONFIRM_HITS],
                                    dtype=np.float64).reshape(-1, 2)
         return self._cache
 
@@ -172,7 +174,7 @@ class SafetyEnvelope:
         if mask is None or boc is None or no_distance:
             return
         depth = boc[0] - (self.s.range_sigmas * boc[1] if from_flow else 0.0)
-        depth = max(depth, 0.5 * boc[0])
+        depth = max(depth, 0.75 * boc[0])
         fill = np.array([float((mask[:, lo:hi] >= 0.5).mean()) for lo, hi in self.bands])
         occupied = (fill >= MIN_COLUMN_FILL) & (np.abs(self.band_tan) * depth <= MASK_CORRIDOR_M)
         if not occupied.any():
@@ -197,7 +199,7 @@ class SafetyEnvelope:
                 tans.append(tan)
         if depths:
             z = np.array(depths)
-            self.walls.add(t, p + z[:, None] * fwd + (z * np.array(tans))[:, None] * right, hits=1)
+            self.walls.add(t, p + z[:, None] * fwd + (z * np.array(tans))[:, None] * right, hits=1, source="scan")
 
     def _seen_through(self, pts, p, fwd, right, occupied, depth) -> np.ndarray:
         rel = pts - p
@@ -279,11 +281,14 @@ class SafetyEnvelope:
                 self.overloaded = False
         return self.overloaded
 
-    def nearest_point(self, position) -> np.ndarray | None:
-        pts = self.walls.points()
-        if len(pts) == 0:
+    def nearest_point(self, position) -> tuple[np.ndarray, str] | None:
+        """The nearest confirmed wall point and where it came from ("mask", "scan"), for the log."""
+        cells = [c for c in self.walls.cells.values() if c[3] >= CONFIRM_HITS]
+        if not cells:
             return None
-        return pts[int(np.argmin(np.hypot(*(pts - np.asarray(position, dtype=np.float64)[:2]).T)))]
+        p = np.asarray(position, dtype=np.float64)[:2]
+        x, y, _, _, source = min(cells, key=lambda c: math.hypot(c[0] - p[0], c[1] - p[1]))
+        return np.array([x, y]), source
 
     def _plan_retreat(self, t: float, p: np.ndarray, out: Bounded) -> None:
         route, length, last = [], 0.0, p

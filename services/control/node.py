@@ -301,10 +301,10 @@ class Control:
         for cut in out.cuts:
             self.svc.counters.inc(f"envelope.{cut}")
         if out.mode in ("retreat", "turn") and out.mode != self._envelope_mode:
-            wall = env.nearest_point(obs.position_enu)
-            self.svc.log.info("envelope: %s, wall point %s m away (ENU %s), speed %.2f m/s", out.mode,
-                              "none" if wall is None else f"{np.hypot(*(wall - obs.position_enu[:2])):.1f}",
-                              None if wall is None else np.round(wall, 1).tolist(),
+            near = env.nearest_point(obs.position_enu)
+            where = "none" if near is None else (f"{np.hypot(*(near[0] - obs.position_enu[:2])):.1f} m away at ENU "
+                                                 f"{np.round(near[0], 1).tolist()}, from the {near[1]}")
+            self.svc.log.info("envelope: %s: nearest wall point %s; speed %.2f m/s", out.mode, where,
                               float(np.hypot(*obs.velocity_enu[:2])) if obs.velocity_enu is not None else -1.0)
         self._envelope_mode = out.mode or mode
         self.svc.counters.set("overload_ms", round(env.overload_s * 1e3))
