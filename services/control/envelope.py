@@ -4,18 +4,18 @@ The policy sees obstacles through parallax, so it is blind when it does not tran
 slow and turning, the flow gives no depth and the mask fills the frame; on a late loop the command
 it gives answers a frame the vehicle has long flown past. The envelope therefore bounds every
 command by what was seen recently enough, whatever the policy asks:
-- **walls** (WallMemory), from two sources, one point per column band of the image, kept
-  `memory_s`: the mask's part ahead (MASK_CORRIDOR_M either side: the BoC's distance is that of
-  the part the vehicle would hit, a slanted facade's far end is farther) laid out in the world at
-  the BoC's distance (the mask's own, or the flow estimate taken `range_sigmas` nearer, at most a
-  quarter); and a scan of the flow's depth in a band of rows just above the horizon, for what the
-  mask does not mark (the flanks: the walls of a street are seen at the image's sides, where
-  forward flight gives the most parallax). A scanned point counts once CONFIRM_HITS frames have
-  seen it (one frame's flow noise is no wall). Toward each point the closing speed c is at most
-  what still stops `clearance_m` short of it: c (hold + response) + c^2 / (2 decel) <= the gap
-  left once the vehicle has flown on at its current speed for the frame's latency. `hold` is how
-  long a command may be flown before the next one (a frame period in lockstep; in real time the
-  watchdog, after which vehicle_io hovers). Motion along a wall or away from it is free.
+- **walls** (WallMemory): every frame's mask, over its part ahead (MASK_CORRIDOR_M either side:
+  the BoC's distance is that of the part the vehicle would hit, a slanted facade's far end is
+  farther), is laid out in the world at the BoC's distance (the mask's own, or the flow estimate
+  taken `range_sigmas` of its sigma nearer, at most a quarter), one point per column band, kept
+  `memory_s`: what the vehicle turned away from stays, so its flanks are the walls it has seen.
+  Toward each point the closing speed c is at most what still stops `clearance_m` short of it:
+  c (hold + response) + c^2 / (2 decel) <= the gap left once the vehicle has flown on at its
+  current speed for the frame's latency. `hold` is how long a command may be flown before the next
+  one (a frame period in lockstep; in real time the watchdog, after which vehicle_io hovers).
+  Motion along a wall or away from it is free. (A scan of the flow's per-pixel depth for the
+  unmasked flanks was tried and dropped: near the focus of expansion a tenth of a pixel of noise,
+  and over the sky the neighbours' flow smeared across it, made walls 10-20 m off any building.)
 - **unseen directions**: horizontal motion points within the camera's field of view of a frame seen
   in the last `seen_s` (the current one or one the vehicle has turned away from); a command toward
   anything else keeps only its part along the nearest seen direction.
@@ -45,7 +45,6 @@ import numpy as np
 from common.camera import Intrinsics
 from common.geometry import body_frd_to_enu, enu_to_body_frd, wrap_pi
 from common.settings.policy import Envelope
-from services.control.flow_depth import FlowDepth
 
 CELL_M = 0.5  # wall points are kept one per cell of this size
 MASK_CORRIDOR_M = 4.0  # the mask is laid out this far either side of the axis (the oracle's corridor)
@@ -56,15 +55,6 @@ WAYPOINT_REACHED_M = 0.3
 RESUME_S = 3.0  # after a retreat or turn the policy flies this long before another may start
 TURN_RATE = 0.4  # rad/s, the least yaw rate of a turn away from a wall
 FULL_COVER = 0.9  # of the image masked: a wall fills the view
-SCAN_ELEVATION_RAD = math.radians(20.0)  # the depth scan's rows: from the horizon up to this far above it
-SCAN_RANGE_M = 40.0  # a scanned depth beyond this is not kept (nothing that far needs braking for)
-SCAN_QUANTILE = 0.6  # of a band's inverse depths: a little to its nearer side
-SCAN_MIN_PIXELS = 40  # with usable flow, for a band's depth
-# a pixel's depth needs this much velocity across its line of sight (m/s): below it, a tenth of a
-# pixel of flow noise is a wall 10-20 m away (the scan of a slow vehicle saw walls everywhere)
-SCAN_MIN_PERP_SPEED = 0.6
-SCAN_MAX_SPREAD = 0.5  # a band whose inverse depths' IQR exceeds this fraction of their median is noise
-CONFIRM_HITS = 3  # frames that must see a scanned point before it counts
 
 
 @dataclass
@@ -75,26 +65,20 @@ class Bounded:
 
 
 class WallMemory:
-    """Horizontal ENU points of the walls seen, one per CELL_M cell: (x, y, last seen, times seen,
-    source: "mask" or "scan")."""
+    """Horizontal ENU points of the walls seen, one per CELL_M cell: (x, y, when last seen)."""
 
     def __init__(self, memory_s: float):
         self.memory_s = float(memory_s)
-        self.cells: dict[tuple[int, int], tuple[float, float, float, int, str]] = {}
+        self.cells: dict[tuple[int, int], tuple[float, float, float]] = {}
         self._cache: np.ndarray | None = None
 
-    def add(self, t: float, points: np.ndarray, hits: int = CONFIRM_HITS, source: str = "mask") -> None:
-        """hits: how much one sighting counts (a mask's: at once; a scan's: one of CONFIRM_HITS)."""
-        now: dict[tuple[int, int], tuple[float, float]] = {}
-        for x, y in points:  # a cell counts once per sighting however many bands fall in it
-            now[(math.floor(x / CELL_M), math.floor(y / CELL_M))] = (float(x), float(y))
-        for k, (x, y) in now.items():
-            seen = self.cells.get(k)
-            self.cells[k] = (x, y, t, hits + (seen[3] if seen else 0), source)
+    def add(self, t: float, points: np.ndarray) -> None:
+        for x, y in points:
+            self.cells[(math.floor(x / CELL_M), math.floor(y / CELL_M))] = (float(x), float(y), t)
         self._cache = None
 
     def forget(self, keep) -> None:
-        """Drop the points (confirmed or not) for which keep(xy (N, 2)) is False."""
+        """Drop the points for which keep(xy (N, 2)) is False."""
         if not self.cells:
             return
         keys = list(self.cells)
@@ -105,17 +89,16 @@ class WallMemory:
         self._cache = None
 
     def expire(self, t: float) -> None:
-        old = [k for k, (_, _, ts, _, _) in self.cells.items() if t - ts > self.memory_s]
+        old = [k for k, (_, _, ts) in self.cells.items() if t - ts > self.memory_s]
         for k in old:
             del self.cells[k]
         if old:
             self._cache = None
 
     def points(self) -> np.ndarray:
-        """(N, 2) of the confirmed points."""
+        """(N, 2)"""
         if self._cache is None:
-            self._cache = np.array([(x, y) for x, y, _, n, _ in self.cells.values() if n >= CONFIRM_HITS],
-                                   dtype=np.float64).reshape(-1, 2)
+            self._cache = np.array([c[:2] for c in self.cells.values()], dtype=np.float64).reshape(-1, 2)
         return self._cache
 
 
@@ -127,17 +110,13 @@ def stop_speed(gap_m: np.ndarray, delay_s: float, decel: float) -> np.ndarray:
 
 
 class SafetyEnvelope:
-    def __init__(self, s: Envelope, intr: Intrinsics, dt: float, *, decel: float, response_s: float, hold_s: float):
-        """dt: the period the flow handed to see() is in (pixels per dt)."""
+    def __init__(self, s: Envelope, intr: Intrinsics, *, decel: float, response_s: float, hold_s: float):
         self.s, self.intr = s, intr
         self.decel, self.response_s, self.hold_s = float(decel), float(response_s), float(hold_s)
         self.half_fov = math.atan(intr.w / (2.0 * intr.fx))
         bands = np.array_split(np.arange(intr.w), COLUMN_BANDS)
         self.bands = [(int(b[0]), int(b[-1]) + 1) for b in bands if len(b)]
         self.band_tan = np.array([((lo + hi) / 2.0 - intr.cx) / intr.fx for lo, hi in self.bands])  # + right
-        x, y = intr.normalized_grid()
-        self.scan_rows = np.flatnonzero((y[:, 0] <= 0) & (y[:, 0] >= -math.tan(SCAN_ELEVATION_RAD)))  # y + = down
-        self.scan_depth = FlowDepth(intr, dt, grid=(x[self.scan_rows], y[self.scan_rows]))
         self.reset()
 
     def reset(self) -> None:
@@ -155,10 +134,9 @@ class SafetyEnvelope:
 
     # ------------------------------------------------------------------ seeing
     def see(self, t: float, position, yaw: float, mask: np.ndarray | None, boc: tuple[float, float] | None,
-            from_flow: bool, flow: np.ndarray | None = None, velocity_body=None, yaw_rate: float = 0.0) -> None:
-        """One frame: the camera's view; the mask laid out at the BoC's distance (m) and sigma (m);
-        the flow ((h, w, 2) px per dt, None for none) scanned for depth, with the body FRD velocity
-        (m/s) and yaw rate (FRD rad/s) it was flown at."""
+            from_flow: bool) -> None:
+        """One frame: the camera's view, and the mask laid out at the BoC's distance (m) and sigma (m),
+        an estimate from flow if from_flow."""
         self.walls.expire(t)
         self.views.append((t, float(yaw)))
         while self.views and t - self.views[0][0] > self.s.seen_s:
@@ -167,8 +145,6 @@ class SafetyEnvelope:
         if not self.route:
             self._drop_crumb(p)
         fwd, right = np.array([math.cos(yaw), math.sin(yaw)]), np.array([math.sin(yaw), -math.cos(yaw)])
-        if flow is not None and velocity_body is not None:
-            self._scan(t, p, fwd, right, flow, velocity_body, yaw_rate)
         no_distance = boc is None or not math.isfinite(boc[0]) or boc[0] <= 0
         self.blind_wall = mask is not None and no_distance and float((mask >= 0.5).mean()) >= FULL_COVER
         if mask is None or boc is None or no_distance:
@@ -183,23 +159,6 @@ class SafetyEnvelope:
         self.walls.forget(lambda pts: ~self._seen_through(pts, p, fwd, right, occupied, depth))
         tans = self.band_tan[occupied]
         self.walls.add(t, p + depth * fwd + (depth * tans)[:, None] * right)
-
-    def _scan(self, t, p, fwd, right, flow, velocity_body, yaw_rate: float) -> None:
-        """The depth of each column band's nearer side, from the flow in the rows above the horizon."""
-        inv = self.scan_depth.along(np.asarray(flow)[self.scan_rows], velocity_body, yaw_rate, SCAN_MIN_PERP_SPEED)
-        depths, tans = [], []
-        for (lo, hi), tan in zip(self.bands, self.band_tan, strict=True):
-            vals = inv[:, lo:hi]
-            vals = vals[np.isfinite(vals)]
-            if vals.size < SCAN_MIN_PIXELS:
-                continue
-            q25, q, q50, q75 = np.quantile(vals, (0.25, SCAN_QUANTILE, 0.5, 0.75))
-            if q > 1.0 / SCAN_RANGE_M and q75 - q25 <= SCAN_MAX_SPREAD * q50:
-                depths.append(1.0 / float(q))
-                tans.append(tan)
-        if depths:
-            z = np.array(depths)
-            self.walls.add(t, p + z[:, None] * fwd + (z * np.array(tans))[:, None] * right, hits=1, source="scan")
 
     def _seen_through(self, pts, p, fwd, right, occupied, depth) -> np.ndarray:
         rel = pts - p
@@ -281,14 +240,11 @@ class SafetyEnvelope:
                 self.overloaded = False
         return self.overloaded
 
-    def nearest_point(self, position) -> tuple[np.ndarray, str] | None:
-        """The nearest confirmed wall point and where it came from ("mask", "scan"), for the log."""
-        cells = [c for c in self.walls.cells.values() if c[3] >= CONFIRM_HITS]
-        if not cells:
+    def nearest_point(self, position) -> np.ndarray | None:
+        pts = self.walls.points()
+        if len(pts) == 0:
             return None
-        p = np.asarray(position, dtype=np.float64)[:2]
-        x, y, _, _, source = min(cells, key=lambda c: math.hypot(c[0] - p[0], c[1] - p[1]))
-        return np.array([x, y]), source
+        return pts[int(np.argmin(np.hypot(*(pts - np.asarray(position, dtype=np.float64)[:2]).T)))]
 
     def _plan_retreat(self, t: float, p: np.ndarray, out: Bounded) -> None:
         route, length, last = [], 0.0, p

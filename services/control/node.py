@@ -32,7 +32,6 @@ from common.service import Service
 from services.control.envelope import SafetyEnvelope
 from services.control.governor import SpeedGovernor
 from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, goal_beyond, home_of, observation
-from services.control.observation import velocity_body
 from services.control.policy import Policy
 from services.control.samples import History, attitude_at, gps_at
 
@@ -239,7 +238,7 @@ class Control:
             intr = Intrinsics(ci.width, ci.height, ci.fx, ci.fy, ci.cx, ci.cy)
             if intr != self.intr:
                 self.intr, self.policy = intr, Policy(intr, self.dt, self.policy_cfg)
-                self.envelope = SafetyEnvelope(self.envelope_cfg, intr, self.dt,
+                self.envelope = SafetyEnvelope(self.envelope_cfg, intr,
                                                decel=float(self.airframe["brake_decel_mps2"]),
                                                response_s=float(self.airframe["response_s"]), hold_s=self.hold_s)
 
@@ -293,17 +292,14 @@ class Control:
         if env is None or not self.envelope_cfg.enabled or mode in ("idle", "arrived"):
             return cmd, mode
         t = stamp_ns * 1e-9
-        yaw_rate = obs.flow_yaw_rate if obs.flow_yaw_rate is not None else (
-            float(obs.last_command[3]) if obs.last_command is not None else 0.0)
-        env.see(t, obs.position_enu, obs.yaw_enu, obs.mask, diag.get("boc"), obs.boc_distance_m is None, obs.flow,
-                velocity_body(obs), yaw_rate)
+        env.see(t, obs.position_enu, obs.yaw_enu, obs.mask, diag.get("boc"), obs.boc_distance_m is None)
         out = env.bound(t, obs.position_enu, obs.yaw_enu, obs.velocity_enu, cmd, self.svc.clock.age_s(stamp_ns))
         for cut in out.cuts:
             self.svc.counters.inc(f"envelope.{cut}")
         if out.mode in ("retreat", "turn") and out.mode != self._envelope_mode:
             near = env.nearest_point(obs.position_enu)
-            where = "none" if near is None else (f"{np.hypot(*(near[0] - obs.position_enu[:2])):.1f} m away at ENU "
-                                                 f"{np.round(near[0], 1).tolist()}, from the {near[1]}")
+            where = "none" if near is None else (f"{np.hypot(*(near - obs.position_enu[:2])):.1f} m away at ENU "
+                                                 f"{np.round(near, 1).tolist()}")
             self.svc.log.info("envelope: %s: nearest wall point %s; speed %.2f m/s", out.mode, where,
                               float(np.hypot(*obs.velocity_enu[:2])) if obs.velocity_enu is not None else -1.0)
         self._envelope_mode = out.mode or mode

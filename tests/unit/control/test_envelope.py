@@ -8,7 +8,7 @@ import pytest
 from common.camera import Intrinsics
 from common.geometry import body_frd_to_enu
 from common.settings.policy import Envelope
-from services.control.envelope import CONFIRM_HITS, SafetyEnvelope, stop_speed
+from services.control.envelope import SafetyEnvelope, stop_speed
 from sim_bridge.vehicle import Vehicle
 
 INTR = Intrinsics(320, 240, 160.0, 160.0, 160.0, 120.0)  # 90 degrees across
@@ -16,7 +16,7 @@ DT = 0.1
 
 
 def envelope(**keys) -> SafetyEnvelope:
-    return SafetyEnvelope(Envelope(**keys), INTR, DT, decel=4.0, response_s=0.3, hold_s=0.1)
+    return SafetyEnvelope(Envelope(**keys), INTR, decel=4.0, response_s=0.3, hold_s=0.1)
 
 
 def wall_mask(cols=slice(0, 320)) -> np.ndarray:
@@ -152,25 +152,3 @@ def test_a_wall_seen_farther_now_replaces_a_nearer_estimate_of_it():
     pts = env.walls.points()
     ahead = pts[np.abs(pts[:, 1]) < 0.15 * pts[:, 0]]  # where both estimates lay the mask
     assert len(ahead) and np.all(np.abs(ahead[:, 0] - 20.0) < 0.5)
-
-
-def test_the_flow_scan_finds_the_walls_of_a_street_the_mask_does_not_mark():
-    """Forward flight at 2 m/s between two walls 5 m either side: the translational flow of the rows
-    above the horizon puts wall points 5 m to each side, and they count once CONFIRM_HITS frames saw them;
-    the same flow flown at a crawl (noise would be walls) is not scanned."""
-    x, y = INTR.normalized_grid()
-    depth = 5.0 / np.maximum(np.abs(x), 1e-3)  # a wall parallel to the flight at 5 m: Z = 5 / |x|
-    vx = 2.0
-    flow = np.stack([INTR.fx * DT * x * vx / depth, INTR.fy * DT * y * vx / depth], axis=-1).astype(np.float32)
-    env = envelope()
-    for k in range(CONFIRM_HITS):
-        assert len(env.walls.points()) == 0  # fewer frames are no wall yet
-        env.see(0.1 * k, [0, 0, 10], 0.0, None, None, False, flow, [vx, 0, 0], 0.0)
-    pts = env.walls.points()
-    assert len(pts) >= 8
-    assert np.allclose(np.abs(pts[:, 1]), 5.0, atol=0.5)
-    assert (pts[:, 1] > 0).any() and (pts[:, 1] < 0).any()
-    slow = envelope()
-    for k in range(5):
-        slow.see(0.1 * k, [0, 0, 10], 0.0, None, None, False, flow * 0.2, [0.4, 0, 0], 0.0)
-    assert len(slow.walls.points()) == 0
