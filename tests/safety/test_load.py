@@ -20,6 +20,7 @@ def _chain_first(cfg: dict) -> dict:
     return cfg
 
 
+@pytest.mark.timeout(1800)  # ten flights of about a minute each, one after another
 def test_ten_flights_beside_two_busy_processes_per_core_never_collide(tmp_path):
     """One busy process per core plus two more: default and head_on five times each, one stack reset
     between flights. No collision in any; at least 8 of 10 reach the goal (holding forever is safe

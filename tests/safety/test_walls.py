@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from deploy.bench.latency import start_load, stop_load
-from deploy.stack.launcher import Stack
+from deploy.stack.launcher import Stack, envelope_summary
 from deploy.stack.speed import with_speed
 from sim_bridge.scene import load_scene
 from tests.helpers import stack_config
@@ -40,6 +40,7 @@ def _fly(cfg: dict, scene_path: Path, out: Path, during=None) -> tuple[dict, dic
             stack.begin(scene)
             worker.start()
             result = stack.wait_done(scene.time_limit_s * 10)
+            result["envelope"] = envelope_summary(stack.stats().get("control", {}))
         else:
             result = stack.fly(scene, on_done_timeout_s=scene.time_limit_s * 10)
         stats = stack.stats()
