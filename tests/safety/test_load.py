@@ -13,19 +13,13 @@ from tests.safety.test_walls import CLEARANCE_M, HEAD_ON, ROOT
 DEFAULT = ROOT / "scenes" / "default.yaml"
 
 
-def _chain_first(cfg: dict) -> dict:
-    """The vehicle-side chain at real-time priority 1 where permitted (docs/latency.md)."""
-    if os.geteuid() == 0:
-        cfg["scheduling"]["policy"] = "rr"
-    return cfg
-
-
 @pytest.mark.timeout(1800)  # ten flights of about a minute each, one after another
 def test_ten_flights_beside_two_busy_processes_per_core_never_collide(tmp_path):
     """One busy process per core plus two more: default and head_on five times each, one stack reset
     between flights. No collision in any; at least 8 of 10 reach the goal (holding forever is safe
-    but not enough); the time the envelope held for overload is reported in every result."""
-    cfg = _chain_first(stack_config("realtime", mask="learned"))
+    but not enough); the time the envelope held for overload is reported in every result. The chain
+    at its ordinary priority: the load competes with it on equal terms."""
+    cfg = stack_config("realtime", mask="learned")
     hogs = start_load((os.cpu_count() or 2) + 2, 1500.0)
     results = []
     try:
