@@ -294,14 +294,18 @@ class Operator:
         self.scene = scene
 
 
-def envelope_summary(control: dict) -> dict:
-    """For result.json, from control's stats: the time the vehicle held because the loop was
-    overloaded, its hold and retreat commands, and how often each envelope rule cut a command
+def envelope_summary(control: dict, before: dict | None = None) -> dict:
+    """For result.json, from control's stats (less those `before` the episode, on a reused stack):
+    the time the vehicle held because the loop was overloaded (control's gauge of this episode), its
+    hold, retreat and turn commands, and how often each envelope rule cut a command
     (services/control/envelope.py)."""
-    c = control.get("counters", {})
-    return {"overload_s": round(c.get("overload_ms", 0) / 1e3, 2), "hold_commands": c.get("mode.hold", 0),
-            "retreat_commands": c.get("mode.retreat", 0),
-            "cuts": {k.split(".", 1)[1]: v for k, v in sorted(c.items()) if k.startswith("envelope.")}}
+    c, b = control.get("counters", {}), (before or {}).get("counters", {})
+
+    def n(key: str) -> int:
+        return c.get(key, 0) - b.get(key, 0)
+    cuts = {k.split(".", 1)[1]: n(k) for k in sorted(c) if k.startswith("envelope.") and n(k)}
+    return {"overload_s": round(c.get("overload_ms", 0) / 1e3, 2), "hold_commands": n("mode.hold"),
+            "retreat_commands": n("mode.retreat"), "turn_commands": n("mode.turn"), "cuts": cuts}
 
 
 class Stack(Operator):
@@ -497,10 +501,11 @@ class Stack(Operator):
 
     def fly(self, scene, on_done_timeout_s: float, observer=None) -> dict:
         """begin(), then wait for the sim's result; observer() is called between polls."""
+        before = self.stats().get("control", {})  # a reused stack's counters run on across episodes
         self.begin(scene)
         result = self.wait_done(on_done_timeout_s, observer)
         result["supervisor"] = self.supervision()
-        result["envelope"] = envelope_summary(self.stats().get("control", {}))
+        result["envelope"] = envelope_summary(self.stats().get("control", {}), before)
         return result
 
     def kill(self, name: str) -> None:
