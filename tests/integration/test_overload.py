@@ -1,5 +1,4 @@
 """Real time on a busy CPU: the loop must keep flying safely when it is slower than planned."""
-import os
 import time
 from pathlib import Path
 
@@ -7,7 +6,6 @@ import pytest
 import zenoh
 
 from common.messages import Header, VelocityCommand, encode
-from deploy.bench.latency import start_load, stop_load
 from deploy.stack.launcher import Stack
 from sim_bridge.scene import load_scene
 from tests.helpers import Tap, stack_config
@@ -43,38 +41,8 @@ def test_a_failsafe_hover_never_invalidates_the_next_command(tmp_path):
         assert counters.get("rejected.stale_command", 0) == 0
 
 
-@pytest.fixture
-def cpu_hog():
-    """One busy process per core at normal priority, bounded in time by itself and killed at the end."""
-    hogs = start_load(os.cpu_count() or 2, 600.0)
-    yield hogs
-    stop_load(hogs)
-    assert all(h.poll() is not None for h in hogs)
-
-
-# head_on, the tower ahead: the avoidance under load (the default scene, a longer flight round a tower
-# as well, was dropped to keep the suite within its time)
-@pytest.mark.parametrize("name", ["head_on"])
-def test_realtime_flight_under_cpu_load_reaches_the_goal(name, tmp_path, cpu_hog):
-    """The learned loop in real time beside a CPU hog: it reaches the goal without a collision,
-    slower if it must (speed x latency within control.blind_distance_m), without hover chatter."""
-    scene_path = SCENES / f"{name}.yaml"
-    cfg = stack_config("realtime", mask="learned")
-    with Stack(cfg, scene_path, tmp_path) as stack:
-        result = stack.fly(load_scene(scene_path), on_done_timeout_s=400)
-        stats = stack.stats()
-    control, vio = stats["control"], stats["vehicle_io"]
-    lat = control["timings"]["latency_at_command"]
-    answered = sum(t["n"] for k, t in control["timings"].items() if k.startswith("policy."))
-    failsafe = control["counters"].get("mode.failsafe", 0)
-    print(f"\n{name} under load: {result['sim_time_s']:.0f} s, {result['traj_length_m']:.0f} m, "
-          f"min dist {result['min_dist_m']:.2f} m, latency at command median {lat['median_ms']:.0f} ms "
-          f"p95 {lat['p95_ms']:.0f} ms, governed {control['counters'].get('speed_governed', 0)}/{answered}, "
-          f"failsafe {failsafe}, watchdog trips {vio['counters'].get('watchdog_trips', 0)}")
-    assert result["success"] and not result["collided"], result
-    assert vio["counters"].get("rejected.stale_command", 0) == 0
-    # before the fix 57 % of the answers were hovers under this load (and 113-153 commands refused as stale)
-    assert failsafe < 0.2 * answered, "hover chatter: the loop spent its time in failsafe"
+# The learned loop beside a CPU load, chatter and refused commands included: tests/safety/test_load.py
+# (ten flights beside two busy processes per core, `make safety-test`)
 
 
 @pytest.mark.parametrize("hz", [30])

@@ -7,7 +7,7 @@ description: >-
 origin: {lat: 47.3769, lon: 8.5417, alt: 408.0}
 start: {position: [0.0, 0.0, 10.0], yaw_deg: 0.0}
 goal: {position: [95.0, 0.0, 10.0], radius: 3.0}
-time_limit_s: 100
+time_limit_s: 60  # the end wall is reached at about 15 s: several approaches and retreats
 buildings:
   - {center: [35.0, 11.0], size: [50.0, 10.0, 50.0], yaw_deg: 0.0, color: [0.60, 0.55, 0.50], texture: concrete}
   - {center: [35.0, -11.0], size: [50.0, 10.0, 50.0], yaw_deg: 0.0, color: [0.50, 0.58, 0.62], texture: glass}
