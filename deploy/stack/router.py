@@ -110,14 +110,14 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     log = setup(topics.ROUTER)
-    if scheduled:
-        log.info("scheduling: %s", scheduled)
     zlog = capture(bool(json.loads(conf.get_json("access_control")).get("enabled")), log)
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as e:
         print(f"router: cannot listen on {where}: {zenoh_reason(e)}", file=sys.stderr)
         return 1
+    if scheduled:  # once up: a router that cannot listen says so in one line
+        log.info("scheduling: %s", scheduled)
     stats_q = session.declare_queryable(keys.stats("*", topics.ROUTER), lambda q: _answer_stats(q, zlog))
     print(f"router {session.info.zid()} listening on {where}", flush=True)
     parent = os.getppid()
