@@ -116,10 +116,10 @@ def run(args: argparse.Namespace) -> int:
     except zenoh.ZError as e:
         print(f"router: cannot listen on {where}: {zenoh_reason(e)}", file=sys.stderr)
         return 1
-    if scheduled:  # once up: a router that cannot listen says so in one line
-        log.info("scheduling: %s", scheduled)
     stats_q = session.declare_queryable(keys.stats("*", topics.ROUTER), lambda q: _answer_stats(q, zlog))
     print(f"router {session.info.zid()} listening on {where}", flush=True)
+    if scheduled:  # once up: a router that cannot listen says so in one line, and "listening" comes first
+        log.info("scheduling: %s", scheduled)
     parent = os.getppid()
     while not stop.wait(1.0):
         if os.getppid() != parent:  # the launcher is gone: nobody will stop us
