@@ -60,7 +60,7 @@ FULL_COVER = 0.9  # of the image masked: a wall fills the view
 @dataclass
 class Bounded:
     command: np.ndarray  # (4,) body FRD [vx, vy, vz, yaw_rate]
-    mode: str | None = None  # the envelope's own mode ("hold", "retreat"), else None: the policy's stands
+    mode: str | None = None  # the envelope's own mode ("hold", "retreat", "turn"), else None: the policy's stands
     cuts: list[str] = field(default_factory=list)  # which rules changed the command
 
 
@@ -195,7 +195,8 @@ class SafetyEnvelope:
         if self._overload(t, latency_s, dt):
             return Bounded(np.zeros(4), "hold", ["overload"])
         p = np.asarray(position, dtype=np.float64)[:2]
-        speed = float(np.hypot(*np.asarray(velocity_enu, dtype=np.float64)[:2]))
+        vel = np.zeros(2) if velocity_enu is None else np.asarray(velocity_enu, dtype=np.float64)[:2]
+        speed = float(np.hypot(*vel))
         out = Bounded(cmd.copy())
         if not self.route and t >= max(self.resume_at, self.turn_until) and speed < self.s.parallax_speed_mps \
                 and self.nearest_wall(p) < self.s.near_wall_m:
@@ -216,9 +217,8 @@ class SafetyEnvelope:
         if self.route:
             self._retreat(t, p, yaw, out)
         if self.route:  # the path flown is known free: no view needed
-            self._stop_short(p, yaw, latency_s, out, np.asarray(velocity_enu, dtype=np.float64)[:2])
+            self._stop_short(p, yaw, latency_s, out, vel)
             return out
-        vel = np.asarray(velocity_enu, dtype=np.float64)[:2]
         for _ in range(3):  # a cut along a wall can turn the motion out of view, and back
             self._within_view(yaw, out)
             self._stop_short(p, yaw, latency_s, out, vel)
