@@ -74,12 +74,15 @@ def _throttle(pid: int, stop: threading.Event, seed: int = 0) -> None:
     """Perception answers irregularly 150-400 ms late, some frames dropped: stopped for a random
     150-400 ms, then let run for 50-150 ms, over and over."""
     rng = random.Random(seed)
-    while not stop.is_set():
-        os.kill(pid, signal.SIGSTOP)
-        time.sleep(rng.uniform(0.15, 0.4))
+    try:
+        while not stop.is_set():
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(rng.uniform(0.15, 0.4))
+            os.kill(pid, signal.SIGCONT)
+            time.sleep(rng.uniform(0.05, 0.15))
         os.kill(pid, signal.SIGCONT)
-        time.sleep(rng.uniform(0.05, 0.15))
-    os.kill(pid, signal.SIGCONT)
+    except ProcessLookupError:  # the flight ended and its stack stopped perception
+        pass
 
 
 def test_partly_stale_perception_at_4_mps_stays_clear_of_the_tower(tmp_path, load2):
