@@ -182,8 +182,9 @@ class SafetyEnvelope:
         if len(pts) == 0:
             return math.inf
         rel = pts - np.asarray(position, dtype=np.float64)[:2]
-        if yaw is not None:
-            rel = rel[np.abs([wrap_pi(math.atan2(r[1], r[0]) - yaw) for r in rel]) <= self.half_fov]
+        if yaw is not None:  # bearing off the nose, wrapped to [-pi, pi), one array op (every frame of a turn)
+            off = (np.arctan2(rel[:, 1], rel[:, 0]) - yaw + math.pi) % (2.0 * math.pi) - math.pi
+            rel = rel[np.abs(off) <= self.half_fov]
         return float(np.min(np.hypot(rel[:, 0], rel[:, 1]))) if len(rel) else math.inf
 
     def bound(self, t: float, position, yaw: float, velocity_enu, cmd, latency_s: float) -> Bounded:
