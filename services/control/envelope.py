@@ -102,6 +102,16 @@ class WallMemory:
         return self._cache
 
 
+def horizontal(cmd, yaw: float) -> np.ndarray:
+    """The horizontal ENU velocity (2,) of a body FRD command at heading yaw."""
+    return body_frd_to_enu(cmd[0], cmd[1], 0.0, yaw)[:2]
+
+
+def set_horizontal(cmd: np.ndarray, v_enu, yaw: float) -> None:
+    """Give cmd (body FRD, in place) the horizontal ENU velocity v_enu at heading yaw."""
+    cmd[0], cmd[1] = enu_to_body_frd(np.array([v_enu[0], v_enu[1], 0.0]), yaw)[:2]
+
+
 def stop_speed(gap_m: np.ndarray, delay_s: float, decel: float) -> np.ndarray:
     """Largest closing speed (m/s) that still stops within gap_m after delay_s of flying it on:
     c delay + c^2 / (2 decel) = gap; 0 where the gap is gone."""
@@ -271,31 +281,30 @@ class SafetyEnvelope:
             return
         to = self.route[0] - p
         d = float(np.hypot(*to))
-        v = to / d * min(self.s.retreat_speed_mps, d / self.s.retreat_m * 2.0 + 0.2)
-        body = enu_to_body_frd(np.array([v[0], v[1], 0.0]), yaw)
-        out.command = np.array([body[0], body[1], out.command[2], 0.0])  # face the wall: no turn
+        out.command[3] = 0.0  # face the wall: no turn
+        set_horizontal(out.command, to / d * min(self.s.retreat_speed_mps, d / self.s.retreat_m * 2.0 + 0.2), yaw)
         out.mode = "retreat"
+
+    def _view_yaws(self, yaw: float) -> list[float]:
+        return [yaw] + [y for _, y in self.views]
 
     def _seen(self, yaw: float, cmd: np.ndarray) -> bool:
         """Whether the command's horizontal motion points into a view seen within seen_s (or is none)."""
-        v = body_frd_to_enu(cmd[0], cmd[1], 0.0, yaw)[:2]
+        v = horizontal(cmd, yaw)
         if float(np.hypot(*v)) < 1e-6:
             return True
         az = math.atan2(v[1], v[0])
-        return any(abs(wrap_pi(az - y)) <= self.half_fov + 1e-9 for y in [yaw] + [y for _, y in self.views])
+        return any(abs(wrap_pi(az - y)) <= self.half_fov + 1e-9 for y in self._view_yaws(yaw))
 
     def _within_view(self, yaw: float, out: Bounded) -> None:
         if self._seen(yaw, out.command):
             return
-        v = body_frd_to_enu(out.command[0], out.command[1], 0.0, yaw)[:2]
+        v = horizontal(out.command, yaw)
         az = math.atan2(v[1], v[0])
-        yaws = [yaw] + [y for _, y in self.views]
-        edges = [y + s * self.half_fov for y in yaws for s in (-1.0, 1.0)]
+        edges = [y + s * self.half_fov for y in self._view_yaws(yaw) for s in (-1.0, 1.0)]
         edge = min(edges, key=lambda e: abs(wrap_pi(az - e)))
         u = np.array([math.cos(edge), math.sin(edge)])
-        v = max(0.0, float(v @ u)) * u
-        body = enu_to_body_frd(np.array([v[0], v[1], 0.0]), yaw)
-        out.command[0], out.command[1] = body[0], body[1]
+        set_horizontal(out.command, max(0.0, float(v @ u)) * u, yaw)
         out.cuts.append("unseen")
 
     def _stop_short(self, p: np.ndarray, yaw: float, latency_s: float, out: Bounded, vel: np.ndarray) -> None:
@@ -305,7 +314,7 @@ class SafetyEnvelope:
         pts = self.walls.points()
         if len(pts) == 0:
             return
-        v = body_frd_to_enu(out.command[0], out.command[1], 0.0, yaw)[:2]
+        v = horizontal(out.command, yaw)
         rel = pts - p
         dist = np.hypot(rel[:, 0], rel[:, 1])
         near = dist < self.s.clearance_m + 10.0 + float(np.hypot(*v)) * 3.0
@@ -326,6 +335,5 @@ class SafetyEnvelope:
             pos = closing > 1e-9
             v = v * float(np.clip(np.min(c_max[pos] / closing[pos]), 0.0, 1.0))
         if np.hypot(*(v - v0)) > 1e-9:
-            body = enu_to_body_frd(np.array([v[0], v[1], 0.0]), yaw)
-            out.command[0], out.command[1] = body[0], body[1]
+            set_horizontal(out.command, v, yaw)
             out.cuts.append("wall")
