@@ -46,7 +46,7 @@ def test_ten_flights_beside_two_busy_processes_per_core_never_collide(tmp_path):
     assert not any(r["collided"] for r in results), results
     assert all(r["min_dist_m"] >= CLEARANCE_M for r in results), [r["min_dist_m"] for r in results]
     assert sum(r["success"] for r in results) >= 8, [r["success"] for r in results]
-    assert all(r["envelope"]["overload_s"] >= 0 for r in results)
+    assert all(isinstance(r["envelope"]["overload_s"], float) for r in results)  # reported for every flight
     # a failsafe hover never invalidates the next command: before, 57 % of the answers were hovers
     # under one busy process per core and 113-153 commands were refused as stale
     assert refused[-1] == 0 and max(failsafe) < 0.2, (refused, failsafe)
