@@ -14,7 +14,9 @@ from deploy.stack.launcher import Stack
 from tests.helpers import stack_config
 
 ROOT = Path(__file__).resolve().parents[2]
-NOBODY = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"]
+# root without CAP_SYS_NICE: as refused as an unprivileged user, and still able to read a clone in a
+# folder only root may enter (another uid could not import the project from a mktemp clone)
+NOBODY = ["setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice"]
 root_only = pytest.mark.skipif(os.geteuid() != 0, reason="raising priority needs root here")
 
 
@@ -52,7 +54,7 @@ def test_a_stack_runs_its_router_and_services_at_the_setting_in_a_quota_of_its_o
 
 
 @root_only
-@pytest.mark.skipif(shutil.which("setpriv") is None, reason="no setpriv to drop root")
+@pytest.mark.skipif(shutil.which("setpriv") is None, reason="no setpriv to drop CAP_SYS_NICE")
 @pytest.mark.parametrize("argv,says", [
     (["services.control", "--set", "scheduling.nice=-5"],
      "control: cannot start: scheduling.nice -5: not permitted (needs root or CAP_SYS_NICE; a systemd unit: "
