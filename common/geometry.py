@@ -64,17 +64,40 @@ def geodetic_to_enu(lat: float, lon: float, alt: float, lat0: float, lon0: float
     return np.array([e, n, alt - alt0])
 
 
-def camera_rotation_world(yaw_enu: float) -> np.ndarray:
-    """Rotation whose columns are the camera axes (x right, y down, z forward) in ENU, level camera."""
-    c, s = math.cos(yaw_enu), math.sin(yaw_enu)
-    right = np.array([s, -c, 0.0])
-    down = np.array([0.0, 0.0, -1.0])
-    fwd = np.array([c, s, 0.0])
-    return np.stack([right, down, fwd], axis=1)
+def body_rotation_world(roll: float, pitch: float, yaw_enu: float) -> np.ndarray:
+    """Rotation whose columns are the body's forward, left and up axes in ENU.
+
+    roll and pitch in the FRD sense of common.messages.Attitude (roll + = right side down,
+    pitch + = nose up), applied yaw, then pitch, then roll (aerospace Z-Y-X order)."""
+    cy, sy = math.cos(yaw_enu), math.sin(yaw_enu)
+    cp, sp = math.cos(-pitch), math.sin(-pitch)  # about the left axis, + is nose down
+    cr, sr = math.cos(roll), math.sin(roll)
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return rz @ ry @ rx
 
 
-def world_to_camera(p_world: np.ndarray, cam_pos: np.ndarray, yaw_enu: float) -> np.ndarray:
-    R = camera_rotation_world(yaw_enu)
+def attitude_of(R: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw_enu) of a body rotation (body_rotation_world's inverse)."""
+    pitch = math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
+    return math.atan2(float(R[2, 1]), float(R[2, 2])), pitch, math.atan2(float(R[1, 0]), float(R[0, 0]))
+
+
+def camera_rotation_world(yaw_enu: float, roll: float = 0.0, pitch: float = 0.0, up_tilt: float = 0.0) -> np.ndarray:
+    """Rotation whose columns are the camera axes (x right, y down, z forward) in ENU.
+
+    The camera sits on the body looking forward, tilted up by up_tilt (rad) about the body's
+    right axis; roll = pitch = up_tilt = 0 is a level camera along the heading."""
+    b = body_rotation_world(roll, pitch, yaw_enu)
+    fwd, left, up = b[:, 0], b[:, 1], b[:, 2]
+    c, s = math.cos(up_tilt), math.sin(up_tilt)
+    return np.stack([-left, -(c * up - s * fwd), c * fwd + s * up], axis=1)
+
+
+def world_to_camera(p_world: np.ndarray, cam_pos: np.ndarray, yaw_enu: float, roll: float = 0.0,
+                    pitch: float = 0.0, up_tilt: float = 0.0) -> np.ndarray:
+    R = camera_rotation_world(yaw_enu, roll, pitch, up_tilt)
     return (np.asarray(p_world, dtype=np.float64) - np.asarray(cam_pos, dtype=np.float64)) @ R
 
 

@@ -280,9 +280,10 @@ def write_gif(pairs, path: Path, lam: float = LAM, fps: float = 5.0) -> None:
 
 
 def read_trajectory(traj_csv: Path) -> np.ndarray:
-    """trajectory.csv -> (n, 5) array of t, x, y, z, yaw."""
+    """trajectory.csv -> (n, 5) array of t, x, y, z, yaw (the columns after them, when there are any, are
+    the attitude flown)."""
     with open(traj_csv) as f:
-        rows = [[float(x) for x in r.values()] for r in csv.DictReader(f)]
+        rows = [[float(r[k]) for k in ("t", "x", "y", "z", "yaw")] for r in csv.DictReader(f)]
     return np.array(rows).reshape(-1, 5)
 
 

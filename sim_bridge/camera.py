@@ -1,8 +1,10 @@
 """Forward camera: TinyRenderer RGB, metric depth and building labels from a World.
 
-The camera is level and looks along the heading (common.geometry.camera_rotation_world),
-so pixels follow common.camera.Intrinsics.project exactly: tests/unit/sim_bridge/test_sim_core.py checks
-marker positions to ~1 px and depth against a wall.
+The camera looks along the body's forward axis, turned by its roll and pitch and its fixed up-tilt
+(common.geometry.camera_rotation_world; all zero: a level camera along the heading), so pixels
+follow common.camera.Intrinsics.project exactly: tests/unit/sim_bridge/test_sim_core.py checks
+marker positions to ~1 px at several attitudes and depth against a wall. The sky is painted by
+each pixel's elevation, which for a level camera is a function of the row only.
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import math
 import numpy as np
 
 from common.camera import Intrinsics
+from common.geometry import camera_rotation_world
 from sim_bridge.pybullet_quiet import p
 
 # Shading: strong ambient so no face goes black, diffuse so faces of a box differ.
@@ -36,33 +39,43 @@ class Camera:
         proj[8] += 1.0 / intr.w
         proj[9] += 1.0 / intr.h
         self.proj = proj
-        # Elevation of each row (level camera): the sky painted depends on it only.
-        v = np.arange(intr.h, dtype=np.float64) + 0.5
-        elev = np.arctan2(intr.cy - v, intr.fy)
-        self._sky_row = elev
-        self._sky = None  # (h, w, 3) sky image, built on the first render
+        self._rays = np.stack([*intr.normalized_grid(), np.ones((intr.h, intr.w))], axis=-1)  # (h, w, 3)
+        self._sky_level = None  # (h, w, 3) sky image of a level camera, built on the first render
 
-    def view_matrix(self, pos_enu, yaw_enu: float):
-        eye = [float(pos_enu[0]), float(pos_enu[1]), float(pos_enu[2])]
-        target = [eye[0] + math.cos(yaw_enu), eye[1] + math.sin(yaw_enu), eye[2]]
-        return p.computeViewMatrix(eye, target, [0.0, 0.0, 1.0])
+    def view_matrix(self, pos_enu, yaw_enu: float, roll: float = 0.0, pitch: float = 0.0, up_tilt: float = 0.0):
+        eye = np.asarray(pos_enu, dtype=np.float64)[:3]
+        if roll == pitch == up_tilt == 0.0:  # the level camera's exact matrix, as before attitude existed
+            target = [eye[0] + math.cos(yaw_enu), eye[1] + math.sin(yaw_enu), eye[2]]
+            return p.computeViewMatrix(eye.tolist(), target, [0.0, 0.0, 1.0])
+        R = camera_rotation_world(yaw_enu, roll, pitch, up_tilt)
+        return p.computeViewMatrix(eye.tolist(), (eye + R[:, 2]).tolist(), (-R[:, 1]).tolist())
 
-    def render(self, world, pos_enu, yaw_enu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _sky(self, world, yaw_enu: float, roll: float, pitch: float, up_tilt: float) -> np.ndarray:
+        if roll == pitch == up_tilt == 0.0:
+            if self._sky_level is None:
+                v = np.arange(self.intr.h, dtype=np.float64)[:, None] + 0.5
+                elev = np.arctan2(self.intr.cy - v, self.intr.fy)  # (h, 1): the row alone decides
+                self._sky_level = np.ascontiguousarray(np.broadcast_to(world.sky_rgb(elev), self._rays.shape))
+            return self._sky_level
+        d = self._rays @ camera_rotation_world(yaw_enu, roll, pitch, up_tilt).T
+        return world.sky_rgb(np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1])))
+
+    def render(self, world, pos_enu, yaw_enu: float, roll: float = 0.0, pitch: float = 0.0,
+               up_tilt: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """-> rgb uint8 (h, w, 3), depth float32 (h, w) metres along the optical axis (far for sky),
-        labels uint16 (h, w) (0 = not a building, i + 1 = scene.buildings[i])."""
+        labels uint16 (h, w) (0 = not a building, i + 1 = scene.buildings[i]). roll, pitch: the body's
+        (FRD sense, rad); up_tilt: the camera's on the body."""
         w, h = self.intr.w, self.intr.h
         _, _, rgba, depth, seg = p.getCameraImage(
-            w, h, self.view_matrix(pos_enu, yaw_enu), self.proj, renderer=p.ER_TINY_RENDERER,
-            physicsClientId=world.client, **self.light)
+            w, h, self.view_matrix(pos_enu, yaw_enu, roll, pitch, up_tilt), self.proj,
+            renderer=p.ER_TINY_RENDERER, physicsClientId=world.client, **self.light)
         rgb = np.ascontiguousarray(np.asarray(rgba, np.uint8).reshape(h, w, 4)[:, :, :3])
         d = np.asarray(depth, np.float64).reshape(h, w)  # float64: f - (f - n) d cancels near d = 1
         seg = np.asarray(seg, np.int32).reshape(h, w)
         n, f = self.near, self.far
         depth_m = (f * n / (f - (f - n) * d)).astype(np.float32)
         sky = seg < 0
-        if self._sky is None:
-            self._sky = np.ascontiguousarray(np.broadcast_to(world.sky_rgb(self._sky_row)[:, None, :], (h, w, 3)))
-        np.copyto(rgb, self._sky, where=sky[..., None])
+        np.copyto(rgb, self._sky(world, yaw_enu, roll, pitch, up_tilt), where=sky[..., None])
         depth_m[sky] = f
         return rgb, depth_m, world.building_label_image(seg)
 

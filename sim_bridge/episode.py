@@ -1,7 +1,7 @@
 """One flight: trajectory record, goal / collision / timeout checks and the result files.
 
-Outputs of write(out_dir): trajectory.csv (header t,x,y,z,yaw: ENU metres, yaw_enu rad, one
-row per physics step), result.json and scene.yaml (the scene flown, as scene_to_dict).
+Outputs of write(out_dir): trajectory.csv (header t,x,y,z,yaw,roll,pitch,airspeed: ENU metres,
+radians (roll and pitch in the FRD sense, 0 for the kinematic model), m/s; one row per physics step), result.json and scene.yaml (the scene flown, as scene_to_dict).
 min_dist_m is the minimum over recorded steps of the distance to any building surface
 (null in JSON when the scene has no buildings).
 
@@ -59,7 +59,7 @@ class Episode:
     def __init__(self, scene: Scene, world, radius: float = Vehicle.RADIUS):
         # world: anything with clearance(pos) and collides(pos, radius) (sim_bridge.world.World).
         self.scene, self.world, self.radius = scene, world, float(radius)
-        self.rows: list[tuple[float, float, float, float, float]] = []
+        self.rows: list[tuple[float, ...]] = []
         self.min_dist = math.inf
         self.traj_length = 0.0
         self.status = RUNNING
@@ -73,10 +73,12 @@ class Episode:
     def sim_time(self) -> float:
         return self.rows[-1][0] if self.rows else 0.0
 
-    def record(self, t: float, pos, yaw: float) -> None:
-        """Log one physics step (t s, ENU position, yaw_enu rad) and update clearance / length."""
+    def record(self, t: float, pos, yaw: float, roll: float = 0.0, pitch: float = 0.0, airspeed: float = 0.0) -> None:
+        """Log one physics step (t s, ENU position, yaw_enu, roll, pitch rad, airspeed m/s) and update
+        clearance / length."""
         pos = np.asarray(pos, dtype=np.float64)
-        self.rows.append((float(t), float(pos[0]), float(pos[1]), float(pos[2]), float(yaw)))
+        self.rows.append((float(t), float(pos[0]), float(pos[1]), float(pos[2]), float(yaw), float(roll),
+                          float(pitch), float(airspeed)))
         self.min_dist = min(self.min_dist, float(self.world.clearance(pos)))
         if self._last is not None:
             self.traj_length += float(np.linalg.norm(pos - self._last))
@@ -108,6 +110,7 @@ class Episode:
             "wall_time_s": float(wall_time_s),
             "steps": self.steps,
             **self.ground_speed(),
+            **self.attitude_flown(),
         }
 
     def ground_speed(self) -> dict:
@@ -121,14 +124,26 @@ class Episode:
                 "ground_speed_p90_mps": round(float(np.percentile(v, 90)), 3),
                 "ground_speed_max_mps": round(float(v.max()), 3)}
 
+    def attitude_flown(self) -> dict:
+        """The tilt flown (degrees of pitch, magnitude: median and p95, and the largest tilt) and the top
+        airspeed; all zero tilt for the kinematic model."""
+        if not self.rows:
+            return {"pitch_median_deg": None, "pitch_p95_deg": None, "tilt_max_deg": None, "airspeed_max_mps": None}
+        r = np.asarray(self.rows)
+        pitch = np.degrees(np.abs(r[:, 6]))
+        tilt = np.degrees(np.arccos(np.clip(np.cos(r[:, 5]) * np.cos(r[:, 6]), -1.0, 1.0)))
+        return {"pitch_median_deg": round(float(np.median(pitch)), 2),
+                "pitch_p95_deg": round(float(np.percentile(pitch, 95)), 2),
+                "tilt_max_deg": round(float(tilt.max()), 2), "airspeed_max_mps": round(float(r[:, 7].max()), 3)}
+
     def write(self, out_dir, wall_time_s: float, extra: dict | None = None) -> dict:
         """Write trajectory.csv, result.json (result + extra), scene.yaml into out_dir; returns the result."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         with open(out / "trajectory.csv", "w", encoding="utf-8") as f:
-            f.write("t,x,y,z,yaw\n")
+            f.write("t,x,y,z,yaw,roll,pitch,airspeed\n")
             for row in self.rows:
-                f.write("{:.4f},{:.4f},{:.4f},{:.4f},{:.5f}\n".format(*row))
+                f.write("{:.4f},{:.4f},{:.4f},{:.4f},{:.5f},{:.5f},{:.5f},{:.3f}\n".format(*row))
         res = {**self.result(wall_time_s), **(extra or {})}
         (out / "result.json").write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
         (out / "scene.yaml").write_text(yaml.safe_dump(scene_to_dict(self.scene), sort_keys=False), encoding="utf-8")

@@ -52,6 +52,7 @@ from sim_bridge.camera import Camera, stereo_depth
 from sim_bridge.episode import Episode, run_folder
 from sim_bridge.render_process import RenderProcess
 from sim_bridge.scene import Scene, SceneError, load_scene, scene_from_dict, scene_info
+from sim_bridge.airframe import AirframeParams, RigidVehicle
 from sim_bridge.vehicle import Vehicle
 from sim_bridge.world import World
 
@@ -62,6 +63,16 @@ RESET_KEYS = {"scene", "run", "targets", "episode", "policy"}
 
 
 TRUTH_TOPICS = ("odometry", "depth", "labels")  # and the "scene" queryable
+
+
+def make_vehicle(cfg: dict, position, yaw_enu: float):
+    """The simulated airframe sim.vehicle_model names, at rest at position, heading yaw_enu."""
+    sc = cfg["sim"]
+    if sc["vehicle_model"] == "rigid":
+        return RigidVehicle(np.array(position, float), yaw_enu, params=AirframeParams.from_settings(
+            cfg["airframe"], sc["max_accel"]), max_hspeed=sc["max_hspeed"], max_vspeed=sc["max_vspeed"])
+    return Vehicle(np.array(position, float), yaw_enu, tau=sc["tau_s"], max_hspeed=sc["max_hspeed"],
+                   max_vspeed=sc["max_vspeed"], max_accel=sc["max_accel"])
 
 
 def publishes_truth(cfg: dict) -> bool:
@@ -135,8 +146,7 @@ class Sim:
             self.world.close()
         self.world = World(self.scene, seed=sc["seed"])
         self._camera_for(self.scene, sc["seed"])
-        self.vehicle = Vehicle(np.array(self.scene.start.position, float), self.scene.start.yaw_rad, tau=sc["tau_s"],
-                               max_hspeed=sc["max_hspeed"], max_vspeed=sc["max_vspeed"], max_accel=sc["max_accel"])
+        self.vehicle = make_vehicle(self.svc.cfg, self.scene.start.position, self.scene.start.yaw_rad)
         self.episode = Episode(self.scene, self.world)
         self._scene_info = encode(scene_info(self.scene, self.svc.bus.vehicle))
         self.started = self.finished = False
@@ -186,7 +196,7 @@ class Sim:
     def publish_frame(self) -> None:
         v, vid, k = self.vehicle, self.svc.bus.vehicle, self.seq
         t0 = time.perf_counter()
-        rgb, depth, labels = self.camera.render(self.world, v.position, v.yaw_enu)
+        rgb, depth, labels = self.camera.render(self.world, v.position, v.yaw_enu, *self._camera_attitude())
         self.svc.counters.time_ms("render", (time.perf_counter() - t0) * 1e3)
         stamp = self._stamp_ns()
         self.svc.counters.trace("camera", k, stamp if not self.svc.clock.lockstep else None)
@@ -207,11 +217,22 @@ class Sim:
             # home is the flat ground below the spawn point, as for the MAVLink autopilot: z is the height above it
             p["gps"].send(GpsFix(header=body, lat_deg=lat, lon_deg=lon, alt_amsl=alt,
                                  vel_ned=enu_to_ned(v.velocity), relative_alt_m=float(noisy[2])))
-            p["attitude"].send(Attitude(header=body, yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
+            roll, pitch, _ = v.attitude(tilt=True)
+            p["attitude"].send(Attitude(header=body, roll_rad=roll, pitch_rad=pitch, yaw_enu_rad=v.yaw_enu,
+                                        yaw_rate_frd=v.yaw_rate))
         i = self.intr
         p["camera_info"].send(CameraInfo(header=hdr, width=i.w, height=i.h, fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy))
         p["clock"].send(Header(vid, k, stamp, "sim"))
         self._frame_wall = time.perf_counter()
+
+    def _camera_attitude(self) -> tuple[float, float, float]:
+        """(roll, pitch, up_tilt) the camera renders at: the body's with a body mount, level on a gimbal."""
+        cam = self.svc.cfg["camera"]
+        tilt = math.radians(float(cam["tilt_deg"]))
+        if cam["mount"] == "gimbal":
+            return 0.0, 0.0, tilt
+        roll, pitch, _ = self.vehicle.attitude(tilt=True) if isinstance(self.vehicle, RigidVehicle) else (0, 0, 0)
+        return roll, pitch, tilt
 
     def _stereo(self, depth: np.ndarray) -> np.ndarray:
         sc = self.svc.cfg["sim"]
@@ -290,9 +311,11 @@ class Sim:
                 return
 
     def _physics_step(self, u, h: float) -> None:
-        self.vehicle.step(u, h)
+        v = self.vehicle
+        v.step(u, h)
         self.t += h
-        self.episode.record(self.t, self.vehicle.position, self.vehicle.yaw_enu)
+        roll, pitch, yaw = v.attitude(tilt=isinstance(v, RigidVehicle))
+        self.episode.record(self.t, v.position, yaw, roll, pitch, v.airspeed)
         self.status = self.episode.check(self.vehicle.position)
 
     def step(self) -> bool:

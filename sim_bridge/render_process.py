@@ -31,7 +31,8 @@ def _serve(conn, scene, seed: int, intr: tuple) -> None:
 
 
 class RenderProcess:
-    """Same call as Camera.render(world, pos, yaw) -> (rgb, depth_m, labels), in another process."""
+    """Same call as Camera.render(world, pos, yaw, roll, pitch, up_tilt) -> (rgb, depth_m, labels), in another
+    process."""
 
     def __init__(self, scene, seed: int, intr: Intrinsics):
         ctx = multiprocessing.get_context("spawn")  # never fork a process that holds a Zenoh session
@@ -41,8 +42,8 @@ class RenderProcess:
         self._proc.start()
         child.close()
 
-    def render(self, _world, pos_enu, yaw_enu: float):
-        self._conn.send(([float(v) for v in pos_enu], float(yaw_enu)))
+    def render(self, _world, pos_enu, yaw_enu: float, roll: float = 0.0, pitch: float = 0.0, up_tilt: float = 0.0):
+        self._conn.send(([float(v) for v in pos_enu], float(yaw_enu), float(roll), float(pitch), float(up_tilt)))
         try:
             return self._conn.recv()
         except EOFError:

@@ -1,4 +1,4 @@
-"""Kinematic 4-DoF quadrotor that tracks body-frame velocity + yaw-rate setpoints.
+"""Kinematic 4-DoF quadrotor (sim.vehicle_model kinematic; the rigid body is sim_bridge/airframe.py) that tracks body-frame velocity + yaw-rate setpoints.
 
 State: position ENU (3,), yaw_enu (rad, CCW from +x), velocity ENU (3,), yaw_rate (rad/s,
 FRD sign like the command: positive = turning right; yaw_rate_enu = -yaw_rate).
@@ -47,6 +47,11 @@ class Vehicle:
     @property
     def velocity_frd(self) -> np.ndarray:
         return enu_to_body_frd(self.velocity, self.yaw_enu)
+
+    @property
+    def airspeed(self) -> float:
+        """No air here: the ground speed."""
+        return float(np.linalg.norm(self.velocity))
 
     def limit(self, cmd_frd) -> tuple[float, float, float, float]:
         """Clip a (vx, vy, vz, yaw_rate) FRD command to the limits; non-finite entries -> 0 (hover)."""

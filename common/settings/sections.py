@@ -39,6 +39,12 @@ class Camera(Section):
     width: Annotated[int, Meta(ge=16, le=4096, description="image width, pixels")] = 320
     height: Annotated[int, Meta(ge=16, le=4096, description="image height, pixels")] = 240
     hfov_deg: Annotated[float, Meta(gt=0, lt=180, description="horizontal field of view, degrees")] = 90.0
+    mount: Annotated[Literal["body", "gimbal"], Meta(description="body: bolted to the frame, it pitches and rolls "
+                                                                 "with it (perception rectifies each frame to a "
+                                                                 "level view by the attitude); gimbal: it stays "
+                                                                 "level and turns with the heading")] = "body"
+    tilt_deg: Annotated[float, Meta(ge=-45, le=45, description="the camera's fixed up-tilt on the body (or the "
+                                                               "gimbal), degrees")] = 0.0
 
 
 class Sim(Section):
@@ -62,6 +68,12 @@ class Sim(Section):
                                                         "(scaled, not clipped per axis)")] = 5.0
     max_vspeed: Annotated[float, Meta(gt=0, description="the simulated airframe's vertical speed limit, m/s")] = 2.0
     max_accel: Annotated[float, Meta(gt=0, description="the simulated airframe's acceleration limit, m/s^2")] = 4.0
+    vehicle_model: Annotated[Literal["rigid", "kinematic"], Meta(description="rigid: a multirotor body under "
+                                                                             "thrust, drag and its own PX4-like "
+                                                                             "cascade, which tilts to accelerate "
+                                                                             "(sim_bridge/airframe.py); kinematic: "
+                                                                             "a level point following the setpoint "
+                                                                             "through tau_s (fast tests)")] = "kinematic"
     truth: Annotated[bool | Literal["auto"], Meta(description="publish ground truth (sim_bridge/truth/*): true, "
                                                               "false, or auto = only for the oracle mask, which "
                                                               "needs it")] = "auto"
@@ -104,6 +116,9 @@ class Perception(Section):
                                                                     "checkpoint itself)")] = "onnx"
     concurrent: Annotated[bool, Meta(description="flow and mask at the same time on two threads (false: one after "
                                                  "the other)")] = True
+    rectify: Annotated[bool, Meta(description="warp each frame to a level camera by the attitude at its stamp before "
+                                              "flow and mask (camera.mount body): the mask network was trained on "
+                                              "level views, and the flow then holds no roll or pitch")] = True
 
 
 class Mission(Section):
@@ -150,9 +165,20 @@ class VehicleIO(Section):
 
 
 class Airframe(Section):
-    top_speed: Annotated[float, Meta(gt=0, le=100, description="the airframe's top airspeed, m/s (fast "
-                                                               "multirotors); no speed limit or --speed may "
-                                                               "exceed it")] = 20.0
+    """The simulated multirotor (sim.vehicle_model rigid) and what control counts on of it."""
+    top_speed: Annotated[float, Meta(gt=0, le=100, description="the airframe's top airspeed, m/s: level flight "
+                                                               "at the tilt limit, where thrust against drag "
+                                                               "gives out (the rigid model's quadratic drag "
+                                                               "is set by it); no speed limit or --speed may "
+                                                               "exceed it")] = 18.0
+    mass_kg: Annotated[float, Meta(gt=0, description="take-off mass, kg")] = 1.5
+    thrust_to_weight: Annotated[float, Meta(gt=1, description="full thrust over weight")] = 2.0
+    drag_linear: Annotated[float, Meta(ge=0, description="linear (rotor) drag, N per m/s of airspeed; the quadratic "
+                                                         "part follows from top_speed")] = 0.15
+    tilt_max_deg: Annotated[float, Meta(gt=0, lt=90, description="the flight controller's tilt limit, degrees "
+                                                                 "(PX4 MPC_TILTMAX_AIR)")] = 35.0
+    physics_hz: Annotated[float, Meta(ge=50, le=2000, description="rate of the rigid model's physics and of "
+                                                                  "its flight controller's inner loops, Hz")] = 250.0
     brake_decel_mps2: Annotated[float, Meta(gt=0, description="deceleration the safety envelope counts on when it "
                                                               "plans to stop short of a wall, m/s^2 (the sim's "
                                                               "max_accel today)")] = 4.0

@@ -33,7 +33,7 @@ from services.control.envelope import SafetyEnvelope
 from services.control.governor import SpeedGovernor
 from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, goal_beyond, home_of, observation
 from services.control.policy import Policy
-from services.control.samples import History, attitude_at, gps_at
+from common.samples import History, attitude_at, gps_at
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
 GOAL_ASK_PERIOD_S = 1.0  # while without a goal: ask its holder this often

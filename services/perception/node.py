@@ -1,5 +1,10 @@
 """Perception shell: camera frame in -> optical flow and Building-of-Concern mask out.
 
+A body-mounted camera's frame is first warped to a level view by the attitude at its stamp
+(rectify.py): the attitude sample at or before the stamp (common/samples.py; in lockstep the sim's
+sample of that very frame, waited for as the truth is). A frame without an attitude to rectify it
+by is refused (counted `rejected.attitude_missing`): control then sees its inputs go stale and hovers.
+
 Flow and mask are computed at the same time, the mask on a worker thread (OpenCV and the
 network runtime both release the GIL), and each is published as soon as it is ready: control
 needs both, so the frame's latency is the slower of the two, not their sum. Frames that arrive
@@ -16,13 +21,29 @@ from typing import Any
 import cv2
 import numpy as np
 
-from common.messages import DecodeError, FlowField, Header, Image, LabelImage, Mask, Odometry, SceneInfo, decode, half
+from common.camera import Intrinsics
+from common.messages import (
+    Attitude,
+    DecodeError,
+    FlowField,
+    Header,
+    Image,
+    LabelImage,
+    Mask,
+    Odometry,
+    SceneInfo,
+    decode,
+    half,
+)
+from common.samples import History
 from common.service import Service, StartupError
 from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
+from services.perception.rectify import Rectifier
 from services.perception.track import MaskTracker
 
 TRUTH_KEEP = 32
+ATTITUDE_MAX_AGE_S = 0.2  # an attitude older than this at the frame's stamp does not rectify it
 MASK_BACKENDS = ("oracle", "learned")
 INFERENCE = ("onnx", "torch")
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -80,6 +101,13 @@ class Perception:
         self.truth_wait_s = svc.cfg["sim"]["lockstep_timeout_s"] if svc.clock.lockstep else 0.1
         cam = svc.cfg["camera"]
         self.shape = (int(cam["height"]), int(cam["width"]))
+        intr = Intrinsics.from_hfov(int(cam["width"]), int(cam["height"]), float(cam["hfov_deg"]))
+        self.rectifier = Rectifier(intr, np.radians(float(cam["tilt_deg"])))
+        # the attitude matters when the camera tilts with the body; a fixed tilt needs no sample
+        self.needs_attitude = bool(pc["rectify"]) and cam["mount"] == "body"
+        self.rectify = bool(pc["rectify"])
+        self.attitude_sub = bus.queue("attitude", Attitude, 32)
+        self.attitudes = History(64)
         self.flow_decimate = int(pc["flow_decimate"])
         if self.flow_decimate < 1 or self.shape[0] % self.flow_decimate or self.shape[1] % self.flow_decimate:
             raise StartupError(f"perception.flow_decimate must be a whole divisor of the camera size {self.shape}, "
@@ -89,6 +117,7 @@ class Perception:
         pc = self.svc.cfg["perception"]
         self._truth: dict[str, dict[int, object]] = {"odometry": {}, "labels": {}}
         self._prev: Image | None = None
+        self._prev_valid: np.ndarray | None = None
         self.flow.reset()
         self.masker: Any
         self.tracker: MaskTracker | None
@@ -103,8 +132,9 @@ class Perception:
                                  pc["corridor_range_m"], hold_area=pc["hold_area"], flank_m=pc["flank_m"])
 
     def reset(self, payload: dict) -> None:
-        for sub in (self.images, self.odometry, self.labels):
+        for sub in (self.images, self.odometry, self.labels, self.attitude_sub):
             sub.drain()
+        self.attitudes = History(64)
         self._new_episode()  # the sim has reloaded before the launcher asks us: its scene answers now
 
     def _drain_truth(self) -> None:
@@ -130,9 +160,48 @@ class Perception:
                 return None, None
             self.svc.bus.wait_until(deadline)
 
+    def _drain_attitude(self) -> None:
+        for m in self.attitude_sub.drain():
+            self.attitudes.add(m)
+
+    def _attitude_for(self, stamp_ns: int) -> Attitude | None:
+        """The attitude sample at or before the frame's stamp, no older than ATTITUDE_MAX_AGE_S. In
+        lockstep the sim publishes the frame's own sample just after its image: wait for it, but only
+        for one known to be coming (control's rule: a source whose last sample was at the last frame's
+        stamp, or before the first frame any source), never for a newer one."""
+        def coming() -> bool:
+            m = self.attitudes.newest()
+            if m is None:
+                return self._prev is None
+            return m.header.stamp_ns < stamp_ns and self._prev is not None and \
+                m.header.stamp_ns == self._prev.header.stamp_ns
+        if self.svc.clock.lockstep:
+            deadline = time.monotonic() + self.truth_wait_s
+            while coming() and time.monotonic() < deadline and self.svc.running:
+                self.svc.bus.wait_until(deadline)
+                self._drain_attitude()
+        att = self.attitudes.at(stamp_ns)
+        if att is None or (stamp_ns - att.header.stamp_ns) * 1e-9 > ATTITUDE_MAX_AGE_S:
+            return None
+        return att
+
+    def _homography(self, img: Image) -> tuple[bool, np.ndarray | None]:
+        """(usable, the level view's homography or None for the identity)."""
+        if not self.rectify:
+            return True, None
+        if not self.needs_attitude:
+            return True, self.rectifier.homography(0.0, 0.0)
+        att = self._attitude_for(img.header.stamp_ns)
+        if att is None:
+            self.svc.counters.reject("attitude_missing", f"frame {img.header.seq}: no attitude at or less than "
+                                     f"{ATTITUDE_MAX_AGE_S:g} s before its stamp to rectify it by")
+            return False, None
+        return True, self.rectifier.homography(att.roll_rad, att.pitch_rad)
+
     def step(self) -> bool:
         img = self.images.poll()
         self._drain_truth()  # take truth off the wire now, so its latency is not our compute time
+        self._drain_attitude()
         if img is None:
             return False
         self.svc.took_input()  # health: a frame that never comes of it is a stall
@@ -141,7 +210,14 @@ class Perception:
                                      f"{self.shape} (config camera.width/height)")
             return True
         self.svc.clock.observe(img.header.stamp_ns)
-        rgb, seq = img.data, img.header.seq
+        usable, H = self._homography(img)
+        if not usable:
+            return True
+        t0 = time.perf_counter()
+        rgb, seq = self.rectifier.warp(img.data, H), img.header.seq
+        valid = self.rectifier.valid(H)
+        if H is not None:
+            self.svc.counters.time_ms("rectify", (time.perf_counter() - t0) * 1e3)
         truth: tuple | None = (None, None, None)
         if self.masker.needs_truth:
             odo, lab = self._truth_for(seq)
@@ -149,19 +225,22 @@ class Perception:
                 self.svc.counters.reject("truth_missing", f"no odometry/labels for frame {seq}")
                 truth = None  # no mask: control sees it go stale and hovers
             else:
-                truth = (odo.position_enu, odo.yaw_enu_rad, lab.data)
+                truth = (odo.position_enu, odo.yaw_enu_rad, self.rectifier.warp(lab.data, H, nearest=True))
         mask_job = None
         if truth is not None and self._worker is not None:
             mask_job = self._worker.submit(self._timed_mask, rgb, truth)
         t0 = time.perf_counter()
         flow = self.flow(rgb)
-        prev = self._prev
-        self._prev = img
+        prev, prev_valid = self._prev, self._prev_valid
+        self._prev, self._prev_valid = img, valid
         if flow is None:
             flow, prev_seq, dt = np.zeros(rgb.shape[:2] + (2,), np.float32), -1, 0.0
         else:
             assert prev is not None  # a flow needs a previous frame
             prev_seq, dt = prev.header.seq, (img.header.stamp_ns - prev.header.stamp_ns) * 1e-9
+            seen = valid if prev_valid is None else prev_valid if valid is None else valid & prev_valid
+            if seen is not None:  # replicated border pixels move with nothing: no flow there
+                flow[~seen] = 0.0
         self.svc.counters.time_ms("flow", (time.perf_counter() - t0) * 1e3)
         hdr = Header(self.svc.bus.vehicle, seq, img.header.stamp_ns, "camera")
         self.flow_pub.send(FlowField(header=hdr, data=half(self._decimated(flow)), prev_seq=prev_seq, dt_s=dt))
@@ -169,6 +248,8 @@ class Perception:
         if truth is None:
             return True
         mask, dist, track = mask_job.result() if mask_job is not None else self._timed_mask(rgb, truth)
+        if valid is not None:  # what the camera did not see is no building of concern
+            mask = np.where(valid, mask, 0).astype(mask.dtype)
         if track is None and self.tracker is not None:  # the network names no building: overlap does
             track = self.tracker.update(mask, flow if prev_seq >= 0 else None)
         self.mask_pub.send(Mask(header=hdr, data=mask, source=self.masker.source, boc_distance_m=dist,

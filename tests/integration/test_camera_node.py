@@ -111,6 +111,7 @@ def stack(tmp_path_factory):
     """Router + the real perception service with the learned mask (no simulator anywhere)."""
     cfg = stack_config("realtime")
     cfg["perception"]["mask_backend"] = "learned"
+    cfg["camera"]["mount"] = "gimbal"  # a video, no autopilot: no attitude to rectify a body camera by
     with Stack(cfg, ROOT / "scenes" / "head_on.yaml", tmp_path_factory.mktemp("stack"),
                services=("perception",)) as s:
         yield s

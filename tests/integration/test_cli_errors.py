@@ -84,7 +84,7 @@ USAGE_CASES = {
     "policy-key": (["demo", "--set", "control.policy.bogus=1"], {}, ["--set control.policy.bogus=1",
                                                                     "unknown setting 'control.policy.bogus'"]),
     "range": (["demo", "--set", "vehicle_io.watchdog_s=-1"], {}, ["vehicle_io.watchdog_s", "a number > 0", "-1"]),
-    "speed": (["demo", "--speed", "100"], {}, ["--speed", "airframe.top_speed 20 m/s"]),
+    "speed": (["demo", "--speed", "100"], {}, ["--speed", "airframe.top_speed 18 m/s"]),
     "no-equals": (["demo", "--set", "nodot"], {}, ["--set nodot", "SECTION.KEY=VALUE"]),
     "wrong-type": (["demo", "--set", "vehicle_io.watchdog_s=fast"], {}, ["vehicle_io.watchdog_s", "a number"]),
     "bad-yaml-value": (["demo", "--set", "camera.width=[1"], {}, ["--set camera.width=[1", "not a YAML value"]),

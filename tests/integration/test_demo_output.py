@@ -22,4 +22,4 @@ def test_the_demo_prints_one_summary_line_and_logs_the_recording(tmp_path):
     assert abs(control["counters"]["received.mask"] - result["steps"] // 2) <= 1  # a mask per frame
     assert sum(t["n"] for k, t in control["timings"].items() if k.startswith("policy.")) == \
         control["counters"]["received.mask"]  # and an answer to each
-    assert (out / "trajectory.csv").read_text().startswith("t,x,y,z,yaw\n")
+    assert (out / "trajectory.csv").read_text().startswith("t,x,y,z,yaw,roll,pitch,airspeed\n")

@@ -58,7 +58,7 @@ def test_mission_flies_a_running_stack_to_the_goal(tmp_path):
     assert result["success"] and not result["collided"] and result["scene"] == "head_on"
     assert result["missed_setpoints"] == 0 and result["min_dist_m"] > 1.0
     assert set(result["services"]) == {"sim_bridge", "perception", "control", "vehicle_io"}
-    assert (tmp_path / "trajectory.csv").read_text().startswith("t,x,y,z,yaw\n")
+    assert (tmp_path / "trajectory.csv").read_text().startswith("t,x,y,z,yaw,roll,pitch,airspeed\n")
     assert (tmp_path / "trajectory.png").stat().st_size > 10_000
     assert (tmp_path / "scene.yaml").exists()
     assert "head_on" in mission.stdout and "mission: success" in mission.stdout

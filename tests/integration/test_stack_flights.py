@@ -49,7 +49,7 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
     assert abs(one["control"]["counters"]["received.mask"] - frames) <= 1
     answered = sum(t["n"] for k, t in one["control"]["timings"].items() if k.startswith("policy."))
     assert answered == one["control"]["counters"]["received.mask"]
-    assert (tmp_path / "trajectory.csv").read_text().startswith("t,x,y,z,yaw\n")
+    assert (tmp_path / "trajectory.csv").read_text().startswith("t,x,y,z,yaw,roll,pitch,airspeed\n")
     assert r_empty["success"] and r_empty["scene"] == "empty"
     assert all(stats[s]["counters"]["resets"] == 2 for s in stats)
     assert stats["control"]["counters"].get("mode.idle", 0) == 0  # every episode began with its goal known

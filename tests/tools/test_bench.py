@@ -23,7 +23,7 @@ def test_bench_smoke(tmp_path):
         assert s["total"] == 2 and s["success"] == sum(r["success"] for r in res["runs"] if r["method"] == m)
         for scene in ("empty", "head_on"):
             run_dir = tmp_path / m / scene
-            assert (run_dir / "trajectory.csv").read_text().startswith("t,x,y,z,yaw\n")
+            assert (run_dir / "trajectory.csv").read_text().startswith("t,x,y,z,yaw,roll,pitch,airspeed\n")
             assert json.loads((run_dir / "result.json").read_text())["scene"] == scene
     fsvs_head_on = next(r for r in res["runs"] if r["scene"] == "head_on" and r["method"] == "fsvs")
     assert fsvs_head_on["success"] and fsvs_head_on["min_dist_m"] > 3.0

@@ -16,7 +16,7 @@ BAD = [
     (["--set", "vehicle_io.watchdog_s=-1"], "vehicle_io.watchdog_s expects a number > 0, got -1"),
     (["--set", "control.policy.bogus=1"], "unknown setting 'control.policy.bogus'"),
     (["--set", "perception.mask_backend=bogus"], "perception.mask_backend expects one of 'learned', 'oracle'"),
-    (["--speed", "100"], "--speed: speed 100 m/s is above airframe.top_speed 20 m/s"),
+    (["--speed", "100"], "--speed: speed 100 m/s is above airframe.top_speed 18 m/s"),
 ]
 
 

@@ -177,30 +177,47 @@ def _markers(w, pts, r):
     Intrinsics.from_hfov(160, 120, 60.0),
     Intrinsics(w=200, h=150, fx=120.0, fy=100.0, cx=100.0, cy=75.0),  # non-square pixels
 ], ids=["320x240@90", "160x120@60", "fx!=fy"])
-def test_projection_matches_intrinsics(intr):
-    """Markers left/right/up/down/diagonal land where Intrinsics.project says (< 0.3 px)."""
+@pytest.mark.parametrize("att", [(0.0, 0.0, 0.0), (0.2, -0.35, 0.0), (-0.3, 0.15, 0.2)],
+                         ids=["level", "rolled-pitched", "tilted-mount"])
+def test_projection_matches_intrinsics(intr, att):
+    """Markers left/right/up/down/diagonal land where Intrinsics.project says (< 0.3 px), at any
+    attitude of the body (roll, pitch) and up-tilt of the camera on it."""
     w = World(scene_from_dict({**BASE, "buildings": []}))
     try:
         cam = Camera(intr)
-        pos, yaw = np.array([3.0, -2.0, 12.0]), 0.7
-        R = camera_rotation_world(yaw)
+        pos, yaw = np.array([3.0, -2.0, 30.0]), 0.7  # high enough that no marker dips into the ground
+        R = camera_rotation_world(yaw, *att)
         pts = []
         # Offsets as fractions of the half image: right, left, down, up, two diagonals.
         for a, b in [(0, 0), (0.7, 0), (-0.7, 0), (0, 0.6), (0, -0.6), (0.5, 0.45), (-0.65, -0.5)]:
             xn, yn = a * intr.cx / intr.fx, b * intr.cy / intr.fy
             pts.append(pos + R @ (25.0 * np.array([xn, yn, 1.0])))
         ids = _markers(w, pts, 0.5)
-        _, _, _, _, seg = p.getCameraImage(intr.w, intr.h, cam.view_matrix(pos, yaw), cam.proj,
+        _, _, _, _, seg = p.getCameraImage(intr.w, intr.h, cam.view_matrix(pos, yaw, *att), cam.proj,
                                            renderer=p.ER_TINY_RENDERER, physicsClientId=w.client)
         seg = np.reshape(seg, (intr.h, intr.w))
         for q, i in zip(pts, ids, strict=False):
             rows, cols = np.nonzero(seg == i)
             assert len(rows) >= 4
             measured = np.array([cols.mean() + 0.5, rows.mean() + 0.5])  # pixel centres
-            predicted = intr.project(world_to_camera(q, pos, yaw))
+            predicted = intr.project(world_to_camera(q, pos, yaw, *att))
             assert np.abs(measured - predicted).max() < 0.3, (q, measured, predicted)
     finally:
         w.close()
+
+
+@pytest.mark.parametrize("pitch", [-0.3, 0.0, 0.2])
+def test_the_horizon_moves_with_the_pitch(pitch):
+    """A wall far ahead whose top is at the camera's height: its top edge is the horizon, in the row
+    cy - fy tan(pitch) (nose up: below the centre), within 1 px; the sky above it is painted."""
+    intr = Intrinsics.from_hfov(320, 240, 90.0)
+    sc = scene_from_dict({**BASE, "buildings": [{"center": [200.0, 0.0], "size": [2.0, 400.0, 10.0]}]})
+    with World(sc) as w:
+        _, depth, labels = Camera(intr).render(w, (0.0, 0.0, 10.0), 0.0, 0.0, pitch)
+        col = labels[:, intr.w // 2]
+        top = np.argmax(col == 1)  # first wall row from the top
+        assert top == pytest.approx(intr.cy + intr.fy * math.tan(pitch) - 0.5, abs=1.0)
+        assert (depth[:top - 1, intr.w // 2] == 400.0).all()
 
 
 def test_depth_is_metric_along_optical_axis():
@@ -327,7 +344,7 @@ def test_episode_goal_and_outputs(two_world, tmp_path):
     res = ep.write(tmp_path / "run", wall_time_s=1.5, extra={"missed_setpoints": 2})
     out = tmp_path / "run"
     lines = (out / "trajectory.csv").read_text().splitlines()
-    assert lines[0] == "t,x,y,z,yaw" and len(lines) == ep.steps + 1
+    assert lines[0] == "t,x,y,z,yaw,roll,pitch,airspeed" and len(lines) == ep.steps + 1
     rows = list(csv.DictReader(lines))
     assert float(rows[-1]["x"]) == pytest.approx(pos[0], abs=1e-3)
     r = json.loads((out / "result.json").read_text())

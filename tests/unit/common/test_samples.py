@@ -6,7 +6,7 @@ import pytest
 
 from common.geometry import geodetic_to_enu
 from common.messages import Attitude, GpsFix, Header
-from services.control.samples import History, attitude_at, gps_at
+from common.samples import History, attitude_at, gps_at
 
 S = 10**9  # ns per second
 LAT, LON, ALT = 47.0, 8.0, 400.0

@@ -3,7 +3,7 @@
 A frame shows the world at its stamp. A GPS fix or attitude stamped after it describes a vehicle the
 camera never saw, and which one control happens to hold when it answers depends on the machine's
 timing (a replay then differs from the flight). So control keeps a short history per sensor and asks
-it for the frame's stamp; GPS and attitude are carried forward from their sample to the stamp with
+it for the frame's stamp, as perception does for the attitude it rectifies a frame with; GPS and attitude are carried forward from their sample to the stamp with
 their own velocity and yaw rate (a 5 Hz fix is up to 0.2 s behind the frame). Pure: no transport.
 """
 from __future__ import annotations
