@@ -21,6 +21,7 @@ import yaml
 
 from common.settings import DEFAULT_ROUTER, Settings
 from common.settings.explain import mismatch, problems, schema_at, section_type
+from common.settings.worlds import WORLDS, world_sets
 from common.settings.yaml12 import Yaml12Loader, yaml_load, yaml_problem
 
 __all__ = ["DEFAULTS", "DEFAULT_ROUTER", "ConfigError", "Resolved", "Yaml12Loader", "add_arguments", "from_args",
@@ -109,8 +110,9 @@ def _read_file(path: str, source: str) -> dict:
     return data
 
 
-def resolve(path: str | None = None, overrides: list[str] | None = None, env=None) -> Resolved:
-    """Defaults <- file <- environment <- overrides, validated; ConfigError lists every bad setting."""
+def resolve(path: str | None = None, overrides: list[str] | None = None, env=None, world: str | None = None) -> Resolved:
+    """Defaults <- file <- environment <- the --world preset <- overrides, validated; ConfigError lists
+    every bad setting."""
     env = os.environ if env is None else env
     raw: dict = {}
     sources: dict[str, str] = {}
@@ -128,6 +130,10 @@ def resolve(path: str | None = None, overrides: list[str] | None = None, env=Non
         if name.startswith("SKYSERVO__"):
             dest = tuple(p.lower() for p in name[len("SKYSERVO__"):].split("__"))
             _put(raw, sources, dest, _value(value, dest, f"environment {name}={value}"), f"environment {name}")
+    for item in world_sets(world) if world else []:
+        k, v = item.split("=", 1)
+        dest = tuple(k.split("."))
+        _put(raw, sources, dest, _value(v, dest, f"--world {world}"), f"--world {world}")
     for item in overrides or []:
         if "=" not in item:
             raise ConfigError(f"--set {item}: expected SECTION.KEY=VALUE, e.g. --set vehicle_io.watchdog_s=0.5")
@@ -207,6 +213,8 @@ def add_arguments(parser: argparse.ArgumentParser, router: bool | str = True) ->
                         "init` (TLS certificate, password; its endpoint unless --router) (default: $ZENOH_CONFIG)")
     parser.add_argument("--timing", choices=["lockstep", "realtime"],
                         help=f"time base (default: $SKYSERVO_TIMING, else {DEFAULTS['timing']['mode']})")
+    parser.add_argument("--world", choices=list(WORLDS), help="the simulated world's preset: wind, gusts, the "
+                        "state estimate's errors, on the rigid airframe (docs/world.md); a --set still wins")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override one config value (repeatable), e.g. --set vehicle_io.watchdog_s=0.5 or "
                         "--set control.policy.cruise_speed=1.5")
@@ -230,4 +238,4 @@ def resolve_args(args: argparse.Namespace) -> Resolved:
         sets.append(f"zenoh.config_file={args.zenoh_config}")
     if args.timing:
         sets.append(f"timing.mode={args.timing}")
-    return resolve(args.config, sets)
+    return resolve(args.config, sets, world=getattr(args, "world", None))

@@ -64,6 +64,12 @@ def geodetic_to_enu(lat: float, lon: float, alt: float, lat0: float, lon0: float
     return np.array([e, n, alt - alt0])
 
 
+def cross3(a, b) -> np.ndarray:
+    """a x b for two 3-vectors: np.cross costs ~20 us a call in its axis handling, and the rigid
+    airframe takes four per physics step."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def body_rotation_world(roll: float, pitch: float, yaw_enu: float) -> np.ndarray:
     """Rotation whose columns are the body's forward, left and up axes in ENU.
 

@@ -83,7 +83,7 @@ class GpsFix:
 @dataclass
 class Attitude:
     header: Header = field(default_factory=Header)
-    roll_rad: float = 0.0  # FRD body: positive = right side down (0 in the sim: level camera)
+    roll_rad: float = 0.0  # FRD body: positive = right side down (0 for the sim's kinematic model)
     pitch_rad: float = 0.0  # FRD body: positive = nose up
     yaw_enu_rad: float = 0.0  # CCW from east; a MAVLink ATTITUDE yaw (NED) is converted at the boundary
     yaw_rate_frd: float = 0.0  # positive turning right
@@ -97,6 +97,8 @@ class Odometry:
     velocity_enu: np.ndarray = _arr(("float64",), 1, (3,))
     yaw_enu_rad: float = 0.0
     yaw_rate_frd: float = 0.0
+    roll_rad: float = 0.0  # as Attitude's; absent from recordings made before the rigid airframe
+    pitch_rad: float = 0.0
 
 
 @dataclass

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.geometry import attitude_of, body_rotation_world, enu_to_body_frd
+from common.geometry import attitude_of, body_rotation_world, cross3, enu_to_body_frd
 from sim_bridge.flight_controller import FlightController, Gains
 
 GRAVITY = 9.81
@@ -153,7 +153,7 @@ class RigidVehicle:
         self.position = self.position + 0.5 * (self.velocity + v_new) * h
         self.velocity = v_new
         w = self.rates
-        self.rates = w + (self.torque - np.cross(w, self._J * w)) / self._J * h
+        self.rates = w + (self.torque - cross3(w, self._J * w)) / self._J * h
         self.R = self.R @ _exp_so3(self.rates * h)
 
 

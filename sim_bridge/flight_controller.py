@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.geometry import wrap_pi
+from common.geometry import cross3, wrap_pi
 
 GRAVITY = 9.81
 YAW_LEAD_MAX = 0.05  # rad: the yaw setpoint leads the heading by at most this (a lagging turn does not wind it up)
@@ -80,15 +80,15 @@ class FlightController:
         yaw = math.atan2(body.R[1, 0], body.R[0, 0])
         self.yaw_sp = yaw + max(-YAW_LEAD_MAX, min(YAW_LEAD_MAX, wrap_pi(self.yaw_sp + yaw_rate_enu_sp * h - yaw)))
         x_c = np.array([math.cos(self.yaw_sp), math.sin(self.yaw_sp), 0.0])
-        y_d = np.cross(z_d, x_c)
+        y_d = cross3(z_d, x_c)
         y_d /= np.linalg.norm(y_d)
-        R_d = np.stack([np.cross(y_d, z_d), y_d, z_d], axis=1)
+        R_d = np.stack([cross3(y_d, z_d), y_d, z_d], axis=1)
         R = body.R
         E = R_d.T @ R - R.T @ R_d
         e_R = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
         w_sp = -self._att_p * e_R + R.T @ np.array([0.0, 0.0, yaw_rate_enu_sp])
         w = body.rates
-        torque = self._J * self._rate_p * (w_sp - w) + np.cross(w, self._J * w)
+        torque = self._J * self._rate_p * (w_sp - w) + cross3(w, self._J * w)
         torque = np.clip(torque, -self._torque_max, self._torque_max)
         thrust = min(max(float(f @ R[:, 2]), 0.0), p.max_thrust_n)
         return thrust, torque

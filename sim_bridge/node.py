@@ -54,6 +54,7 @@ from sim_bridge.render_process import RenderProcess
 from sim_bridge.scene import Scene, SceneError, load_scene, scene_from_dict, scene_info
 from sim_bridge.airframe import AirframeParams, RigidVehicle
 from sim_bridge.vehicle import Vehicle
+from sim_bridge.wind import Wind
 from sim_bridge.world import World
 
 PHYSICS_DT_S = 0.05  # longest physics step (two per 10 Hz frame): a 0.3 m sphere cannot skip a wall at 5 m/s
@@ -73,6 +74,32 @@ def make_vehicle(cfg: dict, position, yaw_enu: float):
             cfg["airframe"], sc["max_accel"]), max_hspeed=sc["max_hspeed"], max_vspeed=sc["max_vspeed"])
     return Vehicle(np.array(position, float), yaw_enu, tau=sc["tau_s"], max_hspeed=sc["max_hspeed"],
                    max_vspeed=sc["max_vspeed"], max_accel=sc["max_accel"])
+
+
+def make_wind(cfg: dict, scene: Scene) -> tuple[Wind, dict]:
+    """The flight's wind (the scene's own where it has one, else world.*; an unset direction drawn from
+    sim.seed) and what result.json records of the world: the preset, every value, the seed, and the
+    wind's direction relative to the route (0: a headwind all the way, 180: a tailwind)."""
+    w, seed = cfg["world"], int(cfg["sim"]["seed"])
+    sw = scene.wind
+    speed = sw.speed_mps if sw and sw.speed_mps is not None else float(w["wind_speed_mps"])
+    sigma = sw.gust_sigma_mps if sw and sw.gust_sigma_mps is not None else float(w["gust_sigma_mps"])
+    direction = sw.direction_deg if sw and sw.direction_deg is not None else w["wind_direction_deg"]
+    if cfg["sim"]["vehicle_model"] != "rigid":  # no drag to act through (settings refuse world.* wind here)
+        speed = sigma = 0.0
+    drawn = direction is None
+    if drawn:  # a stream of its own: the GPS noise's draws stay what they were
+        direction = math.degrees(np.random.default_rng([seed, 0x57494E44]).uniform(0.0, 2.0 * math.pi))
+    route = np.subtract(scene.goal.position[:2], scene.start.position[:2])
+    rel = (direction - math.degrees(math.atan2(route[1], route[0])) + 180.0) % 360.0 - 180.0
+    report = {"preset": w["preset"], "vehicle_model": cfg["sim"]["vehicle_model"],
+              "camera_mount": cfg["camera"]["mount"], "wind_speed_mps": speed, "gust_sigma_mps": sigma,
+              "wind_from_deg": round(float(direction), 2), "wind_direction_drawn": drawn,
+              "wind_from_relative_to_route_deg": round(float(rel), 1),
+              "headwind_mps": round(speed * math.cos(math.radians(rel)), 2),
+              "crosswind_mps": round(speed * math.sin(math.radians(rel)), 2), "seed": seed,
+              "wind_source": "scene" if sw else "world", "settings": dict(w)}
+    return Wind(speed, math.radians(direction), sigma, seed=seed), report
 
 
 def publishes_truth(cfg: dict) -> bool:
@@ -147,6 +174,7 @@ class Sim:
         self.world = World(self.scene, seed=sc["seed"])
         self._camera_for(self.scene, sc["seed"])
         self.vehicle = make_vehicle(self.svc.cfg, self.scene.start.position, self.scene.start.yaw_rad)
+        self.wind, self.world_report = make_wind(self.svc.cfg, self.scene)
         self.episode = Episode(self.scene, self.world)
         self._scene_info = encode(scene_info(self.scene, self.svc.bus.vehicle))
         self.started = self.finished = False
@@ -204,9 +232,11 @@ class Sim:
         body = Header(vid, k, stamp, "base_link")
         p = self.pubs
         p["image"].send(Image(header=hdr, data=rgb))  # first: perception's work starts the frame's latency
+        roll, pitch = self._flown_tilt()
         if self.truth:
             p["odometry"].send(Odometry(header=Header(vid, k, stamp, "enu"), position_enu=v.position.copy(),
-                                        velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate))
+                                        velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate,
+                                        roll_rad=roll, pitch_rad=pitch))
             p["labels"].send(LabelImage(header=hdr, data=labels))
             p["depth"].send(DepthImage(header=hdr, data=depth))
         p["stereo_depth"].send(DepthImage(header=hdr, data=self._stereo(depth)))
@@ -217,7 +247,6 @@ class Sim:
             # home is the flat ground below the spawn point, as for the MAVLink autopilot: z is the height above it
             p["gps"].send(GpsFix(header=body, lat_deg=lat, lon_deg=lon, alt_amsl=alt,
                                  vel_ned=enu_to_ned(v.velocity), relative_alt_m=float(noisy[2])))
-            roll, pitch, _ = v.attitude(tilt=True)
             p["attitude"].send(Attitude(header=body, roll_rad=roll, pitch_rad=pitch, yaw_enu_rad=v.yaw_enu,
                                         yaw_rate_frd=v.yaw_rate))
         i = self.intr
@@ -231,8 +260,14 @@ class Sim:
         tilt = math.radians(float(cam["tilt_deg"]))
         if cam["mount"] == "gimbal":
             return 0.0, 0.0, tilt
-        roll, pitch, _ = self.vehicle.attitude(tilt=True) if isinstance(self.vehicle, RigidVehicle) else (0, 0, 0)
-        return roll, pitch, tilt
+        return (*self._flown_tilt(), tilt)
+
+    def _flown_tilt(self) -> tuple[float, float]:
+        """(roll, pitch) of the body: flown by the rigid model, none for the kinematic point (level)."""
+        if isinstance(self.vehicle, RigidVehicle):
+            roll, pitch, _ = self.vehicle.attitude()
+            return roll, pitch
+        return 0.0, 0.0
 
     def _stereo(self, depth: np.ndarray) -> np.ndarray:
         sc = self.svc.cfg["sim"]
@@ -312,10 +347,11 @@ class Sim:
 
     def _physics_step(self, u, h: float) -> None:
         v = self.vehicle
+        if not self.wind.calm:
+            v.wind = self.wind.step(h, v.position, v.velocity)
         v.step(u, h)
         self.t += h
-        roll, pitch, yaw = v.attitude(tilt=isinstance(v, RigidVehicle))
-        self.episode.record(self.t, v.position, yaw, roll, pitch, v.airspeed)
+        self.episode.record(self.t, v.position, v.yaw_enu, *self._flown_tilt(), v.airspeed)
         self.status = self.episode.check(self.vehicle.position)
 
     def step(self) -> bool:
@@ -360,12 +396,12 @@ class Sim:
         if at_rest:
             self.autopilot.update_state(v.position, np.zeros(3), v.yaw_enu, 0.0)
         else:
-            roll, pitch, _ = v.attitude(tilt=True)
-            self.autopilot.update_state(v.position, v.velocity, v.yaw_enu, v.yaw_rate, roll, pitch)
+            self.autopilot.update_state(v.position, v.velocity, v.yaw_enu, v.yaw_rate, *self._flown_tilt())
 
     def finish(self) -> None:
         wall = time.monotonic() - self._wall_start
-        extra = {"missed_setpoints": self.misses, "timing": self.svc.counters.timing_summary()}
+        extra = {"missed_setpoints": self.misses, "timing": self.svc.counters.timing_summary(),
+                 "world": self.world_report}
         if self.out_dir is not None:
             result = self.episode.write(self.out_dir, wall, extra)
         else:

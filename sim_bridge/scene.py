@@ -8,6 +8,8 @@ Format (YAML 1.2 for .yaml/.yml, so JSON syntax loads too and `1e1` is a number;
     start: {position: [x, y, z], yaw_deg: 0}
     goal: {position: [x, y, z], radius: 3.0}
     time_limit_s: 150               optional
+    wind: {speed_mps, direction_deg, gust_sigma_mps}   optional; the scene's own wind, over world.*
+          (direction_deg: where it blows from, CCW from +x; absent: the world's, seeded)
     buildings:                      optional list
       - {center: [x, y], size: [sx, sy, height], yaw_deg: 0, color: [r, g, b], texture: office}
 
@@ -118,6 +120,14 @@ class Building:
 
 
 @dataclass(frozen=True)
+class SceneWind:
+    """A scene's own wind; each field None leaves the world's setting."""
+    speed_mps: float | None = None
+    direction_deg: float | None = None
+    gust_sigma_mps: float | None = None
+
+
+@dataclass(frozen=True)
 class Scene:
     name: str
     start: Start
@@ -126,6 +136,7 @@ class Scene:
     origin: Origin = field(default_factory=Origin)
     time_limit_s: float = 150.0
     buildings: tuple[Building, ...] = ()
+    wind: SceneWind | None = None
 
     def clearance(self, p: np.ndarray) -> float:
         """Min distance from p to any building surface (inf without buildings)."""
@@ -199,7 +210,8 @@ def _building(d: Any, where: str) -> Building:
     )
 
 
-_TOP = {"name", "description", "origin", "start", "goal", "time_limit_s", "buildings"}
+_TOP = {"name", "description", "origin", "start", "goal", "time_limit_s", "buildings", "wind"}
+MAX_WIND_MPS = 40.0  # a storm; a multirotor's top speed is half that
 
 
 def scene_from_dict(d: Any, source: str = "<dict>") -> Scene:
@@ -278,7 +290,23 @@ def _scene_from_dict(d: Any) -> Scene:
         if b.distance(goal.position) < 0:
             raise SceneError(f"goal.position: inside buildings[{i}]")
     return Scene(name=name, description=description, origin=origin, start=start, goal=goal,
-                 time_limit_s=time_limit, buildings=buildings)
+                 time_limit_s=time_limit, buildings=buildings, wind=_wind(d.get("wind")))
+
+
+def _wind(d: Any) -> SceneWind | None:
+    if d is None:
+        return None
+    w = _mapping(d, "wind", {"speed_mps", "direction_deg", "gust_sigma_mps"})
+
+    def speed(k: str) -> float | None:
+        if k not in w:
+            return None
+        v = _number(w[k], f"wind.{k}")
+        if not 0 <= v <= MAX_WIND_MPS:
+            raise SceneError(f"wind.{k}: expected 0..{MAX_WIND_MPS:g} m/s, got {v:g}")
+        return v
+    direction = _number(w["direction_deg"], "wind.direction_deg", MAX_YAW_DEG) if "direction_deg" in w else None
+    return SceneWind(speed("speed_mps"), direction, speed("gust_sigma_mps"))
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -322,6 +350,7 @@ def scene_to_dict(scene: Scene) -> dict:
         "goal": {"position": list(scene.goal.position), "radius": scene.goal.radius},
         "time_limit_s": scene.time_limit_s,
         "buildings": [building(b) for b in scene.buildings],
+        **({"wind": {k: v for k, v in vars(scene.wind).items() if v is not None}} if scene.wind else {}),
     }
 
 

@@ -34,6 +34,7 @@ from common.settings.sections import (
     Sim,
     Timing,
     VehicleIO,
+    World,
     Zenoh,
 )
 
@@ -60,8 +61,14 @@ class Settings(Section):
         msgspec.field(default_factory=Airframe)
     scheduling: Annotated[Scheduling, Meta(description="CPU priority and cores of the vehicle-side processes")] = \
         msgspec.field(default_factory=Scheduling)
+    world: Annotated[World, Meta(description="wind and the state estimate's errors in the simulated world")] = \
+        msgspec.field(default_factory=World)
 
     def __post_init__(self):
+        w = self.world
+        if (w.wind_speed_mps > 0 or w.gust_sigma_mps > 0) and self.sim.vehicle_model != "rigid":
+            raise Mismatch("world.wind_speed_mps", "wind acts through drag, which the kinematic point has none of: "
+                           "set sim.vehicle_model rigid (every --world preset does)")
         top = self.airframe.top_speed
         limits = {"control.policy.cruise_speed": self.control.policy.cruise_speed,
                   "control.policy.max_speed[0]": self.control.policy.max_speed[0],

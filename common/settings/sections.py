@@ -186,6 +186,22 @@ class Airframe(Section):
                                                         "setpoint, s (the sim's tau_s)")] = 0.3
 
 
+class World(Section):
+    """What the simulated world does to the vehicle (docs/world.md); `--world NAME` sets a preset of these."""
+    preset: Annotated[Literal["calm", "breezy", "gusty", "harsh"] | None,
+                      Meta(description="the --world preset these values came from (recorded with each flight); "
+                                       "unset: set one by one")] = None
+    wind_speed_mps: Annotated[float, Meta(ge=0, le=40, description="mean wind, m/s (acts through the rigid "
+                                                                   "airframe's drag)")] = 0.0
+    wind_direction_deg: Annotated[float | None, Meta(description="where the mean wind blows from, degrees CCW "
+                                                                 "from east (ENU); unset: drawn from sim.seed "
+                                                                 "per flight, so a bench sees headwinds, "
+                                                                 "tailwinds and crosswinds")] = None
+    gust_sigma_mps: Annotated[float, Meta(ge=0, le=20, description="turbulence intensity, horizontal, 1 sigma, "
+                                                                   "m/s (Dryden scales; vertical by the "
+                                                                   "MIL-F-8785C ratio)")] = 0.0
+
+
 Role = Literal["router", "perception", "control", "vehicle_io", "camera"]  # the chain from camera to autopilot
 VEHICLE_ROLES: tuple[Role, ...] = typing.get_args(Role)
 

@@ -45,6 +45,7 @@ class ConfigOptions:
     router: str | None = None
     zenoh_config: str | None = None
     timing: str | None = None
+    world: str | None = None
     set: tuple[str, ...] = ()
 
     def dests(self) -> dict:

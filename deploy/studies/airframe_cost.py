@@ -1,0 +1,147 @@
+"""Cost per simulated second of each airframe model tried, as ratios in one run (ABBA rounds).
+
+    python -m deploy.studies.airframe_cost [--rounds 6] [--seconds 20]
+
+Each model flies the same setpoint sequence (a 4 m/s step, a turn, a climb, a stop) for --seconds
+of simulated time; the study times it and reports CPU seconds per simulated second and the ratio to
+the kinematic point. Candidates:
+- kinematic: sim_bridge/vehicle.py, the first-order point;
+- rigid: sim_bridge/airframe.py, the rigid body integrated by our own semi-implicit Euler;
+- pybullet: the same body and the same flight controller, integrated by pybullet's own dynamics
+  (forces and torques applied to a body each step, as gym-pybullet-drones does) in a DIRECT client;
+  it also reports how far its trajectory ends from the rigid one's (same physics, other integrator).
+RotorPy was not tried: its install pulls pandas, cvxopt, gymnasium and matplotlib into the sim and
+its model is integrated by scipy's ODE solvers step by step, which costs more per step than either.
+Writes airframe_cost.json and .png into --out.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from deploy.args import Parser, positive
+from deploy.bench import harness
+from sim_bridge.airframe import GRAVITY, AirframeParams, RigidVehicle
+from sim_bridge.pybullet_quiet import p
+from sim_bridge.vehicle import Vehicle
+
+FRAME_S = 0.05  # the sim steps its vehicle once per 20 Hz frame
+
+
+def setpoint(t: float) -> tuple[float, float, float, float]:
+    """A flight's worth of manoeuvres, repeating every 10 s."""
+    t = t % 10.0
+    if t < 3:
+        return 4.0, 0.0, 0.0, 0.0
+    if t < 5:
+        return 4.0, 0.0, 0.0, 0.8
+    if t < 7:
+        return 2.0, 1.0, -1.0, 0.0
+    return 0.0, 0.0, 0.0, 0.0
+
+
+class PybulletRigid(RigidVehicle):
+    """The rigid airframe with pybullet integrating the body (our controller, motors and drag)."""
+
+    def __init__(self, position, yaw_enu: float = 0.0, **kw):
+        self.client = p.connect(p.DIRECT)
+        super().__init__(position, yaw_enu, **kw)
+
+    def reset(self, position, yaw_enu: float = 0.0) -> None:
+        super().reset(position, yaw_enu)
+        c, pr = self.client, self.params
+        p.resetSimulation(physicsClientId=c)
+        p.setGravity(0, 0, -GRAVITY, physicsClientId=c)
+        p.setTimeStep(self.substep, physicsClientId=c)
+        shape = p.createCollisionShape(p.GEOM_SPHERE, radius=self.RADIUS, physicsClientId=c)
+        self.body = p.createMultiBody(pr.mass_kg, shape, basePosition=list(position),
+                                      baseOrientation=p.getQuaternionFromEuler([0, 0, yaw_enu]), physicsClientId=c)
+        p.changeDynamics(self.body, -1, localInertiaDiagonal=list(pr.inertia_kgm2), linearDamping=0.0,
+                         angularDamping=0.0, physicsClientId=c)
+
+    def _integrate(self, thrust_cmd: float, torque_cmd: np.ndarray, h: float) -> None:
+        pr, c = self.params, self.client
+        k = 1.0 - math.exp(-h / pr.motor_tau_s)
+        self.thrust += (thrust_cmd - self.thrust) * k
+        self.torque += (torque_cmd - self.torque) * k
+        air = self.velocity - self.wind
+        drag = -(pr.drag_linear + self._c2 * float(np.linalg.norm(air))) * air
+        force = self.R[:, 2] * self.thrust + drag
+        p.applyExternalForce(self.body, -1, force.tolist(), self.position.tolist(), p.WORLD_FRAME, physicsClientId=c)
+        # a base's torque in LINK_FRAME is applied in the world frame (a known pybullet quirk): turn it first
+        p.applyExternalTorque(self.body, -1, (self.R @ self.torque).tolist(), p.WORLD_FRAME, physicsClientId=c)
+        p.stepSimulation(physicsClientId=c)
+        pos, q = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        v, w = p.getBaseVelocity(self.body, physicsClientId=c)
+        self.position, self.velocity = np.array(pos), np.array(v)
+        self.R = np.array(p.getMatrixFromQuaternion(q)).reshape(3, 3)
+        self.rates = self.R.T @ np.array(w)
+
+    def close(self) -> None:
+        p.disconnect(physicsClientId=self.client)
+
+
+def make(model: str):
+    start = ([0.0, 0.0, 20.0], 0.0)
+    if model == "kinematic":
+        return Vehicle(*start)
+    if model == "rigid":
+        return RigidVehicle(*start)
+    return PybulletRigid(*start)
+
+
+def fly(model: str, seconds: float) -> dict:
+    v = make(model)
+    t0 = time.process_time()
+    n = round(seconds / FRAME_S)
+    for k in range(n):
+        v.step(setpoint(k * FRAME_S), FRAME_S)
+    cpu = time.process_time() - t0
+    end = {"position": v.position.round(3).tolist(), "tilt_deg": round(math.degrees(math.acos(
+        min(1.0, max(-1.0, v.R[2, 2])))), 2) if hasattr(v, "R") else 0.0}
+    if hasattr(v, "close"):
+        v.close()
+    return {"cpu_per_sim_s": cpu / seconds, **end}
+
+
+def run(*, rounds: int = 6, seconds: float = 20.0, out: str = "out/airframe_cost",
+        config: harness.ConfigOptions = harness.LOCKSTEP) -> dict:
+    """airframe_cost.json's content."""
+    command = harness.command(parser(), locals())
+    models = ("kinematic", "rigid", "pybullet")
+    runs = harness.abba(models, rounds, lambda m, r: fly(m, seconds), "airframe models")
+    med = harness.medians({m: [{"cpu_per_sim_s": r["cpu_per_sim_s"]} for r in rs] for m, rs in runs.items()})
+    base = med["kinematic"]["cpu_per_sim_s"]
+    gap = float(np.linalg.norm(np.subtract(runs["pybullet"][0]["position"], runs["rigid"][0]["position"])))
+    rep = {"command": command, "physics_hz": AirframeParams().physics_hz, "simulated_s": seconds,
+           "cpu_ms_per_sim_s": {m: round(1e3 * med[m]["cpu_per_sim_s"], 2) for m in models},
+           "ratio_to_kinematic": {m: round(med[m]["cpu_per_sim_s"] / base, 2) for m in models},
+           "pybullet_vs_rigid_end_gap_m": round(gap, 3), "runs": runs}
+    harness.write(out, "airframe_cost", rep, plot)
+    for m in models:
+        print(f"{m}: {rep['cpu_ms_per_sim_s'][m]} ms of CPU per simulated second "
+              f"({rep['ratio_to_kinematic'][m]} x kinematic)")
+    print(f"pybullet's integration ends {gap:.3f} m from ours after {seconds:g} s of the same flight")
+    return rep
+
+
+def plot(rep: dict, path) -> None:
+    harness.ratio_bars(rep["ratio_to_kinematic"], "CPU per simulated second, x the kinematic point",
+                       f"airframe models at {rep['physics_hz']:g} Hz physics", path)
+
+
+def parser(ap: Parser | None = None) -> Parser:
+    ap = ap or harness.parser("python -m deploy.studies.airframe_cost", __doc__)
+    ap.add_argument("--seconds", type=positive, help="simulated seconds per run")
+    return harness.add_options(ap, run, rounds="rounds of the three models, alternating (ABBA)")
+
+
+def main(argv=None) -> int:
+    return harness.main(parser(), run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
