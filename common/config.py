@@ -110,7 +110,8 @@ def _read_file(path: str, source: str) -> dict:
     return data
 
 
-def resolve(path: str | None = None, overrides: list[str] | None = None, env=None, world: str | None = None) -> Resolved:
+def resolve(path: str | None = None, overrides: list[str] | None = None, env=None,
+            world: str | None = None) -> Resolved:
     """Defaults <- file <- environment <- the --world preset <- overrides, validated; ConfigError lists
     every bad setting."""
     env = os.environ if env is None else env

@@ -3,8 +3,9 @@
 A frame shows the world at its stamp. A GPS fix or attitude stamped after it describes a vehicle the
 camera never saw, and which one control happens to hold when it answers depends on the machine's
 timing (a replay then differs from the flight). So control keeps a short history per sensor and asks
-it for the frame's stamp, as perception does for the attitude it rectifies a frame with; GPS and attitude are carried forward from their sample to the stamp with
-their own velocity and yaw rate (a 5 Hz fix is up to 0.2 s behind the frame). Pure: no transport.
+it for the frame's stamp, as perception does for the attitude it rectifies a frame with; GPS and
+attitude are carried forward from their sample to the stamp with their own velocity and yaw rate
+(a 5 Hz fix is up to 0.2 s behind the frame). Pure: no transport.
 """
 from __future__ import annotations
 
@@ -46,6 +47,16 @@ class History:
 
     def items(self) -> list:
         return list(self._items)
+
+
+def keeps_pace(history: History, frame_stamps) -> bool:
+    """The source sampled at each of these frames' stamps (the last two frames): one whose next sample
+    belongs to the next frame too. False with fewer than two frames: one matching stamp can be a slower
+    source's sample falling on a frame by chance (a 5 Hz fix on every fourth 20 Hz frame)."""
+    if len(frame_stamps) < 2:
+        return False
+    stamps = {m.header.stamp_ns for m in history.items()}
+    return all(s in stamps for s in frame_stamps)
 
 
 def gps_at(fix: GpsFix, stamp_ns: int, max_s: float) -> GpsFix:

@@ -67,6 +67,7 @@ TOPICS = {
     "image": Topic("sensors/camera/image", Image, put=("sim_bridge", "camera"), sub=("perception",)),
     "camera_info": Topic("sensors/camera/info", CameraInfo, put=("sim_bridge", "camera"), sub=("control",)),
     "gps": Topic("sensors/gps", GpsFix, put=("sim_bridge", "vehicle_io"), sub=("control",)),
+    "gps_raw": Topic("sensors/gps_raw", GpsFix, put=("sim_bridge",)),  # raw fixes beside the estimate, for recordings
     "attitude": Topic("sensors/attitude", Attitude, put=("sim_bridge", "vehicle_io"), sub=("control", "perception")),
     # a short-range noisy depth sensor (the depth_reactive baseline)
     "stereo_depth": Topic("sensors/stereo_depth", DepthImage, put=("sim_bridge",), sub=("control",)),

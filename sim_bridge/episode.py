@@ -1,7 +1,8 @@
 """One flight: trajectory record, goal / collision / timeout checks and the result files.
 
 Outputs of write(out_dir): trajectory.csv (header t,x,y,z,yaw,roll,pitch,airspeed: ENU metres,
-radians (roll and pitch in the FRD sense, 0 for the kinematic model), m/s; one row per physics step), result.json and scene.yaml (the scene flown, as scene_to_dict).
+radians (roll and pitch in the FRD sense, 0 for the kinematic model), m/s; one row per physics
+step), result.json and scene.yaml (the scene flown, as scene_to_dict).
 min_dist_m is the minimum over recorded steps of the distance to any building surface
 (null in JSON when the scene has no buildings).
 

@@ -33,12 +33,9 @@ import numpy as np
 
 from common.camera import Intrinsics
 from common.clock import stamp_problem
-from common.geometry import enu_to_geodetic, enu_to_ned
 from common.messages import (
-    Attitude,
     CameraInfo,
     DepthImage,
-    GpsFix,
     Header,
     Image,
     LabelImage,
@@ -48,11 +45,12 @@ from common.messages import (
     encode,
 )
 from common.service import Service, StartupError
+from sim_bridge.airframe import AirframeParams, RigidVehicle
 from sim_bridge.camera import Camera, stereo_depth
 from sim_bridge.episode import Episode, run_folder
 from sim_bridge.render_process import RenderProcess
 from sim_bridge.scene import Scene, SceneError, load_scene, scene_from_dict, scene_info
-from sim_bridge.airframe import AirframeParams, RigidVehicle
+from sim_bridge.sensors import Sensors
 from sim_bridge.vehicle import Vehicle
 from sim_bridge.wind import Wind
 from sim_bridge.world import World
@@ -119,7 +117,6 @@ class Sim:
         sc = cfg["sim"]
         self.frame_dt = float(cfg["timing"]["frame_period_s"])
         self.lockstep_timeout_s = float(sc["lockstep_timeout_s"])
-        self.gps_noise_m = float(sc["gps_noise_m"])
         cam = cfg["camera"]
         self.intr = Intrinsics.from_hfov(cam["width"], cam["height"], cam["hfov_deg"])
         self.camera = self._in_process_camera = Camera(self.intr)
@@ -135,6 +132,7 @@ class Sim:
         if sc["mavlink"]:
             self._start_autopilot(str(sc["mavlink"]), int(sc["mavlink_system_id"]))
         sensors = ("gps", "attitude") if self.autopilot is None else ()  # else MAVLink telemetry carries them
+        sensors += ("gps_raw",) if cfg["world"]["estimate"] else ()
         self.pubs = {t: bus.stream(t) for t in ("image", "camera_info", "clock", "stereo_depth") + sensors
                      + (TRUTH_TOPICS if self.truth else ())}
         self.event_pub = bus.command("sim_event")
@@ -175,12 +173,15 @@ class Sim:
         self._camera_for(self.scene, sc["seed"])
         self.vehicle = make_vehicle(self.svc.cfg, self.scene.start.position, self.scene.start.yaw_rad)
         self.wind, self.world_report = make_wind(self.svc.cfg, self.scene)
+        self.sensors = Sensors(self.svc.cfg, self.scene.origin, self.svc.bus.vehicle, self._send_sensor,
+                               self._sample_stamp_ns, self.rng)
         self.episode = Episode(self.scene, self.world)
         self._scene_info = encode(scene_info(self.scene, self.svc.bus.vehicle))
         self.started = self.finished = False
         self.seq, self.t, self.misses, self.status = 0, 0.0, 0, "running"
         self._latest: VelocityCommand | None = None
         self._latest_wall = self._wall_start = self._frame_due = 0.0
+        self._wall_start_ns = time.time_ns()
         if self.autopilot is not None:  # a new scene: the autopilot boots afresh at its origin and spawn point
             o = self.scene.origin
             self.autopilot.reboot((o.lat, o.lon, o.alt), self.vehicle.position, self.vehicle.yaw_enu)
@@ -217,6 +218,16 @@ class Sim:
         if self.setpoints is not None:
             self.setpoints.drain()  # answers to the last episode's frames
 
+    def _send_sensor(self, topic: str, msg) -> None:
+        pub = getattr(self, "pubs", {}).get(topic)
+        if pub is not None:  # MAVLink mode: the autopilot's telemetry carries them
+            pub.send(msg)
+
+    def _sample_stamp_ns(self, t: float) -> int:
+        """The stamp of sim instant t: sim time in lockstep, the wall clock it fell on in real time."""
+        lockstep = self.svc.clock.lockstep and self.autopilot is None
+        return int(round(t * 1e9)) if lockstep else self._wall_start_ns + int(round(t * 1e9))
+
     def _stamp_ns(self) -> int:
         lockstep = self.svc.clock.lockstep and self.autopilot is None
         return int(round(self.t * 1e9)) if lockstep else time.time_ns()
@@ -229,10 +240,13 @@ class Sim:
         stamp = self._stamp_ns()
         self.svc.counters.trace("camera", k, stamp if not self.svc.clock.lockstep else None)
         hdr = Header(vid, k, stamp, "camera")
-        body = Header(vid, k, stamp, "base_link")
         p = self.pubs
-        p["image"].send(Image(header=hdr, data=rgb))  # first: perception's work starts the frame's latency
         roll, pitch = self._flown_tilt()
+        # the frame's own samples ahead of it (two small messages): perception rectifies it by its attitude
+        self.sensors.at(self.t, v, roll, pitch)  # the estimate's samples due now (instant 0 at the start)
+        if self.autopilot is None:
+            self.sensors.frame(Header(vid, k, stamp, "base_link"), v, roll, pitch)
+        p["image"].send(Image(header=hdr, data=rgb))  # perception's work starts the frame's latency
         if self.truth:
             p["odometry"].send(Odometry(header=Header(vid, k, stamp, "enu"), position_enu=v.position.copy(),
                                         velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate,
@@ -240,15 +254,6 @@ class Sim:
             p["labels"].send(LabelImage(header=hdr, data=labels))
             p["depth"].send(DepthImage(header=hdr, data=depth))
         p["stereo_depth"].send(DepthImage(header=hdr, data=self._stereo(depth)))
-        if self.autopilot is None:
-            noisy = v.position + self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m > 0 else v.position
-            o = self.scene.origin
-            lat, lon, alt = enu_to_geodetic(noisy, o.lat, o.lon, o.alt)
-            # home is the flat ground below the spawn point, as for the MAVLink autopilot: z is the height above it
-            p["gps"].send(GpsFix(header=body, lat_deg=lat, lon_deg=lon, alt_amsl=alt,
-                                 vel_ned=enu_to_ned(v.velocity), relative_alt_m=float(noisy[2])))
-            p["attitude"].send(Attitude(header=body, roll_rad=roll, pitch_rad=pitch, yaw_enu_rad=v.yaw_enu,
-                                        yaw_rate_frd=v.yaw_rate))
         i = self.intr
         p["camera_info"].send(CameraInfo(header=hdr, width=i.w, height=i.h, fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy))
         p["clock"].send(Header(vid, k, stamp, "sim"))
@@ -346,13 +351,20 @@ class Sim:
                 return
 
     def _physics_step(self, u, h: float) -> None:
-        v = self.vehicle
-        if not self.wind.calm:
-            v.wind = self.wind.step(h, v.position, v.velocity)
-        v.step(u, h)
-        self.t += h
-        self.episode.record(self.t, v.position, v.yaw_enu, *self._flown_tilt(), v.airspeed)
-        self.status = self.episode.check(self.vehicle.position)
+        """h seconds of physics, split at the estimate's sample instants so each sample is its instant's."""
+        while h > 1e-12 and self.status == "running":
+            dt = min(h, max(self.sensors.next_instant() - self.t, 0.0)) or h
+            v = self.vehicle
+            if not self.wind.calm:
+                v.wind = self.wind.step(dt, v.position, v.velocity)
+            v.step(u, dt)
+            self.sensors.step(dt)
+            self.t += dt
+            h -= dt
+            tilt = self._flown_tilt()
+            self.episode.record(self.t, v.position, v.yaw_enu, *tilt, v.airspeed)
+            self.status = self.episode.check(v.position)
+            self.sensors.at(self.t, v, *tilt)
 
     def step(self) -> bool:
         if self.finished:
@@ -361,7 +373,7 @@ class Sim:
             self.started = self.autostart or self.svc.took("start")
             if not self.started:
                 return False
-            self._wall_start = time.monotonic()
+            self._wall_start, self._wall_start_ns = time.monotonic(), time.time_ns()
             self.svc.log.info("episode start: scene %r", self.scene.name)
         self.publish_frame()
         if self.autopilot is not None:
@@ -401,7 +413,7 @@ class Sim:
     def finish(self) -> None:
         wall = time.monotonic() - self._wall_start
         extra = {"missed_setpoints": self.misses, "timing": self.svc.counters.timing_summary(),
-                 "world": self.world_report}
+                 "world": {**self.world_report, **self.sensors.report()}}
         if self.out_dir is not None:
             result = self.episode.write(self.out_dir, wall, extra)
         else:

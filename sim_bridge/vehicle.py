@@ -1,4 +1,5 @@
-"""Kinematic 4-DoF quadrotor (sim.vehicle_model kinematic; the rigid body is sim_bridge/airframe.py) that tracks body-frame velocity + yaw-rate setpoints.
+"""Kinematic 4-DoF quadrotor that tracks body-frame velocity + yaw-rate setpoints (sim.vehicle_model
+kinematic; the rigid body is sim_bridge/airframe.py).
 
 State: position ENU (3,), yaw_enu (rad, CCW from +x), velocity ENU (3,), yaw_rate (rad/s,
 FRD sign like the command: positive = turning right; yaw_rate_enu = -yaw_rate).

@@ -30,6 +30,9 @@ class Timing(Section):
                                                                       "command) or realtime (wall clock)")] = "lockstep"
     frame_period_s: Annotated[float, Meta(gt=0, description="camera frame period, s")] = 0.1
     stale_s: Annotated[float, Meta(gt=0, description="an input older than this is stale, s")] = 0.3
+    position_stale_s: Annotated[float, Meta(gt=0, description="the position (GPS or the estimate's) is stale "
+                                                              "when older than this, s: a 5 Hz fix 0.2 s late "
+                                                              "is up to 0.4 s old at a frame")] = 0.6
     max_lead_s: Annotated[float, Meta(ge=0, description="a command or setpoint stamped further ahead of the "
                                                         "receiver's clock is refused (a faulty clock or a forged "
                                                         "stamp), s; between hosts it covers their clock skew")] = 0.5
@@ -68,12 +71,11 @@ class Sim(Section):
                                                         "(scaled, not clipped per axis)")] = 5.0
     max_vspeed: Annotated[float, Meta(gt=0, description="the simulated airframe's vertical speed limit, m/s")] = 2.0
     max_accel: Annotated[float, Meta(gt=0, description="the simulated airframe's acceleration limit, m/s^2")] = 4.0
-    vehicle_model: Annotated[Literal["rigid", "kinematic"], Meta(description="rigid: a multirotor body under "
-                                                                             "thrust, drag and its own PX4-like "
-                                                                             "cascade, which tilts to accelerate "
-                                                                             "(sim_bridge/airframe.py); kinematic: "
-                                                                             "a level point following the setpoint "
-                                                                             "through tau_s (fast tests)")] = "kinematic"
+    vehicle_model: Annotated[Literal["rigid", "kinematic"],
+                             Meta(description="rigid: a multirotor body under thrust, drag and its own PX4-like "
+                                              "cascade, which tilts to accelerate (sim_bridge/airframe.py); "
+                                              "kinematic: a level point following the setpoint through tau_s "
+                                              "(fast tests)")] = "kinematic"
     truth: Annotated[bool | Literal["auto"], Meta(description="publish ground truth (sim_bridge/truth/*): true, "
                                                               "false, or auto = only for the oracle mask, which "
                                                               "needs it")] = "auto"
@@ -193,13 +195,37 @@ class World(Section):
                                        "unset: set one by one")] = None
     wind_speed_mps: Annotated[float, Meta(ge=0, le=40, description="mean wind, m/s (acts through the rigid "
                                                                    "airframe's drag)")] = 0.0
-    wind_direction_deg: Annotated[float | None, Meta(description="where the mean wind blows from, degrees CCW "
+    wind_direction_deg: Annotated[Annotated[float, Meta(ge=-360, le=360)] | None, Meta(description="where the mean wind blows from, degrees CCW "
                                                                  "from east (ENU); unset: drawn from sim.seed "
                                                                  "per flight, so a bench sees headwinds, "
                                                                  "tailwinds and crosswinds")] = None
     gust_sigma_mps: Annotated[float, Meta(ge=0, le=20, description="turbulence intensity, horizontal, 1 sigma, "
                                                                    "m/s (Dryden scales; vertical by the "
                                                                    "MIL-F-8785C ratio)")] = 0.0
+    estimate: Annotated[bool, Meta(description="control gets an autopilot's estimate with the errors below, on its "
+                                               "own clocks (sim_bridge/estimate.py); false: the exact state, one "
+                                               "sample per camera frame")] = False
+    position_hz: Annotated[float, Meta(gt=0, le=400, description="rate of the estimate's position and velocity, "
+                                                                 "Hz (an EKF's output: 30-50; raw GPS: 5)")] = 50.0
+    position_delay_s: Annotated[float, Meta(ge=0, le=1, description="how late the position reaches control after "
+                                                                    "the instant it describes, s")] = 0.0
+    attitude_hz: Annotated[float, Meta(gt=0, le=400, description="rate of the estimate's attitude, Hz")] = 50.0
+    gps_bias_sigma_m: Annotated[float, Meta(ge=0, le=50, description="the position's wandering bias, horizontal "
+                                                                     "1 sigma, m (vertical twice it)")] = 0.0
+    gps_bias_tau_s: Annotated[float, Meta(gt=0, description="that bias's correlation time, s")] = 60.0
+    position_noise_m: Annotated[float, Meta(ge=0, le=10, description="white noise on the position, 1 sigma, m")] = 0.0
+    velocity_noise_mps: Annotated[float, Meta(ge=0, le=5, description="white noise on the velocity, 1 sigma, "
+                                                                      "m/s")] = 0.0
+    heading_bias_deg: Annotated[float, Meta(ge=0, le=45, description="constant heading error (sign drawn from the "
+                                                                     "seed), degrees: a magnetometer near steel")] = 0.0
+    tilt_noise_deg: Annotated[float, Meta(ge=0, le=10, description="white noise on roll and pitch, degrees")] = 0.0
+    gyro_bias_dps: Annotated[float, Meta(ge=0, le=10, description="the yaw rate's bias (sign drawn), deg/s")] = 0.0
+    gyro_noise_dps: Annotated[float, Meta(ge=0, le=10, description="white noise on the yaw rate, deg/s")] = 0.0
+    gps_delay_s: Annotated[float, Meta(ge=0, le=1, description="raw GPS fixes (sensors/gps_raw, 5 Hz): how late, "
+                                                               "s")] = 0.2
+    gps_dropouts_per_min: Annotated[float, Meta(ge=0, le=60, description="GPS outages per minute: raw fixes stop, "
+                                                                         "the estimate dead-reckons")] = 0.0
+    gps_dropout_s: Annotated[float, Meta(gt=0, le=60, description="length of each outage, s")] = 2.0
 
 
 Role = Literal["router", "perception", "control", "vehicle_io", "camera"]  # the chain from camera to autopilot

@@ -1,12 +1,14 @@
 """Control shell: mask + flow + GPS + attitude in -> body-frame velocity command out.
 
 Every camera frame gets an answer (lockstep needs one). When anything the policy needs is
-older than timing.stale_s, the answer is a hover marked failsafe: a missing mask is never
-read as "no obstacle". A frame is answered with the GPS, attitude, camera info and stereo of
-its own stamp (services/control/samples.py), never newer ones.
+older than timing.stale_s (the position: timing.position_stale_s, as a 5 Hz fix 0.2 s late is
+up to 0.4 s old), the answer is a hover marked failsafe: a missing mask is never read as "no
+obstacle". A frame is answered with the GPS, attitude, camera info and stereo at or before its
+own stamp (common/samples.py), never newer ones; nothing assumes a sample per frame.
 """
 from __future__ import annotations
 
+import collections
 import time
 from typing import Any
 
@@ -28,12 +30,12 @@ from common.messages import (
     decode,
     goal_problem,
 )
+from common.samples import History, attitude_at, gps_at, keeps_pace
 from common.service import Service
 from services.control.envelope import SafetyEnvelope
 from services.control.governor import SpeedGovernor
 from services.control.inputs import POLICY_DT_S, flow_factor, flow_per_period, goal_beyond, home_of, observation
 from services.control.policy import Policy
-from common.samples import History, attitude_at, gps_at
 
 REALTIME_FAILSAFE_PERIOD_S = 0.1
 GOAL_ASK_PERIOD_S = 1.0  # while without a goal: ask its holder this often
@@ -46,6 +48,7 @@ class Control:
         self.svc = svc
         bus = svc.bus
         self.stale_s = float(svc.cfg["timing"]["stale_s"])
+        self.position_stale_s = float(svc.cfg["timing"]["position_stale_s"])
         self.dt = POLICY_DT_S
         self.blind_distance_m = float(svc.cfg["control"]["blind_distance_m"])
         self.sensor_wait_s = float(svc.cfg["sim"]["lockstep_timeout_s"])
@@ -101,6 +104,7 @@ class Control:
         self.frame_seq = -1
         self.answered = -1
         self.last_frame_ns: int | None = None  # the stamp of the last frame taken
+        self._frame_stamps: collections.deque = collections.deque(maxlen=2)  # of the last two frames taken
         self.last_cmd: np.ndarray | None = None
         self._last_failsafe = 0.0
         self.governor = SpeedGovernor(self.blind_distance_m)
@@ -175,11 +179,12 @@ class Control:
         # inputs never seen count from the first frame, not from 0: frame 0's clock tick can beat its
         # GPS to us, and calling that stale would hover frame 0 on a busy machine only
         grace = self.first_tick_ns
-        for name, stamp in (("mask", self.last_mask_ns), ("flow", self.last_flow_ns),
-                            ("gps", gps.header.stamp_ns if gps is not None else None),
-                            ("attitude", att.header.stamp_ns if att is not None else None)):
+        for name, stamp, limit in (("mask", self.last_mask_ns, self.stale_s),
+                                   ("flow", self.last_flow_ns, self.stale_s),
+                                   ("gps", gps.header.stamp_ns if gps is not None else None, self.position_stale_s),
+                                   ("attitude", att.header.stamp_ns if att is not None else None, self.stale_s)):
             ref = stamp if stamp is not None else grace
-            if ref is None or (now_ns - ref) * 1e-9 > self.stale_s:
+            if ref is None or (now_ns - ref) * 1e-9 > limit:
                 return name
         return None
 
@@ -209,20 +214,23 @@ class Control:
             self.svc.clock.observe(mask.header.stamp_ns)
             self._answer(mask, flow)
             self.last_frame_ns = mask.header.stamp_ns
+            self._frame_stamps.append(mask.header.stamp_ns)
             return True
         return self._failsafe_if_stale()
 
     def _await_sensors(self, stamp_ns: int) -> None:
-        """Lockstep: the sim stamps a frame's GPS, attitude, camera info and stereo with the frame's own
-        stamp, and they come on other topics than its mask, in no guaranteed order: answering without
-        them would make a replay depend on the machine's timing. Wait (the sim waits for us anyway),
-        but only for a sample known to be coming: one at the frame's stamp from a source whose last
-        sample was at the last frame's (or, before the first frame, any source). Never for a newer one."""
+        """Lockstep: a source that samples at every frame (the sim's exact GPS and attitude, camera info,
+        stereo) stamps them with the frame's stamp and sends them on other topics than its mask, in no
+        guaranteed order: answering without them would make a replay depend on the machine's timing.
+        Wait (the sim waits for us anyway), but only for a sample known to be coming: from a source that
+        kept pace with the last two frames (or, before the first frame, any source), never for a newer
+        one. A source on its own clock (an estimate at 50 Hz, a 5 Hz fix) sent what belongs to this frame
+        before its image: nothing of it is waited for."""
         def coming(h: History) -> bool:
             m = h.newest()
             if m is None:
                 return self.last_frame_ns is None
-            return m.header.stamp_ns < stamp_ns and m.header.stamp_ns == self.last_frame_ns
+            return m.header.stamp_ns < stamp_ns and keeps_pace(h, self._frame_stamps)
         deadline = time.monotonic() + self.sensor_wait_s
         while any(coming(h) for h in (self.gps, self.att, self.info, self.stereo)):
             if time.monotonic() > deadline or not self.svc.running:
@@ -260,7 +268,7 @@ class Control:
             return
         rates = [(a.header.stamp_ns, a.yaw_rate_frd) for a in self.att.items()]  # those past the flow: not read
         flow_px, flow_yaw = flow_per_period(flow, rates, self.dt, (self.intr.h, self.intr.w))
-        gps, att = gps_at(gps, stamp, self.stale_s), attitude_at(att, stamp, self.stale_s)  # no older than stale_s
+        gps, att = gps_at(gps, stamp, self.position_stale_s), attitude_at(att, stamp, self.stale_s)  # within the limits
         obs = observation(mask, flow_px, flow_yaw, gps, att, self.goal, self.origin, self.last_cmd,
                           self._stereo_for(stamp))
         t0 = time.perf_counter()
@@ -326,6 +334,7 @@ class Control:
         elif time.monotonic() - self._last_failsafe < REALTIME_FAILSAFE_PERIOD_S:
             return False
         self._last_failsafe = time.monotonic()
-        self.svc.counters.reject("stale_input", f"{stale} older than {self.stale_s} s -> hover")
+        limit = self.position_stale_s if stale == "gps" else self.stale_s
+        self.svc.counters.reject("stale_input", f"{stale} older than {limit} s -> hover")
         self._send(np.zeros(4), "failsafe", True, self.frame_seq, clock.now_ns())
         return True

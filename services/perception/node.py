@@ -13,6 +13,7 @@ ones it replaced are counted (`dropped.image`).
 """
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import time
 from pathlib import Path
@@ -35,7 +36,7 @@ from common.messages import (
     decode,
     half,
 )
-from common.samples import History
+from common.samples import History, keeps_pace
 from common.service import Service, StartupError
 from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
@@ -108,6 +109,7 @@ class Perception:
         self.rectify = bool(pc["rectify"])
         self.attitude_sub = bus.queue("attitude", Attitude, 32)
         self.attitudes = History(64)
+        self._frame_stamps: collections.deque = collections.deque(maxlen=2)
         self.flow_decimate = int(pc["flow_decimate"])
         if self.flow_decimate < 1 or self.shape[0] % self.flow_decimate or self.shape[1] % self.flow_decimate:
             raise StartupError(f"perception.flow_decimate must be a whole divisor of the camera size {self.shape}, "
@@ -134,7 +136,7 @@ class Perception:
     def reset(self, payload: dict) -> None:
         for sub in (self.images, self.odometry, self.labels, self.attitude_sub):
             sub.drain()
-        self.attitudes = History(64)
+        self.attitudes, self._frame_stamps = History(64), collections.deque(maxlen=2)
         self._new_episode()  # the sim has reloaded before the launcher asks us: its scene answers now
 
     def _drain_truth(self) -> None:
@@ -165,16 +167,14 @@ class Perception:
             self.attitudes.add(m)
 
     def _attitude_for(self, stamp_ns: int) -> Attitude | None:
-        """The attitude sample at or before the frame's stamp, no older than ATTITUDE_MAX_AGE_S. In
-        lockstep the sim publishes the frame's own sample just after its image: wait for it, but only
-        for one known to be coming (control's rule: a source whose last sample was at the last frame's
-        stamp, or before the first frame any source), never for a newer one."""
+        """The attitude sample at or before the frame's stamp, no older than ATTITUDE_MAX_AGE_S. The sim
+        sends a frame's own sample ahead of its image; in lockstep, wait for one known to be coming all
+        the same (control's rule, common.samples.keeps_pace), never for a newer one."""
         def coming() -> bool:
             m = self.attitudes.newest()
             if m is None:
                 return self._prev is None
-            return m.header.stamp_ns < stamp_ns and self._prev is not None and \
-                m.header.stamp_ns == self._prev.header.stamp_ns
+            return m.header.stamp_ns < stamp_ns and keeps_pace(self.attitudes, self._frame_stamps)
         if self.svc.clock.lockstep:
             deadline = time.monotonic() + self.truth_wait_s
             while coming() and time.monotonic() < deadline and self.svc.running:
@@ -233,6 +233,7 @@ class Perception:
         flow = self.flow(rgb)
         prev, prev_valid = self._prev, self._prev_valid
         self._prev, self._prev_valid = img, valid
+        self._frame_stamps.append(img.header.stamp_ns)
         if flow is None:
             flow, prev_seq, dt = np.zeros(rgb.shape[:2] + (2,), np.float32), -1, 0.0
         else:

@@ -60,7 +60,8 @@ def test_config_show_names_each_values_source(tmp_path, capsys, monkeypatch):
     assert main(["config", "show", "camera", "--config", str(f), "--set", "camera.hfov_deg=60"]) == 0
     lines = [" ".join(line.split()) for line in capsys.readouterr().out.splitlines()]
     assert lines == ["camera.width = 160 # environment SKYSERVO__CAMERA__WIDTH",
-                     f"camera.height = 120 # config file {f}", "camera.hfov_deg = 60.0 # --set camera.hfov_deg=60"]
+                     f"camera.height = 120 # config file {f}", "camera.hfov_deg = 60.0 # --set camera.hfov_deg=60",
+                     'camera.mount = "body" # default', "camera.tilt_deg = 0.0 # default"]
     assert main(["config", "show", "vehicle_io.watchdog_s", "--long"]) == 0
     out = capsys.readouterr().out
     assert "# default" in out and "accepts a number > 0" in out and ", s" in out

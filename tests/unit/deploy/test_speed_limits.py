@@ -38,9 +38,9 @@ def test_a_limit_the_user_set_is_never_lifted_in_silence():
 def test_no_speed_goes_beyond_the_airframes_top_speed():
     with pytest.raises(SpeedError, match=r"speed 100 m/s is above airframe.top_speed 18 m/s"):
         with_speed(config.load(env={}), 100.0)
-    top = with_speed(config.load(env={}), 20.0)
-    assert top["sim"]["max_hspeed"] == 20.0  # the sidestep headroom stops at the airframe's limit
-    with pytest.raises(config.ConfigError, match=r"vehicle_io.max_vx 30 m/s is above airframe.top_speed 20"):
+    top = with_speed(config.load(env={}), 18.0)
+    assert top["sim"]["max_hspeed"] == 18.0  # the sidestep headroom stops at the airframe's limit
+    with pytest.raises(config.ConfigError, match=r"vehicle_io.max_vx 30 m/s is above airframe.top_speed 18"):
         config.load(env={}, overrides=["vehicle_io.max_vx=30"])
 
 
