@@ -32,7 +32,7 @@ class Gains:
     vel_i_z: float = 2.0
     att_p: tuple[float, float, float] = (6.5, 6.5, 2.8)  # 1/s: rate setpoint per rad of attitude error
     rate_p: tuple[float, float, float] = (20.0, 20.0, 8.0)  # 1/s: angular acceleration per rad/s of rate error
-    i_limit: float = 4.0  # m/s^2 the integrator may contribute
+    i_limit: float = 7.0  # m/s^2 the integrator may contribute: g tan(35 deg), all the tilt can give
     ref_omega: float = 4.0  # rad/s: how fast the velocity reference follows a setpoint step
 
 

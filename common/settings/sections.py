@@ -195,10 +195,10 @@ class World(Section):
                                        "unset: set one by one")] = None
     wind_speed_mps: Annotated[float, Meta(ge=0, le=40, description="mean wind, m/s (acts through the rigid "
                                                                    "airframe's drag)")] = 0.0
-    wind_direction_deg: Annotated[Annotated[float, Meta(ge=-360, le=360)] | None, Meta(description="where the mean wind blows from, degrees CCW "
-                                                                 "from east (ENU); unset: drawn from sim.seed "
-                                                                 "per flight, so a bench sees headwinds, "
-                                                                 "tailwinds and crosswinds")] = None
+    wind_direction_deg: Annotated[Annotated[float, Meta(ge=-360, le=360)] | None,
+                                  Meta(description="where the mean wind blows from, degrees CCW from east (ENU); "
+                                                   "unset: drawn from sim.seed per flight, so a bench sees "
+                                                   "headwinds, tailwinds and crosswinds")] = None
     gust_sigma_mps: Annotated[float, Meta(ge=0, le=20, description="turbulence intensity, horizontal, 1 sigma, "
                                                                    "m/s (Dryden scales; vertical by the "
                                                                    "MIL-F-8785C ratio)")] = 0.0

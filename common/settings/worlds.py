@@ -23,6 +23,19 @@ WORLDS: dict[str, dict[str, object]] = {
 }
 
 
+def world_name(cfg: dict) -> str:
+    """What a result calls the world it was flown in: the preset, else `kinematic` for the level point
+    in still air with exact sensors (the world before the airframe), else `rigid` for the rigid
+    airframe in that world, else `custom`."""
+    w = cfg["world"]
+    if w.get("preset"):
+        return str(w["preset"])
+    still = not w["wind_speed_mps"] and not w["gust_sigma_mps"] and not w["estimate"]
+    if still:
+        return "kinematic" if cfg["sim"]["vehicle_model"] == "kinematic" else "rigid"
+    return "custom"
+
+
 def world_sets(name: str) -> list[str]:
     """The preset as --set items (KEY=VALUE), led by its name."""
     if name not in WORLDS:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from common.settings.worlds import world_name
 from deploy.bench.latency import start_load, stop_load
 from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_trajectory
 from deploy.stack.launcher import Stack, with_vehicle
@@ -415,7 +416,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
         bar.close()
         wall = time.monotonic() - t0
         cfg = {"perception": perception, "speed": speed, "seed": seed, "jobs": jobs, "methods": methods,
-               "vehicle": vehicle, "timing": timing,
+               "vehicle": vehicle, "timing": timing, "world": world_name(base_cfg),
                "load": load, "load_average_at_start": load_average,
                "scenes": [str(p) for p in scenes], "wall_time_s": round(wall, 1),
                "cpus": base_cfg["scheduling"]["cpus"] or None}

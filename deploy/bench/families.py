@@ -22,6 +22,7 @@ import re
 import sys
 from pathlib import Path
 
+from common.settings.worlds import world_name
 from deploy.args import Parser, UsageError, finite, positive_int
 from deploy.bench import families_report as tables
 from deploy.bench import harness
@@ -60,49 +61,56 @@ def merged(doc: dict | None, part: dict, files: list[Path], method: str) -> dict
     return {"runs": runs, "summary": summarise(runs, [method]), "config": part["config"], "parts": parts}
 
 
-def folder(mask: str, speed: float, timing: str = "lockstep", load: int = 0) -> str:
-    """A condition's folder under --out; lockstep without load keeps the name of before, so those folders
-    are still read."""
-    return f"{mask}_{speed:g}" + (f"_{timing}" if timing != "lockstep" else "") + (f"_load{load}" if load else "")
+Condition = tuple[str, int, str]  # (timing, load, world)
+BASE_WORLD = "kinematic"  # the world every result before the airframe was flown in
 
 
-def condition_of(doc: dict) -> tuple[str, int]:
-    """(timing, load) a results.json was flown in; a bench before --load flew none."""
+def folder(mask: str, speed: float, timing: str = "lockstep", load: int = 0, world: str = BASE_WORLD) -> str:
+    """A condition's folder under --out; lockstep without load in the kinematic world keeps the name of
+    before, so those folders are still read."""
+    return f"{mask}_{speed:g}" + (f"_{timing}" if timing != "lockstep" else "") + (f"_load{load}" if load else "") \
+        + (f"_{world}" if world != BASE_WORLD else "")
+
+
+def condition_of(doc: dict) -> Condition:
+    """(timing, load, world) a results.json was flown in; a bench before --load flew none, one before
+    the airframe flew the kinematic world."""
     cfg = doc.get("config", {})
-    return cfg.get("timing", "lockstep"), cfg.get("load", 0)
+    return cfg.get("timing", "lockstep"), cfg.get("load", 0), cfg.get("world", BASE_WORLD)
 
 
-def conditions(text: str) -> list[tuple[str, int]]:
-    """--beside's words, e.g. "lockstep,realtime,realtime_load2", as (timing, load)."""
+def conditions(text: str) -> list[Condition]:
+    """--beside's words, e.g. "lockstep,realtime,realtime_load2,lockstep_harsh", as (timing, load, world)."""
     out = []
     for word in filter(None, text.split(",")):
-        m = re.fullmatch(r"(lockstep|realtime)(?:_load(\d+))?", word)
+        m = re.fullmatch(r"(lockstep|realtime)(?:_load(\d+))?(?:_([a-z]+))?", word)
         if not m:
-            raise UsageError(f"--beside {text}: {word!r} is not TIMING or TIMING_loadN (lockstep, realtime_load2)")
-        out.append((m[1], int(m[2] or 0)))
+            raise UsageError(f"--beside {text}: {word!r} is not TIMING[_loadN][_WORLD] (lockstep, realtime_load2, "
+                             "lockstep_calm)")
+        out.append((m[1], int(m[2] or 0), m[3] or BASE_WORLD))
     return out
 
 
-def read(where: Path, timing: str, load: int) -> dict | None:
+def read(where: Path, cond: Condition) -> dict | None:
     """The complete results.json of `where`, refused if it was flown in another condition: a real-time
     result merged into a lockstep one would be neither."""
     doc = complete(where / "results.json")
-    if doc is not None and condition_of(doc) != (timing, load):
-        was, had = condition_of(doc)
-        raise UsageError(f"{where}: flown in {was} with load {had}, not {timing} with load {load}: "
-                         "move it, or name another --out")
+    if doc is not None and condition_of(doc) != cond:
+        was, had, world = condition_of(doc)
+        raise UsageError(f"{where}: flown in {was} with load {had} in world {world}, not {cond[0]} with load "
+                         f"{cond[1]} in world {cond[2]}: move it, or name another --out")
     return doc
 
 
 def fly(cfg: dict, files: list[Path], method: str, mask: str, speed: float, jobs: int, where: Path,
         load: int = 0) -> dict:
     """results.json of `where` with every scene of `files` in it, flying only the missing ones."""
-    timing = cfg["timing"]["mode"]
-    doc = read(where, timing, load)
+    timing, world = cfg["timing"]["mode"], world_name(cfg)
+    doc = read(where, (timing, load, world))
     todo = missing(doc, files, method)
     if todo:
         part = where if doc is None else where / f"part_{len(doc.get('parts', [doc]))}"
-        print(f"family_bench: {tables.column(mask, speed, timing, load)}: {len(todo)} of {len(files)} scenes "
+        print(f"family_bench: {tables.column(mask, speed, timing, load, world)}: {len(todo)} of {len(files)} scenes "
               f"into {part}", file=sys.stderr, flush=True)
         run_bench(cfg, todo, [method], mask, speed, 0, jobs, part, load=load)
         new = complete(part / "results.json")
@@ -127,10 +135,11 @@ def run(*, families: str = ",".join(FAMILIES), n: int = 10, extra: tuple[str, ..
         raise UsageError(f"--load {load}: expected 0 or more busy processes")
     out = Path(out)
     cfg = config.load()
-    timing = cfg["timing"]["mode"]
+    timing, world = cfg["timing"]["mode"], world_name(cfg)
     jobs = jobs or (harness.REALTIME_JOBS if timing == "realtime" else LOCKSTEP_JOBS)
-    others = conditions(beside if beside is not None else "" if (timing, load) == ("lockstep", 0) else "lockstep")
-    columns = list(dict.fromkeys(others + [(timing, load)]))  # the flown condition last, once
+    flown = (timing, load, world)
+    others = conditions(beside if beside is not None else "" if flown == ("lockstep", 0, BASE_WORLD) else "lockstep")
+    columns = list(dict.fromkeys(others + [flown]))  # the flown condition last, once
     files = []
     for fam in families.split(","):
         files += write(generate(n, seed, fam), out / "scenes" / fam)
@@ -138,15 +147,15 @@ def run(*, families: str = ",".join(FAMILIES), n: int = 10, extra: tuple[str, ..
     wanted = {scene_name(p) for p in files}
     results, names, where = {}, [], {}
     for mask, speed in itertools.product(masks.split(","), [float(v) for v in speeds.split(",")]):
-        for t, k in columns:
-            combo = tables.column(mask, speed, t, k)
+        for cond in columns:
+            combo = tables.column(mask, speed, *cond)
             names.append(combo)
-            here = out / folder(mask, speed, t, k)
+            here = out / folder(mask, speed, *cond)
             where[combo] = str(here)
-            if (t, k) == (timing, load):
+            if cond == flown:
                 doc = fly(cfg, files, method, mask, speed, jobs, here, load)
             else:
-                doc = read(here, t, k) or {"runs": []}  # beside: read, never flown by this command
+                doc = read(here, cond) or {"runs": []}  # beside: read, never flown by this command
             results[combo] = {"runs": [r for r in doc["runs"] if r["scene"] in wanted]}
     tab, flown_at = tables.table(results, method), tables.flown(results, method)
     worst_tab = tables.worst(results, method, clearance_target)

@@ -1,6 +1,6 @@
 """The family table's arithmetic, markdown and picture (the flights: deploy/bench/families.py).
 
-A column is one condition: (mask, speed, timing, load), named as `column` spells it. Clearance is
+A column is one condition: (mask, speed, timing, load, world), named as `column` spells it. Clearance is
 a run's min_dist_m: the vehicle's centre to the nearest building surface, as the judge measures it
 (contact at 0.3 m, the vehicle's radius).
 """
@@ -15,12 +15,13 @@ CLEARANCE_TARGET_M = 1.0  # issue 23: no success closer than this, a GPS that wa
 CONTACT_M = 0.3
 
 
-def column(mask: str, speed: float, timing: str = "lockstep", load: int = 0) -> str:
-    """A condition's column name; lockstep without load is the bare name the shipped tables use."""
+def column(mask: str, speed: float, timing: str = "lockstep", load: int = 0, world: str = "kinematic") -> str:
+    """A condition's column name; lockstep without load in the kinematic world is the bare name the shipped
+    tables use."""
     name = f"{mask} {speed:g} m/s"
     if timing != "lockstep":
         name += f" {timing}"
-    return name + (f" load {load}" if load else "")
+    return name + (f" load {load}" if load else "") + (f" {world}" if world != "kinematic" else "")
 
 
 def lockstep_of(name: str) -> str:
