@@ -65,6 +65,7 @@ class Episode:
         self.traj_length = 0.0
         self.status = RUNNING
         self._last: np.ndarray | None = None
+        self.goal_error: float | None = None
 
     @property
     def steps(self) -> int:
@@ -85,15 +86,21 @@ class Episode:
             self.traj_length += float(np.linalg.norm(pos - self._last))
         self._last = pos.copy()
 
-    def check(self, pos) -> str:
-        """Status after the last record: 'collision' beats 'goal' beats 'timeout'. Terminal states stick."""
+    def check(self, pos, believed=None) -> str:
+        """Status after the last record: 'collision' beats 'goal' beats 'timeout'. Terminal states stick.
+        believed: where the vehicle's own estimate puts it (world.estimate), which decides the goal as
+        it decides a mission's arrival: a GPS off by metres cannot put the truth within a 3 m goal on
+        purpose. goal_error_m keeps the truth's distance from the goal at that moment."""
         if self.status != RUNNING:
             return self.status
         pos = np.asarray(pos, dtype=np.float64)
+        goal = np.asarray(self.scene.goal.position)
+        judged = pos if believed is None else np.asarray(believed, dtype=np.float64)
         if self.world.collides(pos, self.radius):
             self.status = COLLISION
-        elif np.linalg.norm(pos - np.asarray(self.scene.goal.position)) <= self.scene.goal.radius:
+        elif np.linalg.norm(judged - goal) <= self.scene.goal.radius:
             self.status = GOAL
+            self.goal_error = float(np.linalg.norm(pos - goal))
         elif self.sim_time >= self.scene.time_limit_s:
             self.status = TIMEOUT
         return self.status
@@ -112,6 +119,7 @@ class Episode:
             "steps": self.steps,
             **self.ground_speed(),
             **self.attitude_flown(),
+            "goal_error_m": None if self.goal_error is None else round(self.goal_error, 3),
         }
 
     def ground_speed(self) -> dict:

@@ -363,8 +363,8 @@ class Sim:
             h -= dt
             tilt = self._flown_tilt()
             self.episode.record(self.t, v.position, v.yaw_enu, *tilt, v.airspeed)
-            self.status = self.episode.check(v.position)
             self.sensors.at(self.t, v, *tilt)
+            self.status = self.episode.check(v.position, self.sensors.believed)
 
     def step(self) -> bool:
         if self.finished:

@@ -30,6 +30,7 @@ class Sensors:
         self.gps_noise_m = float(cfg["sim"]["gps_noise_m"])
         self.seq = {"gps": 0, "attitude": 0, "gps_raw": 0}
         self.pending: list[tuple[float, str, Sample]] = []  # (publish at, topic, sample), in publish order
+        self.believed: np.ndarray | None = None  # the position of the newest estimate published (on: None before)
         if self.on:
             self.est = Estimator(w, int(cfg["sim"]["seed"]))
             self.grids = {"gps": Grid(w["position_hz"]), "attitude": Grid(w["attitude_hz"]),
@@ -89,6 +90,8 @@ class Sensors:
                                      yaw_rate_frd=s.yaw_rate))
         else:
             self.send(name, self.fix(hdr, s.position, s.velocity))
+            if name == "gps":
+                self.believed = s.position
 
     def report(self) -> dict:
         """What result.json records of the estimate."""

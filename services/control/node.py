@@ -41,6 +41,7 @@ REALTIME_FAILSAFE_PERIOD_S = 0.1
 GOAL_ASK_PERIOD_S = 1.0  # while without a goal: ask its holder this often
 GOAL_ASK_TIMEOUT_S = 0.3  # a holder answers at once; no holder: the router says so at once
 PENDING_KEEP = 16
+ODOMETRY_MAX_STEP_S = 1.0  # a longer gap between answered frames is integrated as this much (the vehicle hovered)
 
 
 class Control:
@@ -104,6 +105,8 @@ class Control:
         self.frame_seq = -1
         self.answered = -1
         self.last_frame_ns: int | None = None  # the stamp of the last frame taken
+        self._odom: np.ndarray | None = None  # the envelope's odometry frame (_odometry)
+        self._odom_t, self._odom_v = 0.0, np.zeros(3)
         self._frame_stamps: collections.deque = collections.deque(maxlen=2)  # of the last two frames taken
         self.last_cmd: np.ndarray | None = None
         self._last_failsafe = 0.0
@@ -300,19 +303,34 @@ class Control:
         if env is None or not self.envelope_cfg.enabled or mode in ("idle", "arrived"):
             return cmd, mode
         t = stamp_ns * 1e-9
-        env.see(t, obs.position_enu, obs.yaw_enu, obs.mask, diag.get("boc"), obs.boc_distance_m is None)
-        out = env.bound(t, obs.position_enu, obs.yaw_enu, obs.velocity_enu, cmd, self.svc.clock.age_s(stamp_ns))
+        pos = self._odometry(t, obs)
+        env.see(t, pos, obs.yaw_enu, obs.mask, diag.get("boc"), obs.boc_distance_m is None)
+        out = env.bound(t, pos, obs.yaw_enu, obs.velocity_enu, cmd, self.svc.clock.age_s(stamp_ns))
         for cut in out.cuts:
             self.svc.counters.inc(f"envelope.{cut}")
         if out.mode in ("retreat", "turn") and out.mode != self._envelope_mode:
-            near = env.nearest_point(obs.position_enu)
-            where = "none" if near is None else (f"{np.hypot(*(near - obs.position_enu[:2])):.1f} m away at ENU "
-                                                 f"{np.round(near, 1).tolist()}")
+            near = env.nearest_point(pos)
+            where = "none" if near is None else (f"{np.hypot(*(near - pos[:2])):.1f} m away at "
+                                                 f"{np.round(near, 1).tolist()} (odometry frame)")
             self.svc.log.info("envelope: %s: nearest wall point %s; speed %.2f m/s", out.mode, where,
                               float(np.hypot(*obs.velocity_enu[:2])) if obs.velocity_enu is not None else -1.0)
         self._envelope_mode = out.mode or mode
         self.svc.counters.set("overload_ms", round(env.overload_s * 1e3))
         return out.command, out.mode or mode
+
+    def _odometry(self, t: float, obs) -> np.ndarray:
+        """The envelope's frame: the velocity estimate integrated from the first fix on. Its walls and
+        breadcrumb must stay where they were seen, and a GPS position carries a bias that wanders by
+        metres in a minute (world.gps_bias_*), moving every remembered wall with it; the velocity's
+        error is white, so its integral drifts centimetres. Anchored to the GPS at the first frame."""
+        v = np.asarray(obs.velocity_enu if obs.velocity_enu is not None else np.zeros(3), float)
+        if self._odom is None:
+            self._odom = np.asarray(obs.position_enu, float).copy()
+        else:
+            dt = min(max(t - self._odom_t, 0.0), ODOMETRY_MAX_STEP_S)
+            self._odom = self._odom + 0.5 * (v + self._odom_v) * dt
+        self._odom_t, self._odom_v = t, v
+        return self._odom
 
     def _stereo_for(self, stamp_ns: int) -> np.ndarray | None:
         """The stereo frame at or before this camera frame, if fresh (only depth_reactive reads it)."""
