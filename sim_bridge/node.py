@@ -314,7 +314,11 @@ class Sim:
             now = time.monotonic()
             if now >= due:
                 break
-            self.svc.bus.wait(min(due - now, SETPOINT_LOSS_S / 5))
+            sample = self._wall_start + self.sensors.next_due()  # an estimate streams on its own clock
+            if sample <= now:
+                self._advance_to(now)  # its samples go out on time, not in a burst at the next frame
+                continue
+            self.svc.bus.wait(min(due - now, SETPOINT_LOSS_S / 5, sample - now))
         self._advance_to(time.monotonic())
 
     def _realtime_command(self, now: float):

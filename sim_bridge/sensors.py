@@ -41,6 +41,10 @@ class Sensors:
         """The next sample instant (sim seconds); inf when samples go per frame."""
         return min(g.next for g in self.grids.values()) if self.on else math.inf
 
+    def next_due(self) -> float:
+        """When physics must next reach (sim seconds) for a sample to be taken or published; inf per frame."""
+        return min(self.next_instant(), self.pending[0][0]) if self.pending else self.next_instant()
+
     def step(self, dt: float) -> None:
         if self.on:
             self.est.step(dt)

@@ -32,7 +32,8 @@ class Timing(Section):
     stale_s: Annotated[float, Meta(gt=0, description="an input older than this is stale, s")] = 0.3
     position_stale_s: Annotated[float, Meta(gt=0, description="the position (GPS or the estimate's) is stale "
                                                               "when older than this, s: a 5 Hz fix 0.2 s late "
-                                                              "is up to 0.4 s old at a frame")] = 0.6
+                                                              "is up to 0.4 s old at a frame, and is carried "
+                                                              "forward by its velocity")] = 0.8
     max_lead_s: Annotated[float, Meta(ge=0, description="a command or setpoint stamped further ahead of the "
                                                         "receiver's clock is refused (a faulty clock or a forged "
                                                         "stamp), s; between hosts it covers their clock skew")] = 0.5

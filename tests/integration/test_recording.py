@@ -21,6 +21,10 @@ from tests.helpers import stack_config
 
 HEAD_ON = Path(__file__).resolve().parents[2] / "scenes" / "head_on.yaml"
 EMPTY = HEAD_ON.with_name("empty.yaml")  # the short flight, where what is flown does not matter
+# 60 frames of `skyservo demo --scene scenes/empty.yaml --timing lockstep --set camera.width=80 --set
+# camera.height=60` made on the code before the rigid airframe (commit 75bca33), its sensor topics,
+# goal and commands kept: the schema of before, for the replay of an old recording
+OLD_RECORDING = Path(__file__).resolve().parents[1] / "data" / "recording_before_the_airframe.mcap"
 
 
 def _by_seq(path, pattern: str, cls) -> dict:
@@ -83,6 +87,35 @@ def test_a_recorded_flight_replays_through_fresh_services_to_the_same_masks_and_
     first_avoid = min(k for k, c in cmds0.items() if c.mode == "avoid")
     avoid = sum(c.mode == "avoid" for c in cmds0.values())
     assert first_avoid > 20 and avoid > 50 and sum(c.mode != "hover" for c in cmds0.values()) > frames // 2
+
+
+def test_a_recording_made_before_the_airframe_replays(tmp_path):
+    """Its messages decode with today's classes (the fields added since take their defaults), and its
+    sensor topics drive a fresh perception (which rectifies by the recorded attitudes) and control to an
+    answer on every frame, with nothing refused."""
+    for r in raw_messages(OLD_RECORDING, ["sensors/*", "control/command"]):
+        assert r.payload  # readable by today's reader
+    cfg = stack_config("lockstep", mask="learned")
+    cfg["camera"]["width"], cfg["camera"]["height"] = 80, 60
+    recorded = _by_seq(OLD_RECORDING, "control/command", VelocityCommand)
+    again = tmp_path / "replayed.mcap"
+    with Stack(cfg, EMPTY, tmp_path / "stack", services=("perception", "control")) as stack:
+        stack.begin(load_scene(EMPTY))
+        with Recorder(cfg, again, topics=["control/command"], views=False, session=stack.session):
+            counts = Replayer(stack.session, cfg["vehicle"], OLD_RECORDING, ["sensors/*"], rate=None,
+                              answer_timeout_s=30.0).run()
+            time.sleep(0.5)
+        stats = stack.stats()
+    assert counts["sent.image"] == 60 and counts.get("unanswered", 0) == 0, counts
+    for name in ("perception", "control"):
+        rejected = {k: v for k, v in stats[name]["counters"].items() if k.startswith("rejected.")}
+        assert not rejected, (name, rejected)
+    replayed = _by_seq(again, "control/command", VelocityCommand)
+    assert len(replayed) == 60 and sum(c.mode == "goal" for c in replayed.values()) > 30
+    # the world of before (level camera, exact samples per frame): today's code answers it as it did then
+    diff = [k for k in sorted(replayed) if replayed[k].mode != recorded[k].mode or
+            max(abs(replayed[k].vx - recorded[k].vx), abs(replayed[k].yaw_rate - recorded[k].yaw_rate)) > 1e-6]
+    assert not diff, [(k, recorded[k], replayed[k]) for k in diff[:2]]
 
 
 def test_the_live_view_advertises_and_streams_camera_and_pose_at_the_camera_rate(tmp_path):
