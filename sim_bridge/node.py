@@ -409,7 +409,12 @@ class Sim:
     def _report_state(self, at_rest: bool = False) -> None:
         """The vehicle's state to the autopilot emulation, whose telemetry reports it."""
         v = self.vehicle
-        if at_rest:
+        pos, att = self.sensors.latest.get("gps"), self.sensors.latest.get("attitude")
+        if pos is not None and att is not None:  # world.estimate: a PX4 reports its estimate, not the truth
+            vel = np.zeros(3) if at_rest else pos.velocity
+            self.autopilot.update_state(pos.position, vel, att.yaw, 0.0 if at_rest else att.yaw_rate, att.roll,
+                                        att.pitch)
+        elif at_rest:
             self.autopilot.update_state(v.position, np.zeros(3), v.yaw_enu, 0.0)
         else:
             self.autopilot.update_state(v.position, v.velocity, v.yaw_enu, v.yaw_rate, *self._flown_tilt())

@@ -31,6 +31,7 @@ class Sensors:
         self.seq = {"gps": 0, "attitude": 0, "gps_raw": 0}
         self.pending: list[tuple[float, str, Sample]] = []  # (publish at, topic, sample), in publish order
         self.believed: np.ndarray | None = None  # the position of the newest estimate published (on: None before)
+        self.latest: dict[str, Sample] = {}  # the newest estimate sample per topic (the MAVLink emulation reports it)
         if self.on:
             self.est = Estimator(w, int(cfg["sim"]["seed"]))
             self.grids = {"gps": Grid(w["position_hz"]), "attitude": Grid(w["attitude_hz"]),
@@ -89,6 +90,7 @@ class Sensors:
     def _publish(self, name: str, s: Sample) -> None:
         hdr = Header(self.vid, self.seq[name], self.stamp_of(s.t), "base_link")
         self.seq[name] += 1
+        self.latest[name] = s
         if name == "attitude":
             self.send(name, Attitude(header=hdr, roll_rad=s.roll, pitch_rad=s.pitch, yaw_enu_rad=s.yaw,
                                      yaw_rate_frd=s.yaw_rate))

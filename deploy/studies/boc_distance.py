@@ -37,6 +37,7 @@ from deploy.bench import harness
 from deploy.stack.launcher import Stack
 from services.control.inputs import POLICY_DT_S, flow_per_period, observation
 from services.control.policy import Policy
+from services.perception.rectify import Rectifier
 from sim_bridge.scene import load_scene
 
 TOPICS = {t: topics.TOPICS[t].type for t in ("mask", "flow", "gps", "attitude", "depth", "camera_info")}
@@ -85,6 +86,7 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None,
     lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
     goal = Goal(lat_deg=lat, lon_deg=lon, alt_amsl=alt, radius_m=scene.goal.radius)
     rates = [(a.header.stamp_ns, a.yaw_rate_frd) for a in rec.by_seq["attitude"].values()]  # once, not per frame
+    rect = Rectifier(intr, np.radians(float(cfg["camera"]["tilt_deg"])))
     origin, out = None, []
     for seq in sorted(rec.by_seq["mask"]):
         parts = {t: rec.by_seq[t].get(seq) for t in TOPICS if t != "camera_info"}
@@ -98,7 +100,10 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None,
         m = obs.mask >= 0.5
         if m.mean() < policy.cfg.near_min_area:
             continue
-        depth = parts["depth"].data.astype(np.float32)[m]
+        # a body camera's depth, as perception's level view of the frame sees it (perception.rectify)
+        level = rect.depth(parts["depth"].data.astype(np.float32), att.roll_rad, att.pitch_rad) \
+            if cfg["perception"]["rectify"] else parts["depth"].data.astype(np.float32)
+        depth = level[m]
         depth = depth[np.isfinite(depth)]
         if depth.size:  # the statistic the estimate is, over the same mask
             truth = float(np.percentile(depth, 100 * (1 - policy.cfg.range_quantile)))

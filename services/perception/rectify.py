@@ -42,6 +42,19 @@ class Rectifier:
         flags = (cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR) | cv2.WARP_INVERSE_MAP
         return cv2.warpPerspective(img, H, (self.intr.w, self.intr.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
 
+    def depth(self, depth: np.ndarray, roll: float, pitch: float) -> np.ndarray:
+        """A depth image (metres along the real optical axis) as the level camera would see it: each
+        level pixel's point, looked up in the real image, measured along the level axis
+        (z_level = z_real / (the level ray turned into the real camera)_z)."""
+        H = self.homography(roll, pitch)
+        if H is None:
+            return depth
+        real = camera_rotation_world(0.0, roll, pitch, self.up_tilt)
+        ray_z = (real.T @ camera_rotation_world(0.0))[2]  # the real z of the level ray (x, y, 1)
+        x, y = self.intr.normalized_grid()
+        z = ray_z[0] * x + ray_z[1] * y + ray_z[2]
+        return self.warp(depth, H, nearest=True) / np.maximum(z, 1e-6).astype(depth.dtype)
+
     def valid(self, H: np.ndarray | None) -> np.ndarray | None:
         """(h, w) bool: pixels of the level view the real camera saw; None when all are."""
         if H is None:

@@ -53,6 +53,11 @@ def test_the_rectified_view_shows_the_building_where_the_level_view_does(world, 
     rect = r.warp(tilted, H, nearest=True)
     assert _iou((rect > 0) & seen, (level > 0) & seen) > 0.97
     assert _iou(tilted > 0, level > 0) < 0.93  # unrectified, the mask would be somewhere else
+    # and its depth, measured along the level axis, is the level camera's
+    _, depth_level, _ = _view(world)
+    depth = r.depth(_view(world, roll, pitch)[1], roll, pitch)
+    on = (rect > 0) & (level > 0) & seen
+    assert np.median(np.abs(depth[on] - depth_level[on]) / depth_level[on]) < 0.005
 
 
 @pytest.mark.parametrize("axis", ["roll", "pitch", "yaw", "all"])
