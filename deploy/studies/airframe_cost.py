@@ -1,6 +1,6 @@
 """Cost per simulated second of each airframe model tried, as ratios in one run (ABBA rounds).
 
-    python -m deploy.studies.airframe_cost [--rounds 6] [--seconds 20]
+    python -m deploy.studies.airframe_cost [--rounds 6] [--seconds 20] [--flights N --scene FILE]
 
 Each model flies the same setpoint sequence (a 4 m/s step, a turn, a climb, a stop) for --seconds
 of simulated time; the study times it and reports CPU seconds per simulated second and the ratio to
@@ -12,13 +12,18 @@ the kinematic point. Candidates:
   it also reports how far its trajectory ends from the rigid one's (same physics, other integrator).
 RotorPy was not tried: its install pulls pandas, cvxopt, gymnasium and matplotlib into the sim and
 its model is integrated by scipy's ODE solvers step by step, which costs more per step than either.
+--flights N adds N rounds of whole lockstep flights of --scene through the stack (learned mask), the
+kinematic point and the rigid airframe alternating (A B B A): the wall time per flight and the sim's
+CPU seconds (sim_bridge and its render process), as ratios rigid / kinematic.
 Writes airframe_cost.json and .png into --out.
 """
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -107,8 +112,27 @@ def fly(model: str, seconds: float) -> dict:
     return {"cpu_per_sim_s": cpu / seconds, **end}
 
 
-def run(*, rounds: int = 6, seconds: float = 20.0, out: str = "out/airframe_cost",
-        config: harness.ConfigOptions = harness.LOCKSTEP) -> dict:
+def flight(cfg: dict, scene: str, model: str, out: Path) -> dict:
+    """One lockstep flight of scene with sim.vehicle_model = model: wall time and the sim's CPU."""
+    from deploy.bench.latency import children, cpu_seconds
+    from deploy.stack.launcher import Stack
+    from sim_bridge.scene import load_scene
+    c = copy.deepcopy(cfg)
+    c["sim"]["vehicle_model"] = model
+    with Stack(c, scene, out) as stack:
+        sim = stack.procs["sim_bridge"].pid
+        cpu0 = sum(filter(None, (cpu_seconds(p) for p in [sim, *children(sim)])))
+        t0 = time.monotonic()
+        result = stack.fly(load_scene(scene), on_done_timeout_s=900)
+        wall = time.monotonic() - t0
+        cpu = sum(filter(None, (cpu_seconds(p) for p in [sim, *children(sim)]))) - cpu0
+    return {"wall_s": round(wall, 2), "sim_cpu_s": round(cpu, 2), "sim_time_s": result["sim_time_s"],
+            "success": result["success"], "wall_per_sim_s": wall / max(result["sim_time_s"], 1e-9),
+            "sim_cpu_per_sim_s": cpu / max(result["sim_time_s"], 1e-9)}
+
+
+def run(*, rounds: int = 6, seconds: float = 20.0, flights: int = 0, scene: str = "scenes/head_on.yaml",
+        out: str = "out/airframe_cost", config: harness.ConfigOptions = harness.LOCKSTEP) -> dict:
     """airframe_cost.json's content."""
     command = harness.command(parser(), locals())
     models = ("kinematic", "rigid", "pybullet")
@@ -120,11 +144,24 @@ def run(*, rounds: int = 6, seconds: float = 20.0, out: str = "out/airframe_cost
            "cpu_ms_per_sim_s": {m: round(1e3 * med[m]["cpu_per_sim_s"], 2) for m in models},
            "ratio_to_kinematic": {m: round(med[m]["cpu_per_sim_s"] / base, 2) for m in models},
            "pybullet_vs_rigid_end_gap_m": round(gap, 3), "runs": runs}
+    if flights:
+        cfg = config.load(timing="lockstep", seed=0)
+        cfg["perception"]["mask_backend"] = "learned"
+        fl = harness.abba(("kinematic", "rigid"), flights,
+                          lambda m, r: flight(cfg, scene, m, Path(out) / f"flight_{m}_{r}"), "lockstep flights")
+        fm = harness.medians(fl)
+        rep["flights"] = {"scene": scene, "runs": fl, "medians": fm,
+                          "rigid_over_kinematic": harness.ratios(fm["rigid"], fm["kinematic"],
+                                                                 ["wall_per_sim_s", "sim_cpu_per_sim_s"])}
     harness.write(out, "airframe_cost", rep, plot)
     for m in models:
         print(f"{m}: {rep['cpu_ms_per_sim_s'][m]} ms of CPU per simulated second "
               f"({rep['ratio_to_kinematic'][m]} x kinematic)")
     print(f"pybullet's integration ends {gap:.3f} m from ours after {seconds:g} s of the same flight")
+    if flights:
+        r = rep["flights"]["rigid_over_kinematic"]
+        print(f"lockstep flights of {scene}, rigid / kinematic: wall time per simulated second x{r['wall_per_sim_s']}, "
+              f"the sim's CPU per simulated second x{r['sim_cpu_per_sim_s']}")
     return rep
 
 
@@ -136,6 +173,8 @@ def plot(rep: dict, path) -> None:
 def parser(ap: Parser | None = None) -> Parser:
     ap = ap or harness.parser("python -m deploy.studies.airframe_cost", __doc__)
     ap.add_argument("--seconds", type=positive, help="simulated seconds per run")
+    ap.add_argument("--flights", type=int, help="rounds of whole lockstep flights through the stack (0: none)")
+    ap.add_argument("--scene", help="the scene those flights fly")
     return harness.add_options(ap, run, rounds="rounds of the three models, alternating (ABBA)")
 
 
