@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.geometry import attitude_of, body_rotation_world, cross3, enu_to_body_frd
+from common.geometry import attitude_of, body_rotation_world, cross3
 from sim_bridge.flight_controller import FlightController, Gains
+from sim_bridge.vehicle import Airframe
 
 GRAVITY = 9.81
 
@@ -60,10 +61,8 @@ class AirframeParams:
                    max_accel=max_accel)
 
 
-class RigidVehicle:
+class RigidVehicle(Airframe):
     """Same attributes and methods as sim_bridge.vehicle.Vehicle; roll and pitch are flown."""
-
-    RADIUS = 0.3
 
     def __init__(self, position, yaw_enu: float = 0.0, *, params: AirframeParams | None = None,
                  max_hspeed: float = 5.0, max_vspeed: float = 2.0, max_yaw_rate: float = 1.5,
@@ -100,26 +99,8 @@ class RigidVehicle:
         return -float((q * math.sin(roll) + r * math.cos(roll)) / max(math.cos(pitch), 1e-3))
 
     @property
-    def yaw_rate_enu(self) -> float:
-        return -self.yaw_rate
-
-    @property
-    def velocity_frd(self) -> np.ndarray:
-        return enu_to_body_frd(self.velocity, self.yaw_enu)
-
-    @property
     def airspeed(self) -> float:
         return float(np.linalg.norm(self.velocity - self.wind))
-
-    def limit(self, cmd_frd) -> tuple[float, float, float, float]:
-        """Clip a (vx, vy, vz, yaw_rate) FRD command to the limits; non-finite entries -> 0 (hover)."""
-        vx, vy, vz, r = (float(c) if math.isfinite(float(c)) else 0.0 for c in cmd_frd)
-        hs = math.hypot(vx, vy)
-        if hs > self.max_hspeed:
-            vx, vy = vx * self.max_hspeed / hs, vy * self.max_hspeed / hs
-        vz = min(max(vz, -self.max_vspeed), self.max_vspeed)
-        r = min(max(r, -self.max_yaw_rate), self.max_yaw_rate)
-        return vx, vy, vz, r
 
     def attitude(self, tilt: bool = False) -> tuple[float, float, float]:
         """(roll, pitch, yaw_enu) rad, flown (tilt is the kinematic model's option; here always true)."""
@@ -139,14 +120,18 @@ class RigidVehicle:
             thrust_cmd, torque_cmd = self.controller.update(v_sp, -r_cmd, self, h)
             self._integrate(thrust_cmd, torque_cmd, h)
 
-    def _integrate(self, thrust_cmd: float, torque_cmd: np.ndarray, h: float) -> None:
+    def _force(self, thrust_cmd: float, torque_cmd: np.ndarray, h: float) -> np.ndarray:
+        """The motors one step on toward their commands; thrust plus drag in ENU (not gravity), N."""
         p = self.params
         k = 1.0 - math.exp(-h / p.motor_tau_s)
         self.thrust += (thrust_cmd - self.thrust) * k
         self.torque += (torque_cmd - self.torque) * k
         air = self.velocity - self.wind
-        drag = -(p.drag_linear + self._c2 * float(np.linalg.norm(air))) * air
-        force = self.R[:, 2] * self.thrust + drag
+        return self.R[:, 2] * self.thrust - (p.drag_linear + self._c2 * float(np.linalg.norm(air))) * air
+
+    def _integrate(self, thrust_cmd: float, torque_cmd: np.ndarray, h: float) -> None:
+        p = self.params
+        force = self._force(thrust_cmd, torque_cmd, h)
         force[2] -= p.mass_kg * GRAVITY
         self.accel = force / p.mass_kg
         v_new = self.velocity + self.accel * h

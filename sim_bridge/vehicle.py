@@ -20,8 +20,32 @@ from common.geometry import body_frd_to_enu, enu_to_body_frd, wrap_pi
 GRAVITY = 9.81
 
 
-class Vehicle:
+class Airframe:
+    """What every simulated airframe offers the sim: the setpoint limits and the frames of its state.
+    A subclass has position, velocity (ENU), yaw_enu, yaw_rate (FRD), the max_* limits and step()."""
+
     RADIUS = 0.3  # collision sphere, metres
+
+    @property
+    def yaw_rate_enu(self) -> float:
+        return -self.yaw_rate
+
+    @property
+    def velocity_frd(self) -> np.ndarray:
+        return enu_to_body_frd(self.velocity, self.yaw_enu)
+
+    def limit(self, cmd_frd) -> tuple[float, float, float, float]:
+        """Clip a (vx, vy, vz, yaw_rate) FRD command to the limits; non-finite entries -> 0 (hover)."""
+        vx, vy, vz, r = (float(c) if math.isfinite(float(c)) else 0.0 for c in cmd_frd)
+        hs = math.hypot(vx, vy)
+        if hs > self.max_hspeed:  # scale, don't clip per axis: keeps the commanded direction
+            vx, vy = vx * self.max_hspeed / hs, vy * self.max_hspeed / hs
+        vz = min(max(vz, -self.max_vspeed), self.max_vspeed)
+        r = min(max(r, -self.max_yaw_rate), self.max_yaw_rate)
+        return vx, vy, vz, r
+
+
+class Vehicle(Airframe):
 
     def __init__(self, position, yaw_enu: float = 0.0, *, tau: float = 0.3, tau_yaw: float | None = None,
                  max_accel: float = 4.0, max_hspeed: float = 5.0, max_vspeed: float = 2.0,
@@ -42,27 +66,9 @@ class Vehicle:
         self.accel = np.zeros(3)  # ENU acceleration of the last sub-step (for attitude())
 
     @property
-    def yaw_rate_enu(self) -> float:
-        return -self.yaw_rate
-
-    @property
-    def velocity_frd(self) -> np.ndarray:
-        return enu_to_body_frd(self.velocity, self.yaw_enu)
-
-    @property
     def airspeed(self) -> float:
         """No air here: the ground speed."""
         return float(np.linalg.norm(self.velocity))
-
-    def limit(self, cmd_frd) -> tuple[float, float, float, float]:
-        """Clip a (vx, vy, vz, yaw_rate) FRD command to the limits; non-finite entries -> 0 (hover)."""
-        vx, vy, vz, r = (float(c) if math.isfinite(float(c)) else 0.0 for c in cmd_frd)
-        hs = math.hypot(vx, vy)
-        if hs > self.max_hspeed:  # scale, don't clip per axis: keeps the commanded direction
-            vx, vy = vx * self.max_hspeed / hs, vy * self.max_hspeed / hs
-        vz = min(max(vz, -self.max_vspeed), self.max_vspeed)
-        r = min(max(r, -self.max_yaw_rate), self.max_yaw_rate)
-        return vx, vy, vz, r
 
     def step(self, cmd_frd, dt: float) -> None:
         """Advance dt seconds holding the FRD command (vx fwd, vy right, vz down m/s, yaw_rate right rad/s)."""

@@ -68,13 +68,8 @@ class PybulletRigid(RigidVehicle):
                          angularDamping=0.0, physicsClientId=c)
 
     def _integrate(self, thrust_cmd: float, torque_cmd: np.ndarray, h: float) -> None:
-        pr, c = self.params, self.client
-        k = 1.0 - math.exp(-h / pr.motor_tau_s)
-        self.thrust += (thrust_cmd - self.thrust) * k
-        self.torque += (torque_cmd - self.torque) * k
-        air = self.velocity - self.wind
-        drag = -(pr.drag_linear + self._c2 * float(np.linalg.norm(air))) * air
-        force = self.R[:, 2] * self.thrust + drag
+        c = self.client
+        force = self._force(thrust_cmd, torque_cmd, h)
         p.applyExternalForce(self.body, -1, force.tolist(), self.position.tolist(), p.WORLD_FRAME, physicsClientId=c)
         # a base's torque in LINK_FRAME is applied in the world frame (a known pybullet quirk): turn it first
         p.applyExternalTorque(self.body, -1, (self.R @ self.torque).tolist(), p.WORLD_FRAME, physicsClientId=c)
