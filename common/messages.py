@@ -87,6 +87,10 @@ class Attitude:
     pitch_rad: float = 0.0  # FRD body: positive = nose up
     yaw_enu_rad: float = 0.0  # CCW from east; a MAVLink ATTITUDE yaw (NED) is converted at the boundary
     yaw_rate_frd: float = 0.0  # positive turning right
+    # rates of roll and pitch, rad/s (FRD sense), to carry a sample forward to a frame's stamp; absent from
+    # recordings made before the rigid airframe (0: held)
+    roll_rate_frd: float = 0.0
+    pitch_rate_frd: float = 0.0
 
 
 @dataclass

@@ -73,10 +73,13 @@ def gps_at(fix: GpsFix, stamp_ns: int, max_s: float) -> GpsFix:
 
 
 def attitude_at(att: Attitude, stamp_ns: int, max_s: float) -> Attitude:
-    """The attitude turned to stamp_ns at its yaw rate, at most max_s of it; the same object at equal
-    stamps. yaw_rate_frd is positive turning right, which is clockwise in ENU: yaw goes down."""
+    """The attitude turned to stamp_ns at its rates, at most max_s of it; the same object at equal
+    stamps. yaw_rate_frd is positive turning right, which is clockwise in ENU: yaw goes down; roll
+    and pitch go on at their own rates (a 50 Hz attitude is up to 20 ms older than a frame)."""
     dt = min((stamp_ns - att.header.stamp_ns) * 1e-9, max_s)
     if dt <= 0:
         return att
     return dataclasses.replace(att, header=dataclasses.replace(att.header, stamp_ns=stamp_ns),
-                               yaw_enu_rad=wrap_pi(att.yaw_enu_rad - att.yaw_rate_frd * dt))
+                               yaw_enu_rad=wrap_pi(att.yaw_enu_rad - att.yaw_rate_frd * dt),
+                               roll_rad=att.roll_rad + att.roll_rate_frd * dt,
+                               pitch_rad=att.pitch_rad + att.pitch_rate_frd * dt)

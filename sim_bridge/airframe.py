@@ -99,6 +99,14 @@ class RigidVehicle(Airframe):
         return -float((q * math.sin(roll) + r * math.cos(roll)) / max(math.cos(pitch), 1e-3))
 
     @property
+    def tilt_rates(self) -> tuple[float, float]:
+        """(roll rate, pitch rate) rad/s, FRD sense (pitch + = nose up): the Euler rates of the body rates."""
+        roll, pitch, _ = attitude_of(self.R)
+        p, q, r = self.rates
+        roll_rate = p + (q * math.sin(roll) + r * math.cos(roll)) * math.tan(-pitch)
+        return float(roll_rate), -float(q * math.cos(roll) - r * math.sin(roll))
+
+    @property
     def airspeed(self) -> float:
         return float(np.linalg.norm(self.velocity - self.wind))
 

@@ -38,6 +38,8 @@ class Sample:
     pitch: float
     yaw: float
     yaw_rate: float
+    roll_rate: float = 0.0
+    pitch_rate: float = 0.0
 
 
 class Estimator:
@@ -79,7 +81,7 @@ class Estimator:
             self.drift *= math.exp(-dt / 5.0)
 
     def sample(self, t: float, position, velocity, roll: float, pitch: float, yaw: float,
-               yaw_rate: float) -> Sample:
+               yaw_rate: float, tilt_rates: tuple[float, float] = (0.0, 0.0)) -> Sample:
         """The estimate of the truth given (at instant t)."""
         w, n = self.w, self.rng.standard_normal(8)
         pos = np.asarray(position, float) + self.bias + self.drift + float(w["position_noise_m"]) * n[:3]
@@ -87,7 +89,7 @@ class Estimator:
         tilt = math.radians(float(w["tilt_noise_deg"]))
         gyro = math.radians(float(w["gyro_noise_dps"]))
         return Sample(t, pos, vel, roll + tilt * n[6], pitch + tilt * n[7], yaw + self.heading_bias,
-                      yaw_rate + self.gyro_bias + gyro * self.rng.standard_normal())
+                      yaw_rate + self.gyro_bias + gyro * self.rng.standard_normal(), *tilt_rates)
 
     def raw_fix(self, t: float, position, velocity) -> Sample | None:
         """A raw GPS fix of instant t (bias and noise, no dead reckoning), None in an outage."""

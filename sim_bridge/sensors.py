@@ -61,7 +61,7 @@ class Sensors:
                     s = self.est.raw_fix(ti, vehicle.position, vehicle.velocity)
                 else:
                     s = self.est.sample(ti, vehicle.position, vehicle.velocity, roll, pitch, vehicle.yaw_enu,
-                                        vehicle.yaw_rate)
+                                        vehicle.yaw_rate, vehicle.tilt_rates)
                 if s is not None:
                     self.pending.append((ti + self.delay[name] if ti > 0 else 0.0, name, s))
         self.pending.sort(key=lambda p: p[0])
@@ -77,8 +77,10 @@ class Sensors:
         if self.gps_noise_m > 0:
             pos = pos + self.rng.normal(0.0, self.gps_noise_m, 3)
         self.send("gps", self.fix(hdr, pos, vehicle.velocity))
+        roll_rate, pitch_rate = vehicle.tilt_rates
         self.send("attitude", Attitude(header=hdr, roll_rad=roll, pitch_rad=pitch, yaw_enu_rad=vehicle.yaw_enu,
-                                       yaw_rate_frd=vehicle.yaw_rate))
+                                       yaw_rate_frd=vehicle.yaw_rate, roll_rate_frd=roll_rate,
+                                       pitch_rate_frd=pitch_rate))
 
     def fix(self, hdr: Header, position, velocity) -> GpsFix:
         # home is the flat ground below the spawn point, as for the MAVLink autopilot: z is the height above it
@@ -93,7 +95,7 @@ class Sensors:
         self.latest[name] = s
         if name == "attitude":
             self.send(name, Attitude(header=hdr, roll_rad=s.roll, pitch_rad=s.pitch, yaw_enu_rad=s.yaw,
-                                     yaw_rate_frd=s.yaw_rate))
+                                     yaw_rate_frd=s.yaw_rate, roll_rate_frd=s.roll_rate, pitch_rate_frd=s.pitch_rate))
         else:
             self.send(name, self.fix(hdr, s.position, s.velocity))
             if name == "gps":

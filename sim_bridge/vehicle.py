@@ -25,6 +25,7 @@ class Airframe:
     A subclass has position, velocity (ENU), yaw_enu, yaw_rate (FRD), the max_* limits and step()."""
 
     RADIUS = 0.3  # collision sphere, metres
+    tilt_rates = (0.0, 0.0)  # roll and pitch rates: a kinematic point stays level
 
     @property
     def yaw_rate_enu(self) -> float:

@@ -36,7 +36,7 @@ from common.messages import (
     decode,
     half,
 )
-from common.samples import History, keeps_pace
+from common.samples import History, attitude_at, keeps_pace
 from common.service import Service, StartupError
 from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
@@ -183,7 +183,7 @@ class Perception:
         att = self.attitudes.at(stamp_ns)
         if att is None or (stamp_ns - att.header.stamp_ns) * 1e-9 > ATTITUDE_MAX_AGE_S:
             return None
-        return att
+        return attitude_at(att, stamp_ns, ATTITUDE_MAX_AGE_S)  # carried forward to the frame by its rates
 
     def _homography(self, img: Image) -> tuple[bool, np.ndarray | None]:
         """(usable, the level view's homography or None for the identity)."""

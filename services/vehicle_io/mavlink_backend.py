@@ -236,7 +236,9 @@ class MavlinkBackend:
         self._yaw_ned, self._yaw_rate = float(m.yaw), float(m.yawspeed)  # NED yaw rate > 0 = turning right = FRD
         self.pubs["attitude"].send(Attitude(header=self._header("base_link"), roll_rad=float(m.roll),
                                             pitch_rad=float(m.pitch), yaw_enu_rad=self.yaw_enu(),
-                                            yaw_rate_frd=self._yaw_rate))
+                                            yaw_rate_frd=self._yaw_rate,
+                                            # body rates: the Euler rates near level, to carry a sample to a frame
+                                            roll_rate_frd=float(m.rollspeed), pitch_rate_frd=float(m.pitchspeed)))
 
     def _on_local_position_ned(self, m) -> None:
         with self._lock:

@@ -1,4 +1,5 @@
 """The samples control answers a frame with: the last at or before the frame's stamp, carried to it."""
+import dataclasses
 import math
 
 import numpy as np
@@ -64,6 +65,15 @@ def test_yaw_is_carried_forward_at_its_rate_turning_right_is_clockwise():
     assert attitude_at(att, int(2.25 * S), 0.3).yaw_enu_rad == pytest.approx(0.5 - 0.1)
     near_pi = _att(2.0, yaw=-math.pi + 0.01, rate=0.4)
     assert attitude_at(near_pi, int(2.1 * S), 0.3).yaw_enu_rad == pytest.approx(math.pi - 0.03)  # wrapped
+
+
+def test_roll_and_pitch_are_carried_forward_at_their_rates():
+    """A 50 Hz attitude is up to 20 ms older than a frame; a rolling, pitching body has moved on."""
+    att = dataclasses.replace(_att(2.0), roll_rad=0.1, pitch_rad=-0.2, roll_rate_frd=1.0, pitch_rate_frd=-2.0)
+    at = attitude_at(att, int(2.02 * S), 0.3)
+    assert at.roll_rad == pytest.approx(0.12) and at.pitch_rad == pytest.approx(-0.24)
+    old = Attitude(header=att.header, roll_rad=0.1, pitch_rad=-0.2)  # a recording from before the rates: held
+    assert attitude_at(old, int(2.02 * S), 0.3).roll_rad == 0.1
 
 
 def test_extrapolation_is_bounded_and_a_stale_sample_goes_no_further():
