@@ -84,6 +84,7 @@ class Policy:
         self.prev_yaw: float | None = None
         self.steps = 0
         self.now_s, self.last_engaged_s = 0.0, -math.inf
+        self.prev_speed: float | None = None  # the speed at the last frame: where the flow's interval began
         self.range.reset()
         self.side.reset()
         self.law.reset()
@@ -137,7 +138,11 @@ class Policy:
         obs, v = frame.obs, frame.velocity
         meas = None
         usable = obs.mask is not None and obs.flow is not None and area >= self.cfg.near_min_area
-        if usable and float(np.linalg.norm(v)) >= 0.3:  # hovering: flow carries no depth
+        # hovering, or starting from it: the flow's interval began at the last frame, and a vehicle still
+        # then has barely moved since, so the flow is mostly noise, which reads as a wall near by
+        speed = float(np.linalg.norm(v))
+        began, self.prev_speed = (speed if self.prev_speed is None else self.prev_speed), speed
+        if usable and min(speed, began) >= 0.3:
             assert obs.mask is not None and obs.flow is not None
             meas = measure(self.depth.along(obs.flow, v, frame.yaw_rate), obs.mask, self.range.s)
         return self.range.update(self.now_s, obs.track_id, float(v[0]), meas)
