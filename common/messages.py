@@ -3,7 +3,9 @@
 Each message is a dataclass; `encode(msg)` gives bytes, `decode(payload, Type)` gives the
 dataclass back or raises `DecodeError` (never anything else) when the payload is oversized,
 not msgpack, of another type or schema version, has missing/extra/mistyped fields, arrays of
-the wrong dtype/shape, or non-finite numbers. Services count and log those, and go on.
+the wrong dtype/shape, or non-finite numbers. Services count and log those, and go on. A field
+added after recordings were made carries `since` in its metadata: a payload without it decodes to
+its default, so those recordings still replay; every other field is required.
 
 Conventions (see common.geometry): angles in radians, `*_enu` = ENU world frame (yaw CCW
 from east), `*_frd` = body forward-right-down, `alt_amsl` = metres above mean sea level.
@@ -23,6 +25,7 @@ import numpy as np
 SCHEMA_VERSION = 1
 MAX_IMAGE_SIDE = 4096  # px; a camera model beyond this is a bug, and control would allocate per pixel
 MAX_PAYLOAD_BYTES = 8 * 1024 * 1024  # a 640x480 float16 flow field is 1.2 MB; anything near this is an attack or a bug
+SINCE_AIRFRAME = {"since": "the rigid airframe (issue 24)"}  # field metadata: absent from older recordings
 
 
 def half(x: np.ndarray) -> np.ndarray:
@@ -89,8 +92,8 @@ class Attitude:
     yaw_rate_frd: float = 0.0  # positive turning right
     # rates of roll and pitch, rad/s (FRD sense), to carry a sample forward to a frame's stamp; absent from
     # recordings made before the rigid airframe (0: held)
-    roll_rate_frd: float = 0.0
-    pitch_rate_frd: float = 0.0
+    roll_rate_frd: float = field(default=0.0, metadata=SINCE_AIRFRAME)
+    pitch_rate_frd: float = field(default=0.0, metadata=SINCE_AIRFRAME)
 
 
 @dataclass
@@ -101,8 +104,8 @@ class Odometry:
     velocity_enu: np.ndarray = _arr(("float64",), 1, (3,))
     yaw_enu_rad: float = 0.0
     yaw_rate_frd: float = 0.0
-    roll_rad: float = 0.0  # as Attitude's; absent from recordings made before the rigid airframe
-    pitch_rad: float = 0.0
+    roll_rad: float = field(default=0.0, metadata=SINCE_AIRFRAME)  # as Attitude's
+    pitch_rad: float = field(default=0.0, metadata=SINCE_AIRFRAME)
 
 
 @dataclass
@@ -330,6 +333,8 @@ def _unpack(cls, raw: dict):
     kw = {}
     for name, f in fields.items():
         if name not in raw:
+            if f.metadata.get("since"):  # added after recordings were made: those still decode
+                continue
             _fail(cls, name, "missing")
         value = raw[name]
         if "array" in f.metadata:

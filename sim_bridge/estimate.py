@@ -4,8 +4,10 @@ A PX4 hands the companion its EKF's output (position, velocity, attitude at 30-5
 The EKF cannot see the GPS receiver's own slowly wandering bias, so its position carries it; it
 smooths the noise. Error models (world-facts: PX4 SITL's GPS plugin, rotors_simulator's IMU):
 - position: a first-order Gauss-Markov bias per axis (stationary sigma `gps_bias_sigma_m`
-  horizontally, twice that vertically, correlation time `gps_bias_tau_s`, started from its
-  stationary distribution) plus white noise `position_noise_m`;
+  horizontally, correlation time `gps_bias_tau_s`, started from its stationary distribution) plus
+  white noise `position_noise_m`. The height is the barometer's, as PX4's EKF takes it by default
+  (EKF2_HGT_REF): its own bias, `height_bias_sigma_m`, same time scale. A raw GPS fix carries the
+  GPS bias on all three axes, twice the horizontal vertically;
 - velocity: white noise `velocity_noise_mps` per axis;
 - heading: a constant bias of `heading_bias_deg` (sign drawn), the magnetometer near steel;
 - roll and pitch: white noise `tilt_noise_deg`; the yaw rate: a turn-on gyro bias of
@@ -47,8 +49,10 @@ class Estimator:
         self.w = w
         self.rng = np.random.default_rng([seed, 0x45535449])  # a stream of its own
         self.tau = float(w["gps_bias_tau_s"])
-        self.sigma_b = float(w["gps_bias_sigma_m"]) * np.array([1.0, 1.0, 2.0])
+        self.sigma_b = float(w["gps_bias_sigma_m"]) * np.array([1.0, 1.0, 2.0])  # the raw fixes' (GPS)
         self.bias = self.sigma_b * self.rng.standard_normal(3)
+        self.sigma_h = float(w["height_bias_sigma_m"])
+        self.height_bias = self.sigma_h * float(self.rng.standard_normal())
         sign = self.rng.choice([-1.0, 1.0], 2)
         self.heading_bias = sign[0] * math.radians(float(w["heading_bias_deg"]))
         self.gyro_bias = sign[1] * math.radians(float(w["gyro_bias_dps"]))
@@ -67,9 +71,11 @@ class Estimator:
         if dt <= 0:
             return
         self.t += dt
-        if self.tau > 0 and self.sigma_b.any():
+        if self.tau > 0 and (self.sigma_b.any() or self.sigma_h):
             a = math.exp(-dt / self.tau)
             self.bias = a * self.bias + self.sigma_b * math.sqrt(1 - a * a) * self.rng.standard_normal(3)
+            self.height_bias = a * self.height_bias + self.sigma_h * math.sqrt(1 - a * a) * float(
+                self.rng.standard_normal())
         rate = float(self.w["gps_dropouts_per_min"]) / 60.0
         if self.in_outage:
             self.outage_left -= dt
@@ -84,7 +90,8 @@ class Estimator:
                yaw_rate: float, tilt_rates: tuple[float, float] = (0.0, 0.0)) -> Sample:
         """The estimate of the truth given (at instant t)."""
         w, n = self.w, self.rng.standard_normal(8)
-        pos = np.asarray(position, float) + self.bias + self.drift + float(w["position_noise_m"]) * n[:3]
+        bias = np.array([self.bias[0], self.bias[1], self.height_bias])
+        pos = np.asarray(position, float) + bias + self.drift + float(w["position_noise_m"]) * n[:3]
         vel = np.asarray(velocity, float) + float(w["velocity_noise_mps"]) * n[3:6] + self.drift_v * self.in_outage
         tilt = math.radians(float(w["tilt_noise_deg"]))
         gyro = math.radians(float(w["gyro_noise_dps"]))

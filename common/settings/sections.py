@@ -216,6 +216,10 @@ class World(Section):
     gps_bias_sigma_m: Annotated[float, Meta(ge=0, le=50, description="the position's wandering bias, horizontal "
                                                                      "1 sigma, m (vertical twice it)")] = 0.0
     gps_bias_tau_s: Annotated[float, Meta(gt=0, description="that bias's correlation time, s")] = 60.0
+    height_bias_sigma_m: Annotated[float, Meta(ge=0, le=20, description="the estimate's height bias, 1 sigma, m: "
+                                                                        "the barometer's, which a PX4 EKF takes "
+                                                                        "its height from (the raw fixes carry "
+                                                                        "twice the GPS bias vertically)")] = 0.0
     position_noise_m: Annotated[float, Meta(ge=0, le=10, description="white noise on the position, 1 sigma, m")] = 0.0
     velocity_noise_mps: Annotated[float, Meta(ge=0, le=5, description="white noise on the velocity, 1 sigma, "
                                                                       "m/s")] = 0.0

@@ -7,7 +7,8 @@ before the airframe existed (a level point, no wind, exact sensors).
 from __future__ import annotations
 
 # PX4 SITL's GPS plugin and IMU defaults, as an EKF passes them on (docs/world.md, world-facts)
-_PX4_SITL = {"world.estimate": True, "world.gps_bias_sigma_m": 1.0, "world.position_noise_m": 0.05,
+_PX4_SITL = {"world.estimate": True, "world.gps_bias_sigma_m": 1.0, "world.height_bias_sigma_m": 0.5,
+             "world.position_noise_m": 0.05,
              "world.velocity_noise_mps": 0.05, "world.tilt_noise_deg": 0.2, "world.gyro_bias_dps": 0.5,
              "world.gyro_noise_dps": 0.05}
 _GPS_RATE = {"world.position_hz": 5.0, "world.position_delay_s": 0.2}  # the position at a raw fix's rate
@@ -18,7 +19,8 @@ WORLDS: dict[str, dict[str, object]] = {
     "gusty": {"sim.vehicle_model": "rigid", "world.wind_speed_mps": 5.0, "world.gust_sigma_mps": 2.0, **_PX4_SITL,
               "world.heading_bias_deg": 3.0, **_GPS_RATE},
     "harsh": {"sim.vehicle_model": "rigid", "world.wind_speed_mps": 7.0, "world.gust_sigma_mps": 3.0, **_PX4_SITL,
-              "world.gps_bias_sigma_m": 2.0, "world.heading_bias_deg": 5.0, **_GPS_RATE,
+              "world.gps_bias_sigma_m": 2.0, "world.height_bias_sigma_m": 1.0, "world.heading_bias_deg": 5.0,
+              **_GPS_RATE,
               "world.gps_dropouts_per_min": 1.0, "world.gps_dropout_s": 2.0},
 }
 

@@ -114,6 +114,21 @@ def test_missing_extra_and_mistyped_fields():
     _bad(raw, m.VelocityCommand)
 
 
+def test_fields_added_since_old_recordings_may_be_absent_and_no_other():
+    """A payload from before the rigid airframe (Attitude without its rates, Odometry without roll and
+    pitch) decodes to the defaults; an older field missing is still refused."""
+    raw = _raw(m.Attitude(roll_rad=0.1, roll_rate_frd=0.5, pitch_rate_frd=-0.5))
+    del raw["roll_rate_frd"], raw["pitch_rate_frd"]
+    att = decode(msgpack.packb(raw, use_bin_type=True), m.Attitude)
+    assert att.roll_rad == 0.1 and att.roll_rate_frd == 0.0 and att.pitch_rate_frd == 0.0
+    raw = _raw(m.Odometry(position_enu=np.zeros(3), velocity_enu=np.zeros(3), yaw_enu_rad=1.0, roll_rad=0.2))
+    del raw["roll_rad"], raw["pitch_rad"]
+    assert decode(msgpack.packb(raw, use_bin_type=True), m.Odometry).roll_rad == 0.0
+    raw = _raw(m.Attitude())
+    del raw["yaw_rate_frd"]
+    _bad(raw, m.Attitude)
+
+
 def test_semantic_checks():
     with pytest.raises(DecodeError, match="probabilities"):
         decode(encode(m.Mask(data=np.full((2, 2), 1.5, np.float16))), m.Mask)

@@ -21,14 +21,15 @@ def _world(**kw) -> dict:
 
 
 def test_the_bias_walks_with_its_sigma_and_correlation_time():
-    """A long seeded run (600 correlation times): the bias's sigma per axis (vertical twice the
-    horizontal) and its correlation time within 10 % of the settings."""
-    est = Estimator(_world(gps_bias_sigma_m=1.5, gps_bias_tau_s=60.0), seed=3)
-    dt, n = 1.0, 36_000
-    b = np.empty((n, 3))
+    """A long seeded run: the GPS bias's sigma per axis (vertical twice the
+    horizontal), the barometer's height bias, and the correlation time within 10 % of the settings."""
+    est = Estimator(_world(gps_bias_sigma_m=1.5, gps_bias_tau_s=60.0, height_bias_sigma_m=0.5), seed=3)
+    dt, n = 2.0, 90_000  # 3000 correlation times: the time scale's estimate is good to 3 % (1 sigma)
+    b, h = np.empty((n, 3)), np.empty(n)
     for k in range(n):
         est.step(dt)
-        b[k] = est.bias
+        b[k], h[k] = est.bias, est.height_bias
+    assert h.std() == pytest.approx(0.5, rel=0.10)  # the estimate's height: the barometer's bias
     assert b[:, :2].std(axis=0) == pytest.approx([1.5, 1.5], rel=0.10)
     assert b[:, 2].std() == pytest.approx(3.0, rel=0.10)
     for axis in range(3):
