@@ -133,7 +133,8 @@ def test_conditions_fly_into_their_own_folders_and_a_folder_of_another_is_refuse
                                           "clearance_m": 0.8}]
     assert rep["against_lockstep"]["learned 2 m/s realtime load 2"]["families"]["wall"]["collided"]
     assert (tmp_path / "report" / "families.png").stat().st_size > 10_000
-    with pytest.raises(UsageError, match="flown in realtime with load 2, not realtime with load 0"):
+    with pytest.raises(UsageError, match="flown in realtime with load 2 in world kinematic, not realtime with load 0 "
+                                         "in world kinematic"):
         (tmp_path / "learned_2_realtime").mkdir()
         (tmp_path / "learned_2_realtime" / "results.json").write_text(json.dumps(doc(rt, "realtime", 2)))
         families.run(**common, config=harness.ConfigOptions(timing="realtime"))
@@ -145,5 +146,9 @@ def test_the_merge_of_a_resumed_condition_keeps_its_timing_and_load(tmp_path):
     files = write(generate(2, 2000, "wall"), tmp_path)
     old = doc([{"scene": "wall_2000_0", "success": True, "min_dist_m": 2.0}], "realtime", 2)
     new = doc([{"scene": "wall_2000_1", "success": True, "min_dist_m": 2.0}], "realtime", 2)
-    assert condition_of(merged(old, new, files, "fsvs")) == ("realtime", 2)
-    assert condition_of(doc([], "lockstep")) == ("lockstep", 0)  # a results.json from before --load
+    assert condition_of(merged(old, new, files, "fsvs")) == ("realtime", 2, "kinematic")
+    # a results.json from before --load, and from before the airframe: the kinematic world
+    assert condition_of(doc([], "lockstep")) == ("lockstep", 0, "kinematic")
+    harsh = doc([], "lockstep")
+    harsh["config"]["world"] = "harsh"
+    assert condition_of(harsh) == ("lockstep", 0, "harsh")
