@@ -104,9 +104,9 @@ class Perception(Section):
     flow_preset: Annotated[Literal["ultrafast", "fast", "medium"], Meta(description="OpenCV DIS optical flow "
                                                                                     "preset")] = "medium"
     flow_scale: Annotated[float, Meta(gt=0, le=1, description="DIS runs on an image this much smaller (fraction), "
-                                                              "the field upsampled (0.5: 19/19 public scenes in "
-                                                              "closed loop, end to end p50 17.6 ms against "
-                                                              "41.1 at 1.0)")] = 0.5
+                                                              "the field upsampled (0.5: p50 17.6 ms against "
+                                                              "41.1, but the dead-end safety test passes "
+                                                              "0.64 m from a wall: docs/latency.md)")] = 1.0
     flow_decimate: Annotated[int, Meta(ge=1, le=16, description="the flow goes out averaged over k x k blocks, "
                                                                 "pixels (2 gives the same commands within 1 % on "
                                                                 "99.4-100 % of frames)")] = 2

@@ -35,7 +35,7 @@ perception:
   # beside this path (a .pt name works too: the suffix is swapped).
   model_path: /opt/skyservo/share/skyservo/models/boc_saliency.onnx
   flow_preset: medium
-  flow_scale: 0.5                  # DIS on a half-size image: as good in closed loop, half the latency
+  flow_scale: 1.0
   flow_decimate: 2
   # thread settings, for 4 cores shared by 5 processes: one OpenCV thread for DIS flow and one
   # ONNX Runtime thread for the mask, on two Python threads at once (concurrent). A second DIS
