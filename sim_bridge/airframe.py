@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.geometry import attitude_of, body_rotation_world, cross3
+from common.geometry import attitude_of, body_frd_to_enu, body_rotation_world, cross3
 from sim_bridge.flight_controller import FlightController, Gains
 from sim_bridge.vehicle import Airframe
 
@@ -122,9 +122,7 @@ class RigidVehicle(Airframe):
         n = max(1, math.ceil(dt / self.substep - 1e-9))
         h = dt / n
         for _ in range(n):
-            yaw = self.yaw_enu
-            c, s = math.cos(yaw), math.sin(yaw)
-            v_sp = np.array([vx * c + vy * s, vx * s - vy * c, -vz])  # the heading turns under the command
+            v_sp = body_frd_to_enu(vx, vy, vz, self.yaw_enu)  # the heading turns under the command
             thrust_cmd, torque_cmd = self.controller.update(v_sp, -r_cmd, self, h)
             self._integrate(thrust_cmd, torque_cmd, h)
 
