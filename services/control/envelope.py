@@ -134,6 +134,8 @@ class SafetyEnvelope:
         self.views: collections.deque = collections.deque()  # (t, camera yaw ENU) of the frames seen
         self.crumbs: collections.deque = collections.deque()  # (x, y) of the path flown, oldest first
         self.route: list[np.ndarray] = []  # a retreat's waypoints, next first
+        self.crumbs_used: list[int] = []  # per waypoint, how many crumbs back from the end it lies
+        self.crumbs_popped = 0  # crumbs flown back over in this retreat
         self.retreat_until = self.resume_at = -math.inf
         self.turn_until, self.turn_sign = -math.inf, 1.0  # a turn away from a wall (no path behind)
         self.blind_wall = False  # this frame's mask fills the view and says not how far
@@ -258,24 +260,31 @@ class SafetyEnvelope:
         return pts[int(np.argmin(np.hypot(*(pts - np.asarray(position, dtype=np.float64)[:2]).T)))]
 
     def _plan_retreat(self, t: float, p: np.ndarray, out: Bounded) -> None:
-        route, length, last = [], 0.0, p
-        for c in reversed(self.crumbs):
-            length += float(np.hypot(*(c - last)))
-            route.append(c)
-            last = c
-            if length >= self.s.retreat_m:
-                break
-        if length < WAYPOINT_REACHED_M:
+        # Waypoints are the crumbs that take it farther from here than any before them: a vehicle
+        # the wind jostled near the wall drew loops there, and a retreat by path length would only
+        # retrace them (a harsh-world flight retreated for 100 s within 1.5 m of the tower).
+        route, best = [], 0.0
+        for back, c in enumerate(reversed(self.crumbs), start=1):
+            d = float(np.hypot(*(c - p)))
+            if d > best + 0.5 * CRUMB_STEP_M:
+                route.append((c, back))
+                best = d
+                if d >= self.s.retreat_m:
+                    break
+        if best < WAYPOINT_REACHED_M:
             out.cuts.append("no_path_back")
             return
-        self.route = route
-        self.retreat_until = t + 2.0 * length / self.s.retreat_speed_mps + 2.0
+        self.route, self.crumbs_used = [c for c, _ in route], [b for _, b in route]
+        self.crumbs_popped = 0
+        self.retreat_until = t + 2.0 * best / self.s.retreat_speed_mps + 2.0
 
     def _retreat(self, t: float, p: np.ndarray, yaw: float, out: Bounded) -> None:
         while self.route and np.hypot(*(self.route[0] - p)) < WAYPOINT_REACHED_M:
             self.route.pop(0)
-            if self.crumbs:  # flown back over: the path behind now starts at the crumb before
-                self.crumbs.pop()
+            back = self.crumbs_used.pop(0)
+            while self.crumbs and self.crumbs_popped < back:  # flown back over: the path behind now
+                self.crumbs.pop()                              # starts at the crumb before
+                self.crumbs_popped += 1
         if not self.route or t > self.retreat_until:
             self.route, self.resume_at = [], t + RESUME_S
             return

@@ -108,6 +108,30 @@ def test_near_a_wall_and_too_slow_for_parallax_it_backs_off_along_the_path_flown
     assert out.mode is None and 3.0 < np.hypot(*(p - here)[:2]) < 5.0
 
 
+def test_a_retreat_goes_back_by_distance_not_over_the_loops_the_wind_drew_near_the_wall():
+    """Jostled by gusts near the wall, the vehicle drew 10 m of loops within 0.6 m: the retreat
+    skips them and still ends about retreat_m from here."""
+    env = envelope(near_wall_m=3.0, retreat_m=4.0)
+    path = [np.array([x, 0.0, 10.0]) for x in np.arange(0.0, 10.01, 0.2)]  # flown east
+    rng = np.random.default_rng(3)
+    path += [np.array([10.0 + 0.6 * math.cos(a), 0.6 * math.sin(a), 10.0])
+             for a in np.cumsum(rng.uniform(0.2, 1.0, 60))]
+    for k, p in enumerate(path):
+        env.see(0.1 * k, p, 0.0, None, None, from_flow=False)
+    here, t = path[-1], 0.1 * len(path)
+    env.see(t, here, 0.0, wall_mask(), (2.5, 0.0), from_flow=False)
+    p = here.copy()
+    for k in range(300):
+        out = env.bound(t + 0.1 * k, p, 0.0, [0, 0, 0], [0.3, 0.0, 0.0, 0.0], 0.0)
+        if k == 0:
+            assert out.mode == "retreat"
+        if out.mode != "retreat":
+            break
+        p[:2] += world(out.command) * 0.1
+    assert out.mode is None and 3.0 < np.hypot(*(p - here)[:2]) < 5.5 and p[0] < 7.5
+    assert k * 0.1 < 2.0 * 4.7 / 0.6  # not the retreat's time limit: it arrived
+
+
 def test_at_a_wall_with_no_path_behind_it_turns_away_in_place_then_hands_back():
     env = envelope()
     env.see(0.0, [0, 0, 10], 0.0, wall_mask(), (1.5, 0.0), from_flow=False)  # a start 1.5 m from a facade
