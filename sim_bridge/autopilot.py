@@ -10,7 +10,7 @@ at 1 Hz, COMMAND_ACKs, telemetry on its own schedule, the offboard-loss failsafe
 wall clock, whatever the physics loop does (it may be busy rendering or stopped). The physics
 loop talks to it through two thread-safe calls:
   setpoint_for(now) -> (vx, vy, vz, yaw_rate) body FRD command, or None = hold (hover)
-  update_state(position_enu, velocity_enu, yaw_enu, yaw_rate_frd, roll, pitch)
+  update_state(position_enu, velocity_enu, yaw_enu, yaw_rate_frd, roll, pitch, roll_rate, pitch_rate)
 Telemetry extrapolates the last state by its velocity (at most MAX_EXTRAPOLATION_S).
 
 Frames (MAVLink is NED / FRD, the project ENU; converted here at the boundary only):
@@ -167,7 +167,7 @@ class Px4Autopilot:
             self.home = np.array([spawn[0], spawn[1], 0.0])
             self._boot = now
             self.armed, self.mode = False, "HOLD"
-            self._state = (spawn, np.zeros(3), float(yaw_enu), 0.0, 0.0, 0.0, now)
+            self._state = (spawn, np.zeros(3), float(yaw_enu), 0.0, 0.0, 0.0, (0.0, 0.0), now)
             self._sp = None  # (t_rx, frame, vx, vy, vz, yaw or None, yaw_rate or None)
             self._takeoff_z = self._landed_since = None
             self._intervals = {mid: 1.0 / hz for mid, hz in DEFAULT_RATES_HZ.items()}
@@ -175,12 +175,15 @@ class Px4Autopilot:
             self._next_hb = now
 
     def update_state(self, position_enu, velocity_enu, yaw_enu: float, yaw_rate_frd: float, roll: float = 0.0,
-                     pitch: float = 0.0, now: float | None = None) -> None:
-        """The vehicle's true state after a physics step (ENU, yaw_enu rad, FRD yaw rate, FRD roll/pitch)."""
+                     pitch: float = 0.0, roll_rate: float = 0.0, pitch_rate: float = 0.0,
+                     now: float | None = None) -> None:
+        """The vehicle's state after a physics step (ENU, yaw_enu rad, FRD yaw rate, FRD roll/pitch and
+        their rates: ATTITUDE's rollspeed/pitchspeed, which control derotates the flow by)."""
         now = time.monotonic() if now is None else now
         with self._lock:
             self._state = (np.array(position_enu, float).reshape(3), np.array(velocity_enu, float).reshape(3),
-                           float(yaw_enu), float(yaw_rate_frd), float(roll), float(pitch), now)
+                           float(yaw_enu), float(yaw_rate_frd), float(roll), float(pitch),
+                           (float(roll_rate), float(pitch_rate)), now)
 
     def setpoint_for(self, now: float | None = None) -> tuple[float, float, float, float] | None:
         """The body FRD command (vx fwd, vy right, vz down m/s, yaw rate right rad/s) to fly now, or None
@@ -484,13 +487,15 @@ class Px4Autopilot:
 
     def _snapshot(self, now: float):
         with self._lock:
-            pos, vel, yaw, rate, roll, pitch, t = self._state
+            pos, vel, yaw, rate, roll, pitch, tilt_rates, t = self._state
             boot, home, origin, armed, mode = self._boot, self.home, self.origin, self.armed, self.mode
         dt = min(max(now - t, 0.0), MAX_EXTRAPOLATION_S)
-        return pos + vel * dt, vel, wrap_pi(yaw - rate * dt), rate, roll, pitch, boot, home, origin, armed, mode
+        return (pos + vel * dt, vel, wrap_pi(yaw - rate * dt), rate, roll, pitch, tilt_rates, boot, home, origin,
+                armed, mode)
 
     def _send(self, mid: int, now: float) -> None:
-        pos, vel, yaw_enu, rate, roll, pitch, boot, home, origin, armed, mode = self._snapshot(now)
+        pos, vel, yaw_enu, rate, roll, pitch, (roll_rate, pitch_rate), boot, home, origin, armed, mode = \
+            self._snapshot(now)
         mav = self.conn.mav
         ms = int((now - boot) * 1000) & 0xFFFFFFFF
         us = int((now - boot) * 1e6)
@@ -506,9 +511,9 @@ class Px4Autopilot:
                                          int(round((pos[2] - home[2]) * 1000)),
                                          *(int(np.clip(round(v * 100), -32767, 32767)) for v in vned), hdg)
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE:
-            mav.attitude_send(ms, roll, pitch, yaw, 0.0, 0.0, rate)
+            mav.attitude_send(ms, roll, pitch, yaw, roll_rate, pitch_rate, rate)
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            mav.attitude_quaternion_send(ms, *_quaternion(roll, pitch, yaw), 0.0, 0.0, rate)
+            mav.attitude_quaternion_send(ms, *_quaternion(roll, pitch, yaw), roll_rate, pitch_rate, rate)
         elif mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             mav.local_position_ned_send(ms, *(float(v) for v in ned), *(float(v) for v in vned))
         elif mid == M.MAVLINK_MSG_ID_GPS_RAW_INT:

@@ -413,11 +413,12 @@ class Sim:
         if pos is not None and att is not None:  # world.estimate: a PX4 reports its estimate, not the truth
             vel = np.zeros(3) if at_rest else pos.velocity
             self.autopilot.update_state(pos.position, vel, att.yaw, 0.0 if at_rest else att.yaw_rate, att.roll,
-                                        att.pitch)
+                                        att.pitch, *((0.0, 0.0) if at_rest else (att.roll_rate, att.pitch_rate)))
         elif at_rest:
             self.autopilot.update_state(v.position, np.zeros(3), v.yaw_enu, 0.0)
         else:
-            self.autopilot.update_state(v.position, v.velocity, v.yaw_enu, v.yaw_rate, *self._flown_tilt())
+            self.autopilot.update_state(v.position, v.velocity, v.yaw_enu, v.yaw_rate, *self._flown_tilt(),
+                                        *v.tilt_rates)
 
     def finish(self) -> None:
         wall = time.monotonic() - self._wall_start

@@ -15,6 +15,7 @@ import pytest
 from common.geometry import geodetic_to_enu
 from common.mavlink import connect, mavlink, px4_custom_mode, px4_mode_name, result_name
 from deploy.stack.launcher import Stack, free_port
+from sim_bridge.airframe import RigidVehicle
 from sim_bridge.autopilot import Px4Autopilot
 from sim_bridge.vehicle import Vehicle
 from tests.helpers import Tap, stack_config
@@ -97,11 +98,11 @@ class Peer:
 class Rig:
     """The emulator on udpout, a Vehicle stepped at 20 Hz on the wall clock, and a Peer."""
 
-    def __init__(self, start=START, yaw=YAW_ENU):
+    def __init__(self, start=START, yaw=YAW_ENU, rigid: bool = False):
         port = free_port()
         self.peer = Peer(port)  # bound before the autopilot sends
         self.ap = Px4Autopilot(connect(f"udpout:127.0.0.1:{port}", 1, 1), ORIGIN, start, yaw).start()
-        self.vehicle = Vehicle(start, yaw, tau=0.3)
+        self.vehicle = RigidVehicle(start, yaw) if rigid else Vehicle(start, yaw, tau=0.3)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._physics, daemon=True)
         self._thread.start()
@@ -115,7 +116,7 @@ class Rig:
             self.vehicle.step(u or (0.0, 0.0, 0.0, 0.0), now - last)
             last = now
             v = self.vehicle
-            self.ap.update_state(v.position, v.velocity, v.yaw_enu, v.yaw_rate)
+            self.ap.update_state(v.position, v.velocity, v.yaw_enu, v.yaw_rate, *v.attitude()[:2], *v.tilt_rates)
 
     def close(self) -> None:
         self._stop.set()
@@ -187,6 +188,28 @@ def test_body_forward_setpoint_flies_along_the_heading_by_speed_times_time(rig):
     assert np.allclose(enu, [local.y, local.x, -local.z], atol=0.3), (enu, local)
     assert g.relative_alt == pytest.approx(-local.z * 1000, abs=300)  # home on the ground at the origin altitude
     assert math.hypot(g.vx, g.vy) == pytest.approx(200, abs=40)  # cm/s
+
+
+def test_the_rigid_airframe_reports_its_pitch_and_pitch_rate_as_it_accelerates():
+    """ATTITUDE carries the body's roll/pitch speeds (control derotates the flow by them): the nose goes
+    down to accelerate forward, and pitchspeed is the pitch's own rate of change."""
+    r = Rig(rigid=True)
+    try:
+        peer = r.peer
+        peer.engage()
+        peer.setpoint = (M.MAV_FRAME_BODY_NED, 6.0, 0.0, 0.0, 0.0)
+        seen = []
+        peer.pump(1.5, lambda m: m.get_type() == "ATTITUDE" and seen.append((m.time_boot_ms * 1e-3, m.pitch,
+                                                                               m.pitchspeed)) and False)
+    finally:
+        r.close()
+    t, pitch, rate = (np.array(c) for c in zip(*seen, strict=True))
+    assert pitch.min() < -math.radians(10)  # nose down (FRD pitch + = nose up)
+    assert np.abs(rate).max() > 0.3  # rad/s: a rate reported, not zeros
+    slope = np.gradient(pitch, t)  # ATTITUDE's rate against the pitch's own change, where it is changing
+    moving = np.abs(slope) > 0.3
+    err, size = np.abs(rate[moving] - slope[moving]), np.abs(slope[moving])
+    assert moving.sum() >= 3 and np.median(err) < 0.5 * np.median(size)
 
 
 def test_local_ned_setpoint_flies_along_the_world_axis_whatever_the_heading(rig):
