@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -86,8 +87,11 @@ def make_wind(cfg: dict, scene: Scene) -> tuple[Wind, dict]:
     if cfg["sim"]["vehicle_model"] != "rigid":  # no drag to act through (settings refuse world.* wind here)
         speed = sigma = 0.0
     drawn = direction is None
-    if drawn:  # a stream of its own: the GPS noise's draws stay what they were
-        direction = math.degrees(np.random.default_rng([seed, 0x57494E44]).uniform(0.0, 2.0 * math.pi))
+    # Drawn per scene as well as per seed: a suite whose routes all run east would otherwise meet the
+    # same wind in every scene; a stream of its own, so the GPS noise's draws stay what they were
+    per_scene = zlib.crc32(scene.name.encode())
+    if drawn:
+        direction = math.degrees(np.random.default_rng([seed, 0x57494E44, per_scene]).uniform(0.0, 2.0 * math.pi))
     route = np.subtract(scene.goal.position[:2], scene.start.position[:2])
     rel = (direction - math.degrees(math.atan2(route[1], route[0])) + 180.0) % 360.0 - 180.0
     report = {"preset": w["preset"], "vehicle_model": cfg["sim"]["vehicle_model"],
@@ -97,7 +101,8 @@ def make_wind(cfg: dict, scene: Scene) -> tuple[Wind, dict]:
               "headwind_mps": round(speed * math.cos(math.radians(rel)), 2),
               "crosswind_mps": round(speed * math.sin(math.radians(rel)), 2), "seed": seed,
               "wind_source": "scene" if sw else "world", "settings": dict(w)}
-    return Wind(speed, math.radians(direction), sigma, seed=seed), report
+    gusts = int(np.random.SeedSequence([seed, per_scene]).generate_state(1)[0])
+    return Wind(speed, math.radians(direction), sigma, seed=gusts), report
 
 
 def publishes_truth(cfg: dict) -> bool:

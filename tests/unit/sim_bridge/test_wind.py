@@ -69,3 +69,24 @@ def test_hover_in_a_6_mps_crosswind_drifts_under_a_metre():
     for seed in range(3):  # gusts of 2 m/s: the spread stays bounded too
         pos, _ = _hover(2.0, seed)
         assert np.linalg.norm(pos[100:, :2] - pos[100, :2], axis=1).max() <= 1.5
+
+
+def test_an_unset_wind_direction_is_drawn_per_scene_and_seed_so_a_suite_meets_every_wind():
+    """The public scenes' routes nearly all run east: one direction per seed would give each the
+    same relative wind. Drawn per scene, a suite sees head-, tail- and crosswinds; a flight repeats."""
+    from pathlib import Path
+
+    from common import config
+    from sim_bridge.node import make_wind
+    from sim_bridge.scene import load_scene
+
+    cfg = config.resolve(env={}, world="gusty").cfg
+    scenes = [load_scene(p) for p in sorted((Path(__file__).resolve().parents[3] / "scenes").glob("*.yaml"))]
+    rel = np.array([make_wind(cfg, s)[1]["wind_from_relative_to_route_deg"] for s in scenes])
+    assert len(scenes) >= 10
+    assert (np.abs(rel) < 60).any() and (np.abs(rel) > 120).any() and ((np.abs(rel) > 60) & (np.abs(rel) < 120)).any()
+    again = make_wind(cfg, scenes[0])[1]
+    assert again["wind_from_relative_to_route_deg"] == rel[0] and again["wind_direction_drawn"]
+    cfg["sim"]["seed"] = 1
+    assert make_wind(cfg, scenes[0])[1]["wind_from_deg"] != make_wind(config.resolve(env={}, world="gusty").cfg,
+                                                                     scenes[0])[1]["wind_from_deg"]
