@@ -35,6 +35,14 @@ from sim_bridge.scene import load_scene
 RUN_KEYS = ("scene", "method", "success", "reached_goal", "collided", "timeout", "min_dist_m", "traj_length_m",
             "ground_speed_median_mps", "ground_speed_p90_mps", "ground_speed_max_mps",
             "sim_time_s", "wall_time_s", "steps")
+WIND_KEYS = ("headwind_mps", "crosswind_mps")  # from result.json's world: what a run that missed flew against
+
+
+def run_row(result: dict, scene: str, method: str) -> dict:
+    """A run's line in results.json: RUN_KEYS and the wind's head- and crosswind parts."""
+    world = result.get("world") or {}
+    return {k: result.get(k) for k in RUN_KEYS} | {k: world.get(k) for k in WIND_KEYS} | {"scene": scene,
+                                                                                          "method": method}
 # in the order of METHODS; a method past the palette, or no longer among them, is drawn black
 COLOURS = dict(zip(METHODS, ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:red", "tab:brown"),
                    strict=False))
@@ -290,7 +298,7 @@ def report_from_disk(out: Path, scenes: list[Path], methods: list[str], cfg: dic
             f = out / m / n / "result.json"
             if f.exists():
                 r = json.loads(f.read_text())
-                runs.append({k: r.get(k) for k in RUN_KEYS} | {"scene": n, "method": m})
+                runs.append(run_row(r, n, m))
     return write_outputs(out, scenes, methods, runs, {}, cfg)
 
 
@@ -392,7 +400,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
                             abandoned.append({"scene": names[p], "method": m})
                         return
                     with lock:
-                        runs.append({k: result.get(k) for k in RUN_KEYS} | {"scene": names[p], "method": m})
+                        runs.append(run_row(result, names[p], m))
                         if pairs:
                             frames[names[p]] = pairs
                         bar.update(1)

@@ -26,7 +26,7 @@ from common.settings.worlds import world_name
 from deploy.args import Parser, UsageError, finite, positive_int
 from deploy.bench import families_report as tables
 from deploy.bench import harness
-from deploy.bench.benchmark import run_bench, summarise
+from deploy.bench.benchmark import WIND_KEYS, run_bench, summarise
 from services.control.laws import METHODS
 from sim_bridge.families import FAMILIES, REPORTING_SEED
 from sim_bridge.scene import load_scene, scene_files
@@ -124,6 +124,19 @@ def fly(cfg: dict, files: list[Path], method: str, mask: str, speed: float, jobs
 LOCKSTEP_JOBS = 2
 
 
+def with_wind(run: dict, where: Path) -> dict:
+    """The run with its wind, from its own result.json where results.json predates the wind keys."""
+    if "headwind_mps" in run:
+        return run
+    for f in sorted(where.glob(f"**/{run['method']}/{run['scene']}/result.json")):
+        try:
+            world = json.loads(f.read_text()).get("world") or {}
+        except (OSError, ValueError):
+            continue
+        return run | {k: world.get(k) for k in WIND_KEYS}
+    return run
+
+
 def run(*, families: str = ",".join(FAMILIES), n: int = 10, extra: tuple[str, ...] = (), speeds: str = "2,4,6",
         masks: str = "learned,oracle", method: str = "fsvs", jobs: int | None = None, load: int = 0,
         beside: str | None = None, clearance_target: float = tables.CLEARANCE_TARGET_M, out: str = "out/families",
@@ -145,25 +158,26 @@ def run(*, families: str = ",".join(FAMILIES), n: int = 10, extra: tuple[str, ..
         files += write(generate(n, seed, fam), out / "scenes" / fam)
     files += scene_files(list(extra))
     wanted = {scene_name(p) for p in files}
-    results, names, where = {}, [], {}
+    results, names, where, cruise = {}, [], {}, {}
     for mask, speed in itertools.product(masks.split(","), [float(v) for v in speeds.split(",")]):
         for cond in columns:
             combo = tables.column(mask, speed, *cond)
             names.append(combo)
             here = out / folder(mask, speed, *cond)
-            where[combo] = str(here)
+            where[combo], cruise[combo] = str(here), speed
             if cond == flown:
                 doc = fly(cfg, files, method, mask, speed, jobs, here, load)
             else:
                 doc = read(here, cond) or {"runs": []}  # beside: read, never flown by this command
-            results[combo] = {"runs": [r for r in doc["runs"] if r["scene"] in wanted]}
+            results[combo] = {"runs": [with_wind(r, here) for r in doc["runs"] if r["scene"] in wanted]}
     tab, flown_at = tables.table(results, method), tables.flown(results, method)
     worst_tab = tables.worst(results, method, clearance_target)
     compared = tables.against_lockstep(results, method, names)
-    md = tables.markdown(tab, names, command, flown_at, worst_tab, clearance_target, compared)
+    missed = tables.missed(results, method, names, cruise, float(cfg["airframe"]["top_speed"]))
+    md = tables.markdown(tab, names, command, flown_at, worst_tab, clearance_target, compared, missed)
     rep = {"command": command, "table": tab, "flown": flown_at, "clearance_target_m": clearance_target,
            "worst_clearance": worst_tab, "closer_than_target": tables.closer_than_target(worst_tab, names),
-           "against_lockstep": compared, "folders": where}
+           "against_lockstep": compared, "missed": missed, "folders": where}
     harness.write(report, name, rep, lambda rep, path: tables.plot(tab, names, path, worst_tab, clearance_target))
     (Path(report) / f"{name}.md").write_text(md)
     print(md)

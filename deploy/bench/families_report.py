@@ -117,12 +117,44 @@ def flown(results: dict, method: str) -> dict:
     return out
 
 
+def missed(results: dict, method: str, names: list[str], cruise: dict, top_airspeed: float) -> list[dict]:
+    """Every run that missed, per column: how (contact or time limit), its clearance, time and wind;
+    `beyond_airframe` when the mean headwind plus the cruise speed exceeds the top airspeed at the
+    tilt limit (physics, not the loop: the issue's rule; reported apart)."""
+    out = []
+    for combo in names:
+        for r in results.get(combo, {}).get("runs", []):
+            if r["method"] != method or r["success"]:
+                continue
+            head = r.get("headwind_mps")
+            beyond = head is not None and head + cruise[combo] > top_airspeed
+            out.append({"column": combo, "scene": r["scene"], "how": "contact" if r.get("collided") else
+                        "time limit" if r.get("timeout") else "stopped", "min_dist_m": r.get("min_dist_m"),
+                        "sim_time_s": r.get("sim_time_s"), "headwind_mps": head,
+                        "crosswind_mps": r.get("crosswind_mps"), "beyond_airframe": beyond})
+    return out
+
+
+def missed_md(rows: list[dict]) -> list[str]:
+    if not rows:
+        return ["", "Runs that missed: none"]
+    lines = ["", "Runs that missed (wind: the mean's head- and crosswind parts along the route, m/s; "
+             "**beyond the airframe**: headwind + cruise above the top airspeed, physics, not the loop)", "",
+             "| column | scene | how | clearance m | time s | headwind | crosswind |", "|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: (r["beyond_airframe"], r["column"], r["scene"])):
+        how = r["how"] + (" **beyond the airframe**" if r["beyond_airframe"] else "")
+        lines.append(f"| {r['column']} | {r['scene']} | {how} | {_m(r['min_dist_m'])} | {_m(r['sim_time_s'])} | "
+                     f"{_m(r['headwind_mps'])} | {_m(r['crosswind_mps'])} |")
+    return lines
+
+
 def _m(v) -> str:
     return "–" if v is None else f"{v:.1f}"
 
 
 def markdown(tab: dict, names: list[str], command: str, speeds: dict | None = None, worst_tab: dict | None = None,
-             target: float = CLEARANCE_TARGET_M, compared: dict | None = None) -> str:
+             target: float = CLEARANCE_TARGET_M, compared: dict | None = None,
+             missed_rows: list[dict] | None = None) -> str:
     def cell(v):
         if v is None:
             return "–"
@@ -136,6 +168,8 @@ def markdown(tab: dict, names: list[str], command: str, speeds: dict | None = No
         lines += worst_md(worst_tab, names, target)
     if compared:
         lines += compared_md(compared)
+    if missed_rows is not None:
+        lines += missed_md(missed_rows)
     if speeds:
         lines += ["", "Flown: ground speed over the runs (median of the runs' medians and p90s, the fastest "
                   "moment), narrowest pass", "", "| | median m/s | p90 m/s | max m/s | narrowest pass m |",

@@ -3,7 +3,7 @@ import json
 from pathlib import Path
 
 from common import config
-from deploy.bench.benchmark import RUN_KEYS, run_bench
+from deploy.bench.benchmark import RUN_KEYS, WIND_KEYS, run_bench
 from sim_bridge.scene import scene_files
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
@@ -15,7 +15,7 @@ def test_bench_smoke(tmp_path):
     run_bench(config.load(env={}), scenes, methods, "oracle", 2.0, 0, 2, tmp_path)
     res = json.loads((tmp_path / "results.json").read_text())
     assert set(res) == {"runs", "summary", "config"}
-    assert len(res["runs"]) == 4 and all(set(r) == set(RUN_KEYS) for r in res["runs"])
+    assert len(res["runs"]) == 4 and all(set(r) == set(RUN_KEYS + WIND_KEYS) for r in res["runs"])
     assert {(r["scene"], r["method"]) for r in res["runs"]} == {(s, m) for s in ("empty", "head_on") for m in methods}
     for m in methods:
         s = res["summary"][m]

@@ -152,3 +152,32 @@ def test_the_merge_of_a_resumed_condition_keeps_its_timing_and_load(tmp_path):
     harsh = doc([], "lockstep")
     harsh["config"]["world"] = "harsh"
     assert condition_of(harsh) == ("lockstep", 0, "harsh")
+
+
+def test_runs_that_missed_say_how_and_what_wind_and_a_headwind_past_the_airframe_stands_apart(tmp_path):
+    """The issue's rule: a cell that misses says why; a headwind beyond the tilt limit is physics."""
+    import json
+
+    from deploy.bench.families import with_wind
+    from deploy.bench.families_report import missed, missed_md
+    runs = [{"scene": "wall_2000_0", "method": "fsvs", "success": True, "collided": False, "timeout": False,
+             "min_dist_m": 3.0, "sim_time_s": 50.0, "headwind_mps": 2.0, "crosswind_mps": 1.0},
+            {"scene": "wall_2000_1", "method": "fsvs", "success": False, "collided": False, "timeout": True,
+             "min_dist_m": 2.5, "sim_time_s": 185.0, "headwind_mps": 15.0, "crosswind_mps": 0.0},
+            {"scene": "slot_2000_0", "method": "fsvs", "success": False, "collided": True, "timeout": False,
+             "min_dist_m": 0.2, "sim_time_s": 30.0, "headwind_mps": -3.0, "crosswind_mps": 4.0}]
+    rows = missed({"learned 4 m/s gusty": {"runs": runs}}, "fsvs", ["learned 4 m/s gusty"],
+                  {"learned 4 m/s gusty": 4.0}, top_airspeed=18.0)
+    assert [(r["scene"], r["how"], r["beyond_airframe"]) for r in rows] == [
+        ("wall_2000_1", "time limit", True), ("slot_2000_0", "contact", False)]
+    md = "\n".join(missed_md(rows))
+    assert md.index("slot_2000_0") < md.index("wall_2000_1")  # the loop's misses first, physics apart after
+    assert "| learned 4 m/s gusty | wall_2000_1 | time limit **beyond the airframe** | 2.5 | 185.0 | 15.0 | 0.0 |" in md
+    assert missed_md([]) == ["", "Runs that missed: none"]
+    # a results.json from before the wind keys: the wind comes from the run's own result.json
+    run = tmp_path / "part_1" / "fsvs" / "wall_2000_1"
+    run.mkdir(parents=True)
+    (run / "result.json").write_text(json.dumps({"world": {"headwind_mps": 5.5, "crosswind_mps": -1.0}}))
+    old = {k: v for k, v in runs[1].items() if k not in ("headwind_mps", "crosswind_mps")}
+    assert with_wind(old, tmp_path)["headwind_mps"] == 5.5 and with_wind(runs[1], tmp_path) is runs[1]
+    assert "headwind_mps" not in with_wind(old | {"scene": "elsewhere"}, tmp_path)
