@@ -7,8 +7,7 @@ command by what was seen recently enough, whatever the policy asks:
 - **walls** (WallMemory): every frame's mask, over its part ahead (MASK_CORRIDOR_M either side:
   the BoC's distance is that of the part the vehicle would hit, a slanted facade's far end is
   farther), is laid out in the world at the BoC's distance (the mask's own, or the flow estimate
-  taken `range_sigmas` of its sigma nearer, at most a quarter; a band whose own flow puts it
-  farther, at that: a facade flown along recedes toward the centre), one point per column band, kept
+  taken `range_sigmas` of its sigma nearer, at most a quarter), one point per column band, kept
   `memory_s`: what the vehicle turned away from stays, so its flanks are the walls it has seen.
   Toward each point the closing speed c is at most what still stops `clearance_m` short of it:
   c (hold + response) + c^2 / (2 decel) <= the gap left once the vehicle has flown on at its
