@@ -55,8 +55,6 @@ WAYPOINT_REACHED_M = 0.3
 RESUME_S = 3.0  # after a retreat or turn the policy flies this long before another may start
 TURN_RATE = 0.4  # rad/s, the least yaw rate of a turn away from a wall
 FULL_COVER = 0.9  # of the image masked: a wall fills the view
-MIN_BAND_PIXELS = 40  # a band's own depth from flow needs this many masked pixels with one
-BAND_QUANTILE = 0.75  # of a band's inverse depths: its nearer quarter
 
 
 @dataclass
@@ -129,9 +127,6 @@ class SafetyEnvelope:
         bands = np.array_split(np.arange(intr.w), COLUMN_BANDS)
         self.bands = [(int(b[0]), int(b[-1]) + 1) for b in bands if len(b)]
         self.band_tan = np.array([((lo + hi) / 2.0 - intr.cx) / intr.fx for lo, hi in self.bands])  # + right
-        self.band_starts = np.array([lo for lo, _ in self.bands])
-        self.band_widths = np.array([hi - lo for lo, hi in self.bands], dtype=np.float64)
-        self.col_tan = (np.arange(intr.w) + 0.5 - intr.cx) / intr.fx
         self.reset()
 
     def reset(self) -> None:
@@ -151,10 +146,9 @@ class SafetyEnvelope:
 
     # ------------------------------------------------------------------ seeing
     def see(self, t: float, position, yaw: float, mask: np.ndarray | None, boc: tuple[float, float] | None,
-            from_flow: bool, inv_depth: np.ndarray | None = None) -> None:
+            from_flow: bool) -> None:
         """One frame: the camera's view, and the mask laid out at the BoC's distance (m) and sigma (m),
-        an estimate from flow if from_flow; a band whose own inverse depth from flow (inv_depth, m^-1 per
-        pixel, NaN where unknown) puts it farther is laid out there."""
+        an estimate from flow if from_flow."""
         self.walls.expire(t)
         self.views.append((t, float(yaw)))
         while self.views and t - self.views[0][0] > self.s.seen_s:
@@ -169,48 +163,22 @@ class SafetyEnvelope:
             return
         depth = boc[0] - (self.s.range_sigmas * boc[1] if from_flow else 0.0)
         depth = max(depth, 0.75 * boc[0])
-        # a band's point is on the ray through its masked columns (their mean), not its centre
-        col_fill = (mask >= 0.5).mean(axis=0)
-        w = np.add.reduceat(col_fill, self.band_starts)
-        fill = w / self.band_widths
-        ray = np.where(w > 0, np.add.reduceat(col_fill * self.col_tan, self.band_starts) / np.maximum(w, 1e-12),
-                       self.band_tan)
-        depths = self._band_depths(mask, inv_depth, depth, fill)
-        occupied = (fill >= MIN_COLUMN_FILL) & (np.abs(ray) * depths <= MASK_CORRIDOR_M)
+        fill = np.array([float((mask[:, lo:hi] >= 0.5).mean()) for lo, hi in self.bands])
+        occupied = (fill >= MIN_COLUMN_FILL) & (np.abs(self.band_tan) * depth <= MASK_CORRIDOR_M)
         if not occupied.any():
             return
         # a point seen nearer before in a band that now shows the wall farther was a bad estimate
-        self.walls.forget(lambda pts: ~self._seen_through(pts, p, fwd, right, occupied, depths))
-        tans, d = ray[occupied], depths[occupied]
-        self.walls.add(t, p + d[:, None] * fwd + (d * tans)[:, None] * right)
+        self.walls.forget(lambda pts: ~self._seen_through(pts, p, fwd, right, occupied, depth))
+        tans = self.band_tan[occupied]
+        self.walls.add(t, p + depth * fwd + (depth * tans)[:, None] * right)
 
-    def _band_depths(self, mask: np.ndarray, inv_depth: np.ndarray | None, depth: float,
-                     fill: np.ndarray) -> np.ndarray:
-        """Per column band, the depth (m) its points are laid out at: the BoC's, or farther where the
-        band's own flow says so. A facade the vehicle flies along recedes toward the image centre;
-        at the BoC's one distance its far columns would be laid out in the free lane ahead (a slab's
-        end, a tower's side in a crosswind: the vehicle stalled there until the time limit). Never
-        nearer than the BoC's distance, which is the nearest part's already."""
-        depths = np.full(len(self.bands), depth)
-        if inv_depth is None or inv_depth.shape != mask.shape:
-            return depths
-        for i, (lo, hi) in enumerate(self.bands):
-            if fill[i] < MIN_COLUMN_FILL:
-                continue
-            vals = inv_depth[:, lo:hi][mask[:, lo:hi] >= 0.5]
-            vals = vals[np.isfinite(vals)]
-            if vals.size >= MIN_BAND_PIXELS:  # the nearer quarter, as the BoC's own estimate takes it
-                rho = float(np.quantile(vals, BAND_QUANTILE))
-                depths[i] = depth if rho <= 0 else max(depth, 1.0 / rho)
-        return depths
-
-    def _seen_through(self, pts, p, fwd, right, occupied, depths) -> np.ndarray:
+    def _seen_through(self, pts, p, fwd, right, occupied, depth) -> np.ndarray:
         rel = pts - p
         z = rel @ fwd
         band = np.searchsorted(self.band_tan, (rel @ right) / np.maximum(z, 1e-6))
         band = np.clip(band, 0, len(self.band_tan) - 1)
         inside = (z > 0) & (np.abs(np.arctan2(rel @ right, z)) < self.half_fov)
-        return inside & occupied[band] & (z < depths[band] - self.s.clearance_m)
+        return inside & occupied[band] & (z < depth - self.s.clearance_m)
 
     def _drop_crumb(self, p: np.ndarray) -> None:
         if self.crumbs and np.hypot(*(p - self.crumbs[-1])) < CRUMB_STEP_M:

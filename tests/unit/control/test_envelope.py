@@ -176,33 +176,3 @@ def test_a_wall_seen_farther_now_replaces_a_nearer_estimate_of_it():
     pts = env.walls.points()
     ahead = pts[np.abs(pts[:, 1]) < 0.15 * pts[:, 0]]  # where both estimates lay the mask
     assert len(ahead) and np.all(np.abs(ahead[:, 0] - 20.0) < 0.5)
-
-
-def test_a_facade_flown_along_is_laid_out_where_its_columns_are_not_in_the_lane_ahead():
-    """A wall 2.5 m to the right, parallel to the flight: its columns recede toward the image centre.
-    At the BoC's one distance (its nearest part, 4 m) the far columns land in the lane ahead and stop
-    the vehicle; with each band's own depth from the flow they lie on the wall and it flies on."""
-    cols = np.arange(320)
-    tan = (cols + 0.5 - INTR.cx) / INTR.fx
-    mask = np.zeros((240, 320), np.float32)
-    mask[:, tan > 2.5 / 60.0] = 1.0  # the wall out to 60 m ahead
-    inv = np.where(tan > 0, tan / 2.5, np.nan)[None, :].repeat(240, axis=0)  # 1/z of the wall's column
-    go = [4.0, 0.0, 0.0, 0.0]
-    lanes = {}
-    for with_flow in (False, True):
-        env = envelope()
-        env.see(0.0, [0, 0, 10], 0.0, mask, (4.0, 0.3), from_flow=True, inv_depth=inv if with_flow else None)
-        pts = env.walls.points()
-        # ENU, yaw 0: x forward, right is -y
-        lanes[with_flow] = int(np.sum((np.abs(pts[:, 1]) < 1.5) & (pts[:, 0] > 0)))
-        out = env.bound(0.0, [0, 0, 10], 0.0, [4.0, 0, 0], go, 0.05)
-        if with_flow:
-            assert np.all(-pts[:, 1] > 2.0), pts  # on the wall (its nearer part of a band) or behind its face
-            assert out.command[0] > 3.0, out
-        else:
-            assert "wall" in out.cuts and out.command[0] < 3.0, out  # a phantom wall ahead
-    assert lanes[False] > 0 and lanes[True] == 0, lanes
-    # a band whose flow reads it nearer than the BoC's distance stays at that distance: never nearer
-    env = envelope()
-    env.see(0.0, [0, 0, 10], 0.0, wall_mask(), (6.0, 0.0), from_flow=True, inv_depth=np.full((240, 320), 1.0))
-    assert np.min(env.walls.points()[:, 0]) > 4.2  # 6 m taken 1 sigma (0) nearer, at most a quarter
