@@ -149,7 +149,7 @@ def missed_md(rows: list[dict]) -> list[str]:
 
 
 def _m(v) -> str:
-    return "–" if v is None else f"{v:.1f}"
+    return "–" if v is None else f"{round(v, 1) + 0.0:.1f}"  # never "-0.0"
 
 
 def markdown(tab: dict, names: list[str], command: str, speeds: dict | None = None, worst_tab: dict | None = None,
