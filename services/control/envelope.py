@@ -133,9 +133,7 @@ class SafetyEnvelope:
         self.walls = WallMemory(self.s.memory_s)
         self.views: collections.deque = collections.deque()  # (t, camera yaw ENU) of the frames seen
         self.crumbs: collections.deque = collections.deque()  # (x, y) of the path flown, oldest first
-        self.route: list[np.ndarray] = []  # a retreat's waypoints, next first
-        self.crumbs_used: list[int] = []  # per waypoint, how many crumbs back from the end it lies
-        self.crumbs_popped = 0  # crumbs flown back over in this retreat
+        self.route: list[np.ndarray] = []  # a retreat's waypoints (crumbs themselves), next first
         self.retreat_until = self.resume_at = -math.inf
         self.turn_until, self.turn_sign = -math.inf, 1.0  # a turn away from a wall (no path behind)
         self.blind_wall = False  # this frame's mask fills the view and says not how far
@@ -262,29 +260,27 @@ class SafetyEnvelope:
     def _plan_retreat(self, t: float, p: np.ndarray, out: Bounded) -> None:
         # Waypoints are the crumbs that take it farther from here than any before them: a vehicle
         # the wind jostled near the wall drew loops there, and a retreat by path length would only
-        # retrace them (a harsh-world flight retreated for 100 s within 1.5 m of the tower).
+        # retrace them (a real-time harsh head_on retreated from 19 s to its 120 s limit, its nearest
+        # wall points 0.9-1.4 m away).
         route, best = [], 0.0
-        for back, c in enumerate(reversed(self.crumbs), start=1):
+        for c in reversed(self.crumbs):
             d = float(np.hypot(*(c - p)))
             if d > best + 0.5 * CRUMB_STEP_M:
-                route.append((c, back))
+                route.append(c)
                 best = d
                 if d >= self.s.retreat_m:
                     break
         if best < WAYPOINT_REACHED_M:
             out.cuts.append("no_path_back")
             return
-        self.route, self.crumbs_used = [c for c, _ in route], [b for _, b in route]
-        self.crumbs_popped = 0
+        self.route = route
         self.retreat_until = t + 2.0 * best / self.s.retreat_speed_mps + 2.0
 
     def _retreat(self, t: float, p: np.ndarray, yaw: float, out: Bounded) -> None:
         while self.route and np.hypot(*(self.route[0] - p)) < WAYPOINT_REACHED_M:
-            self.route.pop(0)
-            back = self.crumbs_used.pop(0)
-            while self.crumbs and self.crumbs_popped < back:  # flown back over: the path behind now
-                self.crumbs.pop()                              # starts at the crumb before
-                self.crumbs_popped += 1
+            reached = self.route.pop(0)
+            while self.crumbs and self.crumbs.pop() is not reached:  # flown back over, loops and all:
+                pass                                                 # the path behind starts before it
         if not self.route or t > self.retreat_until:
             self.route, self.resume_at = [], t + RESUME_S
             return
