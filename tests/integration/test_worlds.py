@@ -11,10 +11,10 @@ from tests.helpers import stack_config
 HEAD_ON = Path(__file__).resolve().parents[2] / "scenes" / "head_on.yaml"
 
 
-# Real time is not in CI yet: since the retreat goes back by distance (2026-12-21) 8 of 10 real-time
-# flights reached the goal, the slowest after 89 s of its 120 s with 446 retreat commands; two timed
-# out retreating near the tower. A test that fails one run in five is not for CI; issue 24
-# stays open on it (docs/world.md).
+# Real time is not in CI yet: since the retreat goes back by distance (2026-12-21) 7 of 9 recorded
+# real-time flights reached the goal, the slowest after 89 s of its 120 s with 446 retreat commands;
+# two runs of this test timed out retreating near the tower. A test that fails that often is not
+# for CI; issue 24 stays open on it (docs/world.md).
 @pytest.mark.parametrize("timing", ["lockstep"])
 def test_head_on_in_the_harsh_world_reaches_the_goal(tmp_path, timing):
     """7 m/s of wind with 3 m/s gusts, a 5 Hz position 0.2 s late with a wandering bias, a 5 degree
