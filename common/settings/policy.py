@@ -192,7 +192,8 @@ class Envelope(Section):
     clearance_m: Annotated[float, Meta(gt=0, description="least distance kept from every wall point seen, vehicle "
                                                          "centre to surface, m")] = 1.5
     memory_s: Annotated[float, Meta(gt=0, description="a wall point not seen again for this long is forgotten, "
-                                                      "s")] = 10.0
+                                                      "unless it lies within near_wall_m + clearance_m of the "
+                                                      "vehicle (a stalled vehicle measures no distance), s")] = 10.0
     range_sigmas: Annotated[float, Meta(ge=0, description="a distance estimated from flow is taken this many of its "
                                                           "sigmas nearer, ratio")] = 1.0
     seen_s: Annotated[float, Meta(gt=0, description="a direction counts as seen for this long after it left the "

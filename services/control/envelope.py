@@ -88,8 +88,16 @@ class WallMemory:
                 del self.cells[k]
         self._cache = None
 
-    def expire(self, t: float) -> None:
-        old = [k for k, (_, _, ts) in self.cells.items() if t - ts > self.memory_s]
+    def expire(self, t: float, position=None, keep_within_m: float = 0.0) -> None:
+        """Forget the points not seen for memory_s, except those within keep_within_m of position: a
+        vehicle stalled beside a wall measures no distance (no parallax) and must not forget it."""
+        near = set()
+        if position is not None and keep_within_m > 0 and self.cells:
+            keys = list(self.cells)
+            xy = np.array([self.cells[k][:2] for k in keys], dtype=np.float64)
+            d = np.hypot(*(xy - np.asarray(position, dtype=np.float64)[:2]).T)
+            near = {k for k, di in zip(keys, d, strict=True) if di <= keep_within_m}
+        old = [k for k, (_, _, ts) in self.cells.items() if t - ts > self.memory_s and k not in near]
         for k in old:
             del self.cells[k]
         if old:
@@ -147,11 +155,11 @@ class SafetyEnvelope:
             from_flow: bool) -> None:
         """One frame: the camera's view, and the mask laid out at the BoC's distance (m) and sigma (m),
         an estimate from flow if from_flow."""
-        self.walls.expire(t)
+        p = np.asarray(position, dtype=np.float64)[:2]
+        self.walls.expire(t, p, self.s.near_wall_m + self.s.clearance_m)
         self.views.append((t, float(yaw)))
         while self.views and t - self.views[0][0] > self.s.seen_s:
             self.views.popleft()
-        p = np.asarray(position, dtype=np.float64)[:2]
         if not self.route:
             self._drop_crumb(p)
         fwd, right = np.array([math.cos(yaw), math.sin(yaw)]), np.array([math.sin(yaw), -math.cos(yaw)])

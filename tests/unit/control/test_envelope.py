@@ -176,3 +176,17 @@ def test_a_wall_seen_farther_now_replaces_a_nearer_estimate_of_it():
     pts = env.walls.points()
     ahead = pts[np.abs(pts[:, 1]) < 0.15 * pts[:, 0]]  # where both estimates lay the mask
     assert len(ahead) and np.all(np.abs(ahead[:, 0] - 20.0) < 0.5)
+
+
+def test_a_wall_beside_a_stalled_vehicle_is_not_forgotten_while_it_stays_near():
+    """Slow, the vehicle measures no distance, so frames bring no new points: a wall 2.5 m ahead must
+    still stop it 30 s later (memory_s is 10); a wall 20 m off is forgotten as before."""
+    env = envelope(memory_s=10.0)
+    env.see(0.0, [0, 0, 10], 0.0, wall_mask(), (2.5, 0.0), from_flow=False)
+    env.see(0.1, [-17.5, 0, 10], 0.0, wall_mask(slice(150, 170)), (20.0, 0.0), from_flow=False)
+    for k in range(300):  # 30 s of frames at no known distance, back where it stalled
+        env.see(0.2 + 0.1 * k, [0, 0, 10], 0.0, wall_mask(slice(0, 40)), None, from_flow=True)
+    pts = env.walls.points()
+    assert len(pts) and np.max(pts[:, 0]) < 3.0  # the near wall kept, the far one (x 2.5 from 20 m off) gone
+    out = env.bound(30.2, [0, 0, 10], 0.0, [0, 0, 0], [2.0, 0.0, 0.0, 0.0], 0.05)
+    assert out.command[0] <= 0.0 and (out.mode == "retreat" or "wall" in out.cuts), out  # not toward it
