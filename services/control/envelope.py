@@ -55,6 +55,8 @@ WAYPOINT_REACHED_M = 0.3
 RESUME_S = 3.0  # after a retreat or turn the policy flies this long before another may start
 TURN_RATE = 0.4  # rad/s, the least yaw rate of a turn away from a wall
 FULL_COVER = 0.9  # of the image masked: a wall fills the view
+MIN_BAND_PIXELS = 40  # a band's own depth from flow needs this many masked pixels with one
+BAND_EDGE_TAN = 0.35  # a band's own depth only this far off the axis (20 deg), where parallax is strong
 
 
 @dataclass
@@ -152,9 +154,10 @@ class SafetyEnvelope:
 
     # ------------------------------------------------------------------ seeing
     def see(self, t: float, position, yaw: float, mask: np.ndarray | None, boc: tuple[float, float] | None,
-            from_flow: bool) -> None:
+            from_flow: bool, inv_depth: np.ndarray | None = None) -> None:
         """One frame: the camera's view, and the mask laid out at the BoC's distance (m) and sigma (m),
-        an estimate from flow if from_flow."""
+        an estimate from flow if from_flow; a band off the axis whose own inverse depth from flow
+        (inv_depth, 1/Z m^-1 per pixel, NaN where unknown) puts it nearer is laid out there."""
         p = np.asarray(position, dtype=np.float64)[:2]
         self.walls.expire(t, p, self.s.near_wall_m + self.s.clearance_m)
         self.views.append((t, float(yaw)))
@@ -170,21 +173,44 @@ class SafetyEnvelope:
         depth = boc[0] - (self.s.range_sigmas * boc[1] if from_flow else 0.0)
         depth = max(depth, 0.75 * boc[0])
         fill = np.array([float((mask[:, lo:hi] >= 0.5).mean()) for lo, hi in self.bands])
-        occupied = (fill >= MIN_COLUMN_FILL) & (np.abs(self.band_tan) * depth <= MASK_CORRIDOR_M)
+        depths = self._band_depths(mask, inv_depth, depth, fill)
+        occupied = (fill >= MIN_COLUMN_FILL) & (np.abs(self.band_tan) * depths <= MASK_CORRIDOR_M)
         if not occupied.any():
             return
         # a point seen nearer before in a band that now shows the wall farther was a bad estimate
-        self.walls.forget(lambda pts: ~self._seen_through(pts, p, fwd, right, occupied, depth))
-        tans = self.band_tan[occupied]
-        self.walls.add(t, p + depth * fwd + (depth * tans)[:, None] * right)
+        self.walls.forget(lambda pts: ~self._seen_through(pts, p, fwd, right, occupied, depths))
+        tans, d = self.band_tan[occupied], depths[occupied]
+        self.walls.add(t, p + d[:, None] * fwd + (d * tans)[:, None] * right)
 
-    def _seen_through(self, pts, p, fwd, right, occupied, depth) -> np.ndarray:
+    def _band_depths(self, mask: np.ndarray, inv_depth: np.ndarray | None, depth: float,
+                     fill: np.ndarray) -> np.ndarray:
+        """Per column band, the depth Z (m) its point is laid out at: the BoC's, or nearer where a band
+        off the axis has its own flow to say so. A street's side wall masked as the BoC's flank is
+        metres away at the image edge while the BoC is the end wall far ahead: at the BoC's one
+        distance that flank lies outside the corridor and is not laid out at all (the dead end at
+        4 m/s crept into its side wall at 0.5 m/s). Never farther than the BoC's distance: a band
+        laid out farther by a turn's flow let gen_1_5 fly into a block (docs/safety.md)."""
+        depths = np.full(len(self.bands), depth)
+        if inv_depth is None or inv_depth.shape != mask.shape:
+            return depths
+        for i, (lo, hi) in enumerate(self.bands):
+            if fill[i] < MIN_COLUMN_FILL or abs(self.band_tan[i]) < BAND_EDGE_TAN:
+                continue
+            vals = inv_depth[:, lo:hi][mask[:, lo:hi] >= 0.5]
+            vals = vals[np.isfinite(vals)]
+            if vals.size >= MIN_BAND_PIXELS:
+                rho = float(np.median(vals))
+                if rho > 1.0 / depth:
+                    depths[i] = 1.0 / rho
+        return depths
+
+    def _seen_through(self, pts, p, fwd, right, occupied, depths) -> np.ndarray:
         rel = pts - p
         z = rel @ fwd
         band = np.searchsorted(self.band_tan, (rel @ right) / np.maximum(z, 1e-6))
         band = np.clip(band, 0, len(self.band_tan) - 1)
         inside = (z > 0) & (np.abs(np.arctan2(rel @ right, z)) < self.half_fov)
-        return inside & occupied[band] & (z < depth - self.s.clearance_m)
+        return inside & occupied[band] & (z < depths[band] - self.s.clearance_m)
 
     def _drop_crumb(self, p: np.ndarray) -> None:
         if self.crumbs and np.hypot(*(p - self.crumbs[-1])) < CRUMB_STEP_M:

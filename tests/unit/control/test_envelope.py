@@ -190,3 +190,26 @@ def test_a_wall_beside_a_stalled_vehicle_is_not_forgotten_while_it_stays_near():
     assert len(pts) and np.max(pts[:, 0]) < 3.0  # the near wall kept, the far one (x 2.5 from 20 m off) gone
     out = env.bound(30.2, [0, 0, 10], 0.0, [0, 0, 0], [2.0, 0.0, 0.0, 0.0], 0.05)
     assert out.command[0] <= 0.0 and (out.mode == "retreat" or "wall" in out.cuts), out  # not toward it
+
+
+def test_a_flank_at_the_image_edge_nearer_than_the_boc_is_laid_out_at_its_own_depth():
+    """A street's side wall masked with the end wall: the BoC's distance (12 m) is the end wall's, the
+    left edge's own flow says 1.5 m. The left-forward diagonal is closed; a band whose flow says
+    farther than the BoC's stays at the BoC's distance (never laid out farther)."""
+    mask = wall_mask()
+    inv = np.full((240, 320), np.nan, np.float32)
+    inv[:, :40] = 1.0 / 1.5   # the left edge: the side wall
+    inv[:, 280:] = 1.0 / 40.0  # the right edge says farther: ignored
+    env = envelope()
+    env.see(0.0, [0, 0, 10], 0.0, mask, (12.0, 0.0), from_flow=False, inv_depth=inv)
+    left_fwd = [1.0 / math.sqrt(2), -1.0 / math.sqrt(2), 0.0, 0.0]  # FRD: forward and left at 45 deg
+    cut = env.bound(0.0, [0, 0, 10], 0.0, [1.0, 0, 0], [2 * c for c in left_fwd], 0.05)  # moving: no retreat
+    assert "wall" in cut.cuts and np.hypot(*cut.command[:2]) < 0.5
+    assert env.nearest_wall([0, 0, 10]) < 3.0
+    ahead = np.array([p for p in env.walls.points() if abs(p[1]) < 1.0])  # the lane ahead: the BoC's distance
+    assert len(ahead) and ahead[:, 0].min() == pytest.approx(12.0, abs=0.6)
+    right = env.walls.points()[env.walls.points()[:, 1] < -2.0]
+    assert len(right) == 0 or right[:, 0].max() <= 12.5  # nothing farther than the BoC's distance
+    plain = envelope()  # without the flow's depths the flank is beyond the corridor: not laid out
+    plain.see(0.0, [0, 0, 10], 0.0, mask, (12.0, 0.0), from_flow=False)
+    assert plain.nearest_wall([0, 0, 10]) > 10.0
