@@ -7,8 +7,10 @@ command by what was seen recently enough, whatever the policy asks:
 - **walls** (WallMemory): every frame's mask, over its part ahead (MASK_CORRIDOR_M either side:
   the BoC's distance is that of the part the vehicle would hit, a slanted facade's far end is
   farther), is laid out in the world at the BoC's distance (the mask's own, or the flow estimate
-  taken `range_sigmas` of its sigma nearer, at most a quarter), one point per column band, kept
-  `memory_s`: what the vehicle turned away from stays, so its flanks are the walls it has seen.
+  taken `range_sigmas` of its sigma nearer, at most a quarter), one point per column band; a band
+  20 deg or more off the axis whose own flow says the wall is nearer is laid out there (a street's
+  side wall beside a far end wall). Points are kept `memory_s`, and while near the vehicle longer:
+  what the vehicle turned away from stays, so its flanks are the walls it has seen.
   Toward each point the closing speed c is at most what still stops `clearance_m` short of it:
   c (hold + response) + c^2 / (2 decel) <= the gap left once the vehicle has flown on at its
   current speed for the frame's latency. `hold` is how long a command may be flown before the next
