@@ -76,7 +76,7 @@ class Sim(Section):
                              Meta(description="rigid: a multirotor body under thrust, drag and its own PX4-like "
                                               "cascade, which tilts to accelerate (sim_bridge/airframe.py); "
                                               "kinematic: a level point following the setpoint through tau_s "
-                                              "(fast tests)")] = "kinematic"
+                                              "(fast tests)")] = "rigid"
     truth: Annotated[bool | Literal["auto"], Meta(description="publish ground truth (sim_bridge/truth/*): true, "
                                                               "false, or auto = only for the oracle mask, which "
                                                               "needs it")] = "auto"
