@@ -74,6 +74,22 @@ def building_of_concern(position: np.ndarray, yaw_enu: float, boxes: np.ndarray,
     return idx, float(first[idx])
 
 
+def seen_depth(position: np.ndarray, yaw_enu: float, box: np.ndarray, tans: np.ndarray) -> float | None:
+    """Forward depth (m, along the heading) of the nearest point of `box` on the level rays at the
+    camera's height through image columns of horizontal tangent `tans` (right positive), or None
+    where none of them hits it (a building lower than the camera)."""
+    c, s = math.cos(yaw_enu), math.sin(yaw_enu)
+    origin = np.asarray(position, float)[None, :]
+    depths = []
+    for t in np.asarray(tans, float):
+        n = math.hypot(1.0, t)
+        direction = np.array([c + t * s, s - t * c, 0.0]) / n
+        hit = float(ray_box_distances(origin, direction, np.asarray(box, float).reshape(1, 6))[0, 0])
+        if math.isfinite(hit):
+            depths.append(hit / n)
+    return min(depths) if depths else None
+
+
 def boc_mask(labels: np.ndarray, index: int | None) -> np.ndarray:
     """uint8 0/255 mask of the BoC's pixels in a label image (0 = no building, i + 1 = building i)."""
     if index is None:

@@ -97,13 +97,13 @@ class Perception:
             svc.log.info("learned mask from %s on %s (input %s)", pc["model_path"], pc["inference"], self.learned.size)
         # perception.concurrent false: mask after flow on one thread (the measured alternative)
         self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mask") if pc["concurrent"] else None
-        self._new_episode()
-        # lockstep: the sim waits for us anyway, so a slow machine must not turn into missing masks
-        self.truth_wait_s = svc.cfg["sim"]["lockstep_timeout_s"] if svc.clock.lockstep else 0.1
         cam = svc.cfg["camera"]
         self.shape = (int(cam["height"]), int(cam["width"]))
         intr = Intrinsics.from_hfov(int(cam["width"]), int(cam["height"]), float(cam["hfov_deg"]))
         self.rectifier = Rectifier(intr, np.radians(float(cam["tilt_deg"])))
+        self._new_episode()
+        # lockstep: the sim waits for us anyway, so a slow machine must not turn into missing masks
+        self.truth_wait_s = svc.cfg["sim"]["lockstep_timeout_s"] if svc.clock.lockstep else 0.1
         # the attitude matters when the camera tilts with the body; a fixed tilt needs no sample
         self.needs_attitude = bool(pc["rectify"]) and cam["mount"] == "body"
         self.rectify = bool(pc["rectify"])
@@ -131,7 +131,8 @@ class Perception:
         scene = fetch_scene(self.svc)
         self.svc.log.info("oracle mask on scene %r (%d buildings)", scene.name, len(scene.buildings))
         self.masker = OracleMask(scene.buildings, pc["corridor_half_width_m"], pc["corridor_half_height_m"],
-                                 pc["corridor_range_m"], hold_area=pc["hold_area"], flank_m=pc["flank_m"])
+                                 pc["corridor_range_m"], hold_area=pc["hold_area"], flank_m=pc["flank_m"],
+                                 camera=self.rectifier.intr)
 
     def reset(self, payload: dict) -> None:
         for sub in (self.images, self.odometry, self.labels, self.attitude_sub):

@@ -120,3 +120,28 @@ def test_oracle_masks_flanking_buildings_only_while_there_is_a_boc():
     # nothing ahead: a building alongside alone is not a concern
     away = OracleMask(boxes, 4.0, 3.0, 80.0, flank_m=8.0)(None, POS, math.pi / 2, lab)
     assert away[2] is None and away[0].sum() == 0
+
+
+def test_oracle_publishes_the_depth_of_the_nearest_face_it_sees_not_the_corridor_edge():
+    """Heading 30 deg past a tower's corner: the corridor's right edge meets the west face 8 m on,
+    but the face the camera sees is nearer at the image edge. Control lays the mask's columns out
+    at the published depth, so it must be the seen one (a level camera at 10 m, 90 deg wide)."""
+    from common.camera import Intrinsics
+    from services.perception.masks import OracleMask
+    intr = Intrinsics.from_hfov(64, 48, 90.0)
+    tower = np.array([box(35, 0, sx=12, sy=16)])  # west face x = 29, north face y = 8
+    pos, yaw = np.array([20.0, 6.0, 10.0]), math.radians(30.0)
+    tans = (np.arange(64) + 0.5 - intr.cx) / intr.fx
+    bearing = yaw - np.arctan(tans)  # world bearing of each column (right of the nose is negative)
+    hits_face = 6.0 + 9.0 * np.tan(bearing) <= 8.0
+    labels = np.zeros((48, 64), np.int32)
+    labels[:, hits_face] = 1
+    truth_z = (9.0 / np.cos(bearing) * np.cos(np.arctan(tans)))[hits_face].min()
+    _, corridor = building_of_concern(pos, yaw, tower)
+    _, d, track = OracleMask(tower, 4.0, 3.0, 80.0, camera=intr)(None, pos, yaw, labels)
+    assert track == 0 and abs(d - truth_z) < 0.05 and abs(corridor - d) > 1.0
+    # head on, the face seen and the corridor agree
+    head = np.zeros((48, 64), np.int32)
+    head[:, 20:44] = 1
+    _, d, _ = OracleMask(np.array([box(30, 0)]), 4.0, 3.0, 80.0, camera=intr)(None, POS, 0.0, head)
+    assert abs(d - 25.0) < 1e-6
