@@ -183,7 +183,10 @@ def test_lockstep_dead_control_makes_sim_hover(tmp_path):
         # the sim keeps stepping (frames keep coming) but the vehicle stops and stays put
         still = odo.wait(lambda m: speed(m) < 0.05, 20.0)
         assert still is not None, "vehicle flew on without control"
-        seq0, pos0 = still[1].header.seq, still[1].position_enu.copy()
+        # the airframe brakes through a small overshoot of its velocity loop: held 2 s on, it is still
+        settled = odo.wait(lambda m: m.header.seq >= still[1].header.seq + 20, 20.0)
+        assert settled is not None, "sim stopped stepping"
+        seq0, pos0 = settled[1].header.seq, settled[1].position_enu.copy()
         later = odo.wait(lambda m: m.header.seq >= seq0 + 10, 20.0)
         assert later is not None, "sim stopped stepping"
         assert ((later[1].position_enu - pos0) ** 2).sum() ** 0.5 < 0.05
