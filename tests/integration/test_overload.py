@@ -54,6 +54,7 @@ def test_camera_rate_is_a_setting(hz, tmp_path):
     scene_path = SCENES / "head_on.yaml"
     cfg = stack_config("lockstep")
     cfg["timing"]["frame_period_s"] = 1.0 / hz
+    cfg["sim"]["vehicle_model"] = "kinematic"  # the rate's own effect, against the 10 Hz flight of the level point
     with Stack(cfg, scene_path, tmp_path) as stack:
         result = stack.fly(load_scene(scene_path), on_done_timeout_s=400)
         stats = stack.stats()
