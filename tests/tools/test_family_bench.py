@@ -121,11 +121,12 @@ def test_conditions_fly_into_their_own_folders_and_a_folder_of_another_is_refuse
         (tmp_path / name / "results.json").write_text(json.dumps(d))
     common = {"families": "wall", "n": 2, "masks": "learned", "speeds": "2", "out": str(tmp_path),
               "report": str(tmp_path / "report")}
-    old = families.run(**common)
+    kinematic = ("sim.vehicle_model=kinematic",)  # folders from before the airframe, the default since
+    old = families.run(**common, config=harness.ConfigOptions(set=kinematic))
     assert list(old["worst_clearance"]["wall"]) == ["learned 2 m/s"] and old["against_lockstep"] == {}
     md = (tmp_path / "report" / "families.md").read_text()
     assert "| wall | 2/2 (2.5 m) |" in md and "Successes closer than 1 m: none" in md
-    rep = families.run(**common, load=2, config=harness.ConfigOptions(timing="realtime"))
+    rep = families.run(**common, load=2, config=harness.ConfigOptions(timing="realtime", set=kinematic))
     assert rep["folders"] == {"learned 2 m/s": str(tmp_path / "learned_2"),
                               "learned 2 m/s realtime load 2": str(tmp_path / "learned_2_realtime_load2")}
     assert rep["table"]["wall"] == {"learned 2 m/s": [2, 2, [3.0, 2.0]], "learned 2 m/s realtime load 2": [1, 2, [0.8]]}
@@ -137,7 +138,7 @@ def test_conditions_fly_into_their_own_folders_and_a_folder_of_another_is_refuse
                                          "in world kinematic"):
         (tmp_path / "learned_2_realtime").mkdir()
         (tmp_path / "learned_2_realtime" / "results.json").write_text(json.dumps(doc(rt, "realtime", 2)))
-        families.run(**common, config=harness.ConfigOptions(timing="realtime"))
+        families.run(**common, config=harness.ConfigOptions(timing="realtime", set=kinematic))
 
 
 def test_the_merge_of_a_resumed_condition_keeps_its_timing_and_load(tmp_path):
