@@ -234,6 +234,7 @@ def test_a_short_soak_end_to_end(tmp_path, capsys):
     """A real-time stack looping a short flight for 12 s: soak.json has several flights, samples of
     every process including the sim's render process, a summary and a plot; each flight's frames.gif
     and commands.csv were streamed."""
+    from deploy.bench import harness
     from deploy.studies import soak
     scene = tmp_path / "short.yaml"
     scene.write_text((SCENES / "empty.yaml").read_text().replace("position: [40.0, 0.0, 10.0]",
@@ -241,7 +242,9 @@ def test_a_short_soak_end_to_end(tmp_path, capsys):
                      .replace("time_limit_s: 60", "time_limit_s: 20"))
     out = tmp_path / "soak"
     t0 = time.monotonic()
-    rep = soak.run(scene=str(scene), duration=12, interval=1, perception="oracle", out=str(out))
+    # the tool, not the airframe: the level point flies the 6 m in a few seconds, so 12 s hold several
+    level = harness.ConfigOptions(timing="realtime", set=("sim.vehicle_model=kinematic",))
+    rep = soak.run(scene=str(scene), duration=12, interval=1, perception="oracle", out=str(out), config=level)
     printed = capsys.readouterr().out
     assert json.loads((out / "soak.json").read_text()) == json.loads(json.dumps(rep))  # what it wrote
     print(f"\nshort soak: {len(rep['flights'])} flights in {time.monotonic() - t0:.0f} s\n" + table(rep["summary"]))
