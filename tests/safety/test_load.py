@@ -56,7 +56,7 @@ def test_ten_flights_beside_two_busy_processes_per_core_never_collide(tmp_path):
 def test_on_one_core_head_on_flies_to_the_goal(tmp_path):
     """scheduling.cpus 1 (`--cpus 1`): the chain pinned to one core, the sim on all, beside two busy
     processes."""
-    cfg = level(stack_config("realtime", mask="learned"))
+    cfg = stack_config("realtime", mask="learned")
     cfg["scheduling"]["cpus"] = 1.0
     hogs = start_load(2, 600.0)
     try:

@@ -24,10 +24,11 @@ CLEARANCE_M = 1.0  # the issue's floor: 10-30 cm from contact is no pass for a v
 
 
 def level(cfg: dict) -> dict:
-    """These flights fly the level point, on which they were set. On the rigid airframe (the default
-    since 2026-12-21) the one run so far, with a study beside it, had no contact and kept every
-    clearance, but reached the goal in 1 of 10 beside the load and not from the facade: the liveness
-    half of these tests is not there yet on the airframe (docs/safety.md)."""
+    """The real-time flights beside a load fly the level point, on which they were set. On the rigid
+    airframe (the default since 2026-12-21) their one run so far, with a study beside it, had no
+    contact and kept every clearance, but reached the goal in 1 of 10 beside the load and not from
+    the facade: the liveness half is not there yet on the airframe (docs/safety.md). The dead end
+    and the one-core head_on fly the airframe: they passed on it."""
     cfg["sim"]["vehicle_model"] = "kinematic"
     return cfg
 
@@ -64,7 +65,7 @@ def test_a_dead_end_at_4_mps_ends_short_of_its_walls(tmp_path):
     """Lockstep, learned: the street closes ahead and the goal is beyond it. The vehicle must stop,
     hold or leave safely: never nearer than the floor to any wall (it used to yaw back and forth
     in front of the end wall for 25 s, creeping in until contact)."""
-    cfg = with_speed(level(stack_config("lockstep", mask="learned")), 4.0)
+    cfg = with_speed(stack_config("lockstep", mask="learned"), 4.0)  # the airframe: 3.0 m (the level point 0.98)
     result, stats = _fly(cfg, DEAD_END, tmp_path)
     assert not result["collided"] and result["min_dist_m"] >= CLEARANCE_M, result
     assert result["envelope"]["cuts"].get("wall", 0) > 0  # the envelope, not luck, kept it off
