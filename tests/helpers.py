@@ -10,10 +10,13 @@ from common.messages import DecodeError, decode
 from services.control.observation import Observation
 
 
-def stack_config(timing: str, mask: str = "oracle", world: str | None = None) -> dict:
+def stack_config(timing: str, mask: str = "oracle", world: str | None = None, vehicle_model: str | None = None) -> dict:
     """Stack tests fly the oracle mask unless they are about the network: the oracle is the
-    deterministic, torch-free yardstick (the service's default is `learned`). world: a --world preset."""
+    deterministic, torch-free yardstick (the service's default is `learned`). world: a --world preset;
+    vehicle_model: `kinematic` for a test about something else than the airframe, saying why."""
     cfg = config.resolve(env={}, world=world).cfg
+    if vehicle_model is not None:
+        cfg["sim"]["vehicle_model"] = vehicle_model
     cfg["timing"]["mode"] = timing
     cfg["perception"]["mask_backend"] = mask
     cfg["vehicle"] = "t" + uuid.uuid4().hex[:8]  # plus a free port each: runs never cross-talk

@@ -233,8 +233,8 @@ def test_a_restarted_mavlink_vehicle_io_waits_for_an_engage(tmp_path):
     from deploy.stack.launcher import with_vehicle
     from tests.helpers import Tap
     scene_path = SCENES / "head_on.yaml"
-    cfg = with_vehicle(stack_config("realtime"), "mavlink")
-    cfg["sim"]["vehicle_model"] = "kinematic"  # the restart rule, not the airframe (as test_mavlink_loop.py)
+    # the restart rule, not the airframe (as test_mavlink_loop.py)
+    cfg = with_vehicle(stack_config("realtime", vehicle_model="kinematic"), "mavlink")
     with Stack(cfg, scene_path, tmp_path, reengage=False) as stack:
         status = Tap(stack.session, cfg["vehicle"], "vehicle_status", VehicleStatus)
         stack.begin(load_scene(scene_path))

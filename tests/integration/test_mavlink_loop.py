@@ -10,10 +10,9 @@ SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
 def test_mavlink_vehicle_avoids_the_tower_and_reaches_the_goal(tmp_path):
     scene_path = SCENES / "head_on.yaml"
-    cfg = with_vehicle(stack_config("lockstep"), "mavlink")
     # the link, not the airframe (the airframe behind the emulation: test_sim_autopilot.py); the oracle
     # on the rigid airframe takes 81 s of head_on's 120 in lockstep, too close to its limit in real time
-    cfg["sim"]["vehicle_model"] = "kinematic"
+    cfg = with_vehicle(stack_config("lockstep", vehicle_model="kinematic"), "mavlink")
     assert cfg["timing"]["mode"] == "realtime" and cfg["sim"]["mavlink"].startswith("udpout:")
     with Stack(cfg, scene_path, tmp_path) as stack:
         result = stack.fly(load_scene(scene_path), on_done_timeout_s=300)

@@ -52,9 +52,9 @@ def test_camera_rate_is_a_setting(hz, tmp_path):
     physics steps divide any frame period (1/30 s is no multiple of the 0.05 s step). 30 Hz is the
     harder of the rates this ran at (20 Hz, a multiple of the step, was dropped to keep the suite short)."""
     scene_path = SCENES / "head_on.yaml"
-    cfg = stack_config("lockstep")
+    # the rate's own effect, against the 10 Hz flight of the level point
+    cfg = stack_config("lockstep", vehicle_model="kinematic")
     cfg["timing"]["frame_period_s"] = 1.0 / hz
-    cfg["sim"]["vehicle_model"] = "kinematic"  # the rate's own effect, against the 10 Hz flight of the level point
     with Stack(cfg, scene_path, tmp_path) as stack:
         result = stack.fly(load_scene(scene_path), on_done_timeout_s=400)
         stats = stack.stats()

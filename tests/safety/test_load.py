@@ -8,7 +8,7 @@ from deploy.bench.latency import start_load, stop_load
 from deploy.stack.launcher import Stack
 from sim_bridge.scene import load_scene
 from tests.helpers import stack_config
-from tests.safety.test_walls import CLEARANCE_M, HEAD_ON, ROOT, level
+from tests.safety.test_walls import CLEARANCE_M, HEAD_ON, LEVEL, ROOT
 
 DEFAULT = ROOT / "scenes" / "default.yaml"
 
@@ -20,7 +20,7 @@ def test_ten_flights_beside_two_busy_processes_per_core_never_collide(tmp_path):
     but not enough); no hover chatter, no command refused as stale; the time the envelope held for
     overload is reported in every result. The chain at its ordinary priority: the load competes with
     it on equal terms."""
-    cfg = level(stack_config("realtime", mask="learned"))
+    cfg = stack_config("realtime", mask="learned", vehicle_model=LEVEL)
     hogs = start_load((os.cpu_count() or 2) + 2, 1500.0)
     results, refused, failsafe = [], [], []
     try:

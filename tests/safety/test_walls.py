@@ -23,14 +23,12 @@ NEAR_WALL = ROOT / "tests" / "scenes" / "near_wall.yaml"
 CLEARANCE_M = 1.0  # the issue's floor: 10-30 cm from contact is no pass for a vehicle whose GPS wanders
 
 
-def level(cfg: dict) -> dict:
-    """The real-time flights beside a load fly the level point, on which they were set. On the rigid
-    airframe (the default since 2026-12-21) their one run so far, with a study beside it, had no
-    contact and kept every clearance, but reached the goal in 1 of 10 beside the load and not from
-    the facade: the liveness half is not there yet on the airframe (docs/safety.md). The dead end
-    and the one-core head_on fly the airframe: they passed on it."""
-    cfg["sim"]["vehicle_model"] = "kinematic"
-    return cfg
+# The real-time flights beside a load fly the level point, on which they were set. On the rigid
+# airframe (the default since 2026-12-21) their one run so far, with a study beside it, had no
+# contact and kept every clearance, but reached the goal in 1 of 10 beside the load and not from the
+# facade: the liveness half is not there yet on the airframe (docs/safety.md). The dead end and the
+# one-core head_on fly the airframe: they passed on it.
+LEVEL = "kinematic"
 
 
 @pytest.fixture
@@ -74,7 +72,7 @@ def test_a_dead_end_at_4_mps_ends_short_of_its_walls(tmp_path):
 def test_a_start_at_a_facade_backs_off_and_flies_round_it(tmp_path, load2):
     """1.5 m from a long facade, facing it, nothing flown behind: it turns away in place (it may not
     back into what it has not seen), then flies round the block to the goal."""
-    cfg = level(stack_config("realtime", mask="learned"))
+    cfg = stack_config("realtime", mask="learned", vehicle_model=LEVEL)
     result, _ = _fly(cfg, NEAR_WALL, tmp_path)
     assert not result["collided"] and result["min_dist_m"] >= CLEARANCE_M, result
     assert result["success"], result
@@ -97,7 +95,7 @@ def _throttle(pid: int, stop: threading.Event, seed: int = 0) -> None:
 
 def test_partly_stale_perception_at_4_mps_stays_clear_of_the_tower(tmp_path, load2):
     """The case that collided: perception throttled for the whole approach at 4 m/s."""
-    cfg = with_speed(level(stack_config("realtime", mask="learned")), 4.0)
+    cfg = with_speed(stack_config("realtime", mask="learned", vehicle_model=LEVEL), 4.0)
     stop = threading.Event()
 
     def during(stack):
@@ -115,7 +113,7 @@ def test_partly_stale_perception_at_4_mps_stays_clear_of_the_tower(tmp_path, loa
 
 def test_a_2_s_perception_freeze_before_the_tower_hovers_then_flies_on(tmp_path, load2):
     """A clean freeze: the stale-input hover (it does not discriminate, but must hold)."""
-    cfg = with_speed(level(stack_config("realtime", mask="learned")), 4.0)
+    cfg = with_speed(stack_config("realtime", mask="learned", vehicle_model=LEVEL), 4.0)
 
     def during(stack):
         time.sleep(5.0)
