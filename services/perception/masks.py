@@ -25,7 +25,7 @@ class OracleMask:
     nearest point of the BoC the camera sees, as a perfect depth sensor in the mask would give it:
     control lays the mask's columns out at that depth (services/control/envelope.py), as it does
     the flow's. The corridor's own distance is measured from its edge rays: beside a tower's corner
-    it was 2.3 m where the visible face was 3.2 m ahead, and the walls laid out from it stood in the
+    it was 2.3 m where the visible face was about 3.2 m ahead, and the walls laid out from it stood in the
     free air past the corner, which the rigid airframe then could not pass (head_on timed out).
     """
     needs_truth = True
