@@ -95,13 +95,11 @@ class WallMemory:
     def expire(self, t: float, position=None, keep_within_m: float = 0.0) -> None:
         """Forget the points not seen for memory_s, except those within keep_within_m of position: a
         vehicle stalled beside a wall measures no distance (no parallax) and must not forget it."""
-        near = set()
-        if position is not None and keep_within_m > 0 and self.cells:
-            keys = list(self.cells)
-            xy = np.array([self.cells[k][:2] for k in keys], dtype=np.float64)
-            d = np.hypot(*(xy - np.asarray(position, dtype=np.float64)[:2]).T)
-            near = {k for k, di in zip(keys, d, strict=True) if di <= keep_within_m}
-        old = [k for k, (_, _, ts) in self.cells.items() if t - ts > self.memory_s and k not in near]
+        old = [k for k, (_, _, ts) in self.cells.items() if t - ts > self.memory_s]
+        if old and position is not None and keep_within_m > 0:
+            xy = np.array([self.cells[k][:2] for k in old], dtype=np.float64)
+            far = np.hypot(*(xy - np.asarray(position, dtype=np.float64)[:2]).T) > keep_within_m
+            old = [k for k, f in zip(old, far, strict=True) if f]
         for k in old:
             del self.cells[k]
         if old:

@@ -28,7 +28,8 @@ def corridor_rays(position: np.ndarray, yaw_enu: float, half_width: float, half_
 
 
 def ray_box_distances(origins: np.ndarray, direction: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """Entry distance of each ray into each box, (n_rays, n_boxes), inf where it misses.
+    """Entry distance of each ray into each box, (n_rays, n_boxes), inf where it misses. `direction`
+    is one unit vector (3,) for all origins, or one per ray (n_rays, 3) from one origin or each.
 
     Slab test in each box's own frame (yaw about its centre). A ray starting inside a box
     enters at distance 0: the vehicle is already in it.
@@ -41,8 +42,9 @@ def ray_box_distances(origins: np.ndarray, direction: np.ndarray, boxes: np.ndar
     dx = origins[:, 0:1] - cx
     dy = origins[:, 1:2] - cy
     lo = np.stack([cos * dx + sin * dy, -sin * dx + cos * dy, np.broadcast_to(origins[:, 2:3], dx.shape)], -1)
-    ld = np.stack([cos * direction[0] + sin * direction[1], -sin * direction[0] + cos * direction[1],
-                   np.full_like(cx, direction[2])], -1)[None].repeat(len(origins), 0)
+    d = np.atleast_2d(np.asarray(direction, float))[:, None, :]  # (1 or n_rays, 1, 3)
+    ld = np.stack(np.broadcast_arrays(cos * d[..., 0] + sin * d[..., 1], -sin * d[..., 0] + cos * d[..., 1],
+                                      d[..., 2] + 0.0 * cx), -1)
     bmin = np.stack([-sx / 2, -sy / 2, np.zeros_like(h)], -1)[None]
     bmax = np.stack([sx / 2, sy / 2, h], -1)[None]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -79,15 +81,12 @@ def seen_depth(position: np.ndarray, yaw_enu: float, box: np.ndarray, tans: np.n
     camera's height through image columns of horizontal tangent `tans` (right positive), or None
     where none of them hits it (a building lower than the camera)."""
     c, s = math.cos(yaw_enu), math.sin(yaw_enu)
-    origin = np.asarray(position, float)[None, :]
-    depths = []
-    for t in np.asarray(tans, float):
-        n = math.hypot(1.0, t)
-        direction = np.array([c + t * s, s - t * c, 0.0]) / n
-        hit = float(ray_box_distances(origin, direction, np.asarray(box, float).reshape(1, 6))[0, 0])
-        if math.isfinite(hit):
-            depths.append(hit / n)
-    return min(depths) if depths else None
+    t = np.asarray(tans, float)
+    n = np.hypot(1.0, t)
+    directions = np.stack([c + t * s, s - t * c, np.zeros_like(t)], -1) / n[:, None]
+    hit = ray_box_distances(np.asarray(position, float)[None, :], directions, np.asarray(box, float).reshape(1, 6))
+    z = hit[:, 0] / n
+    return float(z.min()) if np.isfinite(z).any() else None
 
 
 def boc_mask(labels: np.ndarray, index: int | None) -> np.ndarray:
