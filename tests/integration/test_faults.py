@@ -64,7 +64,9 @@ def test_realtime_flight_survives_sigkill_of_every_service_and_the_router(tmp_pa
 
 def test_lockstep_restarted_control_resumes_answering_frames(tmp_path):
     scene_path = SCENES / "head_on.yaml"
-    cfg = stack_config("lockstep")
+    # the restart, not the airframe: the oracle on the rigid airframe rounds head_on's corner at the
+    # edge of its 120 s (passed at 12:02 on 2026-12-21, timed out twice at 14:12-14:17)
+    cfg = stack_config("lockstep", vehicle_model="kinematic")
     cfg["sim"]["lockstep_timeout_s"] = 1.0
     with Stack(cfg, scene_path, tmp_path) as stack:
         stack.begin(load_scene(scene_path))
