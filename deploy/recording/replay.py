@@ -4,8 +4,8 @@ Two pacings:
 - real time (`rate`): each message at its recorded receive time, scaled by 1/rate. Services in real
   time refuse stale stamps, so every header stamp is moved by the time since recording
   (`restamp`): the stamp keeps its recorded age at the moment it is sent again.
-- lockstep: as fast as control answers. Before each camera frame after the first, wait for the
-  command answering the frame before it (`answers_seq`), as the sim does; stamps stay as
+- lockstep: as fast as control answers. Before the first message of each camera frame after the
+  first, wait for the command answering the frame before it (`answers_seq`), as the sim does; stamps stay as
   recorded, so a deterministic service gives the same answers bit for bit. The messages go out in
   the order the sim published them (`in_frame_order`), not the order the recorder received them.
 What may be replayed is the world's side only (REPLAYABLE: sensors, sim truth, perception's output,
@@ -32,6 +32,8 @@ from common.messages import DecodeError, VelocityCommand, decode
 from deploy.recording.reading import raw_messages
 
 IMAGE = topics.TOPICS["image"].key
+# the sim sends a frame's GPS and attitude ahead of its image (perception rectifies the image by it)
+AHEAD = {topics.TOPICS[t].key for t in ("gps", "gps_raw", "attitude")}
 REPLAYABLE = ("image", "camera_info", "gps", "attitude", "stereo_depth", "clock", "vehicle_state", "odometry",
               "depth", "labels", "mask", "flow", "goal")
 
@@ -41,8 +43,8 @@ REORDER_NS = 2 * 10**9  # lockstep: how far (sim time) a message can be received
 
 
 def in_frame_order(messages, window_ns: int = REORDER_NS):
-    """A lockstep recording's messages as the sim published them: by stamp, a frame's image first,
-    else in receive order. The recorder logs a message when its Zenoh callback runs, and a callback that
+    """A lockstep recording's messages as the sim published them: by stamp; within a frame its GPS
+    and attitude, then its image, then the rest in receive order. The recorder logs a message when its Zenoh callback runs, and a callback that
     stalls logs a burst (one recording: frame 62's GPS after frame 63's image). Replayed in that order,
     frame 62's GPS waits behind the answer to 62, which control cannot give without it: a 30 s stall,
     then an answer from other inputs than the flight's. Every message of a lockstep frame carries the
@@ -54,7 +56,8 @@ def in_frame_order(messages, window_ns: int = REORDER_NS):
         if abs(m.log_ns - m.stamp_ns) < WALL_CLOCK_NS:
             yield m
             continue
-        heapq.heappush(heap, (m.stamp_ns, m.suffix != IMAGE, i, m))
+        rank = 0 if m.suffix in AHEAD else 1 if m.suffix == IMAGE else 2
+        heapq.heappush(heap, (m.stamp_ns, rank, i, m))
         newest = m.stamp_ns if newest is None else max(newest, m.stamp_ns)
         while heap and newest - heap[0][0] > window_ns:
             yield heapq.heappop(heap)[-1]
@@ -122,7 +125,8 @@ class Replayer:
         subs = [self.session.declare_subscriber(keys.key(self.vehicle, t), self._on_command)
                 for t in ("command", "setpoint")] if self.rate is None else []
         t0 = first = None
-        last_frame = None
+        last_frame = frame_stamp = None  # the last image sent, and its stamp
+        awaited = True  # the answer to last_frame heard (or given up on)
         try:
             messages = raw_messages(self.path, self.patterns)
             for m in in_frame_order(messages) if self.rate is None else messages:
@@ -134,14 +138,19 @@ class Replayer:
                     continue
                 payload = m.payload
                 if self.rate is None:
+                    # the next frame's first message (its GPS, or an estimate sample between frames)
+                    # goes out once the last frame is answered, as the sim sends it
+                    sim_time = abs(m.log_ns - m.stamp_ns) >= WALL_CLOCK_NS
+                    if not awaited and (m.suffix == IMAGE or sim_time and m.stamp_ns > frame_stamp):
+                        awaited = True
+                        if not self._await_answer(last_frame):
+                            self.counts["unanswered"] += 1
                     if m.suffix == IMAGE:
                         seq = _seq_of(payload)
                         if seq is None:
                             self.counts["skipped.garbage"] += 1
                             continue
-                        if last_frame is not None and not self._await_answer(last_frame):
-                            self.counts["unanswered"] += 1
-                        last_frame = seq
+                        last_frame, frame_stamp, awaited = seq, m.stamp_ns, False
                 else:
                     if first is None:
                         t0, first = time.monotonic(), m.log_ns
@@ -151,7 +160,7 @@ class Replayer:
                     payload = restamped(payload, m.log_ns, time.time_ns())
                 self._publisher(m.suffix).put(payload, attachment=struct.pack("<q", time.time_ns()))
                 self.counts[f"sent.{topic}"] += 1
-            if self.rate is None and last_frame is not None and not self._await_answer(last_frame):
+            if self.rate is None and not awaited and not self._await_answer(last_frame):
                 self.counts["unanswered"] += 1
         finally:
             for sub in subs:

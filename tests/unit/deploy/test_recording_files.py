@@ -143,17 +143,20 @@ def test_restamping_keeps_a_wall_stamps_age_and_makes_a_sim_stamp_now():
     assert decode(restamped(sim, 10**18, 2 * 10**18), Header).stamp_ns == 2 * 10**18
 
 
-def test_a_lockstep_replay_puts_each_message_back_in_its_frame_image_first():
-    """As one recording had it: a stalled recorder callback logged frame 1's GPS after frame 2's image."""
+def test_a_lockstep_replay_puts_each_message_back_in_its_frame_its_samples_before_its_image():
+    """As one recording had it: a stalled recorder callback logged frame 1's GPS after frame 2's image.
+    The sim sends a frame's GPS and attitude ahead of its image, the rest after it."""
     wall = 10**18  # when the recorder received them: wall time, far from the sim-time stamps
     def rec(suffix, frame, k):
         return Recorded(suffix, b"", wall + k, frame * 10**8, "")
     logged = [rec("sensors/camera/image", 1, 0), rec("sensors/attitude", 2, 1), rec("sensors/camera/image", 2, 2),
-              rec("sensors/gps", 1, 3), rec("sensors/gps", 2, 4), rec("mission/goal", 0, 5)]
-    logged.append(Recorded("mission/goal", b"", wall + 6, wall, ""))  # stamped in wall time: as it came
+              rec("sensors/gps", 1, 3), rec("sensors/camera/info", 2, 4), rec("sensors/gps", 2, 5),
+              rec("mission/goal", 0, 6)]
+    logged.append(Recorded("mission/goal", b"", wall + 7, wall, ""))  # stamped in wall time: as it came
     got = [(m.suffix, m.stamp_ns // 10**8) for m in in_frame_order(iter(logged), window_ns=10**9)]
-    assert got == [("mission/goal", 10**10), ("mission/goal", 0), ("sensors/camera/image", 1), ("sensors/gps", 1),
-                   ("sensors/camera/image", 2), ("sensors/attitude", 2), ("sensors/gps", 2)]
+    assert got == [("mission/goal", 10**10), ("mission/goal", 0), ("sensors/gps", 1), ("sensors/camera/image", 1),
+                   ("sensors/attitude", 2), ("sensors/gps", 2), ("sensors/camera/image", 2),
+                   ("sensors/camera/info", 2)]
     # the heap holds a window of stamps, not the file: frame 30 has left when frame 45 comes, and a
     # message later than the window goes out as soon as it is read
     late = [rec("sensors/gps", 30, 0), rec("sensors/gps", 45, 1), rec("sensors/gps", 2, 2)]
