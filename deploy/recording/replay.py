@@ -44,12 +44,13 @@ REORDER_NS = 2 * 10**9  # lockstep: how far (sim time) a message can be received
 
 def in_frame_order(messages, window_ns: int = REORDER_NS):
     """A lockstep recording's messages as the sim published them: by stamp; within a frame its GPS
-    and attitude, then its image, then the rest in receive order. The recorder logs a message when its Zenoh callback runs, and a callback that
-    stalls logs a burst (one recording: frame 62's GPS after frame 63's image). Replayed in that order,
-    frame 62's GPS waits behind the answer to 62, which control cannot give without it: a 30 s stall,
-    then an answer from other inputs than the flight's. Every message of a lockstep frame carries the
-    frame's sim-time stamp, so a heap on it restores the order; a message leaves it once the file is
-    window_ns of stamps past it. A wall-time stamped message (not the sim's) passes at once."""
+    and attitude, then its image, then the rest in receive order. The recorder logs a message when its
+    Zenoh callback runs, and a callback that stalls logs a burst (one recording: frame 62's GPS after
+    frame 63's image). Replayed in that order, frame 62's GPS waits behind the answer to 62, which
+    control cannot give without it: a 30 s stall, then an answer from other inputs than the flight's.
+    Every message of a lockstep frame carries the frame's sim-time stamp, so a heap on it restores the
+    order; a message leaves it once the file is window_ns of stamps past it. A wall-time stamped
+    message (not the sim's) passes at once."""
     heap: list = []
     newest = None
     for i, m in enumerate(messages):
