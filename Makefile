@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy common services
 	$(PY) -m pytest -q tests/unit
-	$(PY) -m pytest -q --durations=15 tests/integration
+	$(PY) -m pytest -q --durations=30 tests/integration
 	$(PY) -m pytest -q tests/tools
 
 # never in a wall: real-time flights beside a CPU load (kept out of `make test`, which has 20 minutes)

@@ -35,7 +35,9 @@ def test_realtime_flight_survives_sigkill_of_every_service_and_the_router(tmp_pa
     one after another. The supervisor restarts each, the restarted process recovers goal and episode
     by itself, the vehicle hovers in between and the flight still reaches the goal."""
     scene_path = SCENES / "head_on.yaml"
-    cfg = stack_config("realtime")
+    # the supervision, not the airframe: the oracle on the rigid airframe needs 81 s of head_on's 120 s
+    # in lockstep, and four kills' hovers took the rest (timed out in CI on 2026-12-21)
+    cfg = stack_config("realtime", vehicle_model="kinematic")
     with Stack(cfg, scene_path, tmp_path) as stack:
         log = SetpointLog(stack)
         stack.begin(load_scene(scene_path))
@@ -125,7 +127,8 @@ def _flood(session: zenoh.Session, vehicle: str, stop: threading.Event, sent: li
 
 def _fly_lockstep(tmp_path: Path, flood: bool) -> tuple[str, dict]:
     scene_path = SCENES / "head_on.yaml"
-    cfg = stack_config("lockstep")
+    # the rejections, not the airframe: head_on's oracle flight takes 44 s on the level point, 81 on it
+    cfg = stack_config("lockstep", vehicle_model="kinematic")
     cfg["sim"]["lockstep_timeout_s"] = 30.0  # a miss would hover a frame: only garbage may differ
     with Stack(cfg, scene_path, tmp_path) as stack:
         stop, sent = threading.Event(), []

@@ -134,7 +134,9 @@ def test_unprivileged_identities_inject_nothing_into_a_secure_flight_the_recorde
     role's own messages all arrive."""
     from deploy.recording.reading import summary
     from deploy.recording.recorder import Recorder
-    cfg = stack_config("lockstep")
+    # the access control, not the airframe: head_on's oracle flight takes 44 s on the level point, 81
+    # on the rigid airframe, and this test flies it twice
+    cfg = stack_config("lockstep", vehicle_model="kinematic")
     cfg["sim"]["lockstep_timeout_s"] = 30.0  # a missed setpoint would hover a frame and change the path
     init(tmp_path / "secrets", vehicles=[cfg["vehicle"]])
     cfg["zenoh"]["secrets"] = str(tmp_path / "secrets")
