@@ -223,8 +223,10 @@ def test_install_script_parses_and_its_dry_run_prints_every_step_and_changes_not
 
 # ------------------------------------------------------------------ the flight
 
-def _video(path: Path, seconds: float = 120.0, fps: int = 10) -> Path:
-    """A replayable video for the camera unit: a textured image drifting sideways."""
+def _video(path: Path, seconds: float = 300.0, fps: int = 10) -> Path:
+    """A replayable video for the camera unit: a textured image drifting sideways. It outlasts the
+    flight (150 s after the engage, and the set-up before): the unit stops at its end, and a stopped
+    unit fails the test (the rigid airframe's flight outlasted 120 s in CI on 2026-12-21)."""
     import cv2
     w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (320, 240))
     assert w.isOpened(), "OpenCV cannot write MJPG here"

@@ -24,7 +24,7 @@ def skyservo(*argv, timeout=60):
 def test_mission_flies_a_running_stack_to_the_goal(tmp_path):
     """The Stack runs router and services but never begins the flight: the mission, a process of its
     own on the same router, publishes the goal, starts the episode and judges the files."""
-    cfg = stack_config("lockstep")
+    cfg = stack_config("lockstep", vehicle_model="kinematic")  # the mission process, not the airframe
     with Stack(cfg, HEAD_ON, tmp_path, restart=None) as stack:
         where = ["--router", stack.endpoint, "--vehicle-id", cfg["vehicle"]]
         t0 = time.monotonic()
