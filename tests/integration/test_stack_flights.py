@@ -31,7 +31,10 @@ def test_lockstep_replay_is_identical_after_a_reset(tmp_path):
     scene gives the same trajectory, however busy the machine is, and a stack reset to it in running
     processes (after another scene and method) flies it like a fresh one."""
     head_on, empty = SCENES / "head_on.yaml", SCENES / "empty.yaml"
-    cfg = stack_config("lockstep")
+    # the reset, not the airframe: a reset builds the vehicle, wind and sensors anew (sim_bridge/node.py
+    # _load), and the airframe's bit-exact lockstep has the recording replay test (test_recording.py);
+    # on it head_on's oracle flights take 126 s of `make test`'s 20 minutes
+    cfg = stack_config("lockstep", vehicle_model="kinematic")
     # a missed setpoint hovers one frame and the replay diverges; a loaded CI machine can stall the
     # cold first frame past the 2 s default, and the dead-peer timeout has its own test
     cfg["sim"]["lockstep_timeout_s"] = 30.0
