@@ -42,6 +42,11 @@ WALL_CLOCK_NS = 86_400 * 10**9  # a stamp within a day of its receive time is wa
 REORDER_NS = 2 * 10**9  # lockstep: how far (sim time) a message can be received after its frame and be put back
 
 
+def _sim_stamped(m) -> bool:
+    """Stamped in sim time (a lockstep frame's), not in the wall time it was received at."""
+    return abs(m.log_ns - m.stamp_ns) >= WALL_CLOCK_NS
+
+
 def in_frame_order(messages, window_ns: int = REORDER_NS):
     """A lockstep recording's messages as the sim published them: by stamp; within a frame its GPS
     and attitude, then its image, then the rest in receive order. The recorder logs a message when its
@@ -54,7 +59,7 @@ def in_frame_order(messages, window_ns: int = REORDER_NS):
     heap: list = []
     newest = None
     for i, m in enumerate(messages):
-        if abs(m.log_ns - m.stamp_ns) < WALL_CLOCK_NS:
+        if not _sim_stamped(m):
             yield m
             continue
         rank = 0 if m.suffix in AHEAD else 1 if m.suffix == IMAGE else 2
@@ -141,8 +146,7 @@ class Replayer:
                 if self.rate is None:
                     # the next frame's first message (its GPS, or an estimate sample between frames)
                     # goes out once the last frame is answered, as the sim sends it
-                    sim_time = abs(m.log_ns - m.stamp_ns) >= WALL_CLOCK_NS
-                    if not awaited and (m.suffix == IMAGE or sim_time and m.stamp_ns > frame_stamp):
+                    if not awaited and (m.suffix == IMAGE or _sim_stamped(m) and m.stamp_ns > frame_stamp):
                         awaited = True
                         if not self._await_answer(last_frame):
                             self.counts["unanswered"] += 1

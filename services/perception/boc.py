@@ -44,7 +44,7 @@ def ray_box_distances(origins: np.ndarray, direction: np.ndarray, boxes: np.ndar
     lo = np.stack([cos * dx + sin * dy, -sin * dx + cos * dy, np.broadcast_to(origins[:, 2:3], dx.shape)], -1)
     d = np.atleast_2d(np.asarray(direction, float))[:, None, :]  # (1 or n_rays, 1, 3)
     ld = np.stack(np.broadcast_arrays(cos * d[..., 0] + sin * d[..., 1], -sin * d[..., 0] + cos * d[..., 1],
-                                      d[..., 2] + 0.0 * cx), -1)
+                                      d[..., 2]), -1)
     bmin = np.stack([-sx / 2, -sy / 2, np.zeros_like(h)], -1)[None]
     bmax = np.stack([sx / 2, sy / 2, h], -1)[None]
     with np.errstate(divide="ignore", invalid="ignore"):
