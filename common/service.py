@@ -5,6 +5,7 @@ import argparse
 import os
 import signal
 import sys
+import threading
 import time
 
 from common import config, keys, scheduling
@@ -34,6 +35,13 @@ def parse(name: str, description: str, argv=None, extra=None, section: str | Non
         extra(parser)
     args = parser.parse_args(argv)
     return config.from_args(args), args
+
+
+def set_from_signal(event: threading.Event) -> None:
+    """Set `event` from a signal handler. Not event.set() itself: the handler runs on the main thread
+    between two bytecodes, maybe inside event.wait() while it holds the event's lock, and set() would
+    wait for that lock forever (seen: a SIGTERM that hung perception 1 time in 30 under load)."""
+    threading.Thread(target=event.set, name="signal-wake", daemon=True).start()
 
 
 class Service:
@@ -79,7 +87,7 @@ class Service:
 
     def _stop(self, *_):
         self.running = False
-        self.bus.wake.set()
+        set_from_signal(self.bus.wake)
 
     def _handle_events(self, reset) -> None:
         """A launcher 'reset' starts a new episode without restarting the process (bench reuse)."""

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from common.service import set_from_signal
 from common.settings.worlds import world_name
 from deploy.bench.latency import start_load, stop_load
 from deploy.report import FrameRecorder, draw_scene, filmstrip_frame, read_trajectory
@@ -339,7 +340,7 @@ def run_bench(base_cfg: dict, scenes: list[Path], methods: list[str], perception
     def on_signal(signum, _frame) -> None:
         signals.append(signum)
         if len(signals) == 1:
-            stop.set()
+            set_from_signal(stop)
             say(f"\nbench: {signal.Signals(signum).name}, stopping "
                 "(abandoning flights under way; again to kill at once)")
         else:

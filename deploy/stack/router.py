@@ -19,6 +19,7 @@ from common.bus import router_config
 from common.config import DEFAULT_ROUTER
 from common.log import setup
 from common.messages import Header, Stats, encode
+from common.service import set_from_signal
 from deploy.stack.zenoh_log import ZenohLog, capture
 
 ENDPOINT = re.compile(r"^[a-z][a-z0-9+-]*/\S+$")  # Zenoh's <protocol>/<address>[?metadata][#config]
@@ -107,8 +108,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"router: cannot start: {e}", file=sys.stderr)
         return 2
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: set_from_signal(stop))
+    signal.signal(signal.SIGINT, lambda *_: set_from_signal(stop))
     log = setup(topics.ROUTER)
     zlog = capture(bool(json.loads(conf.get_json("access_control")).get("enabled")), log)
     try:
