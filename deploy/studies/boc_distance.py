@@ -95,7 +95,7 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None,
         gps, att, mask, flow = parts["gps"], parts["attitude"], parts["mask"], parts["flow"]
         origin = origin or (gps.lat_deg, gps.lon_deg)
         flow_px, flow_yaw = flow_per_period(flow, rates, POLICY_DT_S, (intr.h, intr.w))
-        obs = observation(mask, flow_px, flow_yaw, gps, att, goal, origin, last_command=None)
+        obs = observation(mask, flow_px, flow_yaw, gps, att, goal, origin, last_command=None, flow_dt_s=flow.dt_s)
         d = policy.step(obs)
         m = obs.mask >= 0.5
         if m.mean() < policy.cfg.near_min_area:

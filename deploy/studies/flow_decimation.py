@@ -76,7 +76,8 @@ def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
 
         def obs_for(flow, seq=seq, att=att, last=last):  # called in this iteration only
             fp, fy = flow_per_period(flow, yaw_rates, POLICY_DT_S, hw)
-            return observation(got["mask"][seq], fp, fy, got["gps"][seq], att, goal, origin, last)
+            return observation(got["mask"][seq], fp, fy, got["gps"][seq], att, goal, origin, last,
+                               flow_dt_s=got["flow"][seq].dt_s)
         # each decimated field from the state the full-field policy is in (a copy: seeded CEM included)
         alts = {k: copy.deepcopy(policy).step(obs_for(decimate(got["flow"][seq], k))) for k in ks}
         ref = policy.step(obs_for(got["flow"][seq]))

@@ -67,8 +67,8 @@ def goal_beyond(goal: Goal, home, max_distance_m: float, min_altitude_m: float) 
 
 
 def observation(mask: Mask, flow_px, flow_yaw, gps: GpsFix, att: Attitude, goal: Goal | None, origin,
-                last_command, depth_m=None) -> Observation:
-    """origin: (lat, lon) of the local ENU frame, z = metres AMSL."""
+                last_command, depth_m=None, flow_dt_s: float | None = None) -> Observation:
+    """origin: (lat, lon) of the local ENU frame, z = metres AMSL. flow_dt_s: the flow message's dt_s."""
     def enu(lat, lon, alt):
         return geodetic_to_enu(lat, lon, alt, origin[0], origin[1], 0.0)
     return Observation(mask=mask.probabilities(), flow=flow_px, flow_yaw_rate=flow_yaw, depth_m=depth_m,
@@ -77,4 +77,5 @@ def observation(mask: Mask, flow_px, flow_yaw, gps: GpsFix, att: Attitude, goal:
                        velocity_enu=ned_to_enu(gps.vel_ned),
                        goal_enu=None if goal is None else enu(goal.lat_deg, goal.lon_deg, goal.alt_amsl),
                        goal_radius=goal.radius_m if goal else DEFAULT_GOAL_RADIUS_M, last_command=last_command,
-                       time_s=mask.header.stamp_ns * 1e-9)
+                       time_s=mask.header.stamp_ns * 1e-9,
+                       flow_dt_s=flow_dt_s if flow_px is not None and flow_dt_s and flow_dt_s > 0 else None)

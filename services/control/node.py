@@ -273,7 +273,7 @@ class Control:
         flow_px, flow_yaw = flow_per_period(flow, rates, self.dt, (self.intr.h, self.intr.w))
         gps, att = gps_at(gps, stamp, self.position_stale_s), attitude_at(att, stamp, self.stale_s)  # within the limits
         obs = observation(mask, flow_px, flow_yaw, gps, att, self.goal, self.origin, self.last_cmd,
-                          self._stereo_for(stamp))
+                          self._stereo_for(stamp), flow.dt_s)
         t0 = time.perf_counter()
         d = self.policy.step(obs)
         self.svc.counters.time_ms(f"policy.{d.mode}", (time.perf_counter() - t0) * 1e3)

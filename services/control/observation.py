@@ -32,6 +32,7 @@ class Observation:
     flow_yaw_rate: float | None = None  # measured mean yaw rate (FRD) over the flow interval, if known
     depth_m: np.ndarray | None = None  # short-range stereo depth (m), for depth_reactive only
     time_s: float | None = None  # the frame's stamp; None: one Policy dt per step
+    flow_dt_s: float | None = None  # s the flow's two frames were apart (flow is rescaled to the Policy's dt)
 
 
 def velocity_body(obs: Observation) -> np.ndarray:

@@ -146,7 +146,8 @@ class Policy:
         if usable and min(speed, began) >= 0.3:
             assert obs.mask is not None and obs.flow is not None
             self.inv_depth = self.depth.along(obs.flow, v, frame.yaw_rate)
-            meas = measure(self.inv_depth, obs.mask, self.range.s)
+            parallax = None if obs.flow_dt_s is None else self.depth.parallax(v, obs.flow_dt_s)
+            meas = measure(self.inv_depth, obs.mask, self.range.s, parallax)
         return self.range.update(self.now_s, obs.track_id, float(v[0]), meas)
 
     def at_speed(self, seconds: float) -> float:
