@@ -304,7 +304,8 @@ class Control:
             return cmd, mode
         t = stamp_ns * 1e-9
         pos = self._odometry(t, obs)
-        env.see(t, pos, obs.yaw_enu, obs.mask, diag.get("boc"), obs.boc_distance_m is None, diag.get("inv_depth"))
+        env.see(t, pos, obs.yaw_enu, obs.mask, diag.get("boc"), obs.boc_distance_m is None, diag.get("inv_depth"),
+                diag.get("inv_sigma"))
         out = env.bound(t, pos, obs.yaw_enu, obs.velocity_enu, cmd, self.svc.clock.age_s(stamp_ns))
         for cut in out.cuts:
             self.svc.counters.inc(f"envelope.{cut}")
