@@ -269,8 +269,7 @@ class Control:
                                      f"{(self.intr.h, self.intr.w)}")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
             return
-        rates = [(a.header.stamp_ns, a.yaw_rate_frd) for a in self.att.items()]  # those past the flow: not read
-        flow_px, flow_yaw = flow_per_period(flow, rates, self.dt, (self.intr.h, self.intr.w))
+        flow_px, flow_yaw = flow_per_period(flow, self.att, self.dt, (self.intr.h, self.intr.w), self.stale_s)
         gps, att = gps_at(gps, stamp, self.position_stale_s), attitude_at(att, stamp, self.stale_s)  # within the limits
         obs = observation(mask, flow_px, flow_yaw, gps, att, self.goal, self.origin, self.last_cmd,
                           self._stereo_for(stamp), flow.dt_s)
