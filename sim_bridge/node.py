@@ -242,10 +242,7 @@ class Sim:
         t0 = time.perf_counter()
         rgb, depth, labels = self.camera.render(self.world, v.position, v.yaw_enu, *self._camera_attitude())
         self.svc.counters.time_ms("render", (time.perf_counter() - t0) * 1e3)
-        # the instant the frame shows, as a camera stamps its exposure, not when the render ended: the
-        # flow's interval is the difference of two stamps, and the render's 30-60 ms jitter in it made
-        # the flow's depth scale and the frame's own samples (stamped the same) disagree with the stream's
-        stamp = self._sample_stamp_ns(self.t)
+        stamp = self._stamp_ns()
         self.svc.counters.trace("camera", k, stamp if not self.svc.clock.lockstep else None)
         hdr = Header(vid, k, stamp, "camera")
         p = self.pubs
