@@ -490,8 +490,11 @@ class Px4Autopilot:
             pos, vel, yaw, rate, roll, pitch, tilt_rates, t = self._state
             boot, home, origin, armed, mode = self._boot, self.home, self.origin, self.armed, self.mode
         dt = min(max(now - t, 0.0), MAX_EXTRAPOLATION_S)
-        return (pos + vel * dt, vel, wrap_pi(yaw - rate * dt), rate, roll, pitch, tilt_rates, boot, home, origin,
-                armed, mode)
+        # the state arrives once a camera frame; a PX4 streams its attitude as it is: roll and pitch too
+        # go on at their rates, or a body camera's frame is rectified by a tilt up to a frame old
+        roll_rate, pitch_rate = tilt_rates
+        return (pos + vel * dt, vel, wrap_pi(yaw - rate * dt), rate, roll + roll_rate * dt, pitch + pitch_rate * dt,
+                tilt_rates, boot, home, origin, armed, mode)
 
     def _send(self, mid: int, now: float) -> None:
         pos, vel, yaw_enu, rate, roll, pitch, (roll_rate, pitch_rate), boot, home, origin, armed, mode = \

@@ -32,6 +32,7 @@ from common.messages import (
     decode,
     encode,
 )
+from common.samples import History
 from deploy.args import SCENES, Parser
 from deploy.bench import harness
 from deploy.stack.launcher import Stack
@@ -85,7 +86,9 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None,
     o = scene.origin
     lat, lon, alt = enu_to_geodetic(scene.goal.position, o.lat, o.lon, o.alt)
     goal = Goal(lat_deg=lat, lon_deg=lon, alt_amsl=alt, radius_m=scene.goal.radius)
-    rates = [(a.header.stamp_ns, a.yaw_rate_frd) for a in rec.by_seq["attitude"].values()]  # once, not per frame
+    attitudes = History(len(rec.by_seq["attitude"]) + 1)  # once, not per frame
+    for a in sorted(rec.by_seq["attitude"].values(), key=lambda a: a.header.stamp_ns):
+        attitudes.add(a)
     rect = Rectifier(intr, np.radians(float(cfg["camera"]["tilt_deg"])))
     origin, out = None, []
     for seq in sorted(rec.by_seq["mask"]):
@@ -94,8 +97,8 @@ def evaluate(rec: Recorder, scene, cfg: dict) -> list[tuple[float, float | None,
             continue
         gps, att, mask, flow = parts["gps"], parts["attitude"], parts["mask"], parts["flow"]
         origin = origin or (gps.lat_deg, gps.lon_deg)
-        flow_px, flow_yaw = flow_per_period(flow, rates, POLICY_DT_S, (intr.h, intr.w))
-        obs = observation(mask, flow_px, flow_yaw, gps, att, goal, origin, last_command=None)
+        flow_px, flow_yaw = flow_per_period(flow, attitudes, POLICY_DT_S, (intr.h, intr.w))
+        obs = observation(mask, flow_px, flow_yaw, gps, att, goal, origin, last_command=None, flow_dt_s=flow.dt_s)
         d = policy.step(obs)
         m = obs.mask >= 0.5
         if m.mean() < policy.cfg.near_min_area:

@@ -9,7 +9,6 @@ every axis's limit, the worst axis's difference (median, p95, max) and the frame
 """
 from __future__ import annotations
 
-import collections
 import copy
 import sys
 from pathlib import Path
@@ -22,6 +21,7 @@ from tqdm import tqdm
 from common import config, keys, topics
 from common.camera import Intrinsics
 from common.messages import DecodeError, FlowField, decode
+from common.samples import History
 from deploy.args import SCENES, Parser, positive_int
 from deploy.bench import harness
 from deploy.stack.launcher import Stack
@@ -66,17 +66,18 @@ def compare(got: dict, ks: list[int], policy_cfg: dict) -> dict:
     policy = Policy(intr, POLICY_DT_S, cfg)
     goal = next(iter(got["goal"].values()), None)
     g0 = got["gps"][min(got["gps"])]
-    origin, yaw_rates, last = (g0.lat_deg, g0.lon_deg), collections.deque(maxlen=64), None
+    origin, attitudes, last = (g0.lat_deg, g0.lon_deg), History(64), None
     diffs = {k: [] for k in ks}
     modes = {k: 0 for k in ks}
     frames = sorted(set(got["mask"]) & set(got["flow"]) & set(got["gps"]) & set(got["attitude"]))
     for seq in tqdm(frames, desc="replay", unit="frame"):
         att = got["attitude"][seq]
-        yaw_rates.append((att.header.stamp_ns, att.yaw_rate_frd))
+        attitudes.add(att)
 
         def obs_for(flow, seq=seq, att=att, last=last):  # called in this iteration only
-            fp, fy = flow_per_period(flow, yaw_rates, POLICY_DT_S, hw)
-            return observation(got["mask"][seq], fp, fy, got["gps"][seq], att, goal, origin, last)
+            fp, fy = flow_per_period(flow, attitudes, POLICY_DT_S, hw)
+            return observation(got["mask"][seq], fp, fy, got["gps"][seq], att, goal, origin, last,
+                               flow_dt_s=got["flow"][seq].dt_s)
         # each decimated field from the state the full-field policy is in (a copy: seeded CEM included)
         alts = {k: copy.deepcopy(policy).step(obs_for(decimate(got["flow"][seq], k))) for k in ks}
         ref = policy.step(obs_for(got["flow"][seq]))

@@ -3,12 +3,18 @@ flow inside the mask alone, with an uncertainty, filtered along the mask's track
 
 Measurement: the signed inverse depth of each masked pixel (FlowDepth.along: the derotated flow
 along the translation's direction, whose noise is zero-mean), its `quantile` over the mask, and a
-spread from the interquartile range. Filter: one Kalman state in inverse depth per track. Between
-frames the building comes nearer by the forward speed (rho' = rho / (1 - rho vx dt)), with
-process noise that lets the estimate follow a change of building the tracker missed. A
-measurement far outside the prediction (more than `gate` sigmas) is down-weighted, not
-trusted: one frame of bad flow (a yaw the derotation missed) cannot swing the rules. A new track
-id, or `max_coast_s` without a measurement, starts again.
+sigma from the interquartile range and from the flow's own error. That error (`flow_noise_px`: a
+tilted frame's warp to the level view, DIS's sub-pixel bias) is shared by neighbouring pixels, so
+no pixel count averages it away; over a short, slow baseline it is most of the flow: taking off at
+0.5 m/s at 20 Hz, a tower 29 m ahead moves 0.05 px between frames and read 3 m away.
+
+Filter: one Kalman state in inverse depth per track. Between frames the building comes nearer by
+the forward speed (rho' = rho / (1 - rho vx dt)), with process noise that lets the estimate follow
+a change of building the tracker missed. A measurement far outside the prediction (more than `gate`
+sigmas) is down-weighted, not trusted: one frame of bad flow (a yaw the derotation missed) cannot
+swing the rules. A new track id, or `max_coast_s` without a measurement, starts again, and a track
+starts only from a measurement surer than `start_sigma`: a first guess is what the later ones are
+gated against.
 
 Why the filter: a single frame's estimate decides "is this building beyond the goal?", and a rule
 that fires and releases with one frame's noise swerves the vehicle; the filter also gives the rules
@@ -36,18 +42,26 @@ class RangeSettings:
     # without a measurement (crawling along a facade at mu x cruise shows too little flow) the
     # prediction goes on, its sigma growing, for at most this long
     max_coast_s: float = 10.0
+    flow_noise_px: float = 0.2  # the flow error shared by neighbouring pixels, px (see the module docstring)
+    start_sigma: float = 0.05  # m^-1: the least sure measurement a track starts from (1/20 m)
 
 
-def measure(inv_along: np.ndarray, mask: np.ndarray, s: RangeSettings) -> tuple[float, float] | None:
-    """(inverse depth, its sigma) in m^-1 over the mask, or None with too few usable pixels."""
-    vals = inv_along[np.asarray(mask) >= 0.5]
-    vals = vals[np.isfinite(vals)]
+def measure(inv_along: np.ndarray, mask: np.ndarray, s: RangeSettings, parallax: np.ndarray | None = None
+            ) -> tuple[float, float] | None:
+    """(inverse depth, its sigma) in m^-1 over the mask, or None with too few usable pixels.
+    parallax: (h, w) px of flow per m^-1 of inverse depth over this flow's interval (FlowDepth.parallax);
+    None: the flow's own error is left out of sigma."""
+    used = np.asarray(mask) >= 0.5
+    used &= np.isfinite(inv_along)
+    vals = inv_along[used]
     if vals.size < s.min_pixels:
         return None
     q25, q, q75 = np.quantile(vals, (0.25, s.quantile, 0.75))
     rho = float(np.clip(q, *INV_DEPTH_RANGE))
     spread = float(q75 - q25) / 1.349  # a normal's sigma from its IQR
     sigma = math.hypot(spread / math.sqrt(max(1.0, vals.size / s.pixels_per_sample)), s.rel_floor * rho)
+    if parallax is not None:
+        sigma = math.hypot(sigma, s.flow_noise_px / max(float(np.median(parallax[used])), 1e-9))
     return rho, sigma
 
 
@@ -64,6 +78,7 @@ class BocRange:
         self.P = 0.0
         self.t_meas = self.t = 0.0
         self.rejected = 0  # gated measurements, for the diagnostics
+        self.unsure = 0  # measurements too unsure to start a track from
 
     def update(self, t: float, track, forward_speed: float, meas: tuple[float, float] | None
                ) -> tuple[float, float] | None:
@@ -75,6 +90,9 @@ class BocRange:
         if self.rho is not None:
             self._predict(t - self.t, forward_speed)
         self.t = t
+        if meas is not None and self.rho is None and meas[1] > s.start_sigma:
+            self.unsure += 1
+            meas = None
         if meas is not None:
             self._correct(*meas)
             self.t_meas = t

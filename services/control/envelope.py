@@ -9,7 +9,8 @@ command by what was seen recently enough, whatever the policy asks:
   farther), is laid out in the world at the BoC's distance (the mask's own, or the flow estimate
   taken `range_sigmas` of its sigma nearer, at most a quarter), one point per column band; a band
   20 deg or more off the axis whose own flow says the wall is nearer is laid out there (a street's
-  side wall beside a far end wall). Points are kept `memory_s`, and while near the vehicle longer:
+  side wall beside a far end wall), once nearer by twice the flow's own error there (at 0.3 m/s that
+  error alone drew walls half a metre off in free air). Points are kept `memory_s`, and while near the vehicle longer:
   what the vehicle turned away from stays, so its flanks are the walls it has seen.
   Toward each point the closing speed c is at most what still stops `clearance_m` short of it:
   c (hold + response) + c^2 / (2 decel) <= the gap left once the vehicle has flown on at its
@@ -154,10 +155,11 @@ class SafetyEnvelope:
 
     # ------------------------------------------------------------------ seeing
     def see(self, t: float, position, yaw: float, mask: np.ndarray | None, boc: tuple[float, float] | None,
-            from_flow: bool, inv_depth: np.ndarray | None = None) -> None:
+            from_flow: bool, inv_depth: np.ndarray | None = None, inv_sigma: np.ndarray | None = None) -> None:
         """One frame: the camera's view, and the mask laid out at the BoC's distance (m) and sigma (m),
         an estimate from flow if from_flow; a band off the axis whose own inverse depth from flow
-        (inv_depth, 1/Z m^-1 per pixel, NaN where unknown) puts it nearer is laid out there."""
+        (inv_depth, 1/Z m^-1 per pixel, NaN where unknown) puts it surely nearer (inv_sigma: the flow
+        error's share in m^-1 per pixel; None: none) is laid out there."""
         p = np.asarray(position, dtype=np.float64)[:2]
         self.walls.expire(t, p, self.s.near_wall_m + self.s.clearance_m)
         self.views.append((t, float(yaw)))
@@ -173,7 +175,7 @@ class SafetyEnvelope:
         depth = boc[0] - (self.s.range_sigmas * boc[1] if from_flow else 0.0)
         depth = max(depth, 0.75 * boc[0])
         fill = np.array([float((mask[:, lo:hi] >= 0.5).mean()) for lo, hi in self.bands])
-        depths = self._band_depths(mask, inv_depth, depth, fill)
+        depths = self._band_depths(mask, inv_depth, inv_sigma, depth, fill)
         occupied = (fill >= MIN_COLUMN_FILL) & (np.abs(self.band_tan) * depths <= MASK_CORRIDOR_M)
         if not occupied.any():
             return
@@ -182,8 +184,8 @@ class SafetyEnvelope:
         tans, d = self.band_tan[occupied], depths[occupied]
         self.walls.add(t, p + d[:, None] * fwd + (d * tans)[:, None] * right)
 
-    def _band_depths(self, mask: np.ndarray, inv_depth: np.ndarray | None, depth: float,
-                     fill: np.ndarray) -> np.ndarray:
+    def _band_depths(self, mask: np.ndarray, inv_depth: np.ndarray | None, inv_sigma: np.ndarray | None,
+                     depth: float, fill: np.ndarray) -> np.ndarray:
         """Per column band, the depth Z (m) its point is laid out at: the BoC's, or nearer where a band
         off the axis has its own flow to say so. A street's side wall masked as the BoC's flank is
         metres away at the image edge while the BoC is the end wall far ahead: at the BoC's one
@@ -193,15 +195,20 @@ class SafetyEnvelope:
         depths = np.full(len(self.bands), depth)
         if inv_depth is None or inv_depth.shape != mask.shape:
             return depths
+        if inv_sigma is not None and inv_sigma.shape != mask.shape:
+            inv_sigma = None
         for i, (lo, hi) in enumerate(self.bands):
             if fill[i] < MIN_COLUMN_FILL or abs(self.band_tan[i]) < BAND_EDGE_TAN:
                 continue
-            vals = inv_depth[:, lo:hi][mask[:, lo:hi] >= 0.5]
-            vals = vals[np.isfinite(vals)]
-            if vals.size >= MIN_BAND_PIXELS:
-                rho = float(np.median(vals))
-                if rho > 1.0 / depth:
-                    depths[i] = 1.0 / rho
+            used = mask[:, lo:hi] >= 0.5
+            used &= np.isfinite(inv_depth[:, lo:hi])
+            if used.sum() < MIN_BAND_PIXELS:
+                continue
+            rho = float(np.median(inv_depth[:, lo:hi][used]))
+            # the error is shared by the band's pixels: their count does not shrink it
+            err = 0.0 if inv_sigma is None else float(np.median(inv_sigma[:, lo:hi][used]))
+            if rho - 2.0 * err > 1.0 / depth:
+                depths[i] = 1.0 / rho
         return depths
 
     def _seen_through(self, pts, p, fwd, right, occupied, depths) -> np.ndarray:

@@ -54,6 +54,7 @@ class FlowDepth:
         self.yaw_u = 1.0 + self.xr * self.xr  # yaw flow / -yaw in normalised units: (1 + x^2, x y)
         self.yaw_v = x * y
         self.su, self.sv = np.float32(1.0 / (intr.fx * dt)), np.float32(1.0 / (intr.fy * dt))
+        self.f_px = 0.5 * (intr.fx + intr.fy)
         self._ru, self._rv, self._g2 = (np.empty(self.shape, np.float32) for _ in range(3))
         self._bad = np.empty(self.shape, bool)
 
@@ -88,6 +89,12 @@ class FlowDepth:
         g2 = self._motion(velocity_body, min_perp_speed)[2]
         out = np.divide(ru, g2, out=out)
         return np.sqrt(out, out=out)
+
+    def parallax(self, velocity_body, flow_dt_s: float) -> np.ndarray:
+        """(h, w) px of flow per m^-1 of inverse depth that a flow over flow_dt_s s shows at each pixel
+        (f dt |g|): a flow error of e px is e / parallax m^-1 of inverse depth."""
+        g2 = self._motion(velocity_body, 0.0)[2]
+        return np.sqrt(g2) * np.float32(self.f_px * flow_dt_s)
 
     def along(self, flow_px, velocity_body, yaw_rate: float, min_perp_speed: float = MIN_PERP_SPEED) -> np.ndarray:
         """Signed inverse depth (m^-1): the derotated flow's component along the translation's

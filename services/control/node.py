@@ -269,11 +269,10 @@ class Control:
                                      f"{(self.intr.h, self.intr.w)}")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
             return
-        rates = [(a.header.stamp_ns, a.yaw_rate_frd) for a in self.att.items()]  # those past the flow: not read
-        flow_px, flow_yaw = flow_per_period(flow, rates, self.dt, (self.intr.h, self.intr.w))
+        flow_px, flow_yaw = flow_per_period(flow, self.att, self.dt, (self.intr.h, self.intr.w), self.stale_s)
         gps, att = gps_at(gps, stamp, self.position_stale_s), attitude_at(att, stamp, self.stale_s)  # within the limits
         obs = observation(mask, flow_px, flow_yaw, gps, att, self.goal, self.origin, self.last_cmd,
-                          self._stereo_for(stamp))
+                          self._stereo_for(stamp), flow.dt_s)
         t0 = time.perf_counter()
         d = self.policy.step(obs)
         self.svc.counters.time_ms(f"policy.{d.mode}", (time.perf_counter() - t0) * 1e3)
@@ -304,7 +303,8 @@ class Control:
             return cmd, mode
         t = stamp_ns * 1e-9
         pos = self._odometry(t, obs)
-        env.see(t, pos, obs.yaw_enu, obs.mask, diag.get("boc"), obs.boc_distance_m is None, diag.get("inv_depth"))
+        env.see(t, pos, obs.yaw_enu, obs.mask, diag.get("boc"), obs.boc_distance_m is None, diag.get("inv_depth"),
+                diag.get("inv_sigma"))
         out = env.bound(t, pos, obs.yaw_enu, obs.velocity_enu, cmd, self.svc.clock.age_s(stamp_ns))
         for cut in out.cuts:
             self.svc.counters.inc(f"envelope.{cut}")

@@ -29,9 +29,10 @@ class Observation:
     goal_enu: np.ndarray | None = None
     goal_radius: float = DEFAULT_GOAL_RADIUS_M
     last_command: np.ndarray | None = None  # (4,) FRD [vx, vy, vz, yaw_rate]
-    flow_yaw_rate: float | None = None  # measured mean yaw rate (FRD) over the flow interval, if known
+    flow_yaw_rate: float | None = None  # FRD rad/s: the heading's change over the flow interval, if known
     depth_m: np.ndarray | None = None  # short-range stereo depth (m), for depth_reactive only
     time_s: float | None = None  # the frame's stamp; None: one Policy dt per step
+    flow_dt_s: float | None = None  # s the flow's two frames were apart (flow is rescaled to the Policy's dt)
 
 
 def velocity_body(obs: Observation) -> np.ndarray:

@@ -86,6 +86,7 @@ class Policy:
         self.now_s, self.last_engaged_s = 0.0, -math.inf
         self.prev_speed: float | None = None  # the speed at the last frame: where the flow's interval began
         self.inv_depth: np.ndarray | None = None  # this frame's per-pixel inverse depth from flow, if measured
+        self.inv_sigma: np.ndarray | None = None  # and the flow error's share of it, m^-1 per pixel
         self.range.reset()
         self.side.reset()
         self.law.reset()
@@ -146,7 +147,10 @@ class Policy:
         if usable and min(speed, began) >= 0.3:
             assert obs.mask is not None and obs.flow is not None
             self.inv_depth = self.depth.along(obs.flow, v, frame.yaw_rate)
-            meas = measure(self.inv_depth, obs.mask, self.range.s)
+            parallax = None if obs.flow_dt_s is None else self.depth.parallax(v, obs.flow_dt_s)
+            meas = measure(self.inv_depth, obs.mask, self.range.s, parallax)
+            if parallax is not None:  # the envelope's bands weigh their own depth by it
+                self.inv_sigma = self.range.s.flow_noise_px / np.maximum(parallax, np.float32(1e-6))
         return self.range.update(self.now_s, obs.track_id, float(v[0]), meas)
 
     def at_speed(self, seconds: float) -> float:
@@ -198,7 +202,7 @@ class Policy:
             frame.boc = self._distance_from_flow(frame, area)
             diag["boc_distance_flow"], diag["boc_sigma"] = frame.boc or (None, None)
         diag["boc"] = frame.boc  # (distance, sigma) m or None: the envelope lays the mask out at it
-        diag["inv_depth"] = self.inv_depth  # and brings a near flank's band in by it
+        diag["inv_depth"], diag["inv_sigma"] = self.inv_depth, self.inv_sigma  # and brings a near flank's band in
         boc, sigma = frame.boc or (None, 0.0)
         ignored = boc is not None and boc > d_h + c.goal_margin_m + sigma
         diag["boc_ignored"] = ignored
@@ -224,7 +228,7 @@ class Policy:
     # ------------------------------------------------------------------ step
     def step(self, obs: Observation) -> Decision:
         self.now_s = obs.time_s if obs.time_s is not None else self.steps * self.dt
-        self.inv_depth = None
+        self.inv_depth = self.inv_sigma = None
         area, centre_cov = self._mask_stats(obs.mask)
         diag: dict[str, Any] = {"method": self.cfg.method, "mask_area": area, "centre_cov": centre_cov, "loss": None,
                                 "cem_ms": 0.0}
@@ -253,7 +257,7 @@ class Policy:
                 return self._rules_step(frame, goal_cmd, d_h, area, diag)
             if frame.boc is None and self.cfg.distance_from_flow:  # for the envelope only: these modes do not read it
                 frame.boc = self._distance_from_flow(frame, area)
-            diag["boc"], diag["inv_depth"] = frame.boc, self.inv_depth
+            diag["boc"], diag["inv_depth"], diag["inv_sigma"] = frame.boc, self.inv_depth, self.inv_sigma
             return decision
         finally:
             self.prev_yaw = float(obs.yaw_enu)

@@ -44,6 +44,7 @@ from services.perception.rectify import Rectifier
 from services.perception.track import MaskTracker
 
 TRUTH_KEEP = 32
+ATTITUDE_WAIT_S = 0.02  # real time: how long a frame waits for its own attitude sample, when one is coming
 ATTITUDE_MAX_AGE_S = 0.2  # an attitude older than this at the frame's stamp does not rectify it
 MASK_BACKENDS = ("oracle", "learned")
 INFERENCE = ("onnx", "torch")
@@ -169,21 +170,26 @@ class Perception:
 
     def _attitude_for(self, stamp_ns: int) -> Attitude | None:
         """The attitude sample at or before the frame's stamp, no older than ATTITUDE_MAX_AGE_S. The sim
-        sends a frame's own sample ahead of its image; in lockstep, wait for one known to be coming all
-        the same (control's rule, common.samples.keeps_pace), never for a newer one."""
+        sends a frame's own sample ahead of its image; wait for one known to be coming all the same
+        (control's rule, common.samples.keeps_pace), never for a newer one: in lockstep as long as
+        the sim waits, in real time ATTITUDE_WAIT_S."""
         def coming() -> bool:
             m = self.attitudes.newest()
             if m is None:
                 return self._prev is None
             return m.header.stamp_ns < stamp_ns and keeps_pace(self.attitudes, self._frame_stamps)
-        if self.svc.clock.lockstep:
-            deadline = time.monotonic() + self.truth_wait_s
-            while coming() and time.monotonic() < deadline and self.svc.running:
-                self.svc.bus.wait_until(deadline)
-                self._drain_attitude()
+        # real time too: the frame's own sample, sent just before its image, arrives after it one frame
+        # in ten (express streams keep no order between topics), and one carried forward from the
+        # frame before misses a 30 deg/s pitch by a degree and a half: pixels of false flow
+        deadline = time.monotonic() + (self.truth_wait_s if self.svc.clock.lockstep else ATTITUDE_WAIT_S)
+        while coming() and time.monotonic() < deadline and self.svc.running:
+            self.svc.bus.wait_until(deadline)
+            self._drain_attitude()
         att = self.attitudes.at(stamp_ns)
         if att is None or (stamp_ns - att.header.stamp_ns) * 1e-9 > ATTITUDE_MAX_AGE_S:
             return None
+        if att.header.stamp_ns != stamp_ns:
+            self.svc.counters.inc("attitude_carried")  # how often a frame was not rectified by its own
         return attitude_at(att, stamp_ns, ATTITUDE_MAX_AGE_S)  # carried forward to the frame by its rates
 
     def _homography(self, img: Image) -> tuple[bool, np.ndarray | None]:

@@ -213,3 +213,19 @@ def test_a_flank_at_the_image_edge_nearer_than_the_boc_is_laid_out_at_its_own_de
     plain = envelope()  # without the flow's depths the flank is beyond the corridor: not laid out
     plain.see(0.0, [0, 0, 10], 0.0, mask, (12.0, 0.0), from_flow=False)
     assert plain.nearest_wall([0, 0, 10]) > 10.0
+
+
+def test_a_flank_nearer_only_by_the_flows_own_error_stays_at_the_boc_distance():
+    """At 0.3 m/s the flow's error at the image edge is worth about a metre's inverse depth: a band
+    that reads 1.5 m within twice that error is noise, not a side wall (drawn, half a metre off in
+    free air, it made the real-time head_on retreat 17 m short of the tower)."""
+    mask = wall_mask()
+    inv = np.full((240, 320), np.nan, np.float32)
+    inv[:, :40] = 1.0 / 1.5
+    unsure, sure = envelope(), envelope()
+    unsure.see(0.0, [0, 0, 10], 0.0, mask, (12.0, 0.0), from_flow=False, inv_depth=inv,
+               inv_sigma=np.full(inv.shape, 0.35, np.float32))
+    sure.see(0.0, [0, 0, 10], 0.0, mask, (12.0, 0.0), from_flow=False, inv_depth=inv,
+             inv_sigma=np.full(inv.shape, 0.05, np.float32))
+    assert unsure.nearest_wall([0, 0, 10]) > 10.0
+    assert sure.nearest_wall([0, 0, 10]) < 3.0
