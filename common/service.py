@@ -40,7 +40,7 @@ def parse(name: str, description: str, argv=None, extra=None, section: str | Non
 def set_from_signal(event: threading.Event) -> None:
     """Set `event` from a signal handler. Not event.set() itself: the handler runs on the main thread
     between two bytecodes, maybe inside event.wait() while it holds the event's lock, and set() would
-    wait for that lock forever (seen: a SIGTERM that hung perception 1 time in 30 under load)."""
+    wait for that lock forever (seen: a SIGTERM hung perception 2 times in 60 beside two busy loops)."""
     threading.Thread(target=event.set, name="signal-wake", daemon=True).start()
 
 

@@ -9,8 +9,9 @@ command by what was seen recently enough, whatever the policy asks:
   farther), is laid out in the world at the BoC's distance (the mask's own, or the flow estimate
   taken `range_sigmas` of its sigma nearer, at most a quarter), one point per column band; a band
   20 deg or more off the axis whose own flow says the wall is nearer is laid out there (a street's
-  side wall beside a far end wall), once nearer by twice the flow's own error there (at 0.3 m/s that
-  error alone drew walls half a metre off in free air). Points are kept `memory_s`, and while near the vehicle longer:
+  side wall beside a far end wall), once nearer by twice the flow's own error there (at 0.24 m/s
+  that error alone drew a wall 0.6 m off in free air). Points are kept `memory_s`, and while near
+  the vehicle longer:
   what the vehicle turned away from stays, so its flanks are the walls it has seen.
   Toward each point the closing speed c is at most what still stops `clearance_m` short of it:
   c (hold + response) + c^2 / (2 decel) <= the gap left once the vehicle has flown on at its

@@ -40,7 +40,8 @@ def flow_per_period(flow: FlowField, attitudes, dt: float, camera_hw, max_s: flo
     them is the change of heading alone, which a pitched or rolled body's z rate is not; and the
     flow is rescaled by dt / dt_s, so the rotation it holds is the heading change times that, right
     whatever error the frames' stamps carry, where a mean rate times dt is off by the stamps' error
-    (at 0.5 rad/s and 30 % jitter, ten times the parallax of a tower 17 m ahead at 0.5 m/s).
+    (in a real-time flight the two differed by up to 0.29 rad/s, about nine times the parallax,
+    v / Z, of the tower 17 m ahead at 0.57 m/s).
     None when either end has no attitude.
     """
     if flow.prev_seq < 0 or flow.dt_s <= 0:
@@ -92,4 +93,4 @@ def observation(mask: Mask, flow_px, flow_yaw, gps: GpsFix, att: Attitude, goal:
                        goal_enu=None if goal is None else enu(goal.lat_deg, goal.lon_deg, goal.alt_amsl),
                        goal_radius=goal.radius_m if goal else DEFAULT_GOAL_RADIUS_M, last_command=last_command,
                        time_s=mask.header.stamp_ns * 1e-9,
-                       flow_dt_s=flow_dt_s if flow_px is not None and flow_dt_s and flow_dt_s > 0 else None)
+                       flow_dt_s=flow_dt_s if flow_px is not None and (flow_dt_s or 0.0) > 0 else None)

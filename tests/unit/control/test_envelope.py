@@ -216,9 +216,9 @@ def test_a_flank_at_the_image_edge_nearer_than_the_boc_is_laid_out_at_its_own_de
 
 
 def test_a_flank_nearer_only_by_the_flows_own_error_stays_at_the_boc_distance():
-    """At 0.3 m/s the flow's error at the image edge is worth about a metre's inverse depth: a band
-    that reads 1.5 m within twice that error is noise, not a side wall (drawn, half a metre off in
-    free air, it made the real-time head_on retreat 17 m short of the tower)."""
+    """Slow, the flow's error at the image edge is worth a large inverse depth: a band that reads 1.5 m
+    within twice that error is noise, not a side wall (drawn 0.6 m off in free air at 0.24 m/s, it
+    made the real-time head_on retreat 17 m short of the tower)."""
     mask = wall_mask()
     inv = np.full((240, 320), np.nan, np.float32)
     inv[:, :40] = 1.0 / 1.5

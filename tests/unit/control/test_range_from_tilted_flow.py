@@ -35,8 +35,8 @@ def world():
 
 
 def _measured(world, pitch_deg, x, v, dt):
-    """((rho, sigma), settings, the flow error's share of sigma) from the flow between two rectified
-    renders, over the tower's level-view pixels."""
+    """((rho, sigma), settings, the sigma had every pixel agreed on rho) from the flow between two
+    rectified renders, over the tower's level-view pixels."""
     cam, rect, flow = Camera(INTR), Rectifier(INTR), FlowEstimator("medium")
     for pitch, xi in zip(pitch_deg, x, strict=True):
         rgb, _, labels = cam.render(world, np.array([xi, 0.0, 10.0]), 0.0, 0.0, np.radians(pitch))
@@ -46,15 +46,16 @@ def _measured(world, pitch_deg, x, v, dt):
     fd, vel = FlowDepth(INTR, POLICY_DT_S), np.array([v, 0.0, 0.0])
     inv = fd.along(f * np.float32(POLICY_DT_S / dt), vel, 0.0)
     s, parallax = RangeSettings(PolicySettings().range_quantile), fd.parallax(vel, dt)
-    floor = s.flow_noise_px / np.median(parallax[mask & np.isfinite(inv)])
-    return measure(inv, mask, s, parallax), s, floor
+    rho, sigma = measure(inv, mask, s, parallax)
+    agreed = measure(np.where(np.isfinite(inv), np.float32(rho), inv), mask, s, parallax)[1]
+    return (rho, sigma), s, agreed
 
 
 def test_a_take_offs_pitch_over_a_short_baseline_starts_no_track(world):
-    (rho, sigma), s, floor = _measured(world, (-16.4, -18.4), (0.03, 0.055), v=0.49, dt=0.051)
+    (rho, sigma), s, agreed = _measured(world, (-16.4, -18.4), (0.03, 0.055), v=0.49, dt=0.051)
     assert 1 / rho < 8.0  # what the flow says: a wall near by
     # a guess, whatever the pixels' spread: the flight's learned mask had a tenth of this one's
-    assert floor > s.start_sigma and sigma >= floor
+    assert agreed > s.start_sigma and sigma >= agreed
     r = BocRange(s)
     assert r.update(0.0, 1, 0.49, (rho, sigma)) is None and r.unsure == 1
 
