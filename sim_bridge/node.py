@@ -58,6 +58,7 @@ from sim_bridge.world import World
 
 PHYSICS_DT_S = 0.05  # longest physics step (two per 10 Hz frame): a 0.3 m sphere cannot skip a wall at 5 m/s
 SETPOINT_LOSS_S = 0.5
+AUTOPILOT_STATE_S = 0.01  # over MAVLink, the PX4 emulation learns the vehicle's state this often
 HOVER = (0.0, 0.0, 0.0, 0.0)
 RESET_KEYS = {"scene", "run", "targets", "episode", "policy"}
 
@@ -386,9 +387,7 @@ class Sim:
             self.svc.log.info("episode start: scene %r", self.scene.name)
         self.publish_frame()
         if self.autopilot is not None:
-            self._sleep_to_wall_clock()
-            self.fly(self.autopilot.setpoint_for(time.monotonic()) or HOVER)  # None: hold, disarmed
-            self._report_state()
+            self._autopilot_until(self._wall_start + self.t + self.frame_dt)
         elif self.svc.clock.lockstep:
             self.advance(self._await_setpoint())
         else:
@@ -408,8 +407,24 @@ class Sim:
         self._frame_due = due
         return due
 
-    def _sleep_to_wall_clock(self) -> None:
-        time.sleep(max(0.0, self._wall_start + self.t + self.frame_dt - time.monotonic()))
+    def _autopilot_until(self, due: float) -> None:
+        """Over MAVLink, until the next frame is due (time.monotonic()): physics follows the wall clock
+        in steps of AUTOPILOT_STATE_S, each flying the autopilot's setpoint of its moment (None: hold,
+        disarmed), and the emulation learns every step's state, as a PX4 knows its attitude at every
+        instant. Flown once a frame in one burst, its ATTITUDE between two frames was the frame
+        before's state carried forward, and the sample at or before a frame's instant, the one
+        perception rectifies it by, up to a frame old: 2 deg of pitch at take-off."""
+        while self.svc.running and self.status == "running":
+            now = time.monotonic()
+            if now < due:
+                time.sleep(min(AUTOPILOT_STATE_S, due - now))
+            wall = min(time.monotonic(), due)
+            while self.status == "running" and (left := wall - self._wall_start - self.t) > 1e-4:
+                self._physics_step(self.autopilot.setpoint_for(self._wall_start + self.t) or HOVER,
+                                   min(PHYSICS_DT_S, left))
+            self._report_state()
+            if wall >= due:
+                return
 
     def _report_state(self, at_rest: bool = False) -> None:
         """The vehicle's state to the autopilot emulation, whose telemetry reports it."""

@@ -379,13 +379,7 @@ def test_edge_units_fly_head_on_to_the_goal_against_the_simulated_px4(tmp_path):
         helpers["sim"] = subprocess.Popen(
             [sys.executable, "-m", "deploy.cli", "sim", "--config", str(edge.cfg_path), "--router", edge.endpoint,
              "--mavlink", f"udpout:127.0.0.1:{udp}", "--scene", str(SCENE), "--out", str(tmp_path / "sim"),
-             "--set", f"sim.mavlink_signing_key_file={key}",
-             # the units and the link, not the airframe. On it this flight (10 Hz, learned, real time,
-             # MAVLink) timed out in two runs with the real-time tilt fixes (2026-12-21, frames then
-             # also stamped at their instant: never nearer than 7.5 m to the tower, median ground
-             # speed 0.4 m/s), where the sim's own real-time flight at 10 Hz reaches the goal in 55 s
-             # without a retreat (docs/world.md)
-             "--set", "sim.vehicle_model=kinematic"],
+             "--set", f"sim.mavlink_signing_key_file={key}"],
             cwd=ROOT, env=operator_env | {"ZENOH_CONFIG": str(edge.secrets / "sim_bridge.json5")}, stdout=sim_log,
             stderr=subprocess.STDOUT)
         edge.procs["sim"] = helpers["sim"]  # watched for an early exit with the others
