@@ -58,6 +58,9 @@ class Image:
     header: Header = field(default_factory=Header)
     encoding: str = "rgb8"
     data: np.ndarray = _arr(("uint8",), 3, (3,))  # (h, w, 3)
+    # the instant the view shows, on the header's clock, where the source knows it and the header's
+    # stamp (when it was sent, which ages the frame) is later: the sim's render takes 40 ms. 0: the stamp
+    exposure_ns: int = field(default=0, metadata={"since": "the exposure stamp (issue 24)"})
 
 
 @dataclass

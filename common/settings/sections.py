@@ -144,6 +144,9 @@ class Mavlink(Section):
     setpoint_hz: Annotated[float, Meta(ge=2, le=1000, description="setpoint stream rate, Hz (PX4 leaves offboard "
                                                                   "below 2 Hz)")] = 20.0
     telemetry_hz: Annotated[float, Meta(gt=0, le=1000, description="telemetry rate asked of the autopilot, Hz")] = 20.0
+    attitude_hz: Annotated[float, Meta(gt=0, le=1000, description=(
+        "ATTITUDE's rate asked of the autopilot, Hz: a body camera's frame is rectified by the sample before its "
+        "exposure, carried to it (PX4 streams 100 Hz on an onboard link)"))] = 100.0
     link_timeout_s: Annotated[float, Meta(gt=0, description="no autopilot heartbeat for this long: the link is "
                                                             "lost, s")] = 2.0
     ack_timeout_s: Annotated[float, Meta(gt=0, description="how long a command waits for its acknowledgement, s")] = 1.0

@@ -73,6 +73,7 @@ vehicle_io:
     component_id: 191              # MAV_COMP_ID_ONBOARD_COMPUTER
     setpoint_hz: 20.0
     telemetry_hz: 20.0
+    attitude_hz: 100.0             # ATTITUDE: a body camera's frames are rectified by it
     link_timeout_s: 2.0            # no autopilot heartbeat this long: stop commanding, its failsafe acts
     ack_timeout_s: 1.0
     ack_retries: 3

@@ -1,8 +1,10 @@
 """Perception shell: camera frame in -> optical flow and Building-of-Concern mask out.
 
-A body-mounted camera's frame is first warped to a level view by the attitude at its stamp
-(rectify.py): the attitude sample at or before the stamp (common/samples.py; in lockstep the sim's
-sample of that very frame, waited for as the truth is). A frame without an attitude to rectify it
+A body-mounted camera's frame is first warped to a level view by the attitude at the instant it
+shows (rectify.py): the frame's own sample when its source sends one (the sim's, waited for as the
+truth is in lockstep), else the sample at or before its exposure (Image.exposure_ns; its stamp when
+the source gives none) carried to it by the rates (common/samples.py). The flow's interval is the
+two views' too. A frame without an attitude to rectify it
 by is refused (counted `rejected.attitude_missing`): control then sees its inputs go stale and hovers.
 
 Flow and mask are computed at the same time, the mask on a worker thread (OpenCV and the
@@ -36,7 +38,7 @@ from common.messages import (
     decode,
     half,
 )
-from common.samples import History, attitude_at, keeps_pace
+from common.samples import History, attitude_for_view, keeps_pace
 from common.service import Service, StartupError
 from services.perception.flow import FlowEstimator
 from services.perception.masks import OracleMask
@@ -46,6 +48,12 @@ from services.perception.track import MaskTracker
 TRUTH_KEEP = 32
 ATTITUDE_WAIT_S = 0.02  # real time: how long a frame waits for its own attitude sample, when one is coming
 ATTITUDE_MAX_AGE_S = 0.2  # an attitude older than this at the frame's stamp does not rectify it
+EXPOSURE_MAX_LAG_NS = 500_000_000  # a view shown longer than this before it was sent, or after: a bad stamp
+
+
+def _shown(img: Image) -> int:
+    """The instant a frame's view shows (common.messages.Image.exposure_ns; 0: its stamp)."""
+    return img.exposure_ns or img.header.stamp_ns
 MASK_BACKENDS = ("oracle", "learned")
 INFERENCE = ("onnx", "torch")
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -168,8 +176,8 @@ class Perception:
         for m in self.attitude_sub.drain():
             self.attitudes.add(m)
 
-    def _attitude_for(self, stamp_ns: int) -> Attitude | None:
-        """The attitude sample at or before the frame's stamp, no older than ATTITUDE_MAX_AGE_S. The sim
+    def _attitude_for(self, stamp_ns: int, exposure_ns: int = 0) -> Attitude | None:
+        """The attitude the frame's view was taken at (common.samples.attitude_for_view). The sim
         sends a frame's own sample ahead of its image; wait for one known to be coming all the same
         (control's rule, common.samples.keeps_pace), never for a newer one: in lockstep as long as
         the sim waits, in real time ATTITUDE_WAIT_S."""
@@ -185,12 +193,10 @@ class Perception:
         while coming() and time.monotonic() < deadline and self.svc.running:
             self.svc.bus.wait_until(deadline)
             self._drain_attitude()
-        att = self.attitudes.at(stamp_ns)
-        if att is None or (stamp_ns - att.header.stamp_ns) * 1e-9 > ATTITUDE_MAX_AGE_S:
-            return None
-        if att.header.stamp_ns != stamp_ns:
-            self.svc.counters.inc("attitude_carried")  # how often a frame was not rectified by its own
-        return attitude_at(att, stamp_ns, ATTITUDE_MAX_AGE_S)  # carried forward to the frame by its rates
+        att, carried = attitude_for_view(self.attitudes, stamp_ns, exposure_ns, ATTITUDE_MAX_AGE_S)
+        if carried:  # how often a frame was not rectified by a sample of its own instant
+            self.svc.counters.inc("attitude_carried")
+        return att
 
     def _homography(self, img: Image) -> tuple[bool, np.ndarray | None]:
         """(usable, the level view's homography or None for the identity)."""
@@ -198,7 +204,7 @@ class Perception:
             return True, None
         if not self.needs_attitude:
             return True, self.rectifier.homography(0.0, 0.0)
-        att = self._attitude_for(img.header.stamp_ns)
+        att = self._attitude_for(img.header.stamp_ns, img.exposure_ns)
         if att is None:
             self.svc.counters.reject("attitude_missing", f"frame {img.header.seq}: no attitude at or less than "
                                      f"{ATTITUDE_MAX_AGE_S:g} s before its stamp to rectify it by")
@@ -215,6 +221,10 @@ class Perception:
         if img.data.shape[:2] != self.shape:
             self.svc.counters.reject("image_size", f"frame {img.header.seq} is {img.data.shape[:2]}, camera is "
                                      f"{self.shape} (config camera.width/height)")
+            return True
+        if not 0 <= img.header.stamp_ns - _shown(img) <= EXPOSURE_MAX_LAG_NS:
+            self.svc.counters.reject("exposure", f"frame {img.header.seq}: shown {img.exposure_ns} ns, sent "
+                                     f"{img.header.stamp_ns} ns: not within {EXPOSURE_MAX_LAG_NS * 1e-9:g} s before")
             return True
         self.svc.clock.observe(img.header.stamp_ns)
         usable, H = self._homography(img)
@@ -245,7 +255,7 @@ class Perception:
             flow, prev_seq, dt = np.zeros(rgb.shape[:2] + (2,), np.float32), -1, 0.0
         else:
             assert prev is not None  # a flow needs a previous frame
-            prev_seq, dt = prev.header.seq, (img.header.stamp_ns - prev.header.stamp_ns) * 1e-9
+            prev_seq, dt = prev.header.seq, (_shown(img) - _shown(prev)) * 1e-9  # the views' interval
             seen = valid if prev_valid is None else prev_valid if valid is None else valid & prev_valid
             if seen is not None:  # replicated border pixels move with nothing: no flow there
                 flow[~seen] = 0.0

@@ -58,6 +58,7 @@ class MavlinkBackend:
         self.url = m["url"]
         self.setpoint_period = 1.0 / float(m["setpoint_hz"])
         self.telemetry_us = int(1e6 / float(m["telemetry_hz"]))
+        self.attitude_us = int(1e6 / float(m["attitude_hz"]))
         self.link_timeout_s = float(m["link_timeout_s"])
         self.ack_timeout_s, self.ack_retries = float(m["ack_timeout_s"]), int(m["ack_retries"])
         self.takeoff_alt_m = float(m["takeoff_alt_m"])
@@ -309,7 +310,8 @@ class MavlinkBackend:
     def _request_intervals(self) -> None:
         for name, msg_id in TELEMETRY.items():
             try:
-                self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, self.telemetry_us)
+                self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
+                             self.attitude_us if name == "ATTITUDE" else self.telemetry_us)
             except CommandError as e:  # the autopilot's default rates may do: say so, go on
                 self.counters.reject("message_interval", f"{name}: {e}")
         try:

@@ -83,7 +83,7 @@ def test_heartbeat_link_up_telemetry_and_no_setpoint_before_engage(rig):
     assert 0.6 < _rate(rig.fc.times("HEARTBEAT")) < 1.5
     intervals = {int(m.param1): m.param2 for m in rig.fc.of_type("COMMAND_LONG")
                  if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
-    assert intervals == {33: 50000, 30: 50000, 32: 50000}
+    assert intervals == {33: 50000, 30: 10000, 32: 50000}  # ATTITUDE (30) at 100 Hz: it rectifies frames
     rig.command(vx=1.0)
     time.sleep(0.5)
     assert not rig.fc.of_type("SET_POSITION_TARGET_LOCAL_NED"), "commanded a vehicle nobody engaged"

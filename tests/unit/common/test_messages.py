@@ -124,6 +124,9 @@ def test_fields_added_since_old_recordings_may_be_absent_and_no_other():
     raw = _raw(m.Odometry(position_enu=np.zeros(3), velocity_enu=np.zeros(3), yaw_enu_rad=1.0, roll_rad=0.2))
     del raw["roll_rad"], raw["pitch_rad"]
     assert decode(msgpack.packb(raw, use_bin_type=True), m.Odometry).roll_rad == 0.0
+    raw = _raw(m.Image(data=np.zeros((2, 2, 3), np.uint8), exposure_ns=5))  # and before the exposure stamp
+    del raw["exposure_ns"]
+    assert decode(msgpack.packb(raw, use_bin_type=True), m.Image).exposure_ns == 0
     raw = _raw(m.Attitude())
     del raw["yaw_rate_frd"]
     _bad(raw, m.Attitude)

@@ -7,7 +7,7 @@ import pytest
 
 from common.geometry import geodetic_to_enu
 from common.messages import Attitude, GpsFix, Header
-from common.samples import History, attitude_at, gps_at
+from common.samples import History, attitude_at, attitude_for_view, gps_at
 
 S = 10**9  # ns per second
 LAT, LON, ALT = 47.0, 8.0, 400.0
@@ -82,3 +82,19 @@ def test_extrapolation_is_bounded_and_a_stale_sample_goes_no_further():
     _, n, _ = geodetic_to_enu(far.lat_deg, far.lon_deg, far.alt_amsl, LAT, LON, ALT)
     assert n == pytest.approx(3.0, abs=1e-6)
     assert attitude_at(att, 60 * S, 0.3).yaw_enu_rad == pytest.approx(-0.3)
+
+
+def test_a_view_takes_its_frames_own_sample_else_the_one_before_its_exposure_carried_to_it():
+    """The sim sends the state it rendered, stamped with the frame; an autopilot's telemetry has its
+    own instants, and a frame sent 40 ms after its exposure was seen at the exposure, not when sent."""
+    h = History()
+    for t in (1.00, 1.05, 1.10):  # telemetry at 20 Hz, pitching at 0.5 rad/s
+        h.add(dataclasses.replace(_att(t), pitch_rad=0.5 * t, pitch_rate_frd=0.5))
+    own, carried = attitude_for_view(h, int(1.10 * S), int(1.06 * S), 0.2)  # a sample at the frame's stamp
+    assert own.pitch_rad == pytest.approx(0.55) and not carried
+    att, carried = attitude_for_view(h, int(1.12 * S), int(1.08 * S), 0.2)
+    assert carried and att.header.stamp_ns == int(1.08 * S)  # from 1.05, not the later 1.10
+    assert att.pitch_rad == pytest.approx(0.54)
+    att, _ = attitude_for_view(h, int(1.12 * S), 0, 0.2)  # no exposure: the stamp
+    assert att.pitch_rad == pytest.approx(0.56)
+    assert attitude_for_view(h, int(1.5 * S), int(1.45 * S), 0.2) == (None, False)  # the newest 0.35 s old
