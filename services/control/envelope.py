@@ -10,7 +10,9 @@ command by what was seen recently enough, whatever the policy asks:
   taken `range_sigmas` of its sigma nearer, at most a quarter), one point per column band; a band
   20 deg or more off the axis whose own flow says the wall is nearer is laid out there (a street's
   side wall beside a far end wall), once nearer by twice the flow's own error there (at 0.24 m/s
-  that error alone drew a wall 0.6 m off in free air). Points are kept `memory_s`, and while near
+  that error alone drew a wall 0.6 m off in free air). A later frame that shows the wall farther
+  undoes the points nearer in its bands: those laid at a BoC distance wherever it is masked, a
+  band's own near flank only where laid again. Points are kept `memory_s`, and while near
   the vehicle longer:
   what the vehicle turned away from stays, so its flanks are the walls it has seen.
   Toward each point the closing speed c is at most what still stops `clearance_m` short of it:
@@ -71,24 +73,28 @@ class Bounded:
 
 
 class WallMemory:
-    """Horizontal ENU points of the walls seen, one per CELL_M cell: (x, y, when last seen)."""
+    """Horizontal ENU points of the walls seen, one per CELL_M cell: (x, y, when last seen, laid at
+    the BoC's distance rather than a band's own)."""
 
     def __init__(self, memory_s: float):
         self.memory_s = float(memory_s)
-        self.cells: dict[tuple[int, int], tuple[float, float, float]] = {}
+        self.cells: dict[tuple[int, int], tuple[float, float, float, bool]] = {}
         self._cache: np.ndarray | None = None
 
-    def add(self, t: float, points: np.ndarray) -> None:
-        for x, y in points:
-            self.cells[(math.floor(x / CELL_M), math.floor(y / CELL_M))] = (float(x), float(y), t)
+    def add(self, t: float, points: np.ndarray, at_range=None) -> None:
+        """at_range (N,) bool: laid at the BoC's distance (default all)."""
+        ranged = np.ones(len(points), bool) if at_range is None else np.asarray(at_range, bool)
+        for (x, y), r in zip(points, ranged, strict=True):
+            self.cells[(math.floor(x / CELL_M), math.floor(y / CELL_M))] = (float(x), float(y), t, bool(r))
         self._cache = None
 
     def forget(self, keep) -> None:
-        """Drop the points for which keep(xy (N, 2)) is False."""
+        """Drop the points for which keep(xy (N, 2), at_range (N,)) is False."""
         if not self.cells:
             return
         keys = list(self.cells)
-        ok = keep(np.array([self.cells[k][:2] for k in keys], dtype=np.float64))
+        ok = keep(np.array([self.cells[k][:2] for k in keys], dtype=np.float64),
+                  np.array([self.cells[k][3] for k in keys], bool))
         for k, good in zip(keys, ok, strict=True):
             if not good:
                 del self.cells[k]
@@ -97,7 +103,7 @@ class WallMemory:
     def expire(self, t: float, position=None, keep_within_m: float = 0.0) -> None:
         """Forget the points not seen for memory_s, except those within keep_within_m of position: a
         vehicle stalled beside a wall measures no distance (no parallax) and must not forget it."""
-        old = [k for k, (_, _, ts) in self.cells.items() if t - ts > self.memory_s]
+        old = [k for k, (_, _, ts, _) in self.cells.items() if t - ts > self.memory_s]
         if old and position is not None and keep_within_m > 0:
             xy = np.array([self.cells[k][:2] for k in old], dtype=np.float64)
             far = np.hypot(*(xy - np.asarray(position, dtype=np.float64)[:2]).T) > keep_within_m
@@ -139,6 +145,7 @@ class SafetyEnvelope:
         bands = np.array_split(np.arange(intr.w), COLUMN_BANDS)
         self.bands = [(int(b[0]), int(b[-1]) + 1) for b in bands if len(b)]
         self.band_tan = np.array([((lo + hi) / 2.0 - intr.cx) / intr.fx for lo, hi in self.bands])  # + right
+        self.band_edges = (self.band_tan[:-1] + self.band_tan[1:]) / 2.0
         self.reset()
 
     def reset(self) -> None:
@@ -177,13 +184,19 @@ class SafetyEnvelope:
         depth = max(depth, 0.75 * boc[0])
         fill = np.array([float((mask[:, lo:hi] >= 0.5).mean()) for lo, hi in self.bands])
         depths = self._band_depths(mask, inv_depth, inv_sigma, depth, fill)
-        occupied = (fill >= MIN_COLUMN_FILL) & (np.abs(self.band_tan) * depths <= MASK_CORRIDOR_M)
+        masked = fill >= MIN_COLUMN_FILL
+        occupied = masked & (np.abs(self.band_tan) * depths <= MASK_CORRIDOR_M)
+        # a point seen nearer before in a band that now shows the wall farther was a bad estimate.
+        # One laid at an earlier BoC distance is undone by this one wherever the mask is, also where
+        # that farther distance puts the band outside the corridor (not laid again): a first, short
+        # range laid the mask's edges 13 m out, 15 m short of the tower, and they stayed
+        # (docs/world.md). A band's own near flank is undone only where laid again.
+        self.walls.forget(lambda pts, ranged: ~self._seen_through(pts, ranged, p, fwd, right, masked, occupied,
+                                                                  depths))
         if not occupied.any():
             return
-        # a point seen nearer before in a band that now shows the wall farther was a bad estimate
-        self.walls.forget(lambda pts: ~self._seen_through(pts, p, fwd, right, occupied, depths))
         tans, d = self.band_tan[occupied], depths[occupied]
-        self.walls.add(t, p + d[:, None] * fwd + (d * tans)[:, None] * right)
+        self.walls.add(t, p + d[:, None] * fwd + (d * tans)[:, None] * right, (depths == depth)[occupied])
 
     def _band_depths(self, mask: np.ndarray, inv_depth: np.ndarray | None, inv_sigma: np.ndarray | None,
                      depth: float, fill: np.ndarray) -> np.ndarray:
@@ -212,13 +225,15 @@ class SafetyEnvelope:
                 depths[i] = 1.0 / rho
         return depths
 
-    def _seen_through(self, pts, p, fwd, right, occupied, depths) -> np.ndarray:
+    def _seen_through(self, pts, ranged, p, fwd, right, masked, occupied, depths) -> np.ndarray:
         rel = pts - p
         z = rel @ fwd
-        band = np.searchsorted(self.band_tan, (rel @ right) / np.maximum(z, 1e-6))
-        band = np.clip(band, 0, len(self.band_tan) - 1)
+        # the band whose edges hold the point's bearing (the centres' search gave the next band for a
+        # point laid on a centre, by rounding, half the time: that band, unmasked, never undid it)
+        band = np.searchsorted(self.band_edges, (rel @ right) / np.maximum(z, 1e-6))
         inside = (z > 0) & (np.abs(np.arctan2(rel @ right, z)) < self.half_fov)
-        return inside & occupied[band] & (z < depths[band] - self.s.clearance_m)
+        seen = np.where(ranged, masked[band], occupied[band])
+        return inside & seen & (z < depths[band] - self.s.clearance_m)
 
     def _drop_crumb(self, p: np.ndarray) -> None:
         if self.crumbs and np.hypot(*(p - self.crumbs[-1])) < CRUMB_STEP_M:

@@ -178,6 +178,31 @@ def test_a_wall_seen_farther_now_replaces_a_nearer_estimate_of_it():
     assert len(ahead) and np.all(np.abs(ahead[:, 0] - 20.0) < 0.5)
 
 
+def test_a_short_first_range_is_undone_at_the_masks_edges_too_when_the_range_grows():
+    """A tower 29 m ahead, first ranged at 13 m: the mask's edge bands (4 m off the axis there) lie
+    outside the corridor at 20 m, so they are not laid again; the later range undoes them all the
+    same, every band of them, or they wait 13 m out in free air (the real-time head_on retreated
+    from them 15 m short of the tower)."""
+    env = envelope()
+    mask = wall_mask(slice(110, 210))  # the tower, about 36 deg across
+    env.see(0.0, [0, 0, 10], 0.0, mask, (13.0, 0.0), from_flow=False)
+    assert env.nearest_wall([0, 0, 10]) < 13.5
+    env.see(0.1, [0.2, 0, 10], 0.0, mask, (20.0, 0.0), from_flow=False)
+    assert env.nearest_wall([0.2, 0, 10]) > 19.0, env.walls.points()
+
+
+def test_a_flank_laid_at_its_own_depth_is_not_undone_by_the_far_boc_distance():
+    """The dead-end street: the side wall's own flow laid it 1.5 m off; a later frame without that
+    flow puts the band at the end wall's 12 m, beyond the corridor, which says nothing of the flank."""
+    mask = wall_mask()
+    inv = np.full((240, 320), np.nan, np.float32)
+    inv[:, :40] = 1.0 / 1.5
+    env = envelope()
+    env.see(0.0, [0, 0, 10], 0.0, mask, (12.0, 0.0), from_flow=False, inv_depth=inv)
+    env.see(0.1, [0, 0, 10], 0.0, mask, (12.0, 0.0), from_flow=False)
+    assert env.nearest_wall([0, 0, 10]) < 3.0
+
+
 def test_a_wall_beside_a_stalled_vehicle_is_not_forgotten_while_it_stays_near():
     """Slow, the vehicle measures no distance, so frames bring no new points: a wall 2.5 m ahead must
     still stop it 30 s later (memory_s is 10); a wall 20 m off is forgotten as before."""
