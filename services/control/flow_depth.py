@@ -4,7 +4,9 @@ Flow between frames t-1 and t stands in for depth when building L(Z). Our mappin
 
 1. Derotate: yaw flow does not depend on depth and is large (0.5 rad/s is ~8 px/frame
    at 320 px / 90 deg, translation ~1 px/frame), so it is subtracted first using the
-   yaw rate that actually happened between the frames.
+   yaw rate that actually happened between the frames, exactly: the small-angle flow
+   f a (1 + x^2) is 1 px off at the image edge for a turn of 3.4 deg between two 10 Hz
+   frames, as much as the parallax of a wall 16 m off at 1 m/s there.
 2. For a static point the remaining flow is (1/Z) * g with
    g = (fx dt (x vx - vy), fy dt (y vx - vz)) for body velocity (vx, vy, vz); so
    1/Z = |flow_t| / |g|. For pure forward motion |g| = fx dt v r, i.e. the classic
@@ -34,6 +36,7 @@ from services.control.interaction import grid_axes
 INV_DEPTH_RANGE = (1.0 / 200.0, 1.0 / 2.0)  # m^-1
 INV_DEPTH_PRIOR = 1.0 / 30.0  # m^-1, used where flow cannot tell depth
 MIN_PERP_SPEED = 0.2  # m/s: least |(x vx - vy, y vx - vz)|, the velocity that moves a pixel
+MAX_TURN_RAD = 0.5  # a turn between frames is taken as at most this (the view's edge stays ahead)
 
 
 class FlowDepth:
@@ -51,8 +54,7 @@ class FlowDepth:
         except ValueError:  # any other grid: the same arithmetic on full planes
             self.xr, self.yc = x, y
         self.shape = x.shape
-        self.yaw_u = 1.0 + self.xr * self.xr  # yaw flow / -yaw in normalised units: (1 + x^2, x y)
-        self.yaw_v = x * y
+        self.dt = float(dt)
         self.su, self.sv = np.float32(1.0 / (intr.fx * dt)), np.float32(1.0 / (intr.fy * dt))
         self.f_px = 0.5 * (intr.fx + intr.fy)
         self._ru, self._rv, self._g2 = (np.empty(self.shape, np.float32) for _ in range(3))
@@ -60,13 +62,18 @@ class FlowDepth:
 
     def _derotated(self, flow_px, yaw_rate: float) -> tuple[np.ndarray, np.ndarray]:
         """The flow without the yaw's, in normalised units (flow / (f dt)): derotating is then one add
-        per component and fx != fy needs no special case. Into scratch buffers (g2's is borrowed)."""
+        per component and fx != fy needs no special case. Into scratch buffers (g2's is borrowed).
+        A turn right by a moves the ray (x, y, 1) to ((x cos a - sin a) / q, y / q), q = x sin a + cos a;
+        both shifts depend on the column alone (y's as a factor), so they cost a row, not an image."""
         flow = np.asarray(flow_px, dtype=np.float32)
-        ru, rv, r = self._ru, self._rv, np.float32(yaw_rate)
+        ru, rv = self._ru, self._rv
+        a = float(np.clip(yaw_rate * self.dt, -MAX_TURN_RAD, MAX_TURN_RAD))
+        q = self.xr * math.sin(a) + math.cos(a)
+        du = ((self.xr * math.cos(a) - math.sin(a)) / q - self.xr) / self.dt
         np.multiply(flow[..., 0], self.su, out=ru)
-        ru += r * self.yaw_u
+        ru -= du.astype(np.float32)
         np.multiply(flow[..., 1], self.sv, out=rv)
-        rv += np.multiply(self.yaw_v, r, out=self._g2)
+        rv -= np.multiply(self.yc, ((1.0 / q - 1.0) / self.dt).astype(np.float32), out=self._g2)
         return ru, rv
 
     def _motion(self, velocity_body, min_perp_speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

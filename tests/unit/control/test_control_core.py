@@ -102,7 +102,7 @@ def test_flow_depth_recovers_metric_inverse_depth_with_yaw():
     rng = np.random.default_rng(1)
     inv_true = rng.uniform(1 / 100, 1 / 5, (INTR.h, INTR.w)).astype(np.float32)
     v = np.array([2.0, 0.3, -0.2, 0.4])  # yaw flow ~8x the translational flow
-    flow = interaction_matrix(INTR, inv_true, DT) @ v
+    flow = interaction_matrix(INTR, inv_true, DT) @ np.array([*v[:3], 0.0]) + turn_flow(INTR, DT, v[3])
     inv = metric_inverse_depth(flow, INTR, DT, v[:3], v[3])
     ok = np.isfinite(inv)
     assert ok.mean() > 0.9  # only the focus-of-expansion neighbourhood is refused
@@ -335,7 +335,7 @@ def test_flow_along_the_translation_measures_the_masked_building():
     from services.control.flow_depth import FlowDepth
     m, inv = building_scene(SMALL, "right")  # building at 20 m, background at 200 m
     v, yaw_rate, s = np.array([2.0, 0.3, 0.0]), 0.3, RangeSettings(PolicySettings().range_quantile)
-    flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, yaw_rate])
+    flow = interaction_matrix(SMALL, inv, DT) @ np.array([*v, 0.0]) + turn_flow(SMALL, DT, yaw_rate)
     fd = FlowDepth(SMALL, DT)
     assert 1 / measure(fd.along(flow, v, yaw_rate), m, s)[0] == pytest.approx(20.0, rel=0.02)
     assert 1 / measure(fd.along(flow, v, yaw_rate), 1 - m, s)[0] == pytest.approx(200.0, rel=0.02)
@@ -430,13 +430,31 @@ def test_policy_lets_a_distant_unmeasured_tower_go_and_probes_when_it_cannot_tel
 
 
 # ---------------------------------------------------------------- per-frame fast paths vs straightforward references
+def _turned(x, y, dt, yaw_rate):
+    """The shift of the ray (x, y, 1) in a turn right by a = yaw_rate dt, per second: to
+    ((x cos a - sin a) / q, y / q), q = x sin a + cos a."""
+    a = float(np.clip(yaw_rate * dt, -0.5, 0.5))
+    q = x * math.sin(a) + math.cos(a)
+    du = (((x * math.cos(a) - math.sin(a)) / q - x) / dt).astype(np.float32)
+    return du, y * ((1.0 / q - 1.0) / dt).astype(np.float32)
+
+
+def turn_flow(intr, dt, yaw_rate):
+    """(h, w, 2) px: the flow of a turn alone, exactly (the interaction matrix's yaw column is its
+    first order)."""
+    x, y = intr.normalized_grid()
+    du, dv = _turned(x, y, dt, yaw_rate)
+    return np.stack([du * (intr.fx * dt), dv * (intr.fy * dt)], -1).astype(np.float32)
+
+
 def ref_metric_inverse_depth(flow, intr, dt, v, yaw_rate, min_perp_speed=0.2, grid=None):
     """The flow_depth.py docstring's formula on full pixel planes, one expression per step."""
     x, y = grid if grid is not None else intr.normalized_grid()
     f = np.asarray(flow, np.float32)
-    r, (vx, vy, vz) = np.float32(yaw_rate), (np.float32(c) for c in v[:3])
-    ru = f[..., 0] * np.float32(1 / (intr.fx * dt)) + r * (1 + x * x)
-    rv = f[..., 1] * np.float32(1 / (intr.fy * dt)) + r * (x * y)
+    (vx, vy, vz) = (np.float32(c) for c in v[:3])
+    du, dv = _turned(x, y, dt, yaw_rate)
+    ru = f[..., 0] * np.float32(1 / (intr.fx * dt)) - du
+    rv = f[..., 1] * np.float32(1 / (intr.fy * dt)) - dv
     g2 = (x * vx - vy) ** 2 + (y * vx - vz) ** 2
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(g2 >= np.float32(min_perp_speed**2), np.sqrt((ru * ru + rv * rv) / g2), np.nan)
@@ -446,9 +464,10 @@ def ref_along(flow, intr, dt, v, yaw_rate, min_perp_speed=0.2):
     """The derotated flow projected on g = (x vx - vy, y vx - vz), over |g|^2, on full planes."""
     x, y = intr.normalized_grid()
     f = np.asarray(flow, np.float32)
-    r, (vx, vy, vz) = np.float32(yaw_rate), (np.float32(c) for c in v[:3])
-    ru = f[..., 0] * np.float32(1 / (intr.fx * dt)) + r * (1 + x * x)
-    rv = f[..., 1] * np.float32(1 / (intr.fy * dt)) + r * (x * y)
+    (vx, vy, vz) = (np.float32(c) for c in v[:3])
+    du, dv = _turned(x, y, dt, yaw_rate)
+    ru = f[..., 0] * np.float32(1 / (intr.fx * dt)) - du
+    rv = f[..., 1] * np.float32(1 / (intr.fy * dt)) - dv
     gx, gy = x * vx - vy, y * vx - vz
     g2 = gx * gx + gy * gy
     with np.errstate(divide="ignore", invalid="ignore"):
