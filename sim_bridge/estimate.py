@@ -10,8 +10,13 @@ smooths the noise. Error models (world-facts: PX4 SITL's GPS plugin, rotors_simu
   GPS bias on all three axes, twice the horizontal vertically;
 - velocity: white noise `velocity_noise_mps` per axis;
 - heading: a constant bias of `heading_bias_deg` (sign drawn), the magnetometer near steel;
-- roll and pitch: white noise `tilt_noise_deg`; the yaw rate: a turn-on gyro bias of
-  `gyro_bias_dps` (sign drawn) and white noise `gyro_noise_dps`;
+- roll and pitch: an error of sigma `tilt_noise_deg` that wanders, a first-order Gauss-Markov
+  process of correlation time `tilt_tau_s`: the EKF integrates the gyro (whose white noise,
+  3.4e-4 rad/s/sqrt(Hz), moves the attitude by 0.003 deg in 20 ms) and corrects the tilt slowly
+  from the accelerometer. White per sample, 0.2 deg was 0.56 px of false flow between two frames
+  at f = 160 px, rectified into every frame: in real time the loop retreated from walls of it
+  (head_on in gusty at 20 Hz: 209 retreat frames; without the tilt error, 0). The yaw rate: a
+  turn-on gyro bias of `gyro_bias_dps` (sign drawn) and white noise `gyro_noise_dps`;
 - GPS dropouts (`gps_dropouts_per_min`, each `gps_dropout_s` long): the raw fixes stop and the
   estimate dead-reckons, its position drifting with a velocity error drawn at the outage's start.
 The estimate's position reaches the companion at `position_hz`, `position_delay_s` after the
@@ -56,6 +61,8 @@ class Estimator:
         sign = self.rng.choice([-1.0, 1.0], 2)
         self.heading_bias = sign[0] * math.radians(float(w["heading_bias_deg"]))
         self.gyro_bias = sign[1] * math.radians(float(w["gyro_bias_dps"]))
+        self.sigma_t, self.tau_t = math.radians(float(w["tilt_noise_deg"])), float(w["tilt_tau_s"])
+        self.tilt_error = self.sigma_t * self.rng.standard_normal(2)  # roll, pitch: stationary from the start
         self.drift = np.zeros(3)  # dead-reckoning error accumulated in outages (kept after: the EKF re-converges
         self.drift_v = np.zeros(3)  # slowly, modelled as the bias does)
         self.outage_left = 0.0
@@ -76,6 +83,9 @@ class Estimator:
             self.bias = a * self.bias + self.sigma_b * math.sqrt(1 - a * a) * self.rng.standard_normal(3)
             self.height_bias = a * self.height_bias + self.sigma_h * math.sqrt(1 - a * a) * float(
                 self.rng.standard_normal())
+        if self.sigma_t > 0 and self.tau_t > 0:
+            a = math.exp(-dt / self.tau_t)
+            self.tilt_error = a * self.tilt_error + self.sigma_t * math.sqrt(1 - a * a) * self.rng.standard_normal(2)
         rate = float(self.w["gps_dropouts_per_min"]) / 60.0
         if self.in_outage:
             self.outage_left -= dt
@@ -89,13 +99,13 @@ class Estimator:
     def sample(self, t: float, position, velocity, roll: float, pitch: float, yaw: float,
                yaw_rate: float, tilt_rates: tuple[float, float] = (0.0, 0.0)) -> Sample:
         """The estimate of the truth given (at instant t)."""
-        w, n = self.w, self.rng.standard_normal(8)
+        w, n = self.w, self.rng.standard_normal(6)
         bias = np.array([self.bias[0], self.bias[1], self.height_bias])
         pos = np.asarray(position, float) + bias + self.drift + float(w["position_noise_m"]) * n[:3]
         vel = np.asarray(velocity, float) + float(w["velocity_noise_mps"]) * n[3:6] + self.drift_v * self.in_outage
-        tilt = math.radians(float(w["tilt_noise_deg"]))
         gyro = math.radians(float(w["gyro_noise_dps"]))
-        return Sample(t, pos, vel, roll + tilt * n[6], pitch + tilt * n[7], yaw + self.heading_bias,
+        roll_error, pitch_error = self.tilt_error
+        return Sample(t, pos, vel, roll + roll_error, pitch + pitch_error, yaw + self.heading_bias,
                       yaw_rate + self.gyro_bias + gyro * self.rng.standard_normal(), *tilt_rates)
 
     def raw_fix(self, t: float, position, velocity) -> Sample | None:

@@ -228,7 +228,9 @@ class World(Section):
                                                                       "m/s")] = 0.0
     heading_bias_deg: Annotated[float, Meta(ge=0, le=45, description="constant heading error (sign drawn from the "
                                                                      "seed), degrees: a magnetometer near steel")] = 0.0
-    tilt_noise_deg: Annotated[float, Meta(ge=0, le=10, description="white noise on roll and pitch, degrees")] = 0.0
+    tilt_noise_deg: Annotated[float, Meta(ge=0, le=10, description="sigma of the roll and pitch error, degrees")] = 0.0
+    tilt_tau_s: Annotated[float, Meta(gt=0, le=3600, description=(
+        "correlation time of the roll and pitch error, s (the EKF's slow tilt correction)"))] = 5.0
     gyro_bias_dps: Annotated[float, Meta(ge=0, le=10, description="the yaw rate's bias (sign drawn), deg/s")] = 0.0
     gyro_noise_dps: Annotated[float, Meta(ge=0, le=10, description="white noise on the yaw rate, deg/s")] = 0.0
     gps_delay_s: Annotated[float, Meta(ge=0, le=1, description="raw GPS fixes (sensors/gps_raw, 5 Hz): how late, "

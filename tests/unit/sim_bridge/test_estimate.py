@@ -48,7 +48,30 @@ def test_white_noise_heading_and_gyro_bias():
     assert np.std([x.velocity for x in s], axis=0) == pytest.approx([0.2] * 3, rel=0.05)
     assert {round(math.degrees(abs(x.yaw - 1.0)), 9) for x in s} == {3.0}  # a constant bias, sign drawn
     assert abs(np.mean([x.yaw_rate for x in s])) == pytest.approx(math.radians(0.5), rel=0.02)
-    assert np.degrees(np.std([x.roll for x in s])) == pytest.approx(0.4, rel=0.05)
+    assert len({x.roll for x in s}) == 1  # no time passed: the tilt error did not move
+
+
+def test_the_tilt_error_wanders_with_its_sigma_and_correlation_time_and_hardly_moves_in_a_frame():
+    """An EKF's attitude error, not white noise per sample: two frames 50 ms apart see nearly the
+    same error, so rectifying both by it leaves next to no false flow between them."""
+    est = Estimator(_world(tilt_noise_deg=0.2, tilt_tau_s=5.0), seed=4)
+    dt, n = 0.5, 60_000  # 6000 correlation times
+    e = np.empty((n, 2))
+    for k in range(n):
+        est.step(dt)
+        s = est.sample(0.0, np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0, 0.0)
+        e[k] = s.roll, s.pitch
+    assert np.degrees(e.std(axis=0)) == pytest.approx([0.2, 0.2], rel=0.10)
+    for axis in range(2):
+        a = np.corrcoef(e[:-1, axis], e[1:, axis])[0, 1]
+        assert -dt / math.log(a) == pytest.approx(5.0, rel=0.10)
+    frame = Estimator(_world(tilt_noise_deg=0.2, tilt_tau_s=5.0), seed=5)
+    steps = []
+    for _ in range(2000):
+        before = frame.tilt_error.copy()
+        frame.step(0.05)
+        steps.append(frame.tilt_error - before)
+    assert np.degrees(np.std(steps)) < 0.03  # white, it would be 0.28 deg between two samples
 
 
 def test_dropouts_stop_the_raw_fixes_and_the_estimate_drifts():
