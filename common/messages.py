@@ -62,6 +62,11 @@ class Image:
     # stamp (when it was sent, which ages the frame) is later: the sim's render takes 40 ms. 0: the stamp
     exposure_ns: int = field(default=0, metadata={"since": "the exposure stamp (issue 24)"})
 
+    @property
+    def shown_ns(self) -> int:
+        """The instant the view shows: exposure_ns, or the stamp where the source gives none."""
+        return self.exposure_ns or self.header.stamp_ns
+
 
 @dataclass
 class CameraInfo:

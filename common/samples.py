@@ -85,17 +85,16 @@ def attitude_at(att: Attitude, stamp_ns: int, max_s: float) -> Attitude:
                                pitch_rad=att.pitch_rad + att.pitch_rate_frd * dt)
 
 
-def attitude_for_view(history: History, stamp_ns: int, exposure_ns: int, max_s: float) -> tuple[Attitude | None, bool]:
+def attitude_for_view(history: History, stamp_ns: int, shown_ns: int, max_s: float) -> tuple[Attitude | None, bool]:
     """(the attitude a frame's view was taken at, whether it was carried to it), None when the newest
     sample at or before is older than max_s. A sample stamped with the frame is the frame's own (the
     sim sends its state at the instant it rendered) and is used as it is. Any other source's (an
-    autopilot's telemetry) is the one at or before the view's exposure, not the later instant the
-    frame was sent, carried to the exposure at its rates. exposure_ns 0: the frame's stamp."""
+    autopilot's telemetry) is the one at or before the instant the view shows (Image.shown_ns), not
+    the later instant the frame was sent, carried to it at its rates."""
     own = history.at(stamp_ns)
     if own is not None and own.header.stamp_ns == stamp_ns:
         return own, False
-    shown = exposure_ns or stamp_ns
-    att = history.at(shown)
-    if att is None or (shown - att.header.stamp_ns) * 1e-9 > max_s:
+    att = history.at(shown_ns)
+    if att is None or (shown_ns - att.header.stamp_ns) * 1e-9 > max_s:
         return None, False
-    return attitude_at(att, shown, max_s), att.header.stamp_ns != shown
+    return attitude_at(att, shown_ns, max_s), att.header.stamp_ns != shown_ns

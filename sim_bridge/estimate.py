@@ -13,8 +13,8 @@ smooths the noise. Error models (world-facts: PX4 SITL's GPS plugin, rotors_simu
 - roll and pitch: an error of sigma `tilt_noise_deg` that wanders, a first-order Gauss-Markov
   process of correlation time `tilt_tau_s`: the EKF integrates the gyro (whose white noise,
   3.4e-4 rad/s/sqrt(Hz), moves the attitude by 0.003 deg in 20 ms) and corrects the tilt slowly
-  from the accelerometer. White per sample, 0.2 deg was 0.56 px of false flow between two frames
-  at f = 160 px, rectified into every frame: in real time the loop retreated from walls of it
+  from the accelerometer. White per sample, 0.2 deg was 0.28 deg between two frames (0.79 px of
+  false flow at f = 160 px), rectified into every frame: in real time the loop retreated from walls of it
   (head_on in gusty at 20 Hz: 209 retreat frames; without the tilt error, 0). The yaw rate: a
   turn-on gyro bias of `gyro_bias_dps` (sign drawn) and white noise `gyro_noise_dps`;
 - GPS dropouts (`gps_dropouts_per_min`, each `gps_dropout_s` long): the raw fixes stop and the

@@ -49,11 +49,6 @@ TRUTH_KEEP = 32
 ATTITUDE_WAIT_S = 0.02  # real time: how long a frame waits for its own attitude sample, when one is coming
 ATTITUDE_MAX_AGE_S = 0.2  # an attitude older than this at the frame's stamp does not rectify it
 EXPOSURE_MAX_LAG_NS = 500_000_000  # a view shown longer than this before it was sent, or after: a bad stamp
-
-
-def _shown(img: Image) -> int:
-    """The instant a frame's view shows (common.messages.Image.exposure_ns; 0: its stamp)."""
-    return img.exposure_ns or img.header.stamp_ns
 MASK_BACKENDS = ("oracle", "learned")
 INFERENCE = ("onnx", "torch")
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -176,11 +171,13 @@ class Perception:
         for m in self.attitude_sub.drain():
             self.attitudes.add(m)
 
-    def _attitude_for(self, stamp_ns: int, exposure_ns: int = 0) -> Attitude | None:
+    def _attitude_for(self, img: Image) -> Attitude | None:
         """The attitude the frame's view was taken at (common.samples.attitude_for_view). The sim
         sends a frame's own sample ahead of its image; wait for one known to be coming all the same
         (control's rule, common.samples.keeps_pace), never for a newer one: in lockstep as long as
         the sim waits, in real time ATTITUDE_WAIT_S."""
+        stamp_ns = img.header.stamp_ns
+
         def coming() -> bool:
             m = self.attitudes.newest()
             if m is None:
@@ -193,7 +190,7 @@ class Perception:
         while coming() and time.monotonic() < deadline and self.svc.running:
             self.svc.bus.wait_until(deadline)
             self._drain_attitude()
-        att, carried = attitude_for_view(self.attitudes, stamp_ns, exposure_ns, ATTITUDE_MAX_AGE_S)
+        att, carried = attitude_for_view(self.attitudes, stamp_ns, img.shown_ns, ATTITUDE_MAX_AGE_S)
         if carried:  # how often a frame was not rectified by a sample of its own instant
             self.svc.counters.inc("attitude_carried")
         return att
@@ -204,7 +201,7 @@ class Perception:
             return True, None
         if not self.needs_attitude:
             return True, self.rectifier.homography(0.0, 0.0)
-        att = self._attitude_for(img.header.stamp_ns, img.exposure_ns)
+        att = self._attitude_for(img)
         if att is None:
             self.svc.counters.reject("attitude_missing", f"frame {img.header.seq}: no attitude at or less than "
                                      f"{ATTITUDE_MAX_AGE_S:g} s before its stamp to rectify it by")
@@ -222,7 +219,7 @@ class Perception:
             self.svc.counters.reject("image_size", f"frame {img.header.seq} is {img.data.shape[:2]}, camera is "
                                      f"{self.shape} (config camera.width/height)")
             return True
-        if not 0 <= img.header.stamp_ns - _shown(img) <= EXPOSURE_MAX_LAG_NS:
+        if not 0 <= img.header.stamp_ns - img.shown_ns <= EXPOSURE_MAX_LAG_NS:
             self.svc.counters.reject("exposure", f"frame {img.header.seq}: shown {img.exposure_ns} ns, sent "
                                      f"{img.header.stamp_ns} ns: not within {EXPOSURE_MAX_LAG_NS * 1e-9:g} s before")
             return True
@@ -255,7 +252,7 @@ class Perception:
             flow, prev_seq, dt = np.zeros(rgb.shape[:2] + (2,), np.float32), -1, 0.0
         else:
             assert prev is not None  # a flow needs a previous frame
-            prev_seq, dt = prev.header.seq, (_shown(img) - _shown(prev)) * 1e-9  # the views' interval
+            prev_seq, dt = prev.header.seq, (img.shown_ns - prev.shown_ns) * 1e-9  # the views' interval
             seen = valid if prev_valid is None else prev_valid if valid is None else valid & prev_valid
             if seen is not None:  # replicated border pixels move with nothing: no flow there
                 flow[~seen] = 0.0

@@ -126,7 +126,9 @@ def test_fields_added_since_old_recordings_may_be_absent_and_no_other():
     assert decode(msgpack.packb(raw, use_bin_type=True), m.Odometry).roll_rad == 0.0
     raw = _raw(m.Image(data=np.zeros((2, 2, 3), np.uint8), exposure_ns=5))  # and before the exposure stamp
     del raw["exposure_ns"]
-    assert decode(msgpack.packb(raw, use_bin_type=True), m.Image).exposure_ns == 0
+    old = decode(msgpack.packb(raw, use_bin_type=True), m.Image)
+    assert old.exposure_ns == 0 and old.shown_ns == old.header.stamp_ns  # shown when it was sent
+    assert m.Image(header=m.Header(stamp_ns=9), exposure_ns=5).shown_ns == 5
     raw = _raw(m.Attitude())
     del raw["yaw_rate_frd"]
     _bad(raw, m.Attitude)

@@ -95,6 +95,6 @@ def test_a_view_takes_its_frames_own_sample_else_the_one_before_its_exposure_car
     att, carried = attitude_for_view(h, int(1.12 * S), int(1.08 * S), 0.2)
     assert carried and att.header.stamp_ns == int(1.08 * S)  # from 1.05, not the later 1.10
     assert att.pitch_rad == pytest.approx(0.54)
-    att, _ = attitude_for_view(h, int(1.12 * S), 0, 0.2)  # no exposure: the stamp
+    att, _ = attitude_for_view(h, int(1.12 * S), int(1.12 * S), 0.2)  # shown when sent
     assert att.pitch_rad == pytest.approx(0.56)
     assert attitude_for_view(h, int(1.5 * S), int(1.45 * S), 0.2) == (None, False)  # the newest 0.35 s old
