@@ -45,3 +45,14 @@ def stamp_problem(stamp_ns: int, now_ns: int, max_age_s: float, max_lead_s: floa
     if -age_s > max_lead_s:
         return "early", f"stamped {-age_s:.3f} s ahead of the clock (at most {max_lead_s:g} s)"
     return None
+
+
+EXPOSURE_MAX_LAG_NS = 500_000_000  # a view shown longer than this before it was sent, or after: a bad stamp
+
+
+def exposure_problem(stamp_ns: int, shown_ns: int) -> str | None:
+    """Why a view's instant (Image / FlowField shown_ns) cannot be when it showed, or None: after its
+    stamp (it was sent before it was seen), or more than EXPOSURE_MAX_LAG_NS before it."""
+    if 0 <= stamp_ns - shown_ns <= EXPOSURE_MAX_LAG_NS:
+        return None
+    return f"shown at {shown_ns} ns, sent at {stamp_ns} ns: not within {EXPOSURE_MAX_LAG_NS * 1e-9:g} s before"

@@ -53,19 +53,25 @@ def _arr(dtypes: tuple[str, ...], ndim: int, last: tuple[int, ...] = (), empty_o
     return field(default=None, metadata={"array": (dtypes, ndim, last, empty_ok)})
 
 
+class _Shown:
+    """exposure_ns / shown_ns of a message about one view (Image, FlowField)."""
+    header: Header
+    exposure_ns: int
+
+    @property
+    def shown_ns(self) -> int:
+        """The instant the view shows: exposure_ns, or the stamp where the source gives none."""
+        return self.exposure_ns or self.header.stamp_ns
+
+
 @dataclass
-class Image:
+class Image(_Shown):
     header: Header = field(default_factory=Header)
     encoding: str = "rgb8"
     data: np.ndarray = _arr(("uint8",), 3, (3,))  # (h, w, 3)
     # the instant the view shows, on the header's clock, where the source knows it and the header's
     # stamp (when it was sent, which ages the frame) is later: the sim's render takes 40 ms. 0: the stamp
     exposure_ns: int = field(default=0, metadata={"since": "the exposure stamp (issue 24)"})
-
-    @property
-    def shown_ns(self) -> int:
-        """The instant the view shows: exposure_ns, or the stamp where the source gives none."""
-        return self.exposure_ns or self.header.stamp_ns
 
 
 @dataclass
@@ -146,12 +152,15 @@ class Mask:
 
 
 @dataclass
-class FlowField:
+class FlowField(_Shown):
     """Optical flow from frame prev_seq to header.seq, px per frame, [..., 0] = u, [..., 1] = v."""
     header: Header = field(default_factory=Header)
     data: np.ndarray = _arr(("float16",), 3, (2,))
     prev_seq: int = -1
-    dt_s: float = 0.1
+    dt_s: float = 0.1  # between the two views' instants
+    # the instant header.seq's view shows (Image.exposure_ns): the flow spans [shown - dt_s, shown], and a
+    # rotation measured over [stamp - dt_s, stamp] instead is a render's time off (docs/world.md). 0: the stamp
+    exposure_ns: int = field(default=0, metadata={"since": "the flow's exposure stamp (issue 24)"})
 
 
 @dataclass

@@ -87,10 +87,10 @@ def attitude_at(att: Attitude, stamp_ns: int, max_s: float) -> Attitude:
 
 def attitude_for_view(history: History, stamp_ns: int, shown_ns: int, max_s: float) -> tuple[Attitude | None, bool]:
     """(the attitude a frame's view was taken at, whether it was carried to it), None when the newest
-    sample at or before is older than max_s. A sample stamped with the frame is the frame's own (the
-    sim sends its state at the instant it rendered) and is used as it is. Any other source's (an
-    autopilot's telemetry) is the one at or before the instant the view shows (Image.shown_ns), not
-    the later instant the frame was sent, carried to it at its rates."""
+    sample at or before is older than max_s: the one at or before the instant the view shows
+    (Image.shown_ns), not the later instant the frame was sent, carried to it at its rates. The sim
+    stamps a frame's own sample at that instant, so it is used as it is. A sample stamped with the
+    frame's send time is its own too (recordings made before the sim stamped them at the exposure)."""
     own = history.at(stamp_ns)
     if own is not None and own.header.stamp_ns == stamp_ns:
         return own, False

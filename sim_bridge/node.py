@@ -250,12 +250,14 @@ class Sim:
         roll, pitch = self._flown_tilt()
         # the frame's own samples ahead of it (two small messages): perception rectifies it by its attitude
         self.sensors.at(self.t, v, roll, pitch)  # the estimate's samples due now (instant 0 at the start)
-        if self.autopilot is None:
-            self.sensors.frame(Header(vid, k, stamp, "base_link"), v, roll, pitch)
         # the stamp says when the frame was sent, which ages it (timing.stale_s counts the render as a
-        # camera's transfer); its exposure, the instant rendered, is what an autopilot's attitude matches.
+        # camera's transfer); its exposure, the instant rendered, is what the state it shows is matched at,
+        # the frame's own samples (stamped at it: they are its state) as an autopilot's.
+        exposure = self._sample_stamp_ns(self.t)
+        if self.autopilot is None:
+            self.sensors.frame(Header(vid, k, exposure, "base_link"), v, roll, pitch)
         # The image goes last: perception's work starts the frame's latency
-        p["image"].send(Image(header=hdr, data=rgb, exposure_ns=self._sample_stamp_ns(self.t)))
+        p["image"].send(Image(header=hdr, data=rgb, exposure_ns=exposure))
         if self.truth:
             p["odometry"].send(Odometry(header=Header(vid, k, stamp, "enu"), position_enu=v.position.copy(),
                                         velocity_enu=v.velocity.copy(), yaw_enu_rad=v.yaw_enu, yaw_rate_frd=v.yaw_rate,

@@ -16,6 +16,7 @@ import numpy as np
 
 from common import config
 from common.camera import Intrinsics
+from common.clock import exposure_problem
 from common.messages import (
     Attitude,
     CameraInfo,
@@ -269,8 +270,16 @@ class Control:
                                      f"{(self.intr.h, self.intr.w)}")
             self._send(np.zeros(4), "failsafe", True, seq, stamp)
             return
+        why = exposure_problem(flow.header.stamp_ns, flow.shown_ns)
+        if why:
+            self.svc.counters.reject("exposure", f"flow {seq}: {why}")
+            self._send(np.zeros(4), "failsafe", True, seq, stamp)
+            return
         flow_px, flow_yaw = flow_per_period(flow, self.att, self.dt, (self.intr.h, self.intr.w), self.stale_s)
-        gps, att = gps_at(gps, stamp, self.position_stale_s), attitude_at(att, stamp, self.stale_s)  # within the limits
+        # the pose the view was seen from: at its instant, not when it was sent (a render later)
+        view = flow.shown_ns
+        gps, att = self.gps.at(view) or gps, self.att.at(view) or att
+        gps, att = gps_at(gps, view, self.position_stale_s), attitude_at(att, view, self.stale_s)  # within the limits
         obs = observation(mask, flow_px, flow_yaw, gps, att, self.goal, self.origin, self.last_cmd,
                           self._stereo_for(stamp), flow.dt_s)
         t0 = time.perf_counter()

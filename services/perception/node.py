@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from common.camera import Intrinsics
+from common.clock import exposure_problem
 from common.messages import (
     Attitude,
     DecodeError,
@@ -48,7 +49,6 @@ from services.perception.track import MaskTracker
 TRUTH_KEEP = 32
 ATTITUDE_WAIT_S = 0.02  # real time: how long a frame waits for its own attitude sample, when one is coming
 ATTITUDE_MAX_AGE_S = 0.2  # an attitude older than this at the frame's stamp does not rectify it
-EXPOSURE_MAX_LAG_NS = 500_000_000  # a view shown longer than this before it was sent, or after: a bad stamp
 MASK_BACKENDS = ("oracle", "learned")
 INFERENCE = ("onnx", "torch")
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -182,7 +182,7 @@ class Perception:
             m = self.attitudes.newest()
             if m is None:
                 return self._prev is None
-            return m.header.stamp_ns < stamp_ns and keeps_pace(self.attitudes, self._frame_stamps)
+            return m.header.stamp_ns < img.shown_ns and keeps_pace(self.attitudes, self._frame_stamps)
         # real time too: the frame's own sample, sent just before its image, arrives after it one frame
         # in ten (express streams keep no order between topics), and one carried forward from the
         # frame before misses a 30 deg/s pitch by a degree and a half: pixels of false flow
@@ -219,9 +219,9 @@ class Perception:
             self.svc.counters.reject("image_size", f"frame {img.header.seq} is {img.data.shape[:2]}, camera is "
                                      f"{self.shape} (config camera.width/height)")
             return True
-        if not 0 <= img.header.stamp_ns - img.shown_ns <= EXPOSURE_MAX_LAG_NS:
-            self.svc.counters.reject("exposure", f"frame {img.header.seq}: shown {img.exposure_ns} ns, sent "
-                                     f"{img.header.stamp_ns} ns: not within {EXPOSURE_MAX_LAG_NS * 1e-9:g} s before")
+        why = exposure_problem(img.header.stamp_ns, img.shown_ns)
+        if why:
+            self.svc.counters.reject("exposure", f"frame {img.header.seq}: {why}")
             return True
         self.svc.clock.observe(img.header.stamp_ns)
         usable, H = self._homography(img)
@@ -247,7 +247,7 @@ class Perception:
         flow = self.flow(rgb)
         prev, prev_valid = self._prev, self._prev_valid
         self._prev, self._prev_valid = img, valid
-        self._frame_stamps.append(img.header.stamp_ns)
+        self._frame_stamps.append(img.shown_ns)  # a source keeping pace samples the views' instants
         if flow is None:
             flow, prev_seq, dt = np.zeros(rgb.shape[:2] + (2,), np.float32), -1, 0.0
         else:
@@ -258,7 +258,8 @@ class Perception:
                 flow[~seen] = 0.0
         self.svc.counters.time_ms("flow", (time.perf_counter() - t0) * 1e3)
         hdr = Header(self.svc.bus.vehicle, seq, img.header.stamp_ns, "camera")
-        self.flow_pub.send(FlowField(header=hdr, data=half(self._decimated(flow)), prev_seq=prev_seq, dt_s=dt))
+        self.flow_pub.send(FlowField(header=hdr, data=half(self._decimated(flow)), prev_seq=prev_seq, dt_s=dt,
+                                      exposure_ns=img.exposure_ns))
         self.svc.counters.trace("flow", seq)
         if truth is None:
             return True

@@ -129,6 +129,10 @@ def test_fields_added_since_old_recordings_may_be_absent_and_no_other():
     old = decode(msgpack.packb(raw, use_bin_type=True), m.Image)
     assert old.exposure_ns == 0 and old.shown_ns == old.header.stamp_ns  # shown when it was sent
     assert m.Image(header=m.Header(stamp_ns=9), exposure_ns=5).shown_ns == 5
+    raw = _raw(m.FlowField(data=np.zeros((2, 2, 2), np.float16), exposure_ns=5))  # a flow too
+    del raw["exposure_ns"]
+    old_flow = decode(msgpack.packb(raw, use_bin_type=True), m.FlowField)
+    assert old_flow.exposure_ns == 0 and old_flow.shown_ns == old_flow.header.stamp_ns
     raw = _raw(m.Attitude())
     del raw["yaw_rate_frd"]
     _bad(raw, m.Attitude)

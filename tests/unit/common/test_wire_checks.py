@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from common import config
-from common.clock import stamp_problem
+from common.clock import EXPOSURE_MAX_LAG_NS, exposure_problem, stamp_problem
 from common.geometry import enu_to_geodetic
 from common.messages import Goal, GpsFix
 from services.control.inputs import goal_beyond, home_of
@@ -67,6 +67,14 @@ def test_stamps_judged_both_ways():
     assert early[0] == "early" and "3.000 s ahead" in early[1]
     assert stamp_problem(2**62, 10 * s, 0.5, 0.5)[0] == "early"  # far future: never "young enough"
     assert stamp_problem(-(2**62), 10 * s, 0.5, 0.5)[0] == "old"
+
+
+def test_a_view_shows_before_it_is_sent_and_not_long_before():
+    s = 1_000_000_000
+    assert exposure_problem(10 * s, 10 * s) is None  # shown as sent (lockstep)
+    assert exposure_problem(10 * s, 10 * s - EXPOSURE_MAX_LAG_NS) is None
+    assert "not within 0.5 s before" in exposure_problem(10 * s, 10 * s + 1)  # seen after it was sent
+    assert exposure_problem(10 * s, 10 * s - EXPOSURE_MAX_LAG_NS - 1) is not None
 
 
 def _goal(home, east, north, up, radius=3.0) -> Goal:

@@ -19,9 +19,9 @@ def test_flow_factor_accepts_whole_decimations_only():
     assert flow_factor((0, 0), (240, 320)) is None
 
 
-def _flow(data, dt_s=0.05, prev_seq=3, stamp_ns=10**9):
+def _flow(data, dt_s=0.05, prev_seq=3, stamp_ns=10**9, exposure_ns=0):
     return FlowField(header=Header("v", 4, stamp_ns, "camera"), data=data.astype(np.float16), prev_seq=prev_seq,
-                     dt_s=dt_s)
+                     dt_s=dt_s, exposure_ns=exposure_ns)
 
 
 def _attitudes(*stamp_yaw_rate):
@@ -65,3 +65,15 @@ def test_a_stamp_error_cancels_in_the_derotation():
     atts = _attitudes((10**9 - int(0.13e9), 0.05, 0.5), (10**9, 0.0, 0.5))
     _, yaw = flow_per_period(f, atts, 0.1, (6, 8))
     assert yaw * 0.1 == pytest.approx(0.05 * 0.1 / 0.13)
+
+
+def test_the_rotation_is_taken_between_the_views_instants_not_when_the_frame_was_sent():
+    """A frame sent 40 ms after it showed (the sim's render): the heading's change over the 0.1 s before
+    it was sent is another turn in a gust (here 0.2 rad left) than the flow's own (0.1 rad right)."""
+    f = _flow(np.zeros((6, 8, 2)), dt_s=0.1, stamp_ns=int(1.04e9), exposure_ns=10**9)
+    atts = _attitudes((int(0.9e9), 0.1, 0.0), (int(0.94e9), 0.5, 0.0), (int(1.0e9), 0.0, 0.0),
+                      (int(1.04e9), 0.7, 0.0))
+    _, yaw = flow_per_period(f, atts, 0.1, (6, 8))
+    assert yaw == pytest.approx(1.0)
+    f.exposure_ns = 0  # a source that gives no exposure: the stamp is the view's instant
+    assert flow_per_period(f, atts, 0.1, (6, 8))[1] == pytest.approx(-2.0)
