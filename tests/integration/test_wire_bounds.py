@@ -1,6 +1,6 @@
 """Inputs bounded on the wire, with real processes on a real router: a reset names no path and a bad
 one changes nothing; setpoints and commands stamped out of time never fly; a goal out of the
-mission's bounds is refused."""
+mission's bounds is refused; a flow whose view is not before its stamp is refused."""
 import os
 import time
 from pathlib import Path
@@ -206,3 +206,36 @@ def test_control_refuses_a_goal_out_of_the_mission_bounds(tmp_path):
     log = (tmp_path / "logs" / "control.log").read_text()
     assert "5000 m from home, farther than mission.max_goal_distance_m 2000 m (checked at the first fix)" in log
     assert "1.0 m above home, lower than mission.min_altitude_m 2 m" in log
+
+
+def test_control_refuses_a_flow_whose_view_is_not_before_its_stamp(tmp_path):
+    """A flow whose view showed after it was sent (or long before) is a bad stamp: control counts it,
+    answers that frame with a failsafe hover, and takes the next frame as it comes."""
+    from common.messages import Attitude, CameraInfo, FlowField, Mask
+    cfg = stack_config("realtime")
+    w, h = int(cfg["camera"]["width"]), int(cfg["camera"]["height"])
+    with Stack(cfg, SCENES / "empty.yaml", tmp_path, services=("control",)) as stack:
+        commands = Tap(stack.session, cfg["vehicle"], "command", VelocityCommand)
+        lat, lon, alt = ORIGIN["lat"], ORIGIN["lon"], ORIGIN["alt"] + 10.0
+
+        def frame(seq: int, exposure_after_ns: int) -> None:
+            now = time.time_ns()
+            hdr = Header(cfg["vehicle"], seq, now, "camera")
+            put(stack, "camera_info", encode(CameraInfo(header=hdr, width=w, height=h, fx=w / 2, fy=w / 2,
+                                                        cx=w / 2, cy=h / 2)))
+            put(stack, "gps", encode(GpsFix(header=Header(cfg["vehicle"], seq, now, "base_link"), lat_deg=lat,
+                                            lon_deg=lon, alt_amsl=alt, vel_ned=np.zeros(3), relative_alt_m=10.0)))
+            put(stack, "attitude", encode(Attitude(header=Header(cfg["vehicle"], seq, now, "base_link"))))
+            put(stack, "mask", encode(Mask(header=hdr, data=np.zeros((h, w), np.uint8), source="learned")))
+            put(stack, "flow", encode(FlowField(header=hdr, data=np.zeros((h, w, 2), np.float16), prev_seq=seq - 1,
+                                                dt_s=0.05, exposure_ns=now + exposure_after_ns)))
+
+        frame(1, 1_000_000)  # shown 1 ms after it was sent
+        bad = seen(commands, lambda m: m.answers_seq == 1, 10.0)
+        frame(2, -40_000_000)  # shown 40 ms before: a render's time
+        good = seen(commands, lambda m: m.answers_seq == 2, 10.0)
+        c = counters(stack, "control")
+    assert bad is not None and bad.failsafe and bad.mode == "failsafe", bad
+    assert good is not None and not good.failsafe, good
+    assert c.get("rejected.exposure", 0) == 1, c
+    assert "flow 1: shown at" in (tmp_path / "logs" / "control.log").read_text()
