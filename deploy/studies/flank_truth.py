@@ -113,6 +113,7 @@ def study(folder: Path) -> dict:
     truth = np.loadtxt(folder / "trajectory.csv", delimiter=",", skiprows=1)
     first = by["image"][min(by["image"])]
     period = float(cfg["timing"]["frame_period_s"])
+    position_max_s, attitude_max_s = float(cfg["timing"]["position_stale_s"]), float(cfg["timing"]["stale_s"])
 
     def sim_time(ns: int) -> float:  # frame k shows at sim time k * period (the sim's cadence)
         return (ns - first.shown_ns) * 1e-9 + first.header.seq * period
@@ -121,12 +122,13 @@ def study(folder: Path) -> dict:
         mask, flow, img = by["mask"][seq], by["flow"].get(seq), by["image"].get(seq)
         if flow is None or img is None:
             continue
+        # a flow recorded before it carried its exposure: the image's, as perception now passes it on
         flow = replace(flow, exposure_ns=flow.exposure_ns or img.exposure_ns)
         view = flow.shown_ns
         g, a = gps_h.at(view), att_h.at(view)
         if g is None or a is None:
             continue
-        gps, att = gps_at(g, view, 0.8), attitude_at(a, view, 0.3)
+        gps, att = gps_at(g, view, position_max_s), attitude_at(a, view, attitude_max_s)  # control's limits
         origin = origin or (gps.lat_deg, gps.lon_deg)
         fpx, fyaw = flow_per_period(flow, att_h, POLICY_DT_S, (intr.h, intr.w))
         obs = observation(mask, fpx, fyaw, gps, att, goal, origin, None, flow_dt_s=flow.dt_s)

@@ -47,7 +47,7 @@ def flow_per_period(flow: FlowField, attitudes, dt: float, camera_hw, max_s: flo
     if flow.prev_seq < 0 or flow.dt_s <= 0:
         return None, None
     end = flow.shown_ns  # the views' instants: [stamp - dt_s, stamp] is a render's time late, and in a gust
-    # the heading's change over that interval was not the flow's (flank bands read 7-11 sigmas off, docs/world.md)
+    # the heading's change over that interval was not the flow's (flank bands read p90 7-12 sigmas off, docs/world.md)
     start = end - int(round(flow.dt_s * 1e9))
     a0, a1 = attitudes.at(start), attitudes.at(end)
     yaw = None
